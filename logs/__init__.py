@@ -1,0 +1,1 @@
+"""Flight recorder and review: MCAP, Rerun, replay, figures."""

@@ -1,0 +1,82 @@
+"""MCAP recorder for JSON messages (schema encoding ``jsonschema``).
+
+The recorder never reads a clock: every message carries the log time it is given (mission
+time in ns for this project). Channels are registered on first use of a topic, with the
+schema registered for that topic's schema name.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from types import TracebackType
+from typing import IO
+
+from mcap.writer import CompressionType, Writer
+
+from logs.errors import LogError
+
+PROFILE = ""  # no ROS profile: plain JSON
+
+
+class Recorder:
+    """``with Recorder(path) as rec: rec.write(topic, schema, t_ns, message)``.
+
+    ``schemas`` maps a schema name to its JSON Schema (a dict); topics name the schema
+    they use when first written. ``close()`` is safe to call twice.
+    """
+
+    def __init__(self, path: str | Path, chunk_size: int = 1 << 20,
+                 compression: CompressionType = CompressionType.ZSTD) -> None:
+        self.path = str(path)
+        try:
+            self._file: IO[bytes] = open(path, "wb")  # noqa: SIM115 - closed in close()
+        except OSError as exc:
+            raise LogError(self.path, f"cannot write: {exc.strerror or exc}") from None
+        self._writer = Writer(self._file, chunk_size=chunk_size, compression=compression)
+        self._writer.start(profile=PROFILE, library="phantom-track")
+        self._schemas: dict[str, int] = {}
+        self._channels: dict[str, int] = {}
+        self._closed = False
+        self.count = 0
+
+    def __enter__(self) -> Recorder:
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self.close()
+
+    def channel(self, topic: str, schema_name: str, schema: dict) -> int:
+        """The channel id of ``topic``, registering schema and channel on first use."""
+        cid = self._channels.get(topic)
+        if cid is None:
+            sid = self._schemas.get(schema_name)
+            if sid is None:
+                sid = self._writer.register_schema(
+                    schema_name, "jsonschema", json.dumps(schema).encode())
+                self._schemas[schema_name] = sid
+            cid = self._writer.register_channel(topic, "json", sid)
+            self._channels[topic] = cid
+        return cid
+
+    def write(self, topic: str, schema_name: str, schema: dict, log_time_ns: int,
+              message: dict) -> None:
+        cid = self.channel(topic, schema_name, schema)
+        data = json.dumps(message, separators=(",", ":"), allow_nan=False).encode()
+        self._writer.add_message(cid, log_time_ns, data, log_time_ns)
+        self.count += 1
+
+    def flush(self) -> None:
+        """Close the open chunk and push it to the file (bounds what a crash can lose)."""
+        self._writer.flush()
+        self._file.flush()
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            self._writer.finish()
+        finally:
+            self._file.close()

@@ -1,0 +1,117 @@
+"""The plan's topics: JSON Schemas and messages (SI units, ENU metres, mission seconds).
+
+``/mission``        the validated mission, once, at t = 0
+``/plan/phantom``   t, x, y, heading, speed, turn_rate, force, torque (UAV 0's copy)
+``/plan/uav/<id>``  the same fields plus ``radar``
+``/plan/horizon``   t, dt, mode, alpha, votes, failures, margins, copy_spread, waypoint
+``/plan/stop``      t, kind, message, failure: why planning ended
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from logs.recorder import Recorder
+from planner.engine import Horizon, Stop
+from planner.limits import LIMITS, LimitFailure
+from planner.plan import FIELDS, Plan
+
+_NUM = {"type": "number"}
+_FAILURE = {"type": ["object", "null"], "properties": {
+    "vehicle": {"type": "string"}, "limit": {"type": "string", "enum": list(LIMITS)},
+    "t": _NUM, "value": _NUM, "margin": _NUM}}
+
+SAMPLE_SCHEMA = {
+    "title": "phantom.PlanSample",
+    "description": "Reference sample: SI units, ENU metres, heading rad CCW from east, "
+                   "force m/s^2 and torque rad/s^2 per unit mass and inertia.",
+    "type": "object",
+    "properties": {**{f: _NUM for f in FIELDS}, "radar": {"type": "string"}},
+    "required": list(FIELDS),
+}
+HORIZON_SCHEMA = {
+    "title": "phantom.Horizon",
+    "type": "object",
+    "properties": {
+        "t": _NUM, "dt": _NUM,
+        "mode": {"type": ["string", "number"],
+                 "description": '"goal", "feasible", or the applied alpha (graded vote)'},
+        "alpha": _NUM,
+        "votes": {"type": "object", "additionalProperties": {"type": ["string", "number",
+                                                                      "null"]}},
+        "failures": {"type": "object", "additionalProperties": _FAILURE},
+        "margins": {"type": "object", "additionalProperties": {
+            "type": "object", "properties": {lim: _NUM for lim in LIMITS}}},
+        "copy_spread": _NUM, "waypoint": {"type": "integer"},
+    },
+    "required": ["t", "dt", "mode", "votes", "failures"],
+}
+STOP_SCHEMA = {"title": "phantom.Stop", "type": "object", "properties": {
+    "t": _NUM, "kind": {"type": "string", "enum": ["reached", "max_time", "infeasible"]},
+    "message": {"type": "string"}, "failure": _FAILURE}, "required": ["t", "kind", "message"]}
+MISSION_SCHEMA = {"title": "phantom.Mission", "type": "object",
+                  "description": "The validated mission, as loaded (SI units)."}
+
+
+def ns(t: float) -> int:
+    """Mission seconds to log-time nanoseconds."""
+    return int(round(t * 1e9))
+
+
+def wrap(angle: float) -> float:
+    """Angle in (-pi, pi]."""
+    return math.pi - (math.pi - angle) % (2.0 * math.pi)
+
+
+def failure_dict(f: LimitFailure | None) -> dict | None:
+    if f is None:
+        return None
+    return {"vehicle": f.vehicle, "limit": f.limit, "t": f.t, "value": f.value,
+            "margin": f.margin if math.isfinite(f.margin) else -1e300}
+
+
+def horizon_message(h: Horizon, uav_ids: tuple[str, ...]) -> dict:
+    margins = {"phantom": {lim: float(h.margins[k, 0].min()) for k, lim in enumerate(LIMITS)}}
+    for i, u in enumerate(uav_ids):
+        margins[u] = {lim: float(h.margins[k, 1, i]) for k, lim in enumerate(LIMITS)}
+    margins = {v: {k: (m if math.isfinite(m) else -1e300) for k, m in d.items()}
+               for v, d in margins.items()}
+    return {"t": h.t, "dt": h.dt, "mode": h.mode, "alpha": h.alpha, "votes": h.votes,
+            "failures": {u: failure_dict(f) for u, f in h.failures.items()},
+            "margins": margins, "copy_spread": h.copy_spread, "waypoint": h.waypoint}
+
+
+def stop_message(stop: Stop) -> dict:
+    return {"t": stop.t, "kind": stop.kind, "message": stop.message,
+            "failure": failure_dict(stop.failure)}
+
+
+def sample_message(t: float, row: np.ndarray) -> dict:
+    x, y, th, v, w, f, tau = (float(a) for a in row)
+    return {"t": t, "x": x, "y": y, "heading": wrap(th), "speed": v, "turn_rate": w,
+            "force": f, "torque": tau}
+
+
+def write_plan(rec: Recorder, mission: dict, plan: Plan) -> None:
+    """Write the mission, every sample of the plan, its horizons and its stop."""
+    rec.write("/mission", "phantom.Mission", MISSION_SCHEMA, 0, mission)
+    ids = plan.problem.uav_ids
+    radars = plan.problem.radar_ids
+    if plan.horizons:
+        times, phantom, uavs = plan.samples()
+        for k, t in enumerate(times.tolist()):
+            tn = ns(t)
+            rec.write("/plan/phantom", "phantom.PlanSample", SAMPLE_SCHEMA, tn,
+                      sample_message(t, phantom[k]))
+            for i, uid in enumerate(ids):
+                msg = sample_message(t, uavs[k, i])
+                msg["radar"] = radars[i]
+                rec.write(f"/plan/uav/{uid}", "phantom.PlanSample", SAMPLE_SCHEMA, tn, msg)
+    for h in plan.decisions:
+        rec.write("/plan/horizon", "phantom.Horizon", HORIZON_SCHEMA, ns(h.t),
+                  horizon_message(h, ids))
+    if plan.stop is not None:
+        rec.write("/plan/stop", "phantom.Stop", STOP_SCHEMA, ns(plan.stop.t),
+                  stop_message(plan.stop))

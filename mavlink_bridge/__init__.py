@@ -1,0 +1,1 @@
+"""MAVLink bridge and simulated autopilots (see the bridge issue)."""

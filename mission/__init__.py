@@ -1,0 +1,1 @@
+"""Mission files, validation, built-in scenarios and the ``phantom`` command line."""

@@ -1,0 +1,335 @@
+"""Mission files (TOML) to a validated :class:`~mission.model.Mission`, in one pass.
+
+Every rejection is a :class:`MissionError` naming the file, the key path and the value.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from mission import scenarios
+from mission.errors import MissionError
+from mission.model import Mission, Origin, Phantom, Radar, Uav
+from planner.controllers import uav_turn_rate_target
+from planner.errors import NoInitialHeading
+from planner.initial import heading_root_argument, initial_state
+from planner.model import Gains, Limits, PhantomStart, Settings
+
+# A UAV given by position must lie this close (m) to its radar-phantom line.
+LOS_TOLERANCE = 1.0
+_MISSING = object()
+
+
+class _Table:
+    """One TOML table being read: typed getters, then :meth:`done` rejects leftovers."""
+
+    def __init__(self, data: object, path: str, file: str) -> None:
+        self.file, self.path = file, path
+        if not isinstance(data, dict):
+            raise MissionError(file, path or "(top level)", "must be a table", data, True)
+        self.data, self.seen = data, set()
+
+    def key(self, name: str) -> str:
+        return f"{self.path}.{name}" if self.path else name
+
+    def fail(self, name: str, reason: str, value: object = _MISSING) -> MissionError:
+        return MissionError(self.file, self.key(name), reason, None if value is _MISSING
+                            else value, value is not _MISSING)
+
+    def _get(self, name: str, required: bool) -> object:
+        self.seen.add(name)
+        if name not in self.data:
+            if required:
+                raise self.fail(name, "missing")
+            return _MISSING
+        return self.data[name]
+
+    def has(self, name: str) -> bool:
+        return name in self.data
+
+    def number(self, name: str, default: float | None = None, *, required: bool = True,
+               check: Callable[[float], bool] | None = None, must: str = "") -> float | None:
+        raw = self._get(name, required and default is None)
+        if raw is _MISSING:
+            return default
+        if isinstance(raw, bool) or not isinstance(raw, int | float):
+            raise self.fail(name, "must be a number", raw)
+        value = float(raw)
+        if not math.isfinite(value):
+            raise self.fail(name, "must be finite", raw)
+        if check is not None and not check(value):
+            raise self.fail(name, f"must be {must}", raw)
+        return value
+
+    def integer(self, name: str, default: int, check: Callable[[int], bool], must: str) -> int:
+        raw = self._get(name, False)
+        if raw is _MISSING:
+            return default
+        if isinstance(raw, bool) or not isinstance(raw, int):
+            raise self.fail(name, "must be an integer", raw)
+        if not check(raw):
+            raise self.fail(name, f"must be {must}", raw)
+        return raw
+
+    def string(self, name: str, default: str | None = None,
+               choices: tuple[str, ...] | None = None) -> str:
+        raw = self._get(name, default is None)
+        if raw is _MISSING:
+            return default  # type: ignore[return-value]
+        if not isinstance(raw, str) or not raw:
+            raise self.fail(name, "must be a non-empty string", raw)
+        if choices is not None and raw not in choices:
+            raise self.fail(name, "must be one of " + ", ".join(choices), raw)
+        return raw
+
+    def table(self, name: str, required: bool = True) -> _Table | None:
+        raw = self._get(name, required)
+        return None if raw is _MISSING else _Table(raw, self.key(name), self.file)
+
+    def tables(self, name: str) -> list[_Table]:
+        raw = self._get(name, True)
+        if not isinstance(raw, list) or not raw:
+            raise self.fail(name, "must be a non-empty array of tables", raw)
+        return [_Table(item, f"{self.key(name)}[{i}]", self.file) for i, item in enumerate(raw)]
+
+    def done(self) -> None:
+        extra = sorted(set(self.data) - self.seen)
+        if extra:
+            raise self.fail(extra[0], "unknown key (expected one of: "
+                            + ", ".join(sorted(self.seen)) + ")")
+
+
+def _positive(v: float) -> bool:
+    return v > 0.0
+
+
+def _limits(t: _Table, base: Limits | None = None) -> Limits:
+    def num(name: str, current: float | None) -> float | None:
+        return t.number(name, current, required=current is None and name in _REQUIRED_LIMITS,
+                        check=_positive, must="> 0")
+
+    b = base
+    lim = Limits(
+        speed_min=num("speed_min", b and b.speed_min),
+        speed_max=num("speed_max", b and b.speed_max),
+        force_max=num("force_max", b and b.force_max),
+        torque_max=num("torque_max", b and b.torque_max),
+        turn_rate_max=num("turn_rate_max", b and b.turn_rate_max),
+        min_turn_radius=num("min_turn_radius", b and b.min_turn_radius),
+        force_min=num("force_min", b and b.force_min),
+    )
+    t.done()
+    if lim.speed_min >= lim.speed_max:
+        raise t.fail("speed_max", f"must exceed speed_min ({lim.speed_min:g})", lim.speed_max)
+    if lim.turn_rate_max is None and lim.min_turn_radius is None:
+        raise t.fail("min_turn_radius", "missing (give min_turn_radius or turn_rate_max)")
+    return lim
+
+
+_REQUIRED_LIMITS = ("speed_min", "speed_max", "force_max", "torque_max")
+
+
+def load(source: str | Path) -> Mission:
+    """Load a mission file, or a built-in scenario by name (see :mod:`mission.scenarios`)."""
+    text, label = read_source(source)
+    return parse(text, label)
+
+
+def read_source(source: str | Path) -> tuple[str, str]:
+    path = Path(source)
+    if path.is_file():
+        try:
+            return path.read_text(encoding="utf-8"), str(path)
+        except (OSError, UnicodeDecodeError) as exc:
+            raise MissionError(str(path), None, f"cannot read: {exc}") from None
+    name = str(source)
+    if name in scenarios.names():
+        return scenarios.text(name), f"<scenario {name}>"
+    reason = ("is a directory" if path.is_dir() else
+              "no such file or built-in scenario (built-ins: "
+              + ", ".join(scenarios.names()) + ")")
+    raise MissionError(name, None, reason)
+
+
+def parse(text: str, file: str) -> Mission:
+    """Validate a mission given as TOML text; ``file`` names it in errors."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise MissionError(file, None, f"invalid TOML: {exc}") from None
+    top = _Table(data, "", file)
+    name = top.string("name", Path(file).stem)
+    top.string("description", "")
+
+    o = top.table("origin")
+    origin = Origin(
+        lat=o.number("lat", check=lambda v: -90.0 <= v <= 90.0, must="in [-90, 90] degrees"),
+        lon=o.number("lon", check=lambda v: -180.0 <= v <= 180.0, must="in [-180, 180] degrees"),
+        alt=o.number("alt", 0.0))
+    o.done()
+
+    radars = []
+    for t in top.tables("radars"):
+        radars.append(Radar(t.string("id"), t.number("x"), t.number("y")))
+        t.done()
+    _unique(top, "radars", [r.id for r in radars])
+
+    phantom = _phantom(top.table("phantom"))
+    default_uav_limits = None
+    ul = top.table("uav_limits", required=False)
+    if ul is not None:
+        default_uav_limits = _limits(ul)
+    uav_tables = top.tables("uavs")
+    uavs = [_uav(t, default_uav_limits, phantom, radars) for t in uav_tables]
+    _unique(top, "uavs", [u.id for u in uavs])
+    _engagement(top, radars, uavs, uav_tables)
+    settings = _settings(top.table("planner", required=False))
+    top.done()
+    mission = Mission(name, file, origin, tuple(radars), phantom, tuple(uavs), settings)
+    _initial_feasibility(mission, uav_tables)
+    return mission
+
+
+def _unique(top: _Table, key: str, ids: list[str]) -> None:
+    seen: set[str] = set()
+    for i, ident in enumerate(ids):
+        if ident in seen:
+            raise MissionError(top.file, f"{key}[{i}].id", "duplicate id", ident, True)
+        seen.add(ident)
+
+
+def _phantom(t: _Table) -> Phantom:
+    lim_t = t.table("limits")
+    limits = _limits(lim_t)
+    speed = t.number("speed", check=lambda v: limits.speed_min <= v <= limits.speed_max,
+                     must=f"within the phantom's speed band [{limits.speed_min:g}, "
+                          f"{limits.speed_max:g}] m/s")
+    turn = t.number("turn_rate", 0.0)
+    if abs(turn) > limits.turn_bound(speed) + 1e-12:
+        raise t.fail("turn_rate", f"exceeds the phantom's turn-rate bound "
+                     f"{float(limits.turn_bound(speed)):.4g} rad/s at {speed:g} m/s", turn)
+    start = PhantomStart(t.number("x"), t.number("y"), t.number("heading"), speed, turn)
+    waypoints = []
+    for w in t.tables("waypoints"):
+        waypoints.append((w.number("x"), w.number("y")))
+        w.done()
+    alt = t.number("alt", 0.0)
+    t.done()
+    return Phantom(start, limits, tuple(waypoints), alt)
+
+
+def _uav(t: _Table, default_limits: Limits | None, phantom: Phantom,
+         radars: list[Radar]) -> Uav:
+    ident = t.string("id")
+    radar_id = t.string("radar")
+    radar = next((r for r in radars if r.id == radar_id), None)
+    if radar is None:
+        raise t.fail("radar", "names no radar (radars: " + ", ".join(r.id for r in radars)
+                     + ")", radar_id)
+    lim_t = t.table("limits", required=default_limits is None)
+    limits = _limits(lim_t, default_limits) if lim_t is not None else default_limits
+    assert limits is not None
+    lam = _los_fraction(t, radar, phantom)
+    p = phantom.start
+    if t.has("speed") == t.has("speed_ratio"):
+        raise t.fail("speed_ratio", "give exactly one of speed_ratio and speed")
+    if t.has("speed_ratio"):
+        k = t.number("speed_ratio", check=_positive, must="> 0")
+        key = "speed_ratio"
+    else:
+        k = t.number("speed", check=_positive, must="> 0") / p.speed
+        key = "speed"
+    lo, hi = k * phantom.limits.speed_min, k * phantom.limits.speed_max
+    if lo < limits.speed_min - 1e-9 or hi > limits.speed_max + 1e-9:
+        raise t.fail(key, f"maps the phantom's speed band to [{lo:.4g}, {hi:.4g}] m/s, "
+                     f"outside the UAV's [{limits.speed_min:g}, {limits.speed_max:g}]",
+                     t.data[key])
+    alt = t.number("alt")
+    t.done()
+    return Uav(ident, radar_id, lam, k, alt, limits)
+
+
+def _los_fraction(t: _Table, radar: Radar, phantom: Phantom) -> float:
+    p = phantom.start
+    if t.has("los_fraction") and (t.has("x") or t.has("y")):
+        raise t.fail("los_fraction", "give either los_fraction or x and y, not both")
+    if not (t.has("x") or t.has("y")):
+        return t.number("los_fraction", check=lambda v: 0.0 < v < 1.0, must="in (0, 1)")
+    x, y = t.number("x"), t.number("y")
+    los = np.array([p.x - radar.x, p.y - radar.y])
+    rel = np.array([x - radar.x, y - radar.y])
+    length = float(np.hypot(*los))
+    off = abs(los[0] * rel[1] - los[1] * rel[0]) / length
+    if off > LOS_TOLERANCE:
+        raise t.fail("x", f"is {off:.1f} m off the line of sight from radar {radar.id} to "
+                     f"the phantom (tolerance {LOS_TOLERANCE:g} m)", x)
+    lam = float(rel @ los) / length**2
+    if not 0.0 < lam < 1.0:
+        raise t.fail("x", f"lies at r/R = {lam:.3g}, not between the radar and the phantom", x)
+    return lam
+
+
+def _engagement(top: _Table, radars: list[Radar], uavs: list[Uav],
+                tables: list[_Table]) -> None:
+    by_radar: dict[str, int] = {}
+    for i, u in enumerate(uavs):
+        if u.radar in by_radar:
+            raise tables[i].fail("radar", f"is already engaged by {uavs[by_radar[u.radar]].id}"
+                                 " (one UAV per radar)", u.radar)
+        by_radar[u.radar] = i
+    for i, r in enumerate(radars):
+        if r.id not in by_radar:
+            raise MissionError(top.file, f"radars[{i}].id", "is engaged by no UAV", r.id, True)
+
+
+def _settings(t: _Table | None) -> Settings:
+    if t is None:
+        return Settings()
+    d = Settings()
+    g = t.table("gains", required=False)
+    gains = Gains()
+    if g is not None:
+        gains = Gains(**{name: g.number(name, getattr(gains, name), check=_positive, must="> 0")
+                         for name in ("k_w", "k_beta", "k_v", "k_wi")})
+        g.done()
+    s = Settings(
+        dt=t.number("dt", d.dt, check=_positive, must="> 0 s"),
+        samples=t.integer("samples", d.samples, lambda v: 10 <= v <= 10000, "in [10, 10000]"),
+        heading_threshold=t.number("heading_threshold", d.heading_threshold,
+                                   check=lambda v: 0.0 < v <= math.pi, must="in (0, pi] rad"),
+        goal_radius=t.number("goal_radius", d.goal_radius, check=_positive, must="> 0 m"),
+        max_time=t.number("max_time", d.max_time, check=_positive, must="> 0 s"),
+        vote=t.string("vote", d.vote, ("binary", "graded")),
+        ladder_depth=t.integer("ladder_depth", d.ladder_depth, lambda v: 1 <= v <= 30,
+                               "in [1, 30]"),
+        gains=gains,
+    )
+    t.done()
+    return s
+
+
+def _initial_feasibility(m: Mission, tables: list[_Table]) -> None:
+    """Reject what is infeasible at t = 0: no heading root, or a UAV already over a limit."""
+    problem = m.problem()
+    p = m.phantom.start
+    arg = heading_root_argument(problem.radars, problem.los_fraction, problem.speed_ratio,
+                                p.x, p.y, p.heading)
+    try:
+        state = initial_state(problem)
+    except NoInitialHeading as exc:
+        i = problem.uav_ids.index(exc.fields["uav"])
+        raise tables[i].fail("los_fraction", "no heading keeps the UAV on the line of sight "
+                             f"(|r/R / (v_i/v) * sin(th - phi)| = {abs(arg[i]):.3g} >= 1)",
+                             m.uavs[i].los_fraction) from None
+    wi = uav_turn_rate_target(state, problem.radars.T)
+    for i, u in enumerate(m.uavs):
+        bound = float(u.limits.turn_bound(state[3, 1, i]))
+        if not abs(wi[i]) <= bound:
+            raise tables[i].fail("los_fraction", f"needs an initial turn rate of "
+                                 f"{wi[i]:.4g} rad/s, over the UAV's bound {bound:.4g}",
+                                 u.los_fraction)

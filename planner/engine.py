@@ -1,0 +1,171 @@
+"""The receding-horizon loop of the paper's Fig. 3, one horizon at a time.
+
+Each subsystem (radar, UAV and the UAV's own copy of the phantom) integrates the candidate
+controls over ``[t, t + dt]``, checks every limit of both vehicles at every step, and
+votes; the team applies one common candidate, so the phantom copies stay in agreement.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from planner import kernel, vote
+from planner.initial import initial_state
+from planner.limits import LimitFailure, LimitTable, feasible, first_failure, margins
+from planner.model import Problem
+
+
+@dataclass(frozen=True)
+class Stop:
+    """Why planning ended: ``reached`` (last waypoint), ``max_time`` or ``infeasible``."""
+
+    kind: str
+    t: float
+    message: str
+    failure: LimitFailure | None = None
+
+
+@dataclass(frozen=True)
+class Horizon:
+    """One planned horizon.
+
+    ``alpha``: applied scale (1 team goal, 0 feasibility); ``votes``: per UAV id,
+    ``"goal"``/``"feasible"`` (binary) or the reported alpha (graded, ``None`` if nothing
+    was feasible); ``failures``: per UAV id, the first limit its subsystem broke under the
+    best candidate (alpha = 1), or ``None``; ``margins``: (4, 2, N) least normalised margin
+    per limit over the applied trajectory; ``times`` (K+1,); ``states``/``rates``
+    (K+1, 5, 2, N) as in :mod:`planner.dynamics`; ``copy_spread``: largest distance (m)
+    between two phantom copies; ``waypoint``: index flown to; ``stop``: set on the last
+    horizon (an ``infeasible`` stop carries no applied trajectory: ``times`` is empty).
+    """
+
+    t: float
+    dt: float
+    alpha: float
+    votes: dict[str, str | float | None]
+    failures: dict[str, LimitFailure | None]
+    margins: np.ndarray
+    times: np.ndarray
+    states: np.ndarray
+    rates: np.ndarray
+    copy_spread: float
+    waypoint: int
+    stop: Stop | None = None
+
+    @property
+    def mode(self) -> str | float:
+        """``"goal"``/``"feasible"`` for the ends of the ladder, else the applied alpha."""
+        if self.alpha == 1.0:
+            return "goal"
+        if self.alpha == 0.0:
+            return "feasible"
+        return self.alpha
+
+
+@dataclass(frozen=True)
+class _Candidate:
+    ys: np.ndarray
+    dys: np.ndarray
+    marg: np.ndarray
+    ok: np.ndarray
+
+
+class Planner:
+    """Plans ``problem`` horizon by horizon: call :meth:`step` until :attr:`stop` is set."""
+
+    def __init__(self, problem: Problem) -> None:
+        self.problem = problem
+        s = problem.settings
+        self.ladder = s.ladder()
+        self.state = initial_state(problem)
+        self.t = 0.0
+        self.waypoint = 0
+        self.stop: Stop | None = None
+        self._radar = np.ascontiguousarray(problem.radars.T)
+        self._limits = LimitTable.build(problem.phantom_limits, problem.uav_limits)
+        g, lim = s.gains, problem.phantom_limits
+        self._par = np.array([g.k_w, g.k_beta, g.k_v, g.k_wi, lim.speed_min, lim.speed_max,
+                              lim.force_max, lim.decel_max, lim.torque_max,
+                              s.heading_threshold])
+        self._h = s.dt / s.samples
+
+    def _evaluate(self, alpha: float) -> _Candidate:
+        n, steps = self.problem.n, self.problem.settings.samples
+        ys = np.empty((steps + 1, 5, 2, n))
+        dys = np.empty_like(ys)
+        kernel.integrate(self.state, self._radar, np.full(n, alpha),
+                         self.problem.waypoints[self.waypoint], self._par, self._h, steps,
+                         ys, dys)
+        marg = margins(ys, dys, self._limits)
+        return _Candidate(ys, dys, marg, feasible(marg))
+
+    def step(self) -> Horizon:
+        """Plan the next horizon ``[t, t + dt]`` and advance to its end."""
+        if self.stop is not None:
+            raise RuntimeError("planning has stopped: " + self.stop.message)
+        s, ids = self.problem.settings, self.problem.uav_ids
+        t0 = self.t
+        times = t0 + self._h * np.arange(s.samples + 1)
+        cands: dict[int, _Candidate] = {0: self._evaluate(self.ladder[0])}
+        last = len(self.ladder) - 1
+        if s.vote == "binary":
+            goal_ok = cands[0].ok
+            votes: dict[str, str | float | None] = {
+                u: ("goal" if ok else "feasible") for u, ok in zip(ids, goal_ok, strict=True)}
+            level: int | None = 0
+            if not vote.binary(goal_ok):
+                cands[last] = self._evaluate(0.0)
+                level = last if cands[last].ok.all() else None
+        else:
+            for lv in range(1, last + 1):
+                cands[lv] = self._evaluate(self.ladder[lv])
+            ok = np.stack([cands[lv].ok for lv in range(last + 1)])
+            rep = vote.reports(ok)
+            votes = {u: (self.ladder[r] if r >= 0 else None) for u, r in zip(ids, rep, strict=True)}
+            level = vote.graded(ok)
+        best = cands[0]
+        failures = {u: first_failure(best.marg, best.ys, best.dys, times, i, u)
+                    for i, u in enumerate(ids)}
+        if level is None:
+            worst = cands[last]
+            fail = next(f for i, u in enumerate(ids) if not worst.ok[i]
+                        for f in [first_failure(worst.marg, worst.ys, worst.dys, times, i, u)])
+            self.stop = Stop("infeasible", t0, "no feasible choice: even the feasibility "
+                             "controls break a limit: " + fail.describe(), fail)
+            empty = np.empty((0, 5, 2, self.problem.n))
+            return Horizon(t0, s.dt, 0.0, votes, failures, worst.marg.min(axis=0),
+                           times[:0], empty, empty, 0.0, self.waypoint, self.stop)
+        cand = cands[level]
+        phantom_xy = cand.ys[:, :2, 0, :]
+        spread = float(np.ptp(phantom_xy, axis=-1).max()) if self.problem.n > 1 else 0.0
+        horizon_wp = self.waypoint
+        self._advance(cand, times)
+        return Horizon(t0, s.dt, self.ladder[level], votes, failures, cand.marg.min(axis=0),
+                       times, cand.ys, cand.dys, spread, horizon_wp, self.stop)
+
+    def _advance(self, cand: _Candidate, times: np.ndarray) -> None:
+        s = self.problem.settings
+        self.state = cand.ys[-1].copy()
+        self.t = float(times[-1])
+        wp = self.problem.waypoints[self.waypoint]
+        dist = np.hypot(cand.ys[:, 0, 0, 0] - wp[0], cand.ys[:, 1, 0, 0] - wp[1])
+        inside = np.flatnonzero(dist <= s.goal_radius)
+        if inside.size:
+            if self.waypoint == len(self.problem.waypoints) - 1:
+                t_hit = float(times[inside[0]])
+                self.stop = Stop("reached", t_hit,
+                                 f"reached the last waypoint at t={t_hit:.1f} s")
+                return
+            self.waypoint += 1
+        if self.t >= s.max_time - 1e-9:
+            self.stop = Stop("max_time", self.t,
+                             f"max time {s.max_time:g} s reached before the last waypoint")
+
+    def run(self) -> list[Horizon]:
+        """Plan until a stop condition; returns every horizon."""
+        out = []
+        while self.stop is None:
+            out.append(self.step())
+        return out

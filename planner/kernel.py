@@ -1,0 +1,122 @@
+"""Compiled closed-loop integrator: the planner's hot path.
+
+The same equations as :func:`planner.controllers.closed_loop` (the readable numpy
+reference, which the tests hold this kernel to), written per lane in scalar form and
+compiled with numba. A horizon of a 4-UAV team is a few thousand floating-point
+operations; numpy's per-call overhead (about 1 us per ufunc on small arrays, some 110 calls
+per evaluation) made it 250 us per evaluation, the kernel takes well under 1 us.
+
+Parameter vector ``par`` (float64):
+``[k_w, k_beta, k_v, k_wi, v_min, v_max, f_max, decel_max, tau_max, heading_threshold]``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+PARAMS = ("k_w", "k_beta", "k_v", "k_wi", "v_min", "v_max", "f_max", "decel_max",
+          "tau_max", "heading_threshold")
+
+
+@numba.njit(cache=True, inline="always")
+def _clip(a: float, lo: float, hi: float) -> float:
+    return lo if a < lo else (hi if a > hi else a)
+
+
+@numba.njit(cache=True)
+def _deriv(s, xb, yb, alpha, wx, wy, par, out):
+    """Closed-loop derivative of one lane; ``s`` = (x, y, th, v, w, xi, yi, thi, vi, wi)."""
+    x, y, th, v, w = s[0], s[1], s[2], s[3], s[4]
+    xi, yi, thi, vi, wi = s[5], s[6], s[7], s[8], s[9]
+    k_w, k_beta, k_v, k_wi = par[0], par[1], par[2], par[3]
+    c, sn = math.cos(th), math.sin(th)
+    ci, si = math.cos(thi), math.sin(thi)
+    rx, ry = xi - xb, yi - yb
+    px, py = x - xb, y - yb
+    h, g = rx * sn - ry * c, rx * c + ry * sn
+    hi, gi = px * si - py * ci, px * ci + py * si
+    sd, cd = sn * ci - c * si, c * ci + sn * si
+    h_dot, hi_dot = vi * sd + w * g, -v * sd + wi * gi
+    # phantom: team goal blended with feasibility by alpha
+    ex, ey = wx - x, wy - y
+    d2 = ex * ex + ey * ey
+    n, m = ey * c - ex * sn, ex * c + ey * sn
+    err = math.atan2(n, m)
+    beta_dot = v * n / d2
+    v_d = par[4] if abs(err) > par[9] else par[5]
+    f = alpha * _clip(k_v * (v_d - v), -par[7], par[6])
+    w_d = k_beta * err + beta_dot
+    beta_ddot = (f * n + v * m * (2.0 * beta_dot - w)) / d2
+    w_d_dot = k_beta * (beta_dot - w) + beta_ddot
+    tau_goal = _clip(k_w * (w_d - w) + w_d_dot, -par[8], par[8])
+    tau_feas = _clip(-k_w * w, -par[8], par[8])
+    tau = tau_feas + alpha * (tau_goal - tau_feas)
+    # UAV: f_i = (v_i/v) f, multiplier, then eq. 8
+    fi = (vi / v) * f
+    lam = (f * h - fi * hi + v * h_dot - vi * hi_dot) / (h * h + hi * hi)
+    v_dot, vi_dot = f - h * lam, fi + hi * lam
+    vvi = v * vi
+    den = vi * gi
+    wi_d = (2.0 * vvi * sd + v * w * g) / den
+    g_dot = vi * cd - w * h
+    gi_dot = v * cd - wi * hi
+    num_dot = (2.0 * (v_dot * vi + v * vi_dot) * sd + 2.0 * vvi * cd * (w - wi)
+               + (v_dot * w + v * tau) * g + v * w * g_dot)
+    den_dot = vi_dot * gi + vi * gi_dot
+    wi_d_dot = (num_dot - wi_d * den_dot) / den
+    out[0] = v * c
+    out[1] = v * sn
+    out[2] = w
+    out[3] = v_dot
+    out[4] = tau
+    out[5] = vi * ci
+    out[6] = vi * si
+    out[7] = wi
+    out[8] = vi_dot
+    out[9] = k_wi * (wi_d - wi) + wi_d_dot
+
+
+@numba.njit(cache=True)
+def integrate(state0, radar, alpha, waypoint, par, h, steps, ys, dys):
+    """RK4 over ``steps`` steps of ``h`` for every lane, writing samples in place.
+
+    ``state0`` (5, 2, M); ``radar`` (2, M); ``alpha`` (M,); ``waypoint`` (2,);
+    ``ys``, ``dys`` (steps + 1, 5, 2, M): states and derivatives at every step.
+    """
+    lanes = state0.shape[2]
+    wx, wy = waypoint[0], waypoint[1]
+    y = np.empty(10)
+    tmp = np.empty(10)
+    k1 = np.empty(10)
+    k2 = np.empty(10)
+    k3 = np.empty(10)
+    k4 = np.empty(10)
+    half, sixth = 0.5 * h, h / 6.0
+    for lane in range(lanes):
+        xb, yb, a = radar[0, lane], radar[1, lane], alpha[lane]
+        for q in range(5):
+            y[q] = state0[q, 0, lane]
+            y[q + 5] = state0[q, 1, lane]
+        for k in range(steps + 1):
+            _deriv(y, xb, yb, a, wx, wy, par, k1)
+            for q in range(5):
+                ys[k, q, 0, lane] = y[q]
+                ys[k, q, 1, lane] = y[q + 5]
+                dys[k, q, 0, lane] = k1[q]
+                dys[k, q, 1, lane] = k1[q + 5]
+            if k == steps:
+                break
+            for j in range(10):
+                tmp[j] = y[j] + half * k1[j]
+            _deriv(tmp, xb, yb, a, wx, wy, par, k2)
+            for j in range(10):
+                tmp[j] = y[j] + half * k2[j]
+            _deriv(tmp, xb, yb, a, wx, wy, par, k3)
+            for j in range(10):
+                tmp[j] = y[j] + h * k3[j]
+            _deriv(tmp, xb, yb, a, wx, wy, par, k4)
+            for j in range(10):
+                y[j] += sixth * (k1[j] + 2.0 * (k2[j] + k3[j]) + k4[j])

@@ -1,0 +1,116 @@
+"""Plain values the planner consumes: vehicle limits, gains, settings, the problem.
+
+Everything is SI: metres, seconds, radians (heading counter-clockwise from east),
+m/s, rad/s; forces and torques are per unit mass and inertia (m/s^2, rad/s^2).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Limits:
+    """Operating and actuator limits of one vehicle (paper eq. 2).
+
+    The turn-rate bound is ``min(turn_rate_max, v / min_turn_radius)``; either may be
+    ``None`` (but not both). ``force_min`` is the largest deceleration (a magnitude).
+    """
+
+    speed_min: float
+    speed_max: float
+    force_max: float
+    torque_max: float
+    turn_rate_max: float | None = None
+    min_turn_radius: float | None = None
+    force_min: float | None = None
+
+    @property
+    def decel_max(self) -> float:
+        return self.force_max if self.force_min is None else self.force_min
+
+    def turn_bound(self, v: np.ndarray | float) -> np.ndarray | float:
+        """Largest admissible |turn rate| at speed ``v`` (rad/s)."""
+        bound = np.inf if self.turn_rate_max is None else self.turn_rate_max
+        if self.min_turn_radius is not None:
+            bound = np.minimum(bound, np.asarray(v) / self.min_turn_radius)
+        return bound
+
+
+@dataclass(frozen=True)
+class Gains:
+    """Controller gains (the paper does not give its values).
+
+    ``k_w``: phantom turn-rate tracking (1/s); ``k_beta``: heading-to-waypoint (1/s);
+    ``k_v``: speed tracking (1/s); ``k_wi``: UAV turn-rate tracking, eq. 8 (1/s).
+    """
+
+    k_w: float = 1.0
+    k_beta: float = 0.05
+    k_v: float = 0.1
+    k_wi: float = 1.0
+
+
+@dataclass(frozen=True)
+class Settings:
+    """Receding-horizon settings.
+
+    ``dt``: horizon (s); ``samples``: integration steps (and output samples) per horizon;
+    ``heading_threshold``: |beta - theta| above which the phantom aims for ``speed_min`` (rad);
+    ``goal_radius``: a waypoint is reached inside this distance (m); ``max_time`` (s);
+    ``vote``: ``"binary"`` (the paper's) or ``"graded"``; ``ladder_depth``: graded ladder
+    ``1, 1/2, ..., 1/2**(depth-1), 0``.
+    """
+
+    dt: float = 1.0
+    samples: int = 10
+    heading_threshold: float = 0.5
+    goal_radius: float = 1000.0
+    max_time: float = 300.0
+    vote: str = "binary"
+    ladder_depth: int = 5
+    gains: Gains = field(default_factory=Gains)
+
+    def ladder(self) -> tuple[float, ...]:
+        """Candidate scales of the team-goal departure, best first, ending with 0."""
+        if self.vote == "binary":
+            return (1.0, 0.0)
+        return tuple(0.5**k for k in range(self.ladder_depth)) + (0.0,)
+
+
+@dataclass(frozen=True)
+class PhantomStart:
+    """Initial phantom state."""
+
+    x: float
+    y: float
+    heading: float
+    speed: float
+    turn_rate: float = 0.0
+
+
+@dataclass(frozen=True)
+class Problem:
+    """One planning problem: N radar-UAV subsystems sharing one phantom.
+
+    ``radars``: (N, 2) ENU positions of the radar each UAV engages, in UAV order;
+    ``los_fraction``: (N,) initial ``r_i/R_i``; ``speed_ratio``: (N,) ``v_i/v``;
+    ``waypoints``: (W, 2).
+    """
+
+    uav_ids: tuple[str, ...]
+    radar_ids: tuple[str, ...]
+    radars: np.ndarray
+    los_fraction: np.ndarray
+    speed_ratio: np.ndarray
+    phantom: PhantomStart
+    phantom_limits: Limits
+    uav_limits: tuple[Limits, ...]
+    waypoints: np.ndarray
+    settings: Settings = field(default_factory=Settings)
+
+    @property
+    def n(self) -> int:
+        return len(self.uav_ids)
