@@ -57,7 +57,7 @@ MISSION_SCHEMA = {"title": "phantom.Mission", "type": "object",
 
 def ns(t: float) -> int:
     """Mission seconds to log-time nanoseconds."""
-    return int(round(t * 1e9))
+    return round(t * 1e9)
 
 
 def wrap(angle: float) -> float:

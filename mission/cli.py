@@ -91,6 +91,7 @@ def _plan(args: argparse.Namespace) -> int:
     import planner
     from logs.recorder import Recorder
     from logs.topics import write_plan
+    from planner import kernel
 
     m = load(args.mission)
     if args.vote:
@@ -99,6 +100,7 @@ def _plan(args: argparse.Namespace) -> int:
     if out.exists() and out.is_dir():
         raise CliError(f"{out}: is a directory")
     problem = m.problem()
+    kernel.warm()
     t0 = time.perf_counter()
     result = planner.plan(problem)
     wall = time.perf_counter() - t0
@@ -129,7 +131,8 @@ def _summary(m, result, wall: float, out: Path, count: int) -> None:
     print(f"stop: {result.stop.message if result.stop else 'none'}")
     if result.horizons:
         print(f"largest line-of-sight deviation: {result.los_deviation():.3g} m")
-        tight = ", ".join(f"{v} {lim} {mar:.3f}" for v, (lim, mar) in result.tightest().items())
+        tight = ", ".join(f"{v} {lim} {round(mar, 3) + 0.0:.3f}"
+                          for v, (lim, mar) in result.tightest().items())
         print(f"tightest limit margin (0 = on the bound): {tight}")
     print(f"wrote {out} ({count} messages)")
 

@@ -120,3 +120,11 @@ def integrate(state0, radar, alpha, waypoint, par, h, steps, ys, dys):
             _deriv(tmp, xb, yb, a, wx, wy, par, k4)
             for j in range(10):
                 y[j] += sixth * (k1[j] + 2.0 * (k2[j] + k3[j]) + k4[j])
+
+
+def warm() -> None:
+    """Load (or compile, on a new machine) the kernel, so a timed run times planning only."""
+    one = np.zeros((2, 5, 2, 1))
+    state = np.ones((5, 2, 1))
+    integrate(state, np.zeros((2, 1)), np.ones(1), np.full(2, 10.0), np.ones(len(PARAMS)),
+              0.1, 1, one, one.copy())

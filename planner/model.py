@@ -77,7 +77,7 @@ class Settings:
         """Candidate scales of the team-goal departure, best first, ending with 0."""
         if self.vote == "binary":
             return (1.0, 0.0)
-        return tuple(0.5**k for k in range(self.ladder_depth)) + (0.0,)
+        return (*tuple(0.5 ** k for k in range(self.ladder_depth)), 0.0)
 
 
 @dataclass(frozen=True)

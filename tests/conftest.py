@@ -1,0 +1,47 @@
+"""Shared helpers: missions as text, the CLI in a real subprocess."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+
+from mission import scenarios
+from mission.loader import load
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@dataclass(frozen=True)
+class CliResult:
+    code: int
+    out: str
+    err: str
+
+
+def run_cli(*args: str, cwd: Path | None = None, timeout: float = 120) -> CliResult:
+    """``phantom ARGS`` as a user runs it, in its own process."""
+    proc = subprocess.run([sys.executable, "-m", "mission.cli", *args], capture_output=True,
+                          text=True, cwd=cwd or ROOT, timeout=timeout)
+    return CliResult(proc.returncode, proc.stdout, proc.stderr)
+
+
+@pytest.fixture(scope="session")
+def paper_plan():
+    import planner
+
+    return planner.plan(load("paper").problem())
+
+
+@pytest.fixture(scope="session")
+def parallel_plan():
+    import planner
+
+    return planner.plan(load("parallel").problem())
+
+
+def paper_text() -> str:
+    return scenarios.text("paper")
