@@ -94,24 +94,56 @@ def sample_message(t: float, row: np.ndarray) -> dict:
             "force": f, "torque": tau}
 
 
+class PlanWriter:
+    """Writes a plan as it grows: the mission, each horizon's samples, the stop.
+
+    A horizon's last sample is the next one's first; it is written only for the final
+    horizon (:meth:`finish`), so every sample time appears once.
+    """
+
+    def __init__(self, rec: Recorder, uav_ids: tuple[str, ...], radar_ids: tuple[str, ...]
+                 ) -> None:
+        self.rec, self.ids, self.radars = rec, uav_ids, radar_ids
+        self._last: Horizon | None = None
+
+    def mission(self, mission: dict) -> None:
+        self.rec.write("/mission", "phantom.Mission", MISSION_SCHEMA, 0, mission)
+
+    def _samples(self, h: Horizon, k: int) -> None:
+        t = float(h.times[k])
+        tn = ns(t)
+        s, r = h.states[k], h.rates[k]
+        ph = np.array([s[0, 0, 0], s[1, 0, 0], s[2, 0, 0], s[3, 0, 0], s[4, 0, 0],
+                       r[3, 0, 0], r[4, 0, 0]])
+        self.rec.write("/plan/phantom", "phantom.PlanSample", SAMPLE_SCHEMA, tn,
+                       sample_message(t, ph))
+        for i, uid in enumerate(self.ids):
+            row = np.array([s[0, 1, i], s[1, 1, i], s[2, 1, i], s[3, 1, i], s[4, 1, i],
+                            r[3, 1, i], r[4, 1, i]])
+            msg = sample_message(t, row)
+            msg["radar"] = self.radars[i]
+            self.rec.write(f"/plan/uav/{uid}", "phantom.PlanSample", SAMPLE_SCHEMA, tn, msg)
+
+    def horizon(self, h: Horizon) -> None:
+        self.rec.write("/plan/horizon", "phantom.Horizon", HORIZON_SCHEMA, ns(h.t),
+                       horizon_message(h, self.ids))
+        for k in range(len(h.times) - 1):
+            self._samples(h, k)
+        if h.times.size:
+            self._last = h
+
+    def finish(self, stop: Stop | None) -> None:
+        if self._last is not None:
+            self._samples(self._last, len(self._last.times) - 1)
+        if stop is not None:
+            self.rec.write("/plan/stop", "phantom.Stop", STOP_SCHEMA, ns(stop.t),
+                           stop_message(stop))
+
+
 def write_plan(rec: Recorder, mission: dict, plan: Plan) -> None:
     """Write the mission, every sample of the plan, its horizons and its stop."""
-    rec.write("/mission", "phantom.Mission", MISSION_SCHEMA, 0, mission)
-    ids = plan.problem.uav_ids
-    radars = plan.problem.radar_ids
-    if plan.horizons:
-        times, phantom, uavs = plan.samples()
-        for k, t in enumerate(times.tolist()):
-            tn = ns(t)
-            rec.write("/plan/phantom", "phantom.PlanSample", SAMPLE_SCHEMA, tn,
-                      sample_message(t, phantom[k]))
-            for i, uid in enumerate(ids):
-                msg = sample_message(t, uavs[k, i])
-                msg["radar"] = radars[i]
-                rec.write(f"/plan/uav/{uid}", "phantom.PlanSample", SAMPLE_SCHEMA, tn, msg)
+    w = PlanWriter(rec, plan.problem.uav_ids, plan.problem.radar_ids)
+    w.mission(mission)
     for h in plan.decisions:
-        rec.write("/plan/horizon", "phantom.Horizon", HORIZON_SCHEMA, ns(h.t),
-                  horizon_message(h, ids))
-    if plan.stop is not None:
-        rec.write("/plan/stop", "phantom.Stop", STOP_SCHEMA, ns(plan.stop.t),
-                  stop_message(plan.stop))
+        w.horizon(h)
+    w.finish(plan.stop)

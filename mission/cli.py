@@ -34,6 +34,43 @@ def _parser() -> argparse.ArgumentParser:
                     help="output file (default: runs/<mission>-<timestamp>-plan.mcap)")
     pl.add_argument("--vote", choices=("binary", "graded"),
                     help="override the mission's vote policy")
+    sim = sub.add_parser("sim", help="run one simulated autopilot endpoint per UAV")
+    sim.add_argument("mission", metavar="MISSION")
+    sim.add_argument("--speedup", type=float, default=1.0, metavar="S",
+                     help="simulated seconds per wall second (default 1)")
+    sim.add_argument("--vehicles", metavar="IDS", help="comma-separated UAV ids (default all)")
+    sim.add_argument("--flavour", choices=("ardupilot", "px4"), default="ardupilot",
+                     help="heartbeat autopilot and mode numbering (default ardupilot)")
+    sim.add_argument("--signing-key", metavar="KEY",
+                     help="MAVLink 2 signing: 64 hex digits or a passphrase")
+    sim.add_argument("--gcs-sysid", type=int, default=255, metavar="N",
+                     help="the only system whose commands are obeyed (default 255)")
+    sim.add_argument("--wind", metavar="E,N", help="constant wind, m/s east,north")
+    sim.add_argument("--noise", type=float, default=0.0, metavar="M",
+                     help="reported-position noise, m (1 sigma)")
+    sim.add_argument("--seed", type=int, default=0)
+    sim.add_argument("--timeout", type=float, default=1.5, metavar="S",
+                     help="seconds without setpoints before loitering (default 1.5)")
+    sim.add_argument("--duration", type=float, metavar="S", help="stop after S sim seconds")
+    for name, helptext in (("fly", "plan online and fly a mission on MAVLink vehicles"),
+                           ("demo", "sim + fly in one command, log to runs/<timestamp>.mcap")):
+        f = sub.add_parser(name, help=helptext)
+        f.add_argument("mission", metavar="MISSION", nargs="?" if name == "demo" else None,
+                       default="paper" if name == "demo" else None)
+        f.add_argument("--profile", choices=("generic", "px4", "ardupilot"),
+                       default="generic", help="autopilot profile (default generic)")
+        f.add_argument("--speedup", type=float, default=1.0 if name == "fly" else 10.0,
+                       metavar="S", help="mission seconds per wall second")
+        f.add_argument("--rate", type=float, default=10.0, metavar="HZ",
+                       help="setpoint rate per vehicle, >= 2 (default 10)")
+        f.add_argument("--out", metavar="FILE.mcap", help="flight log")
+        f.add_argument("--signing-key", metavar="KEY",
+                       help="MAVLink 2 signing: 64 hex digits or a passphrase")
+        f.add_argument("--quiet", action="store_true", help="no live status line")
+        if name == "fly":
+            f.add_argument("--connect", action="append", default=[], metavar="ID=URL",
+                           help="vehicle address (default udpin:127.0.0.1:<14540+i>)")
+            f.add_argument("--heartbeat-timeout", type=float, default=10.0, metavar="S")
     sub.add_parser("scenarios", help="list the built-in scenarios")
     sc = sub.add_parser("scenario", help="built-in scenario tools")
     scs = sc.add_subparsers(dest="action", required=True, metavar="ACTION")
@@ -45,11 +82,12 @@ def _parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     from logs.errors import LogError
+    from mavlink_bridge.errors import BridgeError
     from planner.errors import PlannerError
 
     try:
         return _COMMANDS[args.command](args)
-    except (MissionError, PlannerError, LogError, CliError) as exc:
+    except (MissionError, PlannerError, LogError, BridgeError, CliError) as exc:
         print(f"phantom: error: {exc}", file=sys.stderr)
         return EXIT_ERROR
     except KeyboardInterrupt:
@@ -137,7 +175,103 @@ def _summary(m, result, wall: float, out: Path, count: int) -> None:
     print(f"wrote {out} ({count} messages)")
 
 
-_COMMANDS = {"check": _check, "plan": _plan, "scenarios": _scenarios, "scenario": _scenario}
+def _sim(args: argparse.Namespace) -> int:
+    from mavlink_bridge.errors import BridgeError
+    from mavlink_bridge.sim.server import serve
+    from mission.vehicles import sim_config
+
+    m = load(args.mission)
+    only = None
+    if args.vehicles:
+        only = tuple(v.strip() for v in args.vehicles.split(",") if v.strip())
+        unknown = set(only) - {u.id for u in m.uavs}
+        if unknown:
+            raise CliError(f"--vehicles: no UAV {sorted(unknown)[0]!r} in {m.source}")
+    wind = (0.0, 0.0)
+    if args.wind:
+        try:
+            east, north = (float(v) for v in args.wind.split(","))
+        except ValueError:
+            raise CliError(f"--wind {args.wind!r}: expected E,N in m/s") from None
+        wind = (east, north)
+    if not args.speedup > 0:
+        raise CliError(f"--speedup {args.speedup:g}: must be > 0")
+    cfg = sim_config(m, args.speedup, only, gcs_sysid=args.gcs_sysid, signing=args.signing_key,
+                     timeout=args.timeout, flavour=args.flavour, wind=wind, noise=args.noise,
+                     seed=args.seed, duration=args.duration or float("inf"))
+    try:
+        return serve(cfg)
+    except BridgeError as exc:
+        raise CliError(str(exc)) from None
+
+
+def _flight(args: argparse.Namespace, m, out: Path, urls: dict[str, str],
+            heartbeat_timeout: float) -> int:
+    from logs.recorder import Recorder
+    from mission.flight import Flight, FlightOptions
+
+    if not args.speedup > 0:
+        raise CliError(f"--speedup {args.speedup:g}: must be > 0")
+    opts = FlightOptions(profile=args.profile, speedup=args.speedup, rate_hz=args.rate,
+                         urls=urls, signing=args.signing_key,
+                         heartbeat_timeout=heartbeat_timeout, status=not args.quiet)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with Recorder(out) as rec:
+        report = Flight(m, opts, rec).run()
+    for line in report.lines():
+        print(line)
+    print(f"wrote {out}")
+    lost = [vid for vid, v in report.vehicles.items() if v.lost_at is not None]
+    if lost:
+        print(f"phantom: error: vehicle {lost[0]} lost: {report.reason}", file=sys.stderr)
+        return EXIT_ERROR
+    return EXIT_OK if report.ok else EXIT_NOT_REACHED
+
+
+def _parse_connect(items: list[str]) -> dict[str, str]:
+    urls = {}
+    for item in items:
+        vid, sep, url = item.partition("=")
+        if not sep or not vid or not url:
+            raise CliError(f"--connect {item!r}: expected ID=URL")
+        urls[vid] = url
+    return urls
+
+
+def _fly(args: argparse.Namespace) -> int:
+    m = load(args.mission)
+    out = Path(args.out) if args.out else default_run_path(m.name, "flight")
+    return _flight(args, m, out, _parse_connect(args.connect), args.heartbeat_timeout)
+
+
+def _demo(args: argparse.Namespace) -> int:
+    import subprocess
+
+    m = load(args.mission)
+    out = Path(args.out) if args.out else Path("runs") / (
+        datetime.now().strftime("%Y%m%d-%H%M%S") + ".mcap")
+    cmd = [sys.executable, "-m", "mission.cli", "sim", args.mission, "--speedup",
+           str(args.speedup), "--flavour", "px4" if args.profile == "px4" else "ardupilot"]
+    if args.signing_key:
+        cmd += ["--signing-key", args.signing_key]
+    sim = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        for line in sim.stdout:
+            if line.startswith("sim: running"):
+                break
+        else:
+            raise CliError("the simulator did not start: " + sim.stderr.read().strip()[-300:])
+        return _flight(args, m, out, {}, 10.0)
+    finally:
+        sim.terminate()
+        try:
+            sim.wait(5)
+        except subprocess.TimeoutExpired:
+            sim.kill()
+
+
+_COMMANDS = {"check": _check, "plan": _plan, "scenarios": _scenarios, "scenario": _scenario,
+             "sim": _sim, "fly": _fly, "demo": _demo}
 
 
 if __name__ == "__main__":

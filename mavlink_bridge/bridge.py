@@ -1,0 +1,222 @@
+"""The bridge: vehicle sessions on one selector loop, setpoint streaming on a schedule.
+
+Every vehicle gets setpoints at ``rate_hz`` (mission time), phase-staggered across the
+period so that a large team does not burst; the ground-station heartbeat goes out at 1 Hz;
+incoming telemetry updates each session; a vehicle is lost after 3 s without heartbeat.
+"""
+
+from __future__ import annotations
+
+import heapq
+import selectors
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from mavlink_bridge.clock import Clock
+from mavlink_bridge.errors import BridgeError, CommandRejected, NoHeartbeat
+from mavlink_bridge.session import VehicleSession
+from mavlink_bridge.setpoints import (
+    ARDUPLANE_GUIDED,
+    LEAD_S,
+    PX4_OFFBOARD_MAIN,
+    Setpoint,
+)
+
+GCS_SYSID, GCS_COMPID = 255, 190
+LOST_AFTER = 3.0  # mission seconds without heartbeat
+MIN_RATE_HZ = 2.0
+TELEMETRY_HZ = {  # requested from every vehicle (mission time)
+    mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 10.0,
+    mavlink.MAVLINK_MSG_ID_ATTITUDE: 10.0,
+    mavlink.MAVLINK_MSG_ID_VFR_HUD: 2.0,
+    mavlink.MAVLINK_MSG_ID_SYS_STATUS: 1.0,
+}
+
+Reference = Callable[[int, float], Setpoint]
+
+
+@dataclass
+class StreamStats:
+    """Send-time lateness against the ideal schedule (wall seconds) and counts."""
+
+    lateness: list[float]
+    sent: int = 0
+
+
+class Bridge:
+    def __init__(self, sessions: list[VehicleSession], clock: Clock, rate_hz: float = 10.0,
+                 profile: str = "generic") -> None:
+        if rate_hz < MIN_RATE_HZ:
+            raise BridgeError(f"setpoint rate {rate_hz:g} Hz is below {MIN_RATE_HZ:g} Hz")
+        self.sessions, self.clock, self.rate_hz, self.profile = sessions, clock, rate_hz, profile
+        self.sel = selectors.DefaultSelector()
+        for s in sessions:
+            self.sel.register(s.ch.transport.fileno(), selectors.EVENT_READ, s)
+        self._next_heartbeat = -float("inf")
+        self.stream_stats = StreamStats([])
+
+    # -- receiving ---------------------------------------------------------------------
+    def poll(self, timeout: float) -> None:
+        """Wait up to ``timeout`` wall seconds for input; handle everything waiting."""
+        for key, _ in self.sel.select(max(0.0, timeout)):
+            s: VehicleSession = key.data
+            t, wall = self.clock.now(), time.monotonic()
+            for msg in s.ch.poll():
+                s.handle(msg, t, wall)
+
+    def check_lost(self) -> list[VehicleSession]:
+        wall = time.monotonic()
+        # 3 s of mission time, but never under 0.5 s of wall time (a scheduling hiccup at a
+        # high speed-up is not a lost link)
+        after_wall = max(LOST_AFTER / self.clock.speedup, 0.5)
+        return [s for s in self.sessions if s.check_lost(wall, after_wall, self.clock.speedup)]
+
+    def restart_clock(self, t0: float = 0.0) -> None:
+        """Start mission time at ``t0`` now; clock estimates made before are dropped."""
+        self.clock.start(t0)
+        self._next_heartbeat = -float("inf")
+        for s in self.sessions:
+            s.reset_clock()
+
+    def heartbeat(self) -> None:
+        """The ground station's heartbeat, 1 Hz of mission time, to every vehicle."""
+        t = self.clock.now()
+        if t < self._next_heartbeat:
+            return
+        self._next_heartbeat = t + 1.0
+        for s in self.sessions:
+            if not s.lost:
+                s.send(mavlink.MAVLink_heartbeat_message(
+                    mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
+                    mavlink.MAV_STATE_ACTIVE, 3))
+
+    # -- connecting and configuring ---------------------------------------------------
+    def wait_heartbeats(self, timeout: float) -> None:
+        """Every vehicle's first heartbeat within ``timeout`` wall seconds, or
+        :class:`NoHeartbeat` naming the first that stayed silent."""
+        deadline = time.monotonic() + timeout
+        while True:
+            self.heartbeat()
+            missing = [s for s in self.sessions if s.heartbeat_t is None]
+            if not missing:
+                return
+            left = deadline - time.monotonic()
+            if left <= 0:
+                s = missing[0]
+                raise NoHeartbeat(f"no heartbeat within {timeout:g} s", s.id, s.url)
+            self.poll(min(left, 0.05))
+
+    def command_all(self, make: Callable[[VehicleSession], mavlink.MAVLink_message],
+                    what: str, timeout: float = 2.0, retries: int = 3) -> None:
+        """Send a command to every vehicle and wait for each one's acceptance."""
+        pending = {s.id: s for s in self.sessions}
+        for _ in range(retries):
+            cmd_id = None
+            for s in pending.values():
+                msg = make(s)
+                cmd_id = msg.command
+                s.stats.acks.pop(cmd_id, None)
+                s.send(msg)
+            deadline = time.monotonic() + timeout / retries
+            while pending and time.monotonic() < deadline:
+                self.poll(0.01)
+                self.heartbeat()
+                for vid, s in list(pending.items()):
+                    result = s.stats.acks.get(cmd_id)
+                    if result == mavlink.MAV_RESULT_ACCEPTED:
+                        del pending[vid]
+                    elif result is not None and result != mavlink.MAV_RESULT_IN_PROGRESS:
+                        raise CommandRejected(f"{what} refused (MAV_RESULT {result})", s.id,
+                                              s.url)
+            if not pending:
+                return
+        s = next(iter(pending.values()))
+        raise CommandRejected(f"{what} not acknowledged within {timeout:g} s", s.id, s.url)
+
+    def configure(self, reference: Reference) -> None:
+        """Message intervals, then mode and arming as the profile requires."""
+        for msg_id, hz in TELEMETRY_HZ.items():
+            self.command_all(lambda s, m=msg_id, h=hz: mavlink.MAVLink_command_long_message(
+                s.target, 1, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0, m, 1e6 / h,
+                0, 0, 0, 0, 0), f"SET_MESSAGE_INTERVAL {msg_id}")
+        if self.profile == "px4":
+            # PX4 leaves OFFBOARD unless setpoints already stream (> 2 Hz) when it enters.
+            end = time.monotonic() + 1.0
+            while time.monotonic() < end:
+                for s in self.sessions:
+                    s.send_setpoint(reference(s.index, 0.0), self._boot_ms())
+                self.poll(0.1)
+            self.command_all(lambda s: mavlink.MAVLink_command_long_message(
+                s.target, 1, mavlink.MAV_CMD_DO_SET_MODE, 0,
+                mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, PX4_OFFBOARD_MAIN, 0, 0, 0, 0, 0),
+                "DO_SET_MODE OFFBOARD")
+        else:
+            self.command_all(lambda s: mavlink.MAVLink_command_long_message(
+                s.target, 1, mavlink.MAV_CMD_DO_SET_MODE, 0,
+                mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, ARDUPLANE_GUIDED, 0, 0, 0, 0, 0),
+                "DO_SET_MODE GUIDED")
+        self.command_all(lambda s: mavlink.MAVLink_command_long_message(
+            s.target, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0), "arm")
+
+    def _boot_ms(self) -> int:
+        return max(0, int(self.clock.now() * 1000))
+
+    # -- streaming ---------------------------------------------------------------------
+    def stream(self, reference: Reference, until: Callable[[float], bool],
+               on_tick: Callable[[float], None] | None = None, tick_hz: float = 10.0) -> None:
+        """Send setpoints from ``reference(index, t)`` until ``until(t)`` is true.
+
+        ``on_tick(t)`` runs at ``tick_hz`` of mission time (planning, metrics, status).
+        """
+        period = 1.0 / self.rate_hz
+        n = len(self.sessions)
+        t0 = self.clock.now()
+        # the first round goes to everyone at once (the vehicles start on it, together);
+        # after it, phases are staggered across the period
+        heap = [(t0, i) for i in range(n)]
+        first = [True] * n
+        lead = LEAD_S[self.profile]
+        next_tick = t0
+        lateness = self.stream_stats.lateness
+        while True:
+            now = self.clock.now()
+            if until(now):
+                return
+            while heap and heap[0][0] <= now:
+                t_due, i = heapq.heappop(heap)
+                s = self.sessions[i]
+                if not s.lost:
+                    t = self.clock.now()
+                    lateness.append((t - t_due) / self.clock.speedup)
+                    sp = reference(i, t)
+                    ahead = reference(i, t + lead) if lead else None
+                    s.send_setpoint(sp, self._boot_ms(), ahead)
+                    self.stream_stats.sent += 1
+                    if self.on_setpoint is not None:
+                        self.on_setpoint(s, sp)
+                nxt = t_due + period
+                if first[i]:
+                    first[i] = False
+                    nxt += period * i / n
+                if nxt <= now:  # fell a whole period behind: skip, keep the phase
+                    nxt += period * (1 + int((now - nxt) / period))
+                heapq.heappush(heap, (nxt, i))
+            self.heartbeat()
+            if on_tick is not None and now >= next_tick:
+                on_tick(now)
+                next_tick += 1.0 / tick_hz
+                if next_tick <= now:
+                    next_tick = now + 1.0 / tick_hz
+            self.check_lost()
+            wake = min(heap[0][0] if heap else now + period, next_tick, self._next_heartbeat)
+            self.poll(self.clock.wall_until(wake))
+
+    on_setpoint: Callable[[VehicleSession, Setpoint], None] | None = None
+
+    def close(self) -> None:
+        self.sel.close()
+        for s in self.sessions:
+            s.ch.close()

@@ -1,0 +1,121 @@
+"""A MAVLink 2 channel over one transport: encoding, parsing, signing, counters.
+
+Bytes exist only here (STYLE 4). Sequence numbers and signing state live with the channel.
+Malformed input never raises: it is counted (``malformed``, ``bad_signature``) and
+dropped, and valid traffic carries on.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from mavlink_bridge.link import Transport
+
+# Signing timestamps count 10 us units from 2015-01-01 (MAVLink 2 signing spec).
+_SIGNING_EPOCH = 1420070400
+
+Message = mavlink.MAVLink_message
+Tap = Callable[[str, bytes], None]
+
+
+def signing_key(secret: str) -> bytes:
+    """A 32-byte key from 64 hex digits, or else the SHA-256 of a passphrase (as MAVProxy)."""
+    try:
+        key = bytes.fromhex(secret)
+        if len(key) == 32:
+            return key
+    except ValueError:
+        pass
+    return hashlib.sha256(secret.encode()).digest()
+
+
+@dataclass
+class Counters:
+    received: int = 0
+    sent: int = 0
+    malformed: int = 0
+    bad_signature: int = 0
+    foreign: int = 0  # well-formed, but from a system this side does not talk to
+    by_type: dict[str, int] = field(default_factory=dict)
+
+
+class Channel:
+    """``send(msg)`` and ``poll() -> [msg]`` over ``transport`` as ``sysid/compid``.
+
+    With ``key`` set, outgoing messages are signed and incoming unsigned or wrongly
+    signed ones are rejected and counted. ``tap(direction, data)`` sees every raw
+    datagram, ``"out"`` or ``"in"`` (a recorder hooks in there).
+    """
+
+    def __init__(self, transport: Transport, sysid: int, compid: int,
+                 key: bytes | None = None, link_id: int = 0, tap: Tap | None = None) -> None:
+        self.transport = transport
+        self.mav = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+        self.mav.robust_parsing = True
+        self.counters = Counters()
+        self.tap = tap
+        self._datagrams = not transport.url.startswith("tcp:")
+        if key is not None:
+            s = self.mav.signing
+            s.secret_key, s.sign_outgoing, s.link_id = key, True, link_id
+            s.timestamp = int((time.time() - _SIGNING_EPOCH) * 1e5)
+            s.allow_unsigned_callback = None  # reject every unsigned message
+
+    @property
+    def url(self) -> str:
+        return self.transport.url
+
+    def pack(self, msg: Message) -> bytes:
+        return msg.pack(self.mav)
+
+    def send(self, msg: Message) -> bytes:
+        data = msg.pack(self.mav)
+        self.send_bytes(data)
+        return data
+
+    def send_bytes(self, data: bytes) -> None:
+        if self.transport.send(data):
+            self.counters.sent += 1
+        if self.tap is not None:
+            self.tap("out", data)
+
+    def poll(self) -> list[Message]:
+        """Every complete, valid message waiting on the transport."""
+        out: list[Message] = []
+        c = self.counters
+        for data in self.transport.recv():
+            if self.tap is not None:
+                self.tap("in", data)
+            if self._datagrams:
+                self._reset_parser()  # a datagram is whole: no bytes carry over
+            try:
+                msgs = self.mav.parse_buffer(data)
+            except Exception:  # the parser's own bugs on hostile input: count, carry on
+                self._reset_parser()
+                c.malformed += 1
+                continue
+            for m in msgs or ():
+                name = m.get_type()
+                if name == "BAD_DATA":
+                    if "signature" in str(getattr(m, "reason", "")):
+                        c.bad_signature += 1
+                    else:
+                        c.malformed += 1
+                    continue
+                c.received += 1
+                c.by_type[name] = c.by_type.get(name, 0) + 1
+                out.append(m)
+        return out
+
+    def _reset_parser(self) -> None:
+        m = self.mav
+        m.buf, m.buf_index, m.have_prefix_error = bytearray(), 0, False
+        m.expected_length = mavlink.HEADER_LEN_V1 + 2
+
+    def close(self) -> None:
+        self.transport.close()

@@ -1,0 +1,157 @@
+"""Byte transports chosen by URL scheme, behind one small protocol.
+
+``udpin:HOST:PORT``   bind there, answer whoever sent last (a GCS listening for a vehicle)
+``udpout:HOST:PORT``  send there from an ephemeral port, or ``local_port`` when given
+``tcp:HOST:PORT``     a TCP client (ArduPilot SITL serves 5760 + 10 i)
+
+Every transport is non-blocking: :meth:`recv` returns the datagrams (or stream chunks)
+waiting now. Endpoints bind to 127.0.0.1 unless a URL names another address.
+"""
+
+from __future__ import annotations
+
+import errno
+import socket
+from typing import Protocol
+
+from mavlink_bridge.errors import BadUrl, BridgeError
+
+MAX_DATAGRAM = 65535
+
+
+class Transport(Protocol):
+    url: str
+
+    def send(self, data: bytes) -> bool: ...
+
+    def recv(self) -> list[bytes]: ...
+
+    def fileno(self) -> int: ...
+
+    def close(self) -> None: ...
+
+
+def parse_url(url: str) -> tuple[str, str, int]:
+    """``scheme:host:port`` to its parts; raises :class:`BadUrl`."""
+    parts = url.split(":")
+    if len(parts) != 3 or parts[0] not in ("udpin", "udpout", "tcp"):
+        raise BadUrl("expected udpin:HOST:PORT, udpout:HOST:PORT or tcp:HOST:PORT", url=url)
+    scheme, host, port_s = parts
+    try:
+        port = int(port_s)
+    except ValueError:
+        raise BadUrl(f"port {port_s!r} is not a number", url=url) from None
+    if not 0 <= port <= 65535 or (port == 0 and scheme != "udpin"):
+        raise BadUrl(f"port {port} out of range", url=url)
+    return scheme, host or "127.0.0.1", port
+
+
+class UdpTransport:
+    """UDP, either bound (``udpin``) or aimed (``udpout``)."""
+
+    def __init__(self, url: str, local_port: int | None = None) -> None:
+        self.url = url
+        scheme, host, port = parse_url(url)
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
+        try:
+            if scheme == "udpin":
+                self.sock.bind((host, port))
+                self.peer: tuple[str, int] | None = None
+                self._fixed = False
+            else:
+                self.sock.bind(("127.0.0.1" if host.startswith("127.") else "0.0.0.0",
+                                local_port or 0))
+                self.peer = (host, port)
+                self._fixed = True
+        except OSError as exc:
+            self.sock.close()
+            raise BridgeError(f"cannot bind: {exc.strerror}", url=url) from None
+        self.sock.setblocking(False)
+        self.dropped = 0
+
+    @property
+    def local_address(self) -> tuple[str, int]:
+        return self.sock.getsockname()
+
+    def send(self, data: bytes) -> bool:
+        if self.peer is None:
+            self.dropped += 1
+            return False
+        try:
+            self.sock.sendto(data, self.peer)
+            return True
+        except OSError as exc:
+            if exc.errno in (errno.ECONNREFUSED, errno.EAGAIN, errno.ENOBUFS):
+                self.dropped += 1  # nobody listening (yet), or a full buffer: UDP drops
+                return False
+            raise BridgeError(f"send failed: {exc.strerror}", url=self.url) from None
+
+    def recv(self) -> list[bytes]:
+        out = []
+        while True:
+            try:
+                data, addr = self.sock.recvfrom(MAX_DATAGRAM)
+            except (BlockingIOError, InterruptedError):
+                return out
+            except ConnectionRefusedError:  # ICMP from an earlier send: nobody there
+                continue
+            if not self._fixed:
+                self.peer = addr
+            out.append(data)
+
+    def fileno(self) -> int:
+        return self.sock.fileno()
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+class TcpTransport:
+    """A TCP client; the MAVLink parser reassembles the stream."""
+
+    def __init__(self, url: str, timeout: float = 5.0) -> None:
+        self.url = url
+        _, host, port = parse_url(url)
+        try:
+            self.sock = socket.create_connection((host, port), timeout=timeout)
+        except OSError as exc:
+            raise BridgeError(f"cannot connect: {exc.strerror or exc}", url=url) from None
+        self.sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        self.sock.setblocking(False)
+        self.dropped = 0
+
+    def send(self, data: bytes) -> bool:
+        try:
+            self.sock.sendall(data)
+            return True
+        except BlockingIOError:
+            self.dropped += 1
+            return False
+        except OSError as exc:
+            raise BridgeError(f"connection lost: {exc.strerror}", url=self.url) from None
+
+    def recv(self) -> list[bytes]:
+        out = []
+        while True:
+            try:
+                data = self.sock.recv(MAX_DATAGRAM)
+            except (BlockingIOError, InterruptedError):
+                return out
+            if not data:
+                return out
+            out.append(data)
+
+    def fileno(self) -> int:
+        return self.sock.fileno()
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+def open_transport(url: str, local_port: int | None = None) -> Transport:
+    """The transport for ``url`` (see the module docstring)."""
+    scheme, _, _ = parse_url(url)
+    if scheme == "tcp":
+        return TcpTransport(url)
+    return UdpTransport(url, local_port)

@@ -1,0 +1,1 @@
+"""Built-in simulated fixed-wing autopilots, one MAVLink endpoint per vehicle."""

@@ -1,0 +1,209 @@
+"""The simulator process: N autopilot endpoints on UDP, one clock, one vectorised step.
+
+The loop advances every vehicle in ticks of simulated time, sends each telemetry message
+when its interval is due (stamped with the state's own ``time_boot_ms``), and waits on
+all sockets for the next event. ``speedup`` scales the clock, so every interval and
+timestamp stays consistent with it.
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+import selectors
+import signal
+import sys
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from mavlink_bridge.channel import Channel, signing_key
+from mavlink_bridge.clock import Clock
+from mavlink_bridge.frames import Geodetic
+from mavlink_bridge.link import UdpTransport
+from mavlink_bridge.sim import vehicle as V
+from mavlink_bridge.sim.autopilot import Autopilot
+
+AUTOPILOT_COMPID = 1
+
+
+@dataclass(frozen=True)
+class SimVehicle:
+    """One endpoint: where it sends (``url``), the port it listens on, its initial
+    state (ENU m, rad, m/s, rad/s, m above the origin) and limits."""
+
+    id: str
+    sysid: int
+    url: str
+    local_port: int | None
+    x: float
+    y: float
+    heading: float
+    speed: float
+    turn_rate: float
+    alt: float
+    v_min: float
+    v_max: float
+    w_max: float
+    r_min: float
+    f_max: float
+    decel: float
+    tau_max: float
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    vehicles: tuple[SimVehicle, ...]
+    origin: tuple[float, float, float]
+    speedup: float = 1.0
+    gcs_sysid: int = 255
+    signing: str | None = None
+    timeout: float = 1.5  # s of simulated time without setpoints before loitering
+    flavour: str = "ardupilot"
+    wind: tuple[float, float] = (0.0, 0.0)
+    noise: float = 0.0
+    seed: int = 0
+    tick: float = 0.02  # s of simulated time per dynamics step
+    duration: float = math.inf  # s of simulated time, then exit
+
+
+@dataclass
+class Simulator:
+    config: SimConfig
+    clock: Clock = field(init=False)
+
+    def __post_init__(self) -> None:
+        c = self.config
+        vs = c.vehicles
+        self.clock = Clock(c.speedup)
+        self.geo = Geodetic(*c.origin)
+        arr = lambda name: np.array([getattr(v, name) for v in vs], float)  # noqa: E731
+        self.state = V.VehicleState(arr("x"), arr("y"), arr("heading"), arr("speed"),
+                                    arr("turn_rate"), arr("alt"))
+        self.limits = V.VehicleLimits(arr("v_min"), arr("v_max"), arr("w_max"), arr("r_min"),
+                                      arr("f_max"), arr("decel"), arr("tau_max"))
+        self.cmd = V.Command.idle(len(vs), self.state.alt)
+        self.wind = V.Wind(*c.wind, noise=c.noise, rng=np.random.default_rng(c.seed))
+        key = signing_key(c.signing) if c.signing else None
+        self.autopilots: list[Autopilot] = []
+        for i, v in enumerate(vs):
+            ch = Channel(UdpTransport(v.url, v.local_port), v.sysid, AUTOPILOT_COMPID, key)
+            self.autopilots.append(Autopilot(
+                i, v.id, v.sysid, ch, self.geo, c.gcs_sysid, c.flavour, (v.x, v.y, v.alt),
+                c.timeout, 1.2 * v.r_min))
+        self.t_state = 0.0
+        self._due: list[tuple[float, int, int, int]] = []
+        self._version: dict[tuple[int, int], int] = {}
+        for i, ap in enumerate(self.autopilots):
+            for msg_id in ap.intervals:
+                heapq.heappush(self._due, (0.0, i, msg_id, 0))
+        self._stop = False
+
+    # -- one iteration ---------------------------------------------------------------
+    def advance(self, now: float) -> None:
+        tick = self.config.tick
+        while self.t_state + tick <= now:
+            for ap in self.autopilots:
+                ap.supervise(self.t_state, self.state, self.cmd)
+            self.state = V.step(self.state, self.cmd, self.limits, self.t_state, tick,
+                                self.wind)
+            self.t_state += tick
+
+    def send_due(self) -> None:
+        """Send every message whose interval has come, at the state's time."""
+        t = self.t_state
+        boot_ms = int(t * 1000)
+        due = self._due
+        while due and due[0][0] <= t:
+            t_due, i, msg_id, version = heapq.heappop(due)
+            ap = self.autopilots[i]
+            if version != self._version.get((i, msg_id), 0):
+                continue  # superseded by a SET_MESSAGE_INTERVAL
+            interval = ap.intervals.get(msg_id, math.inf)
+            if math.isfinite(interval):
+                self._send(ap, msg_id, t, boot_ms)
+                nxt = t_due + interval
+                if nxt < t:  # fell behind (a stalled process): keep cadence from now
+                    nxt = t + interval
+                heapq.heappush(due, (nxt, i, msg_id, version))
+        for ap in self.autopilots:
+            while ap.pending_requests:
+                self._send(ap, ap.pending_requests.pop(0), t, boot_ms)
+
+    def _reschedule(self, i: int, msg_id: int) -> None:
+        key = (i, msg_id)
+        self._version[key] = self._version.get(key, 0) + 1
+        heapq.heappush(self._due, (self.t_state, i, msg_id, self._version[key]))
+
+    def _send(self, ap: Autopilot, msg_id: int, t: float, boot_ms: int) -> None:
+        noise = (0.0, 0.0)
+        if self.wind.noise > 0:
+            noise = tuple(self.wind.rng.normal(0.0, self.wind.noise, 2))
+        c = ap.ch.counters
+        msg = ap.telemetry(msg_id, t, boot_ms, self.state, c.malformed + c.bad_signature, noise)
+        ap.ch.send(msg)
+
+    def receive(self, i: int) -> None:
+        ap = self.autopilots[i]
+        now = self.clock.now()
+        for msg in ap.ch.poll():
+            ap.handle(msg, now, self.state, self.cmd)
+        while ap.changed_intervals:
+            self._reschedule(i, ap.changed_intervals.pop())
+
+    # -- the loop ----------------------------------------------------------------------
+    def run(self, on_ready=None) -> None:
+        sel = selectors.DefaultSelector()
+        for i, ap in enumerate(self.autopilots):
+            sel.register(ap.ch.transport.fileno(), selectors.EVENT_READ, i)
+        self.clock.start()
+        if on_ready is not None:
+            on_ready(self)
+        try:
+            while not self._stop and self.t_state < self.config.duration:
+                now = self.clock.now()
+                self.advance(now)
+                self.send_due()
+                next_t = min(self.t_state + self.config.tick,
+                             self._due[0][0] if self._due else math.inf)
+                timeout = max(0.0, self.clock.wall_until(next_t))
+                for key, _ in sel.select(timeout):
+                    self.receive(key.data)
+        finally:
+            sel.close()
+            for ap in self.autopilots:
+                ap.ch.close()
+
+    def stop(self, *_: object) -> None:
+        self._stop = True
+
+    def report(self) -> list[str]:
+        """One line per vehicle: what its link saw."""
+        out = []
+        for ap in self.autopilots:
+            c = ap.ch.counters
+            out.append(f"{ap.id} sysid {ap.sysid}: received {c.received}, sent {c.sent}, "
+                       f"malformed {c.malformed}, bad signature {c.bad_signature}, "
+                       f"ignored commands {ap.stats.ignored_commands}, "
+                       f"unsupported commands {ap.stats.unsupported_commands}, "
+                       f"setpoints {ap.stats.setpoints}")
+        return out
+
+
+def serve(config: SimConfig, out=sys.stdout) -> int:
+    """Run until SIGINT/SIGTERM (or ``duration``); print the per-vehicle report."""
+    sim = Simulator(config)
+    signal.signal(signal.SIGINT, sim.stop)
+    signal.signal(signal.SIGTERM, sim.stop)
+
+    def ready(s: Simulator) -> None:
+        for ap, v in zip(s.autopilots, config.vehicles, strict=True):
+            print(f"sim: {v.id} sysid {v.sysid} sending to {v.url}, listening on "
+                  f"127.0.0.1:{ap.ch.transport.local_address[1]}", file=out, flush=True)
+        print(f"sim: running {len(config.vehicles)} vehicles at {config.speedup:g}x "
+              "(Ctrl-C to stop)", file=out, flush=True)
+
+    sim.run(ready)
+    for line in sim.report():
+        print("sim: " + line, file=out, flush=True)
+    return 0

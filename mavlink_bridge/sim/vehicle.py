@@ -1,0 +1,164 @@
+"""Fixed-wing vehicles as a pure, vectorised step: ``step(state, cmd, limits, dt, ...)``.
+
+Each vehicle is a unicycle with first-order-controlled speed and turn rate, bounded by
+the mission's limits (speed band, turn rate, force, torque). A trajectory-tracking
+controller (Kanayama-style, with position and velocity feed-forward) follows a moving
+reference; the other modes fly to a point, circle, fly straight, or hold still (a
+vehicle that has not started yet). Arrays are (N,) over vehicles, SI units, ENU,
+heading counter-clockwise from east.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+HOLD, STRAIGHT, TRACK, GOTO, LOITER = range(5)
+MODE_NAMES = ("hold", "straight", "track", "goto", "loiter")
+
+# Tracking gains: along-track (1/s), cross-track (1/m^2 of the unicycle law), heading (1/m);
+# inner loops (1/s). Chosen for ~100 m/s vehicles with 1500 m turn radius.
+K_X, K_Y, K_TH = 0.5, 4e-5, 0.012
+K_V, K_W = 0.8, 2.0
+K_HEADING = 0.5  # go-to and loiter heading gain (1/s)
+
+
+@dataclass
+class VehicleState:
+    """Positions (m), heading (rad), speed (m/s), turn rate (rad/s), altitude (m above
+    the mission origin), all (N,)."""
+
+    x: np.ndarray
+    y: np.ndarray
+    th: np.ndarray
+    v: np.ndarray
+    w: np.ndarray
+    alt: np.ndarray
+
+    def copy(self) -> VehicleState:
+        return VehicleState(*(a.copy() for a in (self.x, self.y, self.th, self.v, self.w,
+                                                 self.alt)))
+
+
+@dataclass
+class VehicleLimits:
+    """Per-vehicle bounds (N,): the turn-rate bound is ``min(w_max, v / r_min)``."""
+
+    v_min: np.ndarray
+    v_max: np.ndarray
+    w_max: np.ndarray
+    r_min: np.ndarray
+    f_max: np.ndarray
+    decel: np.ndarray
+    tau_max: np.ndarray
+
+    def turn_bound(self, v: np.ndarray) -> np.ndarray:
+        return np.minimum(self.w_max, v / self.r_min)
+
+
+@dataclass
+class Command:
+    """What each vehicle is asked to do, (N,) arrays.
+
+    TRACK: reference ``(px, py)`` at ``t_ref`` moving at ``(vx, vy)``, turning at ``w_ref``,
+    altitude ``alt_ref``. GOTO: fly to ``(px, py)`` at ``speed``. LOITER: circle
+    ``(cx, cy)`` of ``radius``, direction ``turn`` (+1 counter-clockwise).
+    """
+
+    mode: np.ndarray
+    px: np.ndarray
+    py: np.ndarray
+    vx: np.ndarray
+    vy: np.ndarray
+    w_ref: np.ndarray
+    t_ref: np.ndarray
+    alt_ref: np.ndarray
+    speed: np.ndarray
+    cx: np.ndarray
+    cy: np.ndarray
+    radius: np.ndarray
+    turn: np.ndarray
+
+    @classmethod
+    def idle(cls, n: int, alt: np.ndarray) -> Command:
+        z = np.zeros(n)
+        return cls(np.full(n, HOLD), z.copy(), z.copy(), z.copy(), z.copy(), z.copy(),
+                   z.copy(), alt.copy(), z.copy(), z.copy(), z.copy(), np.ones(n), np.ones(n))
+
+
+@dataclass
+class Wind:
+    """Constant wind (m/s, ENU) and reported-position noise (m, 1 sigma)."""
+
+    east: float = 0.0
+    north: float = 0.0
+    noise: float = 0.0
+    rng: np.random.Generator = field(default_factory=lambda: np.random.default_rng(0))
+
+
+def _wrap(a: np.ndarray) -> np.ndarray:
+    return np.arctan2(np.sin(a), np.cos(a))
+
+
+def reference_at(cmd: Command, t: float) -> tuple[np.ndarray, ...]:
+    """The TRACK reference extrapolated to ``t``: position, heading and speed (N,)."""
+    tau = t - cmd.t_ref
+    speed = np.hypot(cmd.vx, cmd.vy)
+    th0 = np.arctan2(cmd.vy, cmd.vx)
+    mid = th0 + 0.5 * cmd.w_ref * tau  # constant-turn arc, midpoint heading
+    return (cmd.px + speed * tau * np.cos(mid), cmd.py + speed * tau * np.sin(mid),
+            th0 + cmd.w_ref * tau, speed)
+
+
+def step(s: VehicleState, cmd: Command, lim: VehicleLimits, t: float, dt: float,
+         wind: Wind | None = None) -> VehicleState:
+    """Advance every vehicle by ``dt`` from time ``t``; HOLD vehicles do not move."""
+    c, sn = np.cos(s.th), np.sin(s.th)
+    mode = cmd.mode
+    # TRACK: unicycle tracking law with feed-forward of the reference's speed and turn rate
+    rx, ry, rth, rv = reference_at(cmd, t)
+    dx, dy = rx - s.x, ry - s.y
+    ex, ey = c * dx + sn * dy, -sn * dx + c * dy
+    eth = _wrap(rth - s.th)
+    v_cmd = rv * np.cos(eth) + K_X * ex
+    w_cmd = cmd.w_ref + rv * (K_Y * ey + K_TH * np.sin(eth))
+    # GOTO: pursue the point at the commanded speed
+    goto = mode == GOTO
+    if goto.any():
+        bearing = np.arctan2(cmd.py - s.y, cmd.px - s.x)
+        v_cmd = np.where(goto, np.where(cmd.speed > 0, cmd.speed, s.v), v_cmd)
+        w_cmd = np.where(goto, K_HEADING * _wrap(bearing - s.th), w_cmd)
+    # LOITER: a vector field onto the circle
+    loiter = mode == LOITER
+    if loiter.any():
+        rel_x, rel_y = s.x - cmd.cx, s.y - cmd.cy
+        dist = np.hypot(rel_x, rel_y)
+        tangent = np.arctan2(rel_y, rel_x) + cmd.turn * np.pi / 2
+        desired = tangent + cmd.turn * np.arctan(2.0 * (dist - cmd.radius) / cmd.radius)
+        w_loiter = cmd.turn * s.v / cmd.radius + K_HEADING * _wrap(desired - s.th)
+        v_cmd = np.where(loiter, s.v, v_cmd)
+        w_cmd = np.where(loiter, w_loiter, w_cmd)
+    straight = mode == STRAIGHT
+    v_cmd = np.where(straight, s.v, v_cmd)
+    w_cmd = np.where(straight, 0.0, w_cmd)
+
+    v_cmd = np.clip(v_cmd, lim.v_min, lim.v_max)
+    force = np.clip(K_V * (v_cmd - s.v), -lim.decel, lim.f_max)
+    v = np.clip(s.v + force * dt, lim.v_min, lim.v_max)
+    bound = lim.turn_bound(v)
+    w_cmd = np.clip(w_cmd, -bound, bound)
+    torque = np.clip(K_W * (w_cmd - s.w), -lim.tau_max, lim.tau_max)
+    w = np.clip(s.w + torque * dt, -bound, bound)
+    th = s.th + 0.5 * (s.w + w) * dt
+    mid = 0.5 * (s.th + th)
+    vm = 0.5 * (s.v + v)
+    we, wn = (wind.east, wind.north) if wind is not None else (0.0, 0.0)
+    x = s.x + (vm * np.cos(mid) + we) * dt
+    y = s.y + (vm * np.sin(mid) + wn) * dt
+    alt_target = np.where(mode == HOLD, s.alt, cmd.alt_ref)
+    alt = s.alt + np.clip(alt_target - s.alt, -5.0 * dt, 5.0 * dt)  # 5 m/s climb
+    moving = mode != HOLD
+    return VehicleState(
+        np.where(moving, x, s.x), np.where(moving, y, s.y), np.where(moving, th, s.th),
+        np.where(moving, v, s.v), np.where(moving, w, s.w), alt)

@@ -1,0 +1,329 @@
+"""A flight: plan online one horizon ahead, drive the vehicles, measure, record.
+
+The run owns the mission clock (so tests fly it faster than real time) and wires the
+planner, the bridge and the recorder, which know nothing of one another.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from dataclasses import dataclass, field
+from typing import TextIO
+
+import numpy as np
+
+from logs.flight import FlightWriter
+from logs.recorder import Recorder
+from logs.topics import PlanWriter
+from mavlink_bridge.bridge import GCS_COMPID, GCS_SYSID, Bridge
+from mavlink_bridge.channel import Channel, signing_key
+from mavlink_bridge.clock import Clock
+from mavlink_bridge.errors import BridgeError
+from mavlink_bridge.frames import Geodetic
+from mavlink_bridge.link import open_transport
+from mavlink_bridge.session import VehicleSession
+from mavlink_bridge.setpoints import Encoder, Setpoint
+from mission.model import Mission
+from mission.vehicles import sysid, vehicle_url
+from planner import Planner
+from planner.engine import Horizon, Stop
+from planner.plan import Plan
+
+WINDOW = 4  # horizons kept for interpolation: the live reference never looks further back
+SPEED_TOLERANCE = 0.02  # relative, on the flown speed band and turn rate (telemetry noise)
+
+
+@dataclass(frozen=True)
+class FlightOptions:
+    profile: str = "generic"
+    speedup: float = 1.0
+    rate_hz: float = 10.0
+    urls: dict[str, str] = field(default_factory=dict)
+    signing: str | None = None
+    heartbeat_timeout: float = 10.0
+    status: bool = True
+
+
+@dataclass
+class VehicleReport:
+    max_tracking_error: float = 0.0
+    lost_at: float | None = None
+    limit_breaks: list[str] = field(default_factory=list)
+
+
+@dataclass
+class FlightReport:
+    completed: bool
+    reason: str
+    t_end: float
+    vehicles: dict[str, VehicleReport]
+    max_coherence_spread: float
+    setpoints_sent: int
+    commands_sent: int
+    commands_acked: int
+    malformed: int
+    bad_signature: int
+
+    @property
+    def ok(self) -> bool:
+        return self.completed and all(not v.limit_breaks and v.lost_at is None
+                                      for v in self.vehicles.values())
+
+    def lines(self) -> list[str]:
+        out = [f"flight: {self.reason} (t = {self.t_end:.1f} s)"]
+        for vid, v in self.vehicles.items():
+            tail = f", lost at t={v.lost_at:.1f} s" if v.lost_at is not None else ""
+            limits = "limits respected" if not v.limit_breaks else \
+                "limits broken: " + "; ".join(v.limit_breaks[:3])
+            out.append(f"  {vid}: max tracking error {v.max_tracking_error:.2f} m, "
+                       f"{limits}{tail}")
+        out.append(f"  max coherence spread {self.max_coherence_spread:.2f} m")
+        out.append(f"  setpoints sent {self.setpoints_sent}; commands sent "
+                   f"{self.commands_sent}, acknowledged {self.commands_acked}; "
+                   f"malformed {self.malformed}, bad signature {self.bad_signature}")
+        return out
+
+
+class LivePlan:
+    """The planner, run ahead of the clock, and the recent horizons for interpolation."""
+
+    def __init__(self, mission: Mission, writer: PlanWriter | None) -> None:
+        self.problem = mission.problem()
+        self.planner = Planner(self.problem)
+        self.writer = writer
+        self.recent: list[Horizon] = []
+        self.plan: Plan | None = None
+        self.stop: Stop | None = None
+
+    def ahead(self, t: float) -> None:
+        """Plan until the plan covers ``t`` plus one horizon (or planning stops)."""
+        dt = self.problem.settings.dt
+        while self.planner.stop is None and self.planner.t < t + dt + 1e-9:
+            h = self.planner.step()
+            if self.writer is not None:
+                self.writer.horizon(h)
+            if h.times.size:
+                self.recent = [*self.recent[-(WINDOW - 1):], h]
+                self.plan = Plan(self.problem, tuple(self.recent))
+        self.stop = self.planner.stop
+
+    @property
+    def t_end(self) -> float:
+        """End of the flight: where the plan reached its goal, or ends."""
+        if self.stop is not None and self.stop.kind == "reached":
+            return self.stop.t
+        return self.plan.t_end if self.plan is not None else 0.0
+
+
+class Flight:
+    """One flight of ``mission`` against live vehicles."""
+
+    def __init__(self, mission: Mission, opts: FlightOptions, recorder: Recorder | None,
+                 out: TextIO = sys.stdout) -> None:
+        self.m, self.opts, self.out = mission, opts, out
+        self.clock = Clock(opts.speedup)
+        self.geo = Geodetic(mission.origin.lat, mission.origin.lon, mission.origin.alt)
+        self.rec = recorder
+        self.plan_writer = PlanWriter(recorder, *self._ids()) if recorder else None
+        self.flight_writer = FlightWriter(recorder) if recorder else None
+        self.live = LivePlan(mission, self.plan_writer)
+        self.reports = {u.id: VehicleReport() for u in mission.uavs}
+        self.max_spread = 0.0
+        self._last_state_t: dict[str, float] = {}
+        self._status_wall = 0.0
+        self.bridge: Bridge | None = None
+
+    def _ids(self) -> tuple[tuple[str, ...], tuple[str, ...]]:
+        return tuple(u.id for u in self.m.uavs), tuple(u.radar for u in self.m.uavs)
+
+    # -- events from the bridge -----------------------------------------------------------
+    def _event(self, s: VehicleSession, level: str, text: str) -> None:
+        t = self.clock.now()
+        if self.flight_writer is not None:
+            self.flight_writer.log(max(t, 0.0), level, s.id, text)
+        if level == "error" and s.lost:
+            self.reports[s.id].lost_at = t
+        if level != "info" and self.opts.status:
+            self.out.write(f"\n{s.id}: {text}\n")
+
+    def _on_setpoint(self, s: VehicleSession, sp: Setpoint) -> None:
+        if self.flight_writer is not None:
+            self.flight_writer.setpoint(s.id, sp.t, sp.x, sp.y, sp.alt, sp.vx, sp.vy,
+                                        sp.heading)
+
+    def reference(self, i: int, t: float) -> Setpoint:
+        plan = self.live.plan
+        assert plan is not None
+        ref = plan.at(min(t, self.live.t_end))
+        x, y, th, v, w = ref.uavs[i, :5]
+        return Setpoint(t, float(x), float(y), self.m.uavs[i].alt, float(v * math.cos(th)),
+                        float(v * math.sin(th)), float(th), float(w))
+
+    # -- metrics --------------------------------------------------------------------------
+    def _measure(self, t: float) -> None:
+        sessions = self.bridge.sessions if self.bridge else []
+        plan = self.live.plan
+        if plan is None:
+            return
+        tracking: dict[str, float] = {}
+        positions = []
+        for s in sessions:
+            st = s.state
+            if st is None or s.lost:
+                continue
+            if self._last_state_t.get(s.id) != st.t:
+                self._last_state_t[s.id] = st.t
+                if self.flight_writer is not None:
+                    self.flight_writer.state(s.id, st.t, st.x, st.y, st.alt, st.heading,
+                                             st.speed)
+                self._check_limits(s)
+            if 0.0 <= st.t <= self.live.t_end and st.t >= plan.horizons[0].t:
+                ref = plan.at(st.t).uavs[s.index]
+                err = math.hypot(st.x - ref[0], st.y - ref[1])
+                tracking[s.id] = err
+                rep = self.reports[s.id]
+                rep.max_tracking_error = max(rep.max_tracking_error, err)
+            # dead-reckon every vehicle to the common time t for the coherence figure
+            dt = t - st.t
+            positions.append((s.index, st.x + st.vx * dt, st.y + st.vy * dt))
+        spread = None
+        if len(positions) == len(sessions) and len(positions) > 1 and t <= self.live.t_end:
+            spread = self._spread(plan, t, positions)
+            self.max_spread = max(self.max_spread, spread)
+        if self.flight_writer is not None and tracking:
+            self.flight_writer.metrics(t, tracking, spread)
+
+    def _spread(self, plan: Plan, t: float, positions: list[tuple[int, float, float]]) -> float:
+        """Largest distance between the phantoms the radars see from the actual UAVs."""
+        ph = plan.at(t).phantom
+        radars = self.live.problem.radars
+        pts = []
+        for i, x, y in positions:
+            bx, by = radars[i]
+            rng = math.hypot(ph[0] - bx, ph[1] - by)  # the planned phantom range
+            d = math.hypot(x - bx, y - by)
+            pts.append((bx + rng * (x - bx) / d, by + rng * (y - by) / d))
+        p = np.array(pts)
+        return float(np.max(np.hypot(p[:, None, 0] - p[None, :, 0],
+                                     p[:, None, 1] - p[None, :, 1])))
+
+    def _check_limits(self, s: VehicleSession) -> None:
+        lim = self.m.uavs[s.index].limits
+        rep = self.reports[s.id]
+        speed = s.airspeed if s.airspeed is not None else s.state.speed
+        tol = SPEED_TOLERANCE
+        if not lim.speed_min * (1 - tol) <= speed <= lim.speed_max * (1 + tol):
+            rep.limit_breaks.append(f"speed {speed:.1f} m/s at t={s.state.t:.1f} s")
+        if s.yaw_rate is not None:
+            bound = float(lim.turn_bound(speed))
+            if abs(s.yaw_rate) > bound * (1 + tol) + 1e-3:
+                rep.limit_breaks.append(f"turn rate {s.yaw_rate:.4f} rad/s at "
+                                        f"t={s.state.t:.1f} s")
+
+    def _status(self, t: float) -> None:
+        wall = time.monotonic()
+        if not self.opts.status or wall - self._status_wall < 0.25:
+            return
+        self._status_wall = wall
+        parts = []
+        for s in self.bridge.sessions:
+            link = "LOST" if s.lost else "ok"
+            err = self._last_err(s)
+            parts.append(f"{s.id} {s.custom_mode} {'A' if s.armed else 'D'} {link} {err}")
+        self.out.write(f"\rt={t:6.1f}s  " + " | ".join(parts) + "   ")
+        self.out.flush()
+
+    def _last_err(self, s: VehicleSession) -> str:
+        if s.state is None or self.live.plan is None:
+            return "-"
+        try:
+            ref = self.live.plan.at(s.state.t).uavs[s.index]
+        except ValueError:
+            return "-"
+        return f"{math.hypot(s.state.x - ref[0], s.state.y - ref[1]):.1f}m"
+
+    # -- the flight -----------------------------------------------------------------------
+    def _sessions(self) -> list[VehicleSession]:
+        key = signing_key(self.opts.signing) if self.opts.signing else None
+        unknown = set(self.opts.urls) - {u.id for u in self.m.uavs}
+        if unknown:
+            raise BridgeError(f"--connect names no UAV of the mission: {sorted(unknown)[0]}")
+        sessions = []
+        try:
+            for i, u in enumerate(self.m.uavs):
+                url = self.opts.urls.get(u.id, vehicle_url(i))
+                ch = Channel(open_transport(url), GCS_SYSID, GCS_COMPID, key)
+                sessions.append(VehicleSession(u.id, i, ch, sysid(i), self.geo,
+                                               Encoder(self.opts.profile, self.geo, sysid(i)),
+                                               self._event))
+        except BridgeError as exc:
+            for s in sessions:
+                s.ch.close()
+            if exc.vehicle is None:
+                exc = BridgeError(exc.reason, u.id, exc.url)
+            raise exc from None
+        return sessions
+
+    def run(self) -> FlightReport:
+        if self.plan_writer is not None:
+            self.plan_writer.mission(self.m.to_dict())
+        self.live.ahead(0.0)
+        if self.live.plan is None:
+            raise BridgeError("the planner produced no trajectory: " + (
+                self.live.stop.message if self.live.stop else "no horizon"))
+        self.bridge = bridge = Bridge(self._sessions(), self.clock, self.opts.rate_hz,
+                                      self.opts.profile)
+        bridge.on_setpoint = self._on_setpoint
+        reason = ""
+        try:
+            self.clock.start(-1e6)  # before t = 0 the clock only paces the handshake
+            bridge.wait_heartbeats(self.opts.heartbeat_timeout)
+            bridge.configure(self.reference)
+            bridge.restart_clock(0.0)
+
+            def tick(t: float) -> None:
+                self.live.ahead(t)
+                self._measure(t)
+                self._status(t)
+
+            def done(t: float) -> bool:
+                nonlocal reason
+                if any(s.lost for s in bridge.sessions):
+                    lost = [s.id for s in bridge.sessions if s.lost]
+                    reason = "vehicle lost: " + ", ".join(lost)
+                    return True
+                if t >= self.live.t_end and (self.live.stop is not None):
+                    reason = self.live.stop.message
+                    return True
+                return False
+
+            bridge.stream(self.reference, done, tick)
+            self._measure(self.clock.now())
+        except KeyboardInterrupt:
+            reason = "interrupted"
+        finally:
+            if self.opts.status:
+                self.out.write("\n")
+            if self.plan_writer is not None:
+                self.plan_writer.finish(self.live.stop)
+            bridge.close()
+        stop = self.live.stop
+        completed = stop is not None and stop.kind == "reached" and not reason.startswith(
+            ("vehicle lost", "interrupted"))
+        stats = [s.stats for s in bridge.sessions]
+        counters = [s.ch.counters for s in bridge.sessions]
+        report = FlightReport(
+            completed=completed, reason=reason, t_end=self.clock.now(), vehicles=self.reports,
+            max_coherence_spread=self.max_spread,
+            setpoints_sent=sum(x.setpoints_sent for x in stats),
+            commands_sent=sum(x.commands_sent for x in stats),
+            commands_acked=sum(x.commands_acked for x in stats),
+            malformed=sum(c.malformed for c in counters),
+            bad_signature=sum(c.bad_signature for c in counters))
+        if self.flight_writer is not None:
+            for line in report.lines():
+                self.flight_writer.log(report.t_end, "info" if report.ok else "error",
+                                       "flight", line.strip())
+        return report

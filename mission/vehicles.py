@@ -1,0 +1,43 @@
+"""From a mission to the simulator's and the bridge's vehicle tables (the wiring layer)."""
+
+from __future__ import annotations
+
+import math
+
+from mavlink_bridge.sim.server import SimConfig, SimVehicle
+from mission.model import Mission
+from planner.initial import initial_state
+
+BASE_PORT = 14540  # PX4 SITL: instance i sends to 14540 + i ...
+LISTEN_BASE = 14580  # ... and listens on 14580 + i
+
+
+def sysid(index: int) -> int:
+    return index + 1
+
+
+def vehicle_url(index: int, host: str = "127.0.0.1") -> str:
+    """Where the bridge listens for vehicle ``index`` (and the simulator sends)."""
+    return f"udpin:{host}:{BASE_PORT + index}"
+
+
+def sim_config(m: Mission, speedup: float = 1.0, only: tuple[str, ...] | None = None,
+               **options) -> SimConfig:
+    """One endpoint per UAV of ``m`` at its initial state (``only``: a subset by id)."""
+    state = initial_state(m.problem())
+    vehicles = []
+    for i, u in enumerate(m.uavs):
+        if only is not None and u.id not in only:
+            continue
+        lim = u.limits
+        vehicles.append(SimVehicle(
+            id=u.id, sysid=sysid(i), url=f"udpout:127.0.0.1:{BASE_PORT + i}",
+            local_port=LISTEN_BASE + i,
+            x=float(state[0, 1, i]), y=float(state[1, 1, i]), heading=float(state[2, 1, i]),
+            speed=float(state[3, 1, i]), turn_rate=float(state[4, 1, i]), alt=u.alt,
+            v_min=lim.speed_min, v_max=lim.speed_max,
+            w_max=math.inf if lim.turn_rate_max is None else lim.turn_rate_max,
+            r_min=math.inf if lim.min_turn_radius is None else lim.min_turn_radius,
+            f_max=lim.force_max, decel=lim.decel_max, tau_max=lim.torque_max))
+    o = m.origin
+    return SimConfig(tuple(vehicles), (o.lat, o.lon, o.alt), speedup=speedup, **options)
