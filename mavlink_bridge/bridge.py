@@ -26,7 +26,8 @@ from mavlink_bridge.setpoints import (
 )
 
 GCS_SYSID, GCS_COMPID = 255, 190
-LOST_AFTER = 3.0  # mission seconds without heartbeat
+LOST_AFTER = 3.0  # mission seconds without heartbeat ...
+MIN_LOST_WALL = 0.3  # ... and never under this many wall seconds
 MIN_RATE_HZ = 2.0
 TELEMETRY_HZ = {  # requested from every vehicle (mission time)
     mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 10.0,
@@ -56,6 +57,7 @@ class Bridge:
         for s in sessions:
             self.sel.register(s.ch.transport.fileno(), selectors.EVENT_READ, s)
         self._next_heartbeat = -float("inf")
+        self._boot_wall = time.monotonic()
         self.stream_stats = StreamStats([])
 
     # -- receiving ---------------------------------------------------------------------
@@ -69,9 +71,9 @@ class Bridge:
 
     def check_lost(self) -> list[VehicleSession]:
         wall = time.monotonic()
-        # 3 s of mission time, but never under 0.5 s of wall time (a scheduling hiccup at a
+        # 3 s of mission time, but never under 0.3 s of wall time (a scheduling hiccup at a
         # high speed-up is not a lost link)
-        after_wall = max(LOST_AFTER / self.clock.speedup, 0.5)
+        after_wall = max(LOST_AFTER / self.clock.speedup, MIN_LOST_WALL)
         return [s for s in self.sessions if s.check_lost(wall, after_wall, self.clock.speedup)]
 
     def restart_clock(self, t0: float = 0.0) -> None:
@@ -143,12 +145,14 @@ class Bridge:
                 s.target, 1, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0, m, 1e6 / h,
                 0, 0, 0, 0, 0), f"SET_MESSAGE_INTERVAL {msg_id}")
         if self.profile == "px4":
-            # PX4 leaves OFFBOARD unless setpoints already stream (> 2 Hz) when it enters.
-            end = time.monotonic() + 1.0
-            while time.monotonic() < end:
+            # PX4 leaves OFFBOARD unless setpoints already stream (> 2 Hz) when it enters:
+            # one second of wall time at 10 Hz first.
+            start = time.monotonic()
+            for k in range(10):
                 for s in self.sessions:
                     s.send_setpoint(reference(s.index, 0.0), self._boot_ms())
-                self.poll(0.1)
+                while (left := start + 0.1 * (k + 1) - time.monotonic()) > 0:
+                    self.poll(left)
             self.command_all(lambda s: mavlink.MAVLink_command_long_message(
                 s.target, 1, mavlink.MAV_CMD_DO_SET_MODE, 0,
                 mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, PX4_OFFBOARD_MAIN, 0, 0, 0, 0, 0),
@@ -162,7 +166,9 @@ class Bridge:
             s.target, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0), "arm")
 
     def _boot_ms(self) -> int:
-        return max(0, int(self.clock.now() * 1000))
+        """The bridge's own ``time_boot_ms``: monotonic, on the (scaled) mission clock's
+        rate, never restarted, so a vehicle can map it onto its own clock."""
+        return int((time.monotonic() - self._boot_wall) * self.clock.speedup * 1000)
 
     # -- streaming ---------------------------------------------------------------------
     def stream(self, reference: Reference, until: Callable[[float], bool],

@@ -71,10 +71,13 @@ class Channel:
         return self.transport.url
 
     def pack(self, msg: Message) -> bytes:
-        return msg.pack(self.mav)
+        """Frame ``msg`` with this channel's next sequence number (and signature)."""
+        data = msg.pack(self.mav)
+        self.mav.seq = (self.mav.seq + 1) % 256
+        return data
 
     def send(self, msg: Message) -> bytes:
-        data = msg.pack(self.mav)
+        data = self.pack(msg)
         self.send_bytes(data)
         return data
 
@@ -88,7 +91,8 @@ class Channel:
         """Every complete, valid message waiting on the transport."""
         out: list[Message] = []
         c = self.counters
-        for data in self.transport.recv():
+        for k, data in enumerate(self.transport.recv()):
+            valid = False
             if self.tap is not None:
                 self.tap("in", data)
             if self._datagrams:
@@ -99,6 +103,8 @@ class Channel:
                 self._reset_parser()
                 c.malformed += 1
                 continue
+            if self._datagrams and self.mav.buf_len() > 0:
+                c.malformed += 1  # a datagram ending in a cut-off frame
             for m in msgs or ():
                 name = m.get_type()
                 if name == "BAD_DATA":
@@ -110,6 +116,9 @@ class Channel:
                 c.received += 1
                 c.by_type[name] = c.by_type.get(name, 0) + 1
                 out.append(m)
+                valid = True
+            if valid:
+                self.transport.accept(k)
         return out
 
     def _reset_parser(self) -> None:

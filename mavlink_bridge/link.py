@@ -26,6 +26,10 @@ class Transport(Protocol):
 
     def recv(self) -> list[bytes]: ...
 
+    def accept(self, index: int) -> None:
+        """Datagram ``index`` of the last :meth:`recv` held valid MAVLink: answer its
+        sender from now on (a listening endpoint follows its peer, never a stray sender)."""
+
     def fileno(self) -> int: ...
 
     def close(self) -> None: ...
@@ -88,7 +92,8 @@ class UdpTransport:
             raise BridgeError(f"send failed: {exc.strerror}", url=self.url) from None
 
     def recv(self) -> list[bytes]:
-        out = []
+        out: list[bytes] = []
+        self._senders: list[tuple[str, int]] = []
         while True:
             try:
                 data, addr = self.sock.recvfrom(MAX_DATAGRAM)
@@ -96,9 +101,12 @@ class UdpTransport:
                 return out
             except ConnectionRefusedError:  # ICMP from an earlier send: nobody there
                 continue
-            if not self._fixed:
-                self.peer = addr
+            self._senders.append(addr)
             out.append(data)
+
+    def accept(self, index: int) -> None:
+        if not self._fixed:
+            self.peer = self._senders[index]
 
     def fileno(self) -> int:
         return self.sock.fileno()
@@ -142,11 +150,50 @@ class TcpTransport:
                 return out
             out.append(data)
 
+    def accept(self, index: int) -> None:
+        pass
+
     def fileno(self) -> int:
         return self.sock.fileno()
 
     def close(self) -> None:
         self.sock.close()
+
+
+class MemoryTransport:
+    """An in-memory datagram pipe end, for unit tests: :func:`memory_pair` makes two."""
+
+    def __init__(self, url: str) -> None:
+        self.url = url
+        self.inbox: list[bytes] = []
+        self.peer: MemoryTransport | None = None
+        self.dropped = 0
+
+    def send(self, data: bytes) -> bool:
+        if self.peer is None:
+            self.dropped += 1
+            return False
+        self.peer.inbox.append(bytes(data))
+        return True
+
+    def recv(self) -> list[bytes]:
+        out, self.inbox = self.inbox, []
+        return out
+
+    def accept(self, index: int) -> None:
+        pass
+
+    def fileno(self) -> int:
+        raise OSError("a memory transport has no file descriptor")
+
+    def close(self) -> None:
+        self.peer = None
+
+
+def memory_pair(name: str = "mem") -> tuple[MemoryTransport, MemoryTransport]:
+    a, b = MemoryTransport(f"{name}:a"), MemoryTransport(f"{name}:b")
+    a.peer, b.peer = b, a
+    return a, b
 
 
 def open_transport(url: str, local_port: int | None = None) -> Transport:

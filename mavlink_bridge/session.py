@@ -76,7 +76,16 @@ class VehicleSession:
 
     def send_setpoint(self, sp: Setpoint, time_boot_ms: int, ahead: Setpoint | None = None
                       ) -> None:
-        for msg in self.encoder.encode(sp, time_boot_ms, ahead):
+        speed = None
+        if self.encoder.profile == "ardupilot" and self.state is not None:
+            # ArduPlane flies to the reposition point at the speed it is given: close the
+            # along-track gap by adjusting that speed (within 15 %).
+            ref_speed = sp.speed
+            if ref_speed > 0:
+                along = ((sp.x - self.state.x) * sp.vx + (sp.y - self.state.y) * sp.vy) \
+                    / ref_speed
+                speed = ref_speed * min(1.15, max(0.85, 1.0 + 0.02 * along / ref_speed))
+        for msg in self.encoder.encode(sp, time_boot_ms, ahead, speed):
             self.send(msg)
         self.stats.setpoints_sent += 1
 

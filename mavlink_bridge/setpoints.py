@@ -90,14 +90,16 @@ class Encoder:
         self._speed_sent: float | None = None
         self._speed_t = -math.inf
 
-    def encode(self, sp: Setpoint, time_boot_ms: int, ahead: Setpoint | None = None
-               ) -> list[mavlink.MAVLink_message]:
+    def encode(self, sp: Setpoint, time_boot_ms: int, ahead: Setpoint | None = None,
+               speed: float | None = None) -> list[mavlink.MAVLink_message]:
+        """Messages for ``sp``; ardupilot flies to ``ahead`` at ``speed`` (default the
+        reference's speed)."""
         if self.profile == "generic":
             return [position_target(sp, self.geo, self.target, time_boot_ms, MASK_GENERIC)]
         if self.profile == "px4":
             return [position_target(sp, self.geo, self.target, time_boot_ms, MASK_POSITION)]
         out: list[mavlink.MAVLink_message] = [reposition(ahead or sp, self.geo, self.target)]
-        speed = sp.speed
+        speed = sp.speed if speed is None else speed
         if (self._speed_sent is None or abs(speed - self._speed_sent) > 0.2
                 or sp.t - self._speed_t >= 1.0):
             out.append(change_speed(speed, self.target))

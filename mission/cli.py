@@ -52,6 +52,8 @@ def _parser() -> argparse.ArgumentParser:
     sim.add_argument("--timeout", type=float, default=1.5, metavar="S",
                      help="seconds without setpoints before loitering (default 1.5)")
     sim.add_argument("--duration", type=float, metavar="S", help="stop after S sim seconds")
+    sim.add_argument("--port-base", type=int, default=14540, metavar="P",
+                     help="vehicle i sends to P+i and listens on P+40+i (default 14540)")
     for name, helptext in (("fly", "plan online and fly a mission on MAVLink vehicles"),
                            ("demo", "sim + fly in one command, log to runs/<timestamp>.mcap")):
         f = sub.add_parser(name, help=helptext)
@@ -67,6 +69,8 @@ def _parser() -> argparse.ArgumentParser:
         f.add_argument("--signing-key", metavar="KEY",
                        help="MAVLink 2 signing: 64 hex digits or a passphrase")
         f.add_argument("--quiet", action="store_true", help="no live status line")
+        f.add_argument("--port-base", type=int, default=14540, metavar="P",
+                       help="listen for vehicle i on udpin:127.0.0.1:P+i (default 14540)")
         if name == "fly":
             f.add_argument("--connect", action="append", default=[], metavar="ID=URL",
                            help="vehicle address (default udpin:127.0.0.1:<14540+i>)")
@@ -196,9 +200,10 @@ def _sim(args: argparse.Namespace) -> int:
         wind = (east, north)
     if not args.speedup > 0:
         raise CliError(f"--speedup {args.speedup:g}: must be > 0")
-    cfg = sim_config(m, args.speedup, only, gcs_sysid=args.gcs_sysid, signing=args.signing_key,
-                     timeout=args.timeout, flavour=args.flavour, wind=wind, noise=args.noise,
-                     seed=args.seed, duration=args.duration or float("inf"))
+    cfg = sim_config(m, args.speedup, only, args.port_base, gcs_sysid=args.gcs_sysid,
+                     signing=args.signing_key, timeout=args.timeout, flavour=args.flavour,
+                     wind=wind, noise=args.noise, seed=args.seed,
+                     duration=args.duration or float("inf"))
     try:
         return serve(cfg)
     except BridgeError as exc:
@@ -214,7 +219,8 @@ def _flight(args: argparse.Namespace, m, out: Path, urls: dict[str, str],
         raise CliError(f"--speedup {args.speedup:g}: must be > 0")
     opts = FlightOptions(profile=args.profile, speedup=args.speedup, rate_hz=args.rate,
                          urls=urls, signing=args.signing_key,
-                         heartbeat_timeout=heartbeat_timeout, status=not args.quiet)
+                         heartbeat_timeout=heartbeat_timeout, status=not args.quiet,
+                         base_port=args.port_base)
     out.parent.mkdir(parents=True, exist_ok=True)
     with Recorder(out) as rec:
         report = Flight(m, opts, rec).run()
@@ -251,7 +257,8 @@ def _demo(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else Path("runs") / (
         datetime.now().strftime("%Y%m%d-%H%M%S") + ".mcap")
     cmd = [sys.executable, "-m", "mission.cli", "sim", args.mission, "--speedup",
-           str(args.speedup), "--flavour", "px4" if args.profile == "px4" else "ardupilot"]
+           str(args.speedup), "--flavour", "px4" if args.profile == "px4" else "ardupilot",
+           "--port-base", str(args.port_base)]
     if args.signing_key:
         cmd += ["--signing-key", args.signing_key]
     sim = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)

@@ -26,7 +26,7 @@ from mavlink_bridge.link import open_transport
 from mavlink_bridge.session import VehicleSession
 from mavlink_bridge.setpoints import Encoder, Setpoint
 from mission.model import Mission
-from mission.vehicles import sysid, vehicle_url
+from mission.vehicles import BASE_PORT, sysid, vehicle_url
 from planner import Planner
 from planner.engine import Horizon, Stop
 from planner.plan import Plan
@@ -44,6 +44,7 @@ class FlightOptions:
     signing: str | None = None
     heartbeat_timeout: float = 10.0
     status: bool = True
+    base_port: int = BASE_PORT
 
 
 @dataclass
@@ -253,7 +254,7 @@ class Flight:
         sessions = []
         try:
             for i, u in enumerate(self.m.uavs):
-                url = self.opts.urls.get(u.id, vehicle_url(i))
+                url = self.opts.urls.get(u.id, vehicle_url(i, self.opts.base_port))
                 ch = Channel(open_transport(url), GCS_SYSID, GCS_COMPID, key)
                 sessions.append(VehicleSession(u.id, i, ch, sysid(i), self.geo,
                                                Encoder(self.opts.profile, self.geo, sysid(i)),

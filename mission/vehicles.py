@@ -9,20 +9,20 @@ from mission.model import Mission
 from planner.initial import initial_state
 
 BASE_PORT = 14540  # PX4 SITL: instance i sends to 14540 + i ...
-LISTEN_BASE = 14580  # ... and listens on 14580 + i
+LISTEN_OFFSET = 40  # ... and listens on 14580 + i
 
 
 def sysid(index: int) -> int:
     return index + 1
 
 
-def vehicle_url(index: int, host: str = "127.0.0.1") -> str:
+def vehicle_url(index: int, base: int = BASE_PORT) -> str:
     """Where the bridge listens for vehicle ``index`` (and the simulator sends)."""
-    return f"udpin:{host}:{BASE_PORT + index}"
+    return f"udpin:127.0.0.1:{base + index}"
 
 
 def sim_config(m: Mission, speedup: float = 1.0, only: tuple[str, ...] | None = None,
-               **options) -> SimConfig:
+               base: int = BASE_PORT, **options) -> SimConfig:
     """One endpoint per UAV of ``m`` at its initial state (``only``: a subset by id)."""
     state = initial_state(m.problem())
     vehicles = []
@@ -31,8 +31,8 @@ def sim_config(m: Mission, speedup: float = 1.0, only: tuple[str, ...] | None = 
             continue
         lim = u.limits
         vehicles.append(SimVehicle(
-            id=u.id, sysid=sysid(i), url=f"udpout:127.0.0.1:{BASE_PORT + i}",
-            local_port=LISTEN_BASE + i,
+            id=u.id, sysid=sysid(i), url=f"udpout:127.0.0.1:{base + i}",
+            local_port=base + LISTEN_OFFSET + i,
             x=float(state[0, 1, i]), y=float(state[1, 1, i]), heading=float(state[2, 1, i]),
             speed=float(state[3, 1, i]), turn_rate=float(state[4, 1, i]), alt=u.alt,
             v_min=lim.speed_min, v_max=lim.speed_max,

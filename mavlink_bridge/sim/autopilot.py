@@ -29,6 +29,7 @@ from mavlink_bridge.sim import vehicle as V
 ARDUPLANE_LOITER, ARDUPLANE_CIRCLE = 12, 1
 PX4_AUTO_MAIN, PX4_LOITER_SUB = 4, 3
 GRAVITY = 9.80665
+WP_RADIUS = 90.0  # m: a go-to point is reached inside this (ArduPlane's WP_RADIUS default)
 
 DEFAULT_INTERVALS = {  # seconds of simulated time
     mavlink.MAVLINK_MSG_ID_HEARTBEAT: 1.0,
@@ -41,6 +42,8 @@ DEFAULT_INTERVALS = {  # seconds of simulated time
     mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN: 5.0,
 }
 STREAMABLE = set(DEFAULT_INTERVALS)
+_ADDRESSED = frozenset(("COMMAND_LONG", "COMMAND_INT", "SET_POSITION_TARGET_GLOBAL_INT",
+                        "SET_POSITION_TARGET_LOCAL_NED", "SET_MODE"))
 
 
 @dataclass
@@ -67,6 +70,7 @@ class Autopilot:
         self.last_setpoint: float | None = None
         self._prev_position: tuple[float, float, float] | None = None
         self.goto_speed = 0.0
+        self.gcs_offset: float | None = None
         self.pending_requests: list[int] = []
         self.changed_intervals: list[int] = []
         self.stats = Stats()
@@ -89,11 +93,10 @@ class Autopilot:
     def handle(self, msg: Message, t: float, s: V.VehicleState, cmd: V.Command) -> None:
         """React to one message at simulated time ``t``; may change ``cmd`` in place."""
         name = msg.get_type()
-        if name in ("COMMAND_LONG", "COMMAND_INT", "SET_POSITION_TARGET_GLOBAL_INT",
-                    "SET_POSITION_TARGET_LOCAL_NED", "SET_MODE"):
-            if msg.get_srcSystem() != self.gcs_sysid or msg.target_system not in (0, self.sysid):
-                self.stats.ignored_commands += 1
-                return
+        if name in _ADDRESSED and (msg.get_srcSystem() != self.gcs_sysid
+                                   or msg.target_system not in (0, self.sysid)):
+            self.stats.ignored_commands += 1  # not the ground station, or not for us
+            return
         if name == "COMMAND_LONG" or name == "COMMAND_INT":
             result = self._command(msg, name == "COMMAND_INT", t, s, cmd)
             self.ch.send(mavlink.MAVLink_command_ack_message(
@@ -183,6 +186,13 @@ class Autopilot:
             vx, vy = (x - px) / (t - pt), (y - py) / (t - pt)
         else:
             vx = vy = None
+        # The setpoint holds at the sender's time_boot_ms; map that onto this clock by the
+        # least offset seen (the least latency), so transport delay does not lag the
+        # reference (it matters at high speed-ups).
+        sample = t - m.time_boot_ms * 1e-3
+        if self.gcs_offset is None or sample < self.gcs_offset:
+            self.gcs_offset = sample
+        t = min(t, m.time_boot_ms * 1e-3 + self.gcs_offset)
         self._prev_position = (x, y, t)
         self.last_setpoint = t
         if vx is None:
@@ -221,7 +231,7 @@ class Autopilot:
                 and t - self.last_setpoint > self.timeout:
             self.loiter_here(s, cmd)
         elif mode == V.GOTO and math.hypot(cmd.px[i] - s.x[i], cmd.py[i] - s.y[i]) \
-                < self.loiter_radius:
+                < WP_RADIUS:
             # arrived: circle the target point, as ArduPlane does
             cmd.mode[i], cmd.cx[i], cmd.cy[i] = V.LOITER, cmd.px[i], cmd.py[i]
             cmd.radius[i], cmd.turn[i] = self.loiter_radius, 1.0

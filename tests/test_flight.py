@@ -1,0 +1,179 @@
+"""Flights over real loopback UDP, simulators in their own processes, at a speed-up."""
+
+from __future__ import annotations
+
+import itertools
+import os
+import socket
+import threading
+import time
+
+import pytest
+
+from tests.flightkit import Sim, fly, report_value, topics
+
+pytestmark = pytest.mark.integration
+SPEEDUP = "10"
+
+
+def test_paper_flight_tracks_and_stays_coherent(tmp_path):
+    out = tmp_path / "flight.mcap"
+    base = "25540"
+    with Sim("--speedup", SPEEDUP, "--port-base", base) as sim:
+        t0 = time.monotonic()
+        res = fly("--speedup", SPEEDUP, "--port-base", base, "--out", str(out))
+        wall = time.monotonic() - t0
+        sim.stop()
+    assert res.returncode == 0, res.stdout + res.stderr
+    assert "limits respected" in res.stdout and "acknowledged" in res.stdout
+    assert wall < 88.1 / float(SPEEDUP) + 10
+    log = topics(out)
+    metrics = [m for _, m in log["/metrics"]]
+    assert len(metrics) > 500
+    worst = max(max(m["tracking_error"].values()) for m in metrics)
+    spread = max(m["coherence_spread"] for m in metrics if m["coherence_spread"] is not None)
+    assert worst <= 5.0, worst
+    assert spread <= 25.0, spread
+    for uid in ("U1", "U2", "U3", "U4"):
+        states = [m for _, m in log[f"/vehicle/{uid}/state"]]
+        sps = [m for _, m in log[f"/vehicle/{uid}/setpoint"]]
+        assert set(states[0]) == {"t", "x", "y", "alt", "heading", "speed"}
+        assert set(sps[0]) == {"t", "x", "y", "alt", "vx", "vy", "heading"}
+        # every t on the plan's clock: 0 to the waypoint time, 10 Hz, in order
+        assert -0.5 < states[0]["t"] < 1.0 and 87.0 < states[-1]["t"] < 89.5
+        assert all(b["t"] >= a["t"] for a, b in itertools.pairwise(states))
+        assert abs(len(sps) - 881) < 30
+    plan_t = [m["t"] for _, m in log["/plan/uav/U1"]]
+    assert plan_t[0] == 0.0 and plan_t[-1] >= 88.0
+    assert any("armed" in m["message"] or "connected" in m["message"] for _, m in log["/log"])
+
+
+def test_a_vehicle_that_never_answers_is_one_clear_error(tmp_path):
+    res = fly("--port-base", "26540", "--heartbeat-timeout", "1", "--out",
+              str(tmp_path / "x.mcap"))
+    assert res.returncode == 2
+    err = res.stderr.strip().splitlines()
+    assert len(err) == 1 and "Traceback" not in res.stderr
+    assert "U1" in err[0] and "udpin:127.0.0.1:26540" in err[0] and "no heartbeat" in err[0]
+
+
+def test_a_vehicle_killed_mid_flight_is_declared_lost(tmp_path):
+    out = tmp_path / "lost.mcap"
+    base = "27540"
+    with Sim("--speedup", SPEEDUP, "--port-base", base, "--vehicles", "U2") as lone, \
+            Sim("--speedup", SPEEDUP, "--port-base", base, "--vehicles", "U1,U3,U4") as rest:
+        result: dict = {}
+
+        def run() -> None:
+            result["res"] = fly("--speedup", SPEEDUP, "--port-base", base, "--out", str(out))
+            result["end"] = time.monotonic()
+
+        th = threading.Thread(target=run)
+        th.start()
+        time.sleep(4.0)  # the flight is under way
+        lone.kill()
+        killed = time.monotonic()
+        th.join(60)
+        rest.stop()
+    res = result["res"]
+    assert res.returncode == 2, res.stdout + res.stderr
+    assert "vehicle U2 lost" in res.stderr and "Traceback" not in res.stderr
+    assert result["end"] - killed < 3.0 + 1.5  # lost within 3 s, then a clean shutdown
+    assert "lost at t=" in res.stdout  # the report
+    log = topics(out)  # the log is complete: a proper MCAP with a summary
+    assert any(m["name"] == "U2" and "lost" in m["message"] for _, m in log["/log"])
+    assert log["/vehicle/U1/state"][-1][1]["t"] > 15.0
+
+
+def test_malformed_and_random_datagrams_are_ignored_and_counted(tmp_path):
+    base = 28540
+    out = tmp_path / "noisy.mcap"
+    stop = threading.Event()
+
+    def noise() -> None:
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        while not stop.is_set():
+            for port in (base, base + 1, base + 40, base + 41):  # the bridge's and the sim's
+                sock.sendto(os.urandom(40) + b"\xfd\x09\x00\x00" + os.urandom(20),
+                            ("127.0.0.1", port))
+            time.sleep(0.01)
+        sock.close()
+
+    with Sim("--speedup", SPEEDUP, "--port-base", str(base)) as sim:
+        th = threading.Thread(target=noise)
+        th.start()
+        try:
+            res = fly("--speedup", SPEEDUP, "--port-base", str(base), "--out", str(out))
+        finally:
+            stop.set()
+            th.join()
+        lines = sim.stop()
+    assert res.returncode == 0, res.stdout + res.stderr
+    malformed_bridge = int(res.stdout.split("malformed ")[1].split(",")[0])
+    assert malformed_bridge > 50
+    assert report_value(lines, "U1", "malformed") > 50
+    assert report_value(lines, "U3", "malformed") == 0  # nothing was sent to U3
+    worst = max(max(m["tracking_error"].values()) for _, m in topics(out)["/metrics"])
+    assert worst <= 5.0
+
+
+def test_signing_rejects_unsigned_commands_and_flies_signed(tmp_path):
+    base = "29540"
+    key = "phantom-track test key"
+    with Sim("--speedup", "20", "--port-base", base, "--signing-key", key) as sim:
+        unsigned = fly("--speedup", "20", "--port-base", base, "--out",
+                       str(tmp_path / "u.mcap"))
+        wrong = fly("--speedup", "20", "--port-base", base, "--signing-key", "wrong key",
+                    "--out", str(tmp_path / "w.mcap"))
+        signed = fly("--speedup", "20", "--port-base", base, "--signing-key", key, "--out",
+                     str(tmp_path / "s.mcap"))
+        lines = sim.stop()
+    # unsigned: the vehicle drops the bridge's commands; wrong key: each side drops the other's
+    assert unsigned.returncode == 2 and "not acknowledged" in unsigned.stderr, unsigned.stderr
+    assert wrong.returncode == 2 and "no heartbeat" in wrong.stderr, wrong.stderr
+    for res in (unsigned, wrong):
+        assert len(res.stderr.strip().splitlines()) == 1 and "Traceback" not in res.stderr
+    assert signed.returncode == 0, signed.stdout + signed.stderr
+    assert report_value(lines, "U1", "bad signature") > 0
+
+
+def test_mavutil_sees_sets_mode_arms_and_is_obeyed_only_from_the_gcs():
+    from pymavlink import mavutil
+
+    base = 30540
+    with Sim("--port-base", str(base), "--vehicles", "U1"):
+        stranger = mavutil.mavlink_connection(f"udpin:127.0.0.1:{base}", source_system=42)
+        hb = stranger.wait_heartbeat(timeout=5)
+        assert hb.type == mavutil.mavlink.MAV_TYPE_FIXED_WING and stranger.flightmode
+        stranger.arducopter_arm()
+        assert stranger.recv_match(type="COMMAND_ACK", blocking=True, timeout=1.5) is None
+        stranger.close()
+
+        gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{base}", source_system=255)
+        gcs.wait_heartbeat(timeout=5)
+        gcs.set_mode("GUIDED")
+        ack = gcs.recv_match(type="COMMAND_ACK", blocking=True, timeout=3)
+        assert ack.command == 176 and ack.result == 0
+        gcs.arducopter_arm()
+        ack = gcs.recv_match(type="COMMAND_ACK", blocking=True, timeout=3)
+        assert ack.command == 400 and ack.result == 0
+        deadline = time.monotonic() + 3
+        while time.monotonic() < deadline and not (gcs.motors_armed()
+                                                   and gcs.flightmode == "GUIDED"):
+            gcs.recv_match(type="HEARTBEAT", blocking=True, timeout=1)
+        assert gcs.motors_armed() and gcs.flightmode == "GUIDED"
+        # message intervals: GLOBAL_POSITION_INT from 4 Hz to 20 Hz
+        gcs.mav.command_long_send(1, 1, 511, 0, 33, 50000, 0, 0, 0, 0, 0)
+        assert gcs.recv_match(type="COMMAND_ACK", blocking=True, timeout=3).result == 0
+        n, t0 = 0, time.monotonic()
+        while time.monotonic() - t0 < 1.0:
+            if gcs.recv_match(type="GLOBAL_POSITION_INT", blocking=True, timeout=0.5):
+                n += 1
+        assert 15 <= n <= 25
+        gcs.mav.command_long_send(1, 1, 512, 0, 242, 0, 0, 0, 0, 0, 0)  # HOME_POSITION
+        assert gcs.recv_match(type="HOME_POSITION", blocking=True, timeout=3) is not None
+        gcs.mav.command_long_send(1, 1, 31000, 0, 0, 0, 0, 0, 0, 0, 0)
+        ack = gcs.recv_match(type="COMMAND_ACK", blocking=True, timeout=3,
+                             condition="COMMAND_ACK.command == 31000")
+        assert ack.result == mavutil.mavlink.MAV_RESULT_UNSUPPORTED
+        gcs.close()

@@ -1,0 +1,92 @@
+"""Exact bytes of every profile's setpoints, against frames built here independently
+(struct + the X.25 CRC): frame, type_mask, degE7, ENU -> NED, heading -> yaw."""
+
+from __future__ import annotations
+
+import math
+import struct
+
+import pymap3d
+import pytest
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+from pymavlink.generator.mavcrc import x25crc
+
+from mavlink_bridge.channel import Channel
+from mavlink_bridge.frames import Geodetic
+from mavlink_bridge.link import memory_pair
+from mavlink_bridge.setpoints import Encoder, Setpoint
+
+ORIGIN = (47.397742, 8.545594, 488.0)
+SP = Setpoint(t=12.3, x=30000.0, y=25000.0, alt=1200.0, vx=96.0, vy=28.0,
+              heading=math.atan2(28.0, 96.0), turn_rate=0.01)
+AHEAD = Setpoint(t=15.3, x=30288.0, y=25084.0, alt=1200.0, vx=96.0, vy=28.0,
+                 heading=math.atan2(28.0, 96.0), turn_rate=0.01)
+GCS = (255, 190)
+
+
+def frame(seq: int, msg_id: int, crc_extra: int, payload: bytes) -> bytes:
+    """A MAVLink 2 frame: trailing zero bytes of the payload are cut (at least one kept)."""
+    body = payload.rstrip(b"\0") or payload[:1]
+    header = struct.pack("<BBBBBBBHB", 0xFD, len(body), 0, 0, seq, *GCS, msg_id & 0xFFFF,
+                         msg_id >> 16)
+    crc = x25crc(header[1:] + body)
+    crc.accumulate(bytes([crc_extra]))
+    return header + body + struct.pack("<H", crc.crc)
+
+
+def degE7(e: float, n: float, u: float) -> tuple[int, int, float]:
+    lat, lon, alt = pymap3d.enu2geodetic(e, n, u, *ORIGIN)
+    return round(float(lat) * 1e7), round(float(lon) * 1e7), float(alt)
+
+
+def packed(profile: str, speed: float | None = None) -> list[bytes]:
+    """What goes on the wire, through a channel on an in-memory pipe."""
+    ours, theirs = memory_pair()
+    ch = Channel(ours, *GCS)
+    for m in Encoder(profile, Geodetic(*ORIGIN), target=3).encode(SP, 4567, AHEAD, speed):
+        ch.send(m)
+    return theirs.recv()
+
+
+def target_global(mask: int) -> bytes:
+    lat, lon, alt = degE7(SP.x, SP.y, SP.alt)
+    yaw = math.pi / 2 - SP.heading  # NED yaw, clockwise from north
+    payload = struct.pack("<IiifffffffffHBBB", 4567, lat, lon, alt,
+                          28.0, 96.0, 0.0,  # vx north, vy east, vz down
+                          0.0, 0.0, 0.0, yaw, -0.01, mask, 3, 1,
+                          mavlink.MAV_FRAME_GLOBAL_INT)
+    return frame(0, 86, 5, payload)
+
+
+def test_generic_is_position_velocity_yaw_in_global_int():
+    mask = 64 | 128 | 256  # ignore acceleration only
+    assert packed("generic") == [target_global(mask)]
+
+
+def test_px4_is_position_only():
+    mask = 8 | 16 | 32 | 64 | 128 | 256 | 1024 | 2048
+    assert packed("px4") == [target_global(mask)]
+
+
+def test_ardupilot_repositions_ahead_and_sets_speed():
+    lat, lon, alt = degE7(AHEAD.x, AHEAD.y, AHEAD.alt)
+    reposition = struct.pack("<ffffiifHBBBBB", -1.0, 1.0, 0.0, math.nan, lat, lon, alt, 192,
+                             3, 1, mavlink.MAV_FRAME_GLOBAL, 0, 0)
+    speed = struct.pack("<fffffffHBBB", 1.0, 101.0, 0.0, 0.0, 0.0, 0.0, 0.0, 43000, 3, 1, 0)
+    assert packed("ardupilot", speed=101.0) == [frame(0, 75, 158, reposition),
+                                                frame(1, 76, 152, speed)]
+
+
+def test_ardupilot_speed_is_sent_only_when_it_changes():
+    enc = Encoder("ardupilot", Geodetic(*ORIGIN), target=3)
+    assert len(enc.encode(SP, 0, AHEAD)) == 2
+    assert len(enc.encode(SP, 100, AHEAD)) == 1  # same speed, same second
+    later = Setpoint(**{**SP.__dict__, "t": SP.t + 1.5})
+    assert len(enc.encode(later, 1600, AHEAD)) == 2  # refreshed every second
+
+
+def test_encoded_position_decodes_back():
+    mav = mavlink.MAVLink(None, 1, 1)
+    (msg,) = mav.parse_buffer(packed("generic")[0])
+    e, n, u = Geodetic(*ORIGIN).to_enu(msg.lat_int * 1e-7, msg.lon_int * 1e-7, msg.alt)
+    assert (e, n, u) == pytest.approx((SP.x, SP.y, SP.alt), abs=0.02)

@@ -1,0 +1,87 @@
+"""The simulated vehicle: a pure step that respects its limits and tracks a reference."""
+
+from __future__ import annotations
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import planner
+from mavlink_bridge.sim import vehicle as V
+from mission.loader import load
+from mission.vehicles import sim_config
+
+
+def fleet(n: int = 4):
+    cfg = sim_config(load("paper"))
+    vs = cfg.vehicles[:n]
+    arr = lambda k: np.array([getattr(v, k) for v in vs], float)  # noqa: E731
+    state = V.VehicleState(arr("x"), arr("y"), arr("heading"), arr("speed"),
+                           arr("turn_rate"), arr("alt"))
+    lim = V.VehicleLimits(arr("v_min"), arr("v_max"), arr("w_max"), arr("r_min"),
+                          arr("f_max"), arr("decel"), arr("tau_max"))
+    return state, lim
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(0, 2**32 - 1))
+def test_limits_hold_under_any_command(seed):
+    rng = np.random.default_rng(seed)
+    s, lim = fleet()
+    cmd = V.Command.idle(4, s.alt)
+    dt = 0.02
+    for k in range(500):
+        if k % 50 == 0:  # a new random command every second
+            cmd.mode[:] = rng.choice([V.TRACK, V.GOTO, V.LOITER, V.STRAIGHT], 4)
+            cmd.px[:], cmd.py[:] = s.x + rng.normal(0, 3000, 4), s.y + rng.normal(0, 3000, 4)
+            cmd.vx[:], cmd.vy[:] = rng.normal(0, 150, 4), rng.normal(0, 150, 4)
+            cmd.w_ref[:], cmd.t_ref[:] = rng.normal(0, 0.2, 4), k * dt
+            cmd.speed[:] = rng.uniform(0, 200, 4)
+            cmd.cx[:], cmd.cy[:], cmd.radius[:] = s.x + 2000, s.y, 1800.0
+        new = V.step(s, cmd, lim, k * dt, dt)
+        f, tau = (new.v - s.v) / dt, (new.w - s.w) / dt
+        assert (new.v >= lim.v_min - 1e-9).all() and (new.v <= lim.v_max + 1e-9).all()
+        assert (np.abs(new.w) <= lim.turn_bound(new.v) + 1e-9).all()
+        assert (f <= lim.f_max + 1e-9).all() and (f >= -lim.decel - 1e-9).all()
+        # the turn-rate bound moves with the speed: torque bounded except that clamp
+        clamp = np.abs(new.w) >= lim.turn_bound(new.v) - 1e-12
+        assert ((np.abs(tau) <= lim.tau_max + 1e-9) | clamp).all()
+        s = new
+
+
+def test_hold_does_not_move():
+    s, lim = fleet()
+    cmd = V.Command.idle(4, s.alt)
+    new = V.step(s, cmd, lim, 0.0, 0.5)
+    np.testing.assert_array_equal(new.x, s.x)
+    np.testing.assert_array_equal(new.th, s.th)
+
+
+def test_tracks_the_paper_plan_within_a_metre_or_two():
+    plan = planner.plan(load("paper").problem())
+    s, lim = fleet()
+    cmd = V.Command.idle(4, s.alt)
+    cmd.mode[:] = V.TRACK
+    dt, t, worst = 0.02, 0.0, 0.0
+    for k in range(int(plan.t_end / dt) - 1):
+        if k % 5 == 0:  # 10 Hz setpoints with position, velocity and turn-rate feed-forward
+            u = plan.at(t).uavs
+            cmd.px[:], cmd.py[:] = u[:, 0], u[:, 1]
+            cmd.vx[:], cmd.vy[:] = u[:, 3] * np.cos(u[:, 2]), u[:, 3] * np.sin(u[:, 2])
+            cmd.w_ref[:], cmd.t_ref[:] = u[:, 4], t
+        s = V.step(s, cmd, lim, t, dt)
+        t += dt
+        ref = plan.at(t).uavs
+        worst = max(worst, float(np.hypot(s.x - ref[:, 0], s.y - ref[:, 1]).max()))
+    assert worst < 2.0
+
+
+def test_loiter_settles_on_its_circle():
+    s, lim = fleet(1)
+    cmd = V.Command.idle(1, s.alt)
+    cmd.mode[:] = V.LOITER
+    cmd.cx[:], cmd.cy[:], cmd.radius[:], cmd.turn[:] = s.x + 2500, s.y, 1800.0, 1.0
+    for k in range(int(300 / 0.05)):
+        s = V.step(s, cmd, lim, k * 0.05, 0.05)
+    dist = np.hypot(s.x - cmd.cx, s.y - cmd.cy)
+    assert abs(dist[0] - 1800.0) < 30.0
