@@ -217,7 +217,8 @@ class Bridge:
                 if next_tick <= now:
                     next_tick = now + 1.0 / tick_hz
             self.check_lost()
-            wake = min(heap[0][0] if heap else now + period, next_tick, self._next_heartbeat)
+            wake = min(heap[0][0] if heap else now + period, self._next_heartbeat,
+                       next_tick if on_tick is not None else float("inf"))
             self.poll(self.clock.wall_until(wake))
 
     on_setpoint: Callable[[VehicleSession, Setpoint], None] | None = None

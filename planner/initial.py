@@ -35,7 +35,7 @@ def initial_state(problem: Problem) -> np.ndarray:
     phi = np.arctan2(p.y - radars[:, 1], p.x - radars[:, 0])
     radial = np.where(np.cos(p.heading - phi) < 0.0, -1.0, 1.0)
     n = problem.n
-    s = np.empty((5, 2, n))
+    s = np.zeros((5, 2, n))
     s[X, 0], s[Y, 0], s[TH, 0], s[V, 0], s[W, 0] = p.x, p.y, p.heading, p.speed, p.turn_rate
     s[X, 1] = radars[:, 0] + lam * (p.x - radars[:, 0])
     s[Y, 1] = radars[:, 1] + lam * (p.y - radars[:, 1])
