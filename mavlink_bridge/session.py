@@ -6,6 +6,7 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
+from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from mavlink_bridge.channel import Channel, Message
@@ -52,6 +53,7 @@ class VehicleSession:
         self.heartbeat_t: float | None = None  # mission time of the last heartbeat
         self.heartbeat_wall: float | None = None
         self.custom_mode: int | None = None
+        self.mode = "-"  # the mode's name, as a ground station shows it
         self.armed = False
         self.autopilot: int | None = None
         self.lost = False
@@ -107,11 +109,13 @@ class VehicleSession:
             if was_lost:
                 self.lost = False
                 self.event("warn", "heartbeat regained")
-            if self.custom_mode is not None and msg.custom_mode != self.custom_mode:
-                self.event("info", f"mode {self.custom_mode} -> {msg.custom_mode}")
+            mode = mavutil.mode_string_v10(msg)
+            if self.custom_mode is not None and mode != self.mode:
+                self.event("info", f"mode {self.mode} -> {mode}")
             if armed != self.armed and not first:
                 self.event("info", "armed" if armed else "disarmed")
             self.custom_mode, self.armed, self.autopilot = msg.custom_mode, armed, msg.autopilot
+            self.mode = mode
         elif name == "GLOBAL_POSITION_INT":
             boot = msg.time_boot_ms * 1e-3
             sample = t - boot

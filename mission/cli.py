@@ -43,8 +43,8 @@ def _parser() -> argparse.ArgumentParser:
                      help="heartbeat autopilot and mode numbering (default ardupilot)")
     sim.add_argument("--signing-key", metavar="KEY",
                      help="MAVLink 2 signing: 64 hex digits or a passphrase")
-    sim.add_argument("--gcs-sysid", type=int, default=255, metavar="N",
-                     help="the only system whose commands are obeyed (default 255)")
+    sim.add_argument("--gcs-sysid", type=int, metavar="N", help="the only system whose "
+                     "commands are obeyed (default: the mission's link.gcs_sysid, 255)")
     sim.add_argument("--wind", metavar="E,N", help="constant wind, m/s east,north")
     sim.add_argument("--noise", type=float, default=0.0, metavar="M",
                      help="reported-position noise, m (1 sigma)")
@@ -60,11 +60,11 @@ def _parser() -> argparse.ArgumentParser:
         f.add_argument("mission", metavar="MISSION", nargs="?" if name == "demo" else None,
                        default="paper" if name == "demo" else None)
         f.add_argument("--profile", choices=("generic", "px4", "ardupilot"),
-                       default="generic", help="autopilot profile (default generic)")
+                       help="autopilot profile (default: the mission's link.profile, generic)")
         f.add_argument("--speedup", type=float, default=1.0 if name == "fly" else 10.0,
                        metavar="S", help="mission seconds per wall second")
-        f.add_argument("--rate", type=float, default=10.0, metavar="HZ",
-                       help="setpoint rate per vehicle, >= 2 (default 10)")
+        f.add_argument("--rate", type=float, metavar="HZ", help="setpoint rate per vehicle, "
+                       ">= 2 (default: the mission's link.setpoint_rate, 10)")
         f.add_argument("--out", metavar="FILE.mcap", help="flight log")
         f.add_argument("--signing-key", metavar="KEY",
                        help="MAVLink 2 signing: 64 hex digits or a passphrase")
@@ -200,8 +200,10 @@ def _sim(args: argparse.Namespace) -> int:
         wind = (east, north)
     if not args.speedup > 0:
         raise CliError(f"--speedup {args.speedup:g}: must be > 0")
-    cfg = sim_config(m, args.speedup, only, args.port_base, gcs_sysid=args.gcs_sysid,
-                     signing=args.signing_key, timeout=args.timeout, flavour=args.flavour,
+    gcs = args.gcs_sysid if args.gcs_sysid is not None else m.link.gcs_sysid
+    cfg = sim_config(m, args.speedup, only, args.port_base, gcs_sysid=gcs,
+                     signing=args.signing_key or m.link.signing_key, timeout=args.timeout,
+                     flavour=args.flavour,
                      wind=wind, noise=args.noise, seed=args.seed,
                      duration=args.duration or float("inf"))
     try:
@@ -217,8 +219,9 @@ def _flight(args: argparse.Namespace, m, out: Path, urls: dict[str, str],
 
     if not args.speedup > 0:
         raise CliError(f"--speedup {args.speedup:g}: must be > 0")
-    opts = FlightOptions(profile=args.profile, speedup=args.speedup, rate_hz=args.rate,
-                         urls=urls, signing=args.signing_key,
+    opts = FlightOptions(profile=args.profile or m.link.profile, speedup=args.speedup,
+                         rate_hz=args.rate or m.link.setpoint_rate, urls=urls,
+                         signing=args.signing_key or m.link.signing_key,
                          heartbeat_timeout=heartbeat_timeout, status=not args.quiet,
                          base_port=args.port_base)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -257,7 +260,8 @@ def _demo(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else Path("runs") / (
         datetime.now().strftime("%Y%m%d-%H%M%S") + ".mcap")
     cmd = [sys.executable, "-m", "mission.cli", "sim", args.mission, "--speedup",
-           str(args.speedup), "--flavour", "px4" if args.profile == "px4" else "ardupilot",
+           str(args.speedup),
+           "--flavour", "px4" if (args.profile or m.link.profile) == "px4" else "ardupilot",
            "--port-base", str(args.port_base)]
     if args.signing_key:
         cmd += ["--signing-key", args.signing_key]

@@ -17,7 +17,7 @@ import numpy as np
 from logs.flight import FlightWriter
 from logs.recorder import Recorder
 from logs.topics import PlanWriter
-from mavlink_bridge.bridge import GCS_COMPID, GCS_SYSID, Bridge
+from mavlink_bridge.bridge import GCS_COMPID, Bridge
 from mavlink_bridge.channel import Channel, signing_key
 from mavlink_bridge.clock import Clock
 from mavlink_bridge.errors import BridgeError
@@ -232,7 +232,7 @@ class Flight:
         for s in self.bridge.sessions:
             link = "LOST" if s.lost else "ok"
             err = self._last_err(s)
-            parts.append(f"{s.id} {s.custom_mode} {'A' if s.armed else 'D'} {link} {err}")
+            parts.append(f"{s.id} {s.mode} {'armed' if s.armed else 'disarmed'} {link} {err}")
         self.out.write(f"\rt={t:6.1f}s  " + " | ".join(parts) + "   ")
         self.out.flush()
 
@@ -255,7 +255,7 @@ class Flight:
         try:
             for i, u in enumerate(self.m.uavs):
                 url = self.opts.urls.get(u.id, vehicle_url(i, self.opts.base_port))
-                ch = Channel(open_transport(url), GCS_SYSID, GCS_COMPID, key)
+                ch = Channel(open_transport(url), self.m.link.gcs_sysid, GCS_COMPID, key)
                 sessions.append(VehicleSession(u.id, i, ch, sysid(i), self.geo,
                                                Encoder(self.opts.profile, self.geo, sysid(i)),
                                                self._event))

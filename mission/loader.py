@@ -14,7 +14,7 @@ import numpy as np
 
 from mission import scenarios
 from mission.errors import MissionError
-from mission.model import Mission, Origin, Phantom, Radar, Uav
+from mission.model import Link, Mission, Origin, Phantom, Radar, Uav
 from planner.controllers import uav_turn_rate_target
 from planner.errors import NoInitialHeading
 from planner.initial import heading_root_argument, initial_state
@@ -189,8 +189,9 @@ def parse(text: str, file: str) -> Mission:
     _unique(top, "uavs", [u.id for u in uavs])
     _engagement(top, radars, uavs, uav_tables)
     settings = _settings(top.table("planner", required=False))
+    link = _link(top.table("link", required=False))
     top.done()
-    mission = Mission(name, file, origin, tuple(radars), phantom, tuple(uavs), settings)
+    mission = Mission(name, file, origin, tuple(radars), phantom, tuple(uavs), settings, link)
     _initial_feasibility(mission, uav_tables)
     return mission
 
@@ -285,6 +286,21 @@ def _engagement(top: _Table, radars: list[Radar], uavs: list[Uav],
     for i, r in enumerate(radars):
         if r.id not in by_radar:
             raise MissionError(top.file, f"radars[{i}].id", "is engaged by no UAV", r.id, True)
+
+
+def _link(t: _Table | None) -> Link:
+    d = Link()
+    if t is None:
+        return d
+    link = Link(
+        profile=t.string("profile", d.profile, ("generic", "px4", "ardupilot")),
+        setpoint_rate=t.number("setpoint_rate", d.setpoint_rate, check=lambda v: v >= 2.0,
+                               must=">= 2 Hz"),
+        gcs_sysid=t.integer("gcs_sysid", d.gcs_sysid, lambda v: 1 <= v <= 255, "in [1, 255]"),
+        signing_key=t.string("signing_key", "") or None,
+    )
+    t.done()
+    return link
 
 
 def _settings(t: _Table | None) -> Settings:

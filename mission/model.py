@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
@@ -46,6 +46,17 @@ class Uav:
 
 
 @dataclass(frozen=True)
+class Link:
+    """How the bridge talks to the vehicles. ``signing_key``: 64 hex digits or a
+    passphrase (MAVLink 2 signing on both sides), ``None`` for none."""
+
+    profile: str = "generic"
+    setpoint_rate: float = 10.0
+    gcs_sysid: int = 255
+    signing_key: str | None = field(default=None, repr=False)
+
+
+@dataclass(frozen=True)
 class Mission:
     name: str
     source: str
@@ -54,6 +65,7 @@ class Mission:
     phantom: Phantom
     uavs: tuple[Uav, ...]
     settings: Settings
+    link: Link = field(default_factory=Link)
 
     def radar(self, radar_id: str) -> Radar:
         return next(r for r in self.radars if r.id == radar_id)
@@ -75,5 +87,8 @@ class Mission:
         )
 
     def to_dict(self) -> dict:
-        """Plain data (JSON-ready) of the whole validated mission."""
-        return asdict(self)
+        """Plain data (JSON-ready) of the whole validated mission; a signing key is
+        never written out, only whether one is set."""
+        d = asdict(self)
+        d["link"]["signing_key"] = "<set>" if self.link.signing_key else None
+        return d

@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
+from hypothesis import settings
 
 from mission import scenarios
 from mission.loader import load
@@ -45,3 +47,10 @@ def parallel_plan():
 
 def paper_text() -> str:
     return scenarios.text("paper")
+
+
+# Property tests explore at random on a developer's machine; in CI they run a fixed set
+# of examples, so a green run is reproducible.
+if os.environ.get("CI"):
+    settings.register_profile("ci", derandomize=True, deadline=None)
+    settings.load_profile("ci")

@@ -4,12 +4,13 @@ kernel computes the same closed loop as the numpy reference."""
 from __future__ import annotations
 
 import numpy as np
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from planner import kernel
 from planner.controllers import LoopParams, closed_loop
 from planner.dynamics import los_residual, rhs, velocity_residual
+from planner.errors import NoInitialHeading
 from planner.initial import initial_state
 from planner.integrate import rk4
 from planner.model import Gains, Limits, PhantomStart, Problem
@@ -43,12 +44,18 @@ def scenario(draw):
 @given(scenario())
 def test_constraint_holds_under_arbitrary_controls(case):
     prob, amp, freq = case
+    p = prob.phantom
+    phi = np.arctan2(p.y - prob.radars[:, 1], p.x - prob.radars[:, 0])
+    # away from the geometric singularity h = h_i = 0 (phantom flying radially), where
+    # the constraint no longer acts on the speeds
+    assume((np.abs(np.sin(p.heading - phi)) > 0.05).all())
     try:
         s0 = initial_state(prob)
-    except Exception:  # no heading root for this draw: nothing to test
-        return
+    except NoInitialHeading:
+        assume(False)
     radar = prob.radars.T
-    scale = np.array([0.5, 0.01, 0.1, 0.005])  # f, tau, f_i, tau_i magnitudes
+    # f, tau, f_i, tau_i: within the vehicles' own force and torque limits
+    scale = np.array([0.5, 0.003, 0.1, 0.003])
 
     def fun(t, s):
         u = scale[:, None] * np.sin(freq * t + amp).sum(axis=1, keepdims=True) / 4
@@ -57,6 +64,9 @@ def test_constraint_holds_under_arbitrary_controls(case):
 
     ys, _ = rk4(fun, 0.0, s0, 0.05, 400)  # 20 s
     assert np.isfinite(ys).all()
+    # the whole run stays clear of the singular set (checked on the phantom's bearing)
+    bearing = np.arctan2(ys[:, 1, 0] - radar[1], ys[:, 0, 0] - radar[0])
+    assume((np.abs(np.sin(ys[:, 2, 0] - bearing)) > 0.05).all())
     # below a millimetre at tens of km, whatever the controls
     assert los_residual(ys, radar).max() < 1e-3
     vref = ys[:, 3, 0, :] * np.hypot(ys[:, 0, 0, :] - radar[0], ys[:, 1, 0, :] - radar[1])

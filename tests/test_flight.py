@@ -177,3 +177,31 @@ def test_mavutil_sees_sets_mode_arms_and_is_obeyed_only_from_the_gcs():
                              condition="COMMAND_ACK.command == 31000")
         assert ack.result == mavutil.mavlink.MAV_RESULT_UNSUPPORTED
         gcs.close()
+
+
+def test_vehicle_loiters_when_setpoints_stop():
+    from pymavlink import mavutil
+
+    base = 32540
+    with Sim("--port-base", str(base), "--vehicles", "U1", "--speedup", SPEEDUP):
+        gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{base}", source_system=255)
+        gcs.wait_heartbeat(timeout=5)
+        gcs.set_mode("GUIDED")
+        gcs.arducopter_arm()
+        pos = gcs.recv_match(type="GLOBAL_POSITION_INT", blocking=True, timeout=3)
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < 0.3:  # 3 s of setpoints, straight north-east
+            gcs.mav.set_position_target_global_int_send(
+                0, 1, 1, mavutil.mavlink.MAV_FRAME_GLOBAL_INT, 448, pos.lat, pos.lon,
+                pos.alt / 1000, 70.7, 70.7, 0, 0, 0, 0, 0.785, 0)
+            time.sleep(0.01)
+        time.sleep(2.0)  # 20 s of silence: past the timeout, into the loiter
+        rates = []
+        t1 = time.monotonic()
+        while time.monotonic() - t1 < 1.0:
+            att = gcs.recv_match(type="ATTITUDE", blocking=True, timeout=1)
+            rates.append(att.yawspeed)
+        gcs.close()
+    # circling counter-clockwise (NED yaw rate negative) at about v / (1.2 r_min)
+    expected = -100.0 / (1.2 * 1500.0)
+    assert abs(sum(rates) / len(rates) - expected) < 0.3 * abs(expected), rates

@@ -53,6 +53,10 @@ CASES = {
     "speed and ratio both": (edit("speed_ratio = 0.25", "speed_ratio = 0.25\nspeed = 100.0"),
                              "uavs[0].speed_ratio", "exactly one of"),
     "invalid toml": (edit("\n[origin]\n", "\n[origin\n"), "m.toml", "invalid TOML"),
+    "bad link profile": (edit("[planner]\n", '[link]\nprofile = "mavros"\n\n[planner]\n'),
+                         "link.profile = 'mavros'", "must be one of generic, px4, ardupilot"),
+    "slow setpoint rate": (edit("[planner]\n", "[link]\nsetpoint_rate = 1.0\n\n[planner]\n"),
+                           "link.setpoint_rate = 1.0", "must be >= 2 Hz"),
     "not a table": (edit("[origin]\nlat = 47.397742\nlon = 8.545594\nalt = 488.0\n",
                          "origin = 3\n"), "origin = 3", "must be a table"),
 }
@@ -118,3 +122,9 @@ def test_uav_limits_override_the_shared_ones():
     m = parse(text, "m.toml")
     assert m.uavs[0].limits.torque_max == 0.05 and m.uavs[0].limits.speed_min == 85.0
     assert m.uavs[1].limits.torque_max == 0.04
+
+
+def test_signing_key_is_never_written_out():
+    m = parse(edit("[planner]\n", '[link]\nsigning_key = "s3cret"\n\n[planner]\n'), "m.toml")
+    assert m.link.signing_key == "s3cret"
+    assert m.to_dict()["link"]["signing_key"] == "<set>" and "s3cret" not in repr(m)
