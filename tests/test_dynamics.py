@@ -32,8 +32,9 @@ def scenario(draw):
     n = draw(st.integers(1, 4))
     radars = [(draw(st.floats(-15000, 15000)), draw(st.floats(-15000, 15000))) for _ in range(n)]
     k = [draw(st.floats(0.15, 0.4)) for _ in range(n)]
-    lam = [ki * draw(st.floats(0.8, 1.2)) for ki in k]
-    heading = draw(st.floats(-0.6, 1.4))  # north-east-ish: heading roots exist
+    lam = [ki * draw(st.floats(0.7, 1.05)) for ki in k]
+    # across the radars' lines of sight (south-east or north-west), clear of radial flight
+    heading = draw(st.one_of(st.floats(-1.3, -0.3), st.floats(2.0, 2.8)))
     # random bounded smooth controls: a few sinusoids per control channel
     amp = np.array(draw(st.lists(st.floats(-1, 1), min_size=16, max_size=16))).reshape(4, 4)
     freq = np.array(draw(st.lists(st.floats(0.05, 1.0), min_size=16, max_size=16))).reshape(4, 4)
@@ -54,8 +55,8 @@ def test_constraint_holds_under_arbitrary_controls(case):
     except NoInitialHeading:
         assume(False)
     radar = prob.radars.T
-    # f, tau, f_i, tau_i: within the vehicles' own force and torque limits
-    scale = np.array([0.5, 0.003, 0.1, 0.003])
+    # (f, f_i, tau, tau_i), as u's layout: within the vehicles' force and torque limits
+    scale = np.array([0.5, 0.1, 0.003, 0.003])
 
     def fun(t, s):
         u = scale[:, None] * np.sin(freq * t + amp).sum(axis=1, keepdims=True) / 4
