@@ -26,13 +26,13 @@ import numpy as np
 from mavlink_bridge.bridge import GCS_COMPID, GCS_SYSID, Bridge
 from mavlink_bridge.channel import Channel
 from mavlink_bridge.clock import Clock
-from mavlink_bridge.frames import Geodetic
 from mavlink_bridge.link import open_transport
 from mavlink_bridge.session import VehicleSession
 from mavlink_bridge.setpoints import Encoder, Setpoint
 from mission.loader import parse
 from mission.synthetic import mission_text
 from mission.vehicles import sim_config, sysid, vehicle_url
+from planner.geodesy import Geodetic
 
 BASE = 31540
 

@@ -10,8 +10,9 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from mavlink_bridge.channel import Channel, Message
-from mavlink_bridge.frames import Geodetic, heading_from_yaw
+from mavlink_bridge.frames import heading_from_yaw
 from mavlink_bridge.setpoints import Encoder, Setpoint
+from planner.geodesy import Geodetic
 
 
 @dataclass(frozen=True)

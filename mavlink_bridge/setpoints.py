@@ -16,7 +16,8 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from mavlink_bridge.frames import Geodetic, yaw_from_heading
+from mavlink_bridge.frames import yaw_from_heading
+from planner.geodesy import Geodetic
 
 # POSITION_TARGET_TYPEMASK bits
 IGNORE_VEL = 8 | 16 | 32

@@ -21,7 +21,6 @@ from mavlink_bridge.bridge import GCS_COMPID, Bridge
 from mavlink_bridge.channel import Channel, signing_key
 from mavlink_bridge.clock import Clock
 from mavlink_bridge.errors import BridgeError
-from mavlink_bridge.frames import Geodetic
 from mavlink_bridge.link import open_transport
 from mavlink_bridge.session import VehicleSession
 from mavlink_bridge.setpoints import Encoder, Setpoint
@@ -29,6 +28,7 @@ from mission.model import Mission
 from mission.vehicles import BASE_PORT, sysid, vehicle_url
 from planner import Planner
 from planner.engine import Horizon, Stop
+from planner.geodesy import Geodetic
 from planner.plan import Plan
 
 WINDOW = 4  # horizons kept for interpolation: the live reference never looks further back

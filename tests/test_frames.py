@@ -9,7 +9,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from mavlink_bridge.frames import Geodetic, heading_from_yaw, yaw_from_heading
+from mavlink_bridge.frames import heading_from_yaw, yaw_from_heading
+from planner.geodesy import Geodetic
 
 ORIGIN = (47.397742, 8.545594, 488.0)
 

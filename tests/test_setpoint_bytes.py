@@ -12,9 +12,9 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from pymavlink.generator.mavcrc import x25crc
 
 from mavlink_bridge.channel import Channel
-from mavlink_bridge.frames import Geodetic
 from mavlink_bridge.link import memory_pair
 from mavlink_bridge.setpoints import Encoder, Setpoint
+from planner.geodesy import Geodetic
 
 ORIGIN = (47.397742, 8.545594, 488.0)
 SP = Setpoint(t=12.3, x=30000.0, y=25000.0, alt=1200.0, vx=96.0, vy=28.0,

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from mavlink_bridge.channel import Channel, Message
-from mavlink_bridge.frames import Geodetic, yaw_from_heading
+from mavlink_bridge.frames import yaw_from_heading
 from mavlink_bridge.setpoints import (
     ARDUPLANE_GUIDED,
     IGNORE_VEL,
@@ -24,6 +24,7 @@ from mavlink_bridge.setpoints import (
     PX4_OFFBOARD_MAIN,
 )
 from mavlink_bridge.sim import vehicle as V
+from planner.geodesy import Geodetic
 
 # ArduPlane mode numbers this simulator flies; PX4 main modes are in bits 16-23.
 ARDUPLANE_LOITER, ARDUPLANE_CIRCLE = 12, 1

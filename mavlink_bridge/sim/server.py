@@ -19,10 +19,10 @@ import numpy as np
 
 from mavlink_bridge.channel import Channel, signing_key
 from mavlink_bridge.clock import Clock
-from mavlink_bridge.frames import Geodetic
 from mavlink_bridge.link import UdpTransport
 from mavlink_bridge.sim import vehicle as V
 from mavlink_bridge.sim.autopilot import Autopilot
+from planner.geodesy import Geodetic
 
 AUTOPILOT_COMPID = 1
 
