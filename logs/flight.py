@@ -4,12 +4,17 @@
 ``/vehicle/<id>/setpoint``  t, x, y, alt, vx, vy, heading: what the bridge sent
 ``/metrics``                t, tracking_error (id -> m), coherence_spread (m)
 ``/log``                    link events as ``foxglove.Log``
+``/vehicle/<id>/fix``       ``foxglove.LocationFix`` from telemetry
+``/mavlink/<id>/raw``       every datagram, both directions, base64 (a .tlog rebuilds from it)
+``/mavlink/<id>/<in|out>/<NAME>``  every MAVLink message, decoded
 """
 
 from __future__ import annotations
 
+import base64
 import math
 
+from logs import foxglove
 from logs.recorder import Recorder
 from logs.topics import ns
 
@@ -23,24 +28,52 @@ SETPOINT_SCHEMA = {"title": "phantom.Setpoint", "type": "object", "properties": 
 METRICS_SCHEMA = {"title": "phantom.Metrics", "type": "object", "properties": {
     "t": _NUM, "tracking_error": {"type": "object", "additionalProperties": _NUM},
     "coherence_spread": {"type": ["number", "null"]}}, "required": ["t", "tracking_error"]}
-LOG_SCHEMA = {  # foxglove.Log, as Foxglove's Log panel reads it
-    "title": "foxglove.Log", "type": "object", "properties": {
-        "timestamp": {"type": "object", "properties": {"sec": {"type": "integer"},
-                                                       "nsec": {"type": "integer"}}},
-        "level": {"type": "integer", "description": "1 debug, 2 info, 3 warning, 4 error, "
-                  "5 fatal"},
-        "message": {"type": "string"}, "name": {"type": "string"},
-        "file": {"type": "string"}, "line": {"type": "integer"}}}
-LEVELS = {"debug": 1, "info": 2, "warn": 3, "error": 4, "fatal": 5}
 
 
 def _round(v: float) -> float:
     return v if math.isfinite(v) else 0.0
 
 
+RAW_SCHEMA = {"title": "phantom.MavlinkRaw", "type": "object", "properties": {
+    "t": _NUM, "direction": {"type": "string", "enum": ["in", "out"]},
+    "data": {"type": "string", "contentEncoding": "base64"}},
+    "required": ["t", "direction", "data"]}
+
+
+def _json_type(v: object) -> dict:
+    if isinstance(v, bool):
+        return {"type": "boolean"}
+    if isinstance(v, int):
+        return {"type": "integer"}
+    if isinstance(v, float):
+        return {"type": "number"}
+    if isinstance(v, list | tuple):
+        return {"type": "array"}
+    return {"type": "string"}
+
+
+def mavlink_schema(name: str, fields: dict) -> dict:
+    return {"title": f"mavlink.{name}", "type": "object",
+            "properties": {k: _json_type(v) for k, v in fields.items()}}
+
+
+def _jsonable(fields: dict) -> dict:
+    out = {}
+    for k, v in fields.items():
+        if isinstance(v, float) and not math.isfinite(v):
+            v = None  # NaN marks "unused" in MAVLink commands; JSON has no NaN
+        elif isinstance(v, bytes | bytearray):
+            v = v.decode("latin-1")
+        elif isinstance(v, list):
+            v = [None if isinstance(x, float) and not math.isfinite(x) else x for x in v]
+        out[k] = v
+    return out
+
+
 class FlightWriter:
     def __init__(self, rec: Recorder) -> None:
         self.rec = rec
+        self._schemas: dict[str, dict] = {}
 
     def state(self, vid: str, t: float, x: float, y: float, alt: float, heading: float,
               speed: float) -> None:
@@ -60,8 +93,21 @@ class FlightWriter:
             "coherence_spread": None if spread is None else _round(spread)})
 
     def log(self, t: float, level: str, name: str, message: str) -> None:
-        tn = max(0, ns(t))
-        self.rec.write("/log", "foxglove.Log", LOG_SCHEMA, tn, {
-            "timestamp": {"sec": tn // 1_000_000_000, "nsec": tn % 1_000_000_000},
-            "level": LEVELS.get(level, 2), "message": message, "name": name,
-            "file": "", "line": 0})
+        foxglove.log(self.rec, ns(t), level, name, message)
+
+    def fix(self, vid: str, t: float, lat: float, lon: float, alt: float) -> None:
+        foxglove.location_fix(self.rec, f"/vehicle/{vid}/fix", ns(t), lat, lon, alt, vid)
+
+    def raw(self, vid: str, t: float, direction: str, data: bytes) -> None:
+        """A datagram as it crossed the link (``direction`` "in" or "out")."""
+        self.rec.write(f"/mavlink/{vid}/raw", "phantom.MavlinkRaw", RAW_SCHEMA, ns(t),
+                       {"t": t, "direction": direction,
+                        "data": base64.b64encode(data).decode("ascii")})
+
+    def mavlink(self, vid: str, t: float, direction: str, name: str, fields: dict) -> None:
+        """One MAVLink message, decoded: ``/mavlink/<id>/<in|out>/<NAME>``."""
+        topic = f"/mavlink/{vid}/{direction}/{name}"
+        schema = self._schemas.get(name)
+        if schema is None:
+            schema = self._schemas[name] = mavlink_schema(name, fields)
+        self.rec.write(topic, f"mavlink.{name}", schema, ns(t), _jsonable(fields))

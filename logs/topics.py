@@ -13,8 +13,10 @@ import math
 
 import numpy as np
 
+from logs import foxglove
 from logs.recorder import Recorder
 from planner.engine import Horizon, Stop
+from planner.geodesy import Geodetic
 from planner.limits import LIMITS, LimitFailure
 from planner.plan import FIELDS, Plan
 
@@ -101,9 +103,10 @@ class PlanWriter:
     horizon (:meth:`finish`), so every sample time appears once.
     """
 
-    def __init__(self, rec: Recorder, uav_ids: tuple[str, ...], radar_ids: tuple[str, ...]
-                 ) -> None:
+    def __init__(self, rec: Recorder, uav_ids: tuple[str, ...], radar_ids: tuple[str, ...],
+                 geo: Geodetic | None = None, phantom_alt: float = 0.0) -> None:
         self.rec, self.ids, self.radars = rec, uav_ids, radar_ids
+        self.geo, self.phantom_alt = geo, phantom_alt
         self._last: Horizon | None = None
 
     def mission(self, mission: dict) -> None:
@@ -117,6 +120,9 @@ class PlanWriter:
                        r[3, 0, 0], r[4, 0, 0]])
         self.rec.write("/plan/phantom", "phantom.PlanSample", SAMPLE_SCHEMA, tn,
                        sample_message(t, ph))
+        if self.geo is not None:
+            lat, lon, alt = self.geo.to_geodetic(float(ph[0]), float(ph[1]), self.phantom_alt)
+            foxglove.location_fix(self.rec, "/phantom/fix", tn, lat, lon, alt, "phantom")
         for i, uid in enumerate(self.ids):
             row = np.array([s[0, 1, i], s[1, 1, i], s[2, 1, i], s[3, 1, i], s[4, 1, i],
                             r[3, 1, i], r[4, 1, i]])
@@ -140,9 +146,10 @@ class PlanWriter:
                            stop_message(stop))
 
 
-def write_plan(rec: Recorder, mission: dict, plan: Plan) -> None:
+def write_plan(rec: Recorder, mission: dict, plan: Plan, geo: Geodetic | None = None,
+               phantom_alt: float = 0.0) -> None:
     """Write the mission, every sample of the plan, its horizons and its stop."""
-    w = PlanWriter(rec, plan.problem.uav_ids, plan.problem.radar_ids)
+    w = PlanWriter(rec, plan.problem.uav_ids, plan.problem.radar_ids, geo, phantom_alt)
     w.mission(mission)
     for h in plan.decisions:
         w.horizon(h)

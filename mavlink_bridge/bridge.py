@@ -77,11 +77,13 @@ class Bridge:
         return [s for s in self.sessions if s.check_lost(wall, after_wall, self.clock.speedup)]
 
     def restart_clock(self, t0: float = 0.0) -> None:
-        """Start mission time at ``t0`` now; clock estimates made before are dropped."""
+        """Start mission time at ``t0`` now. The clock estimates made so far (from the
+        handshake's telemetry) carry over, shifted by the jump."""
+        jump = t0 - self.clock.now()
         self.clock.start(t0)
         self._next_heartbeat = -float("inf")
         for s in self.sessions:
-            s.reset_clock()
+            s.shift_clock(jump)
 
     def heartbeat(self) -> None:
         """The ground station's heartbeat, 1 Hz of mission time, to every vehicle."""

@@ -41,6 +41,8 @@ class SessionStats:
 
 
 Event = Callable[["VehicleSession", str, str], None]  # (session, level, text)
+# (session, "in" | "out", message name, fields as plain data)
+MessageTap = Callable[["VehicleSession", str, str, dict], None]
 
 
 class VehicleSession:
@@ -51,6 +53,7 @@ class VehicleSession:
         self.id, self.index, self.ch, self.target = vid, index, channel, target
         self.geo, self.encoder = geo, encoder
         self.on_event = on_event
+        self.on_message: MessageTap | None = None
         self.heartbeat_t: float | None = None  # mission time of the last heartbeat
         self.heartbeat_wall: float | None = None
         self.custom_mode: int | None = None
@@ -75,7 +78,10 @@ class VehicleSession:
     def send(self, msg: Message) -> bytes:
         if msg.get_type() in ("COMMAND_LONG", "COMMAND_INT"):
             self.stats.commands_sent += 1
-        return self.ch.send(msg)
+        data = self.ch.send(msg)
+        if self.on_message is not None:
+            self.on_message(self, "out", msg.get_type(), msg.to_dict())
+        return data
 
     def send_setpoint(self, sp: Setpoint, time_boot_ms: int, ahead: Setpoint | None = None
                       ) -> None:
@@ -98,6 +104,8 @@ class VehicleSession:
             self.ch.counters.foreign += 1
             return
         name = msg.get_type()
+        if self.on_message is not None:
+            self.on_message(self, "in", name, msg.to_dict())
         if name == "HEARTBEAT":
             if msg.get_srcComponent() != 1 and self.heartbeat_t is not None:
                 return
@@ -152,8 +160,10 @@ class VehicleSession:
             return True
         return False
 
-    def reset_clock(self) -> None:
-        """Forget time estimates made on a previous clock."""
-        self.offset, self.state = None, None
+    def shift_clock(self, jump: float) -> None:
+        """The mission clock jumped by ``jump`` seconds: move every time estimate along."""
+        if self.offset is not None:
+            self.offset += jump
         if self.heartbeat_t is not None:
-            self.heartbeat_t = 0.0
+            self.heartbeat_t += jump
+        self.state = None  # positions from before the mission are not part of it

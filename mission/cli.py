@@ -134,6 +134,7 @@ def _plan(args: argparse.Namespace) -> int:
     from logs.recorder import Recorder
     from logs.topics import write_plan
     from planner import kernel
+    from planner.geodesy import Geodetic
 
     m = load(args.mission)
     if args.vote:
@@ -148,8 +149,9 @@ def _plan(args: argparse.Namespace) -> int:
     wall = time.perf_counter() - t0
     out.parent.mkdir(parents=True, exist_ok=True)
     partial = out.with_name(out.name + ".partial")
+    o = m.origin
     with Recorder(partial) as rec:
-        write_plan(rec, m.to_dict(), result)
+        write_plan(rec, m.to_dict(), result, Geodetic(o.lat, o.lon, o.alt), m.phantom.alt)
     os.replace(partial, out)
     _summary(m, result, wall, out, rec.count)
     stop = result.stop

@@ -14,6 +14,7 @@ from typing import TextIO
 
 import numpy as np
 
+from logs import foxglove
 from logs.flight import FlightWriter
 from logs.recorder import Recorder
 from logs.topics import PlanWriter
@@ -31,6 +32,8 @@ from planner.engine import Horizon, Stop
 from planner.geodesy import Geodetic
 from planner.plan import Plan
 
+FLUSH_S = 0.5  # wall seconds between chunk flushes of the flight log
+DRAIN_BUDGET_S = 0.004  # wall seconds of log writing per tick, to keep the stream on time
 WINDOW = 4  # horizons kept for interpolation: the live reference never looks further back
 SPEED_TOLERANCE = 0.02  # relative, on the flown speed band and turn rate (telemetry noise)
 
@@ -127,13 +130,17 @@ class Flight:
         self.clock = Clock(opts.speedup)
         self.geo = Geodetic(mission.origin.lat, mission.origin.lon, mission.origin.alt)
         self.rec = recorder
-        self.plan_writer = PlanWriter(recorder, *self._ids()) if recorder else None
+        self.plan_writer = PlanWriter(recorder, *self._ids(), geo=self.geo,
+                                      phantom_alt=mission.phantom.alt) if recorder else None
         self.flight_writer = FlightWriter(recorder) if recorder else None
         self.live = LivePlan(mission, self.plan_writer)
         self.reports = {u.id: VehicleReport() for u in mission.uavs}
         self.max_spread = 0.0
         self._last_state_t: dict[str, float] = {}
         self._status_wall = 0.0
+        self._flush_wall = time.monotonic()
+        self._queue: list[tuple] = []
+        self._next_scene = self._next_tf = 0.0
         self.bridge: Bridge | None = None
 
     def _ids(self) -> tuple[tuple[str, ...], tuple[str, ...]]:
@@ -148,6 +155,33 @@ class Flight:
             self.reports[s.id].lost_at = t
         if level != "info" and self.opts.status:
             self.out.write(f"\n{s.id}: {text}\n")
+
+    # Link traffic is queued where it happens (a list append) and written on the next tick,
+    # so recording never delays a setpoint on its way out.
+    def _raw_tap(self, vid: str):
+        if self.flight_writer is None:
+            return None
+        queue, clock = self._queue, self.clock
+        return lambda direction, data: queue.append(
+            (False, vid, max(clock.now(), 0.0), direction, data, None))
+
+    def _on_message(self, s: VehicleSession, direction: str, name: str, fields: dict) -> None:
+        self._queue.append((True, s.id, max(self.clock.now(), 0.0), direction, name, fields))
+
+    def _drain(self, budget: float = math.inf) -> None:
+        """Write queued link traffic, for at most ``budget`` wall seconds."""
+        w = self.flight_writer
+        if w is None:
+            return
+        queue, end, k = self._queue, time.monotonic() + budget, 0
+        for k, (decoded, vid, t, direction, a, b) in enumerate(queue, 1):
+            if decoded:
+                w.mavlink(vid, t, direction, a, b)
+            else:
+                w.raw(vid, t, direction, a)
+            if k % 64 == 0 and time.monotonic() > end:
+                break
+        del queue[:k]
 
     def _on_setpoint(self, s: VehicleSession, sp: Setpoint) -> None:
         if self.flight_writer is not None:
@@ -179,6 +213,8 @@ class Flight:
                 if self.flight_writer is not None:
                     self.flight_writer.state(s.id, st.t, st.x, st.y, st.alt, st.heading,
                                              st.speed)
+                    lat, lon, alt = self.geo.to_geodetic(st.x, st.y, st.alt)
+                    self.flight_writer.fix(s.id, st.t, lat, lon, alt)
                 self._check_limits(s)
             if 0.0 <= st.t <= self.live.t_end and st.t >= plan.horizons[0].t:
                 ref = plan.at(st.t).uavs[s.index]
@@ -223,6 +259,29 @@ class Flight:
                 rep.limit_breaks.append(f"turn rate {s.yaw_rate:.4f} rad/s at "
                                         f"t={s.state.t:.1f} s")
 
+    def _scene(self, t: float) -> None:
+        """The 3-D scene for Foxglove, twice a mission second."""
+        if self.rec is None or t < self._next_scene or self.live.plan is None:
+            return
+        self._next_scene = t + 0.5
+        tn = round(t * 1e9)
+        if t >= self._next_tf:
+            foxglove.frame_transform(self.rec, tn)
+            self._next_tf = t + 5.0
+        ph = self.live.plan.at(min(t, self.live.t_end)).phantom
+        radars = [(r.id, r.x, r.y) for r in self.m.radars]
+        uavs = [(s.id, self.m.uavs[s.index].radar, s.state.x, s.state.y, s.state.alt)
+                for s in self.bridge.sessions if s.state is not None]
+        foxglove.scene(self.rec, tn, radars, (float(ph[0]), float(ph[1]), self.m.phantom.alt),
+                       uavs)
+
+    def _flush(self) -> None:
+        """Close the open chunk once a wall second: a crash loses at most that."""
+        wall = time.monotonic()
+        if self.rec is not None and wall - self._flush_wall >= FLUSH_S:
+            self._flush_wall = wall
+            self.rec.flush()
+
     def _status(self, t: float) -> None:
         wall = time.monotonic()
         if not self.opts.status or wall - self._status_wall < 0.25:
@@ -255,10 +314,14 @@ class Flight:
         try:
             for i, u in enumerate(self.m.uavs):
                 url = self.opts.urls.get(u.id, vehicle_url(i, self.opts.base_port))
-                ch = Channel(open_transport(url), self.m.link.gcs_sysid, GCS_COMPID, key)
-                sessions.append(VehicleSession(u.id, i, ch, sysid(i), self.geo,
-                                               Encoder(self.opts.profile, self.geo, sysid(i)),
-                                               self._event))
+                ch = Channel(open_transport(url), self.m.link.gcs_sysid, GCS_COMPID, key,
+                             tap=self._raw_tap(u.id))
+                session = VehicleSession(u.id, i, ch, sysid(i), self.geo,
+                                         Encoder(self.opts.profile, self.geo, sysid(i)),
+                                         self._event)
+                if self.flight_writer is not None:
+                    session.on_message = self._on_message
+                sessions.append(session)
         except BridgeError as exc:
             for s in sessions:
                 s.ch.close()
@@ -282,12 +345,16 @@ class Flight:
             self.clock.start(-1e6)  # before t = 0 the clock only paces the handshake
             bridge.wait_heartbeats(self.opts.heartbeat_timeout)
             bridge.configure(self.reference)
+            self._drain()  # the handshake's traffic, before the clock starts
             bridge.restart_clock(0.0)
 
             def tick(t: float) -> None:
                 self.live.ahead(t)
                 self._measure(t)
                 self._status(t)
+                self._scene(t)
+                self._drain(DRAIN_BUDGET_S)
+                self._flush()
 
             def done(t: float) -> bool:
                 nonlocal reason
@@ -307,6 +374,7 @@ class Flight:
         finally:
             if self.opts.status:
                 self.out.write("\n")
+            self._drain()
             if self.plan_writer is not None:
                 self.plan_writer.finish(self.live.stop)
             bridge.close()
