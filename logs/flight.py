@@ -34,6 +34,8 @@ def _round(v: float) -> float:
     return v if math.isfinite(v) else 0.0
 
 
+FLIGHT_SCHEMA = {"title": "phantom.Flight", "type": "object", "properties": {
+    "start_unix": _NUM, "speedup": _NUM, "profile": {"type": "string"}}}
 RAW_SCHEMA = {"title": "phantom.MavlinkRaw", "type": "object", "properties": {
     "t": _NUM, "direction": {"type": "string", "enum": ["in", "out"]},
     "data": {"type": "string", "contentEncoding": "base64"}},
@@ -91,6 +93,11 @@ class FlightWriter:
         self.rec.write("/metrics", "phantom.Metrics", METRICS_SCHEMA, ns(t), {
             "t": t, "tracking_error": {k: _round(v) for k, v in tracking.items()},
             "coherence_spread": None if spread is None else _round(spread)})
+
+    def start(self, unix_time: float, speedup: float, profile: str) -> None:
+        """``/flight``, once at t = 0: when the mission clock started (Unix seconds)."""
+        self.rec.write("/flight", "phantom.Flight", FLIGHT_SCHEMA, 0, {
+            "start_unix": unix_time, "speedup": speedup, "profile": profile})
 
     def log(self, t: float, level: str, name: str, message: str) -> None:
         foxglove.log(self.rec, ns(t), level, name, message)

@@ -69,12 +69,33 @@ def _parser() -> argparse.ArgumentParser:
         f.add_argument("--signing-key", metavar="KEY",
                        help="MAVLink 2 signing: 64 hex digits or a passphrase")
         f.add_argument("--quiet", action="store_true", help="no live status line")
+        f.add_argument("--rerun", metavar="spawn|serve|FILE.rrd",
+                       help="live Rerun view: a local viewer, a served one, or a file")
         f.add_argument("--port-base", type=int, default=14540, metavar="P",
                        help="listen for vehicle i on udpin:127.0.0.1:P+i (default 14540)")
         if name == "fly":
             f.add_argument("--connect", action="append", default=[], metavar="ID=URL",
                            help="vehicle address (default udpin:127.0.0.1:<14540+i>)")
             f.add_argument("--heartbeat-timeout", type=float, default=10.0, metavar="S")
+    lg = sub.add_parser("log", help="inspect and export logs")
+    lgs = lg.add_subparsers(dest="action", required=True, metavar="ACTION")
+    info = lgs.add_parser("info", help="duration, vehicles, topics, message counts, gaps")
+    info.add_argument("file", metavar="FILE.mcap")
+    exp = lgs.add_parser("export", help="rebuild a MAVLink .tlog from a flight log")
+    exp.add_argument("file", metavar="FILE.mcap")
+    exp.add_argument("--tlog", required=True, metavar="OUT.tlog")
+    rp = sub.add_parser("replay", help="replay a log: to Rerun, or to a ground station")
+    rp.add_argument("file", metavar="FILE.mcap")
+    how = rp.add_mutually_exclusive_group(required=True)
+    how.add_argument("--rrd", metavar="OUT.rrd", help="write a Rerun recording")
+    how.add_argument("--spawn", action="store_true", help="open it in a Rerun viewer")
+    how.add_argument("--mavlink", metavar="URL",
+                     help="re-send the recorded telemetry, e.g. udpout:127.0.0.1:14550")
+    rp.add_argument("--speed", type=float, default=1.0, metavar="X",
+                    help="with --mavlink: X times the recorded pace (default 1)")
+    rep = sub.add_parser("report", help="render the paper's figures (PNG) and an index.html")
+    rep.add_argument("file", metavar="FILE.mcap")
+    rep.add_argument("--out", required=True, metavar="DIR")
     sub.add_parser("scenarios", help="list the built-in scenarios")
     sc = sub.add_parser("scenario", help="built-in scenario tools")
     scs = sc.add_subparsers(dest="action", required=True, metavar="ACTION")
@@ -225,6 +246,7 @@ def _flight(args: argparse.Namespace, m, out: Path, urls: dict[str, str],
                          rate_hz=args.rate or m.link.setpoint_rate, urls=urls,
                          signing=args.signing_key or m.link.signing_key,
                          heartbeat_timeout=heartbeat_timeout, status=not args.quiet,
+                         rerun=args.rerun,
                          base_port=args.port_base)
     out.parent.mkdir(parents=True, exist_ok=True)
     with Recorder(out) as rec:
@@ -283,8 +305,65 @@ def _demo(args: argparse.Namespace) -> int:
             sim.kill()
 
 
-_COMMANDS = {"check": _check, "plan": _plan, "scenarios": _scenarios, "scenario": _scenario,
-             "sim": _sim, "fly": _fly, "demo": _demo}
+def _log(args: argparse.Namespace) -> int:
+    from logs.info import describe
+    from logs.reader import LogReader
+    from logs.tlog import export
+
+    log = LogReader(args.file)
+    if args.action == "info":
+        print("\n".join(describe(log)))
+        return EXIT_OK
+    start = next((m.get("start_unix", 0.0) for _, _, m in log.messages(["/flight"])), 0.0)
+    n = export(log, args.tlog, start)
+    print(f"wrote {args.tlog} ({n} packets)")
+    return EXIT_OK
+
+
+def _replay(args: argparse.Namespace) -> int:
+    from logs.reader import LogReader
+
+    log = LogReader(args.file)
+    if args.mavlink:
+        from logs.tlog import raw_frames
+        from mavlink_bridge.replay import replay
+
+        if not args.speed > 0:
+            raise CliError(f"--speed {args.speed:g}: must be > 0")
+        frames = [(t * 1e-9, data) for t, data in raw_frames(log, "in")]
+        span = frames[-1][0] - frames[0][0]
+        print(f"replaying {len(frames)} datagrams ({span:.1f} s at {args.speed:g}x) "
+              f"to {args.mavlink}", flush=True)
+        n = replay(frames, args.mavlink, args.speed)
+        print(f"sent {n} datagrams")
+        return EXIT_OK
+    from logs.rerun_view import open_recording, replay_to_rerun
+
+    rec = open_recording(args.rrd if args.rrd else "spawn")
+    t0 = time.perf_counter()
+    n = replay_to_rerun(log, rec)
+    rec.flush()
+    rec.disconnect()
+    where = args.rrd or "a Rerun viewer"
+    print(f"replayed {n} messages to {where} in {time.perf_counter() - t0:.2f} s")
+    return EXIT_OK
+
+
+def _report(args: argparse.Namespace) -> int:
+    from logs.report import render
+
+    from logs.reader import LogReader
+
+    figures = render(LogReader(args.file), Path(args.out))
+    for f in figures:
+        print(f"wrote {f.path}")
+    print(f"wrote {Path(args.out) / 'index.html'}")
+    return EXIT_OK
+
+
+_COMMANDS = {"check": _check, "log": _log, "replay": _replay, "report": _report,
+             "plan": _plan, "scenarios": _scenarios, "scenario": _scenario, "sim": _sim,
+             "fly": _fly, "demo": _demo}
 
 
 if __name__ == "__main__":

@@ -17,6 +17,7 @@ import numpy as np
 from logs import foxglove
 from logs.flight import FlightWriter
 from logs.recorder import Recorder
+from logs.rerun_view import LiveRerun
 from logs.topics import PlanWriter
 from mavlink_bridge.bridge import GCS_COMPID, Bridge
 from mavlink_bridge.channel import Channel, signing_key
@@ -47,6 +48,7 @@ class FlightOptions:
     signing: str | None = None
     heartbeat_timeout: float = 10.0
     status: bool = True
+    rerun: str | None = None  # spawn, serve or FILE.rrd
     base_port: int = BASE_PORT
 
 
@@ -98,6 +100,7 @@ class LivePlan:
         self.planner = Planner(self.problem)
         self.writer = writer
         self.recent: list[Horizon] = []
+        self.fresh: list[Horizon] = []  # planned since the last look (for live views)
         self.plan: Plan | None = None
         self.stop: Stop | None = None
 
@@ -109,6 +112,7 @@ class LivePlan:
             if self.writer is not None:
                 self.writer.horizon(h)
             if h.times.size:
+                self.fresh.append(h)
                 self.recent = [*self.recent[-(WINDOW - 1):], h]
                 self.plan = Plan(self.problem, tuple(self.recent))
         self.stop = self.planner.stop
@@ -142,6 +146,8 @@ class Flight:
         self._queue: list[tuple] = []
         self._next_scene = self._next_tf = 0.0
         self.bridge: Bridge | None = None
+        self.viewer = None
+        self._next_view = 0.0
 
     def _ids(self) -> tuple[tuple[str, ...], tuple[str, ...]]:
         return tuple(u.id for u in self.m.uavs), tuple(u.radar for u in self.m.uavs)
@@ -275,6 +281,30 @@ class Flight:
         foxglove.scene(self.rec, tn, radars, (float(ph[0]), float(ph[1]), self.m.phantom.alt),
                        uavs)
 
+    def _view(self, t: float) -> None:
+        """The live Rerun view: each new horizon, and positions twice a mission second."""
+        if self.viewer is None:
+            return
+        ids = self._ids()[0]
+        for h in self.live.fresh:
+            s, r = h.states[:-1], h.rates[:-1]
+            cols = np.stack([s[:, 0], s[:, 1], s[:, 2], s[:, 3], s[:, 4], r[:, 3], r[:, 4]],
+                            axis=-1)  # (K, 2, N, 7)
+            self.viewer.horizon(h.times[:-1], cols[:, 0, 0], cols[:, 1], ids)
+        self.live.fresh.clear()
+        if t < self._next_view or self.live.plan is None:
+            return
+        self._next_view = t + 0.5
+        ph = self.live.plan.at(min(t, self.live.t_end)).phantom
+        uavs = [(s.id, self.m.uavs[s.index].radar, s.state.x, s.state.y)
+                for s in self.bridge.sessions if s.state is not None]
+        tracking = {}
+        for s in self.bridge.sessions:
+            if s.state is not None and 0 <= s.state.t <= self.live.t_end:
+                ref = self.live.plan.at(s.state.t).uavs[s.index]
+                tracking[s.id] = math.hypot(s.state.x - ref[0], s.state.y - ref[1])
+        self.viewer.positions(t, (float(ph[0]), float(ph[1])), uavs, tracking, None)
+
     def _flush(self) -> None:
         """Close the open chunk once a wall second: a crash loses at most that."""
         wall = time.monotonic()
@@ -333,6 +363,8 @@ class Flight:
     def run(self) -> FlightReport:
         if self.plan_writer is not None:
             self.plan_writer.mission(self.m.to_dict())
+        if self.opts.rerun:
+            self.viewer = LiveRerun(self.opts.rerun, self.m.to_dict())
         self.live.ahead(0.0)
         if self.live.plan is None:
             raise BridgeError("the planner produced no trajectory: " + (
@@ -347,12 +379,15 @@ class Flight:
             bridge.configure(self.reference)
             self._drain()  # the handshake's traffic, before the clock starts
             bridge.restart_clock(0.0)
+            if self.flight_writer is not None:
+                self.flight_writer.start(time.time(), self.opts.speedup, self.opts.profile)
 
             def tick(t: float) -> None:
                 self.live.ahead(t)
                 self._measure(t)
                 self._status(t)
                 self._scene(t)
+                self._view(t)
                 self._drain(DRAIN_BUDGET_S)
                 self._flush()
 
@@ -377,6 +412,8 @@ class Flight:
             self._drain()
             if self.plan_writer is not None:
                 self.plan_writer.finish(self.live.stop)
+            if self.viewer is not None:
+                self.viewer.close()
             bridge.close()
         stop = self.live.stop
         completed = stop is not None and stop.kind == "reached" and not reason.startswith(

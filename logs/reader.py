@@ -1,0 +1,129 @@
+"""Reading flight and plan logs, finished or not.
+
+A finished MCAP is read through its summary. An unfinished one (the recorder was killed)
+has no footer: the stream reader then yields every message of every complete chunk and
+stops quietly at the torn end, so a crash loses at most the last unflushed chunk.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from mcap.exceptions import McapError
+from mcap.reader import make_reader
+from mcap.records import Channel, Message, Schema
+from mcap.stream_reader import StreamReader
+
+from logs.errors import LogError
+
+MAGIC = b"\x89MCAP0\r\n"
+
+
+@dataclass
+class LogSummary:
+    complete: bool  # a proper footer and summary: the file was closed
+    messages: int = 0
+    topics: dict[str, tuple[str, int]] = field(default_factory=dict)  # topic -> (schema, n)
+    start_ns: int | None = None
+    end_ns: int | None = None
+
+
+class LogReader:
+    """``LogReader(path).messages(topics)`` -> ``(topic, log_time_ns, data)``, ``data``
+    the decoded JSON. Raises :class:`LogError` (one line) for what is not an MCAP log."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = str(path)
+        try:
+            with open(self.path, "rb") as f:
+                head = f.read(len(MAGIC))
+                f.seek(0, 2)
+                self.size = f.tell()
+        except OSError as exc:
+            raise LogError(self.path, f"cannot read: {exc.strerror or exc}") from None
+        if head != MAGIC:
+            raise LogError(self.path, "not an MCAP file (no MCAP magic at its start)")
+        self.complete = self._has_summary()
+
+    def _has_summary(self) -> bool:
+        try:
+            with open(self.path, "rb") as f:
+                return make_reader(f).get_summary() is not None
+        except (McapError, ValueError, EOFError, OSError, KeyError):
+            return False
+        except Exception:  # a torn file can trip the reader anywhere
+            return False
+
+    def topic_names(self) -> list[str] | None:
+        """Every topic, from the summary (``None`` for an unfinished file: it is not known
+        without reading it all)."""
+        if not self.complete:
+            return None
+        with open(self.path, "rb") as f:
+            summary = make_reader(f).get_summary()
+        return sorted({c.topic for c in summary.channels.values()})
+
+    def raw(self, topics: Iterable[str] | None = None
+            ) -> Iterator[tuple[str, int, bytes, str]]:
+        """``(topic, log_time_ns, data bytes, schema name)`` in log-time order (finished
+        file) or file order (recovered file)."""
+        wanted = None if topics is None else set(topics)
+        if self.complete:
+            with open(self.path, "rb") as f:
+                try:
+                    for schema, channel, message in make_reader(f).iter_messages(
+                            topics=list(wanted) if wanted is not None else None):
+                        yield channel.topic, message.log_time, message.data, \
+                            schema.name if schema else ""
+                except McapError as exc:
+                    raise LogError(self.path, f"corrupt MCAP: {exc}") from None
+            return
+        yield from self._recover(wanted)
+
+    def _recover(self, wanted: set[str] | None) -> Iterator[tuple[str, int, bytes, str]]:
+        schemas: dict[int, str] = {}
+        channels: dict[int, str] = {}
+        schema_of: dict[int, str] = {}
+        with open(self.path, "rb") as f:
+            records = StreamReader(f, skip_magic=False).records
+            while True:
+                try:
+                    record = next(records)
+                except StopIteration:
+                    return
+                except Exception:  # the torn end of an unfinished file
+                    return
+                if isinstance(record, Schema):
+                    schemas[record.id] = record.name
+                elif isinstance(record, Channel):
+                    channels[record.id] = record.topic
+                    schema_of[record.id] = schemas.get(record.schema_id, "")
+                elif isinstance(record, Message):
+                    topic = channels.get(record.channel_id)
+                    if topic is not None and (wanted is None or topic in wanted):
+                        yield topic, record.log_time, record.data, \
+                            schema_of.get(record.channel_id, "")
+
+    def messages(self, topics: Iterable[str] | None = None
+                 ) -> Iterator[tuple[str, int, dict]]:
+        for topic, t, data, _ in self.raw(topics):
+            try:
+                yield topic, t, json.loads(data)
+            except ValueError:
+                raise LogError(self.path, f"message on {topic} is not JSON") from None
+
+    def summary(self) -> LogSummary:
+        s = LogSummary(self.complete)
+        for topic, t, _, schema in self.raw():
+            name, n = s.topics.get(topic, (schema, 0))
+            s.topics[topic] = (name, n + 1)
+            s.messages += 1
+            s.start_ns = t if s.start_ns is None else min(s.start_ns, t)
+            s.end_ns = t if s.end_ns is None else max(s.end_ns, t)
+        if s.messages == 0 and not self.complete:
+            raise LogError(self.path, "an unfinished MCAP with no complete chunk: nothing "
+                           "to recover")
+        return s

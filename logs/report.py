@@ -1,0 +1,257 @@
+"""``phantom report``: the paper's figures from a plan or flight log, and an index.html.
+
+Fig. 4 tracks (radars, lines of sight at a few instants, phantom and UAV paths); Fig. 5
+speed and turn rate with their bounds; Fig. 6 torque and force; Fig. 7 ``v_i/v`` and
+``r_i/R_i``; for flights, tracking error and coherence spread.
+"""
+
+from __future__ import annotations
+
+import html
+from collections import defaultdict
+from dataclasses import dataclass
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+
+from logs.errors import LogError
+from logs.reader import LogReader
+
+PHANTOM_COLOR = "black"
+
+
+@dataclass(frozen=True)
+class Figure:
+    path: Path
+    title: str
+    panels: tuple[str, ...]
+
+
+@dataclass
+class _Data:
+    mission: dict
+    plan: dict[str, np.ndarray]  # who -> (S, 8) t, x, y, heading, speed, turn_rate, f, tau
+    flown: dict[str, np.ndarray]  # vid -> (S, 6) t, x, y, alt, heading, speed
+    metrics_t: np.ndarray
+    tracking: dict[str, np.ndarray]
+    spread: np.ndarray
+    stop: dict | None
+    horizons: list[dict]
+
+
+_PLAN_FIELDS = ("t", "x", "y", "heading", "speed", "turn_rate", "force", "torque")
+
+
+def _load(log: LogReader) -> _Data:
+    names = log.topic_names()
+    wanted = None if names is None else [
+        t for t in names if t in ("/mission", "/plan/phantom", "/plan/stop", "/plan/horizon",
+                                  "/metrics")
+        or t.startswith("/plan/uav/") or (t.startswith("/vehicle/") and t.endswith("/state"))]
+    mission, stop = None, None
+    plan: dict[str, list] = defaultdict(list)
+    flown: dict[str, list] = defaultdict(list)
+    metrics: list[dict] = []
+    horizons: list[dict] = []
+    for topic, _, m in log.messages(wanted):
+        if topic == "/mission":
+            mission = m
+        elif topic == "/plan/phantom" or topic.startswith("/plan/uav/"):
+            who = "phantom" if topic == "/plan/phantom" else topic.rsplit("/", 1)[1]
+            plan[who].append([m[k] for k in _PLAN_FIELDS])
+        elif topic.startswith("/vehicle/") and topic.endswith("/state"):
+            flown[topic.split("/")[2]].append(
+                [m[k] for k in ("t", "x", "y", "alt", "heading", "speed")])
+        elif topic == "/metrics":
+            metrics.append(m)
+        elif topic == "/plan/stop":
+            stop = m
+        elif topic == "/plan/horizon":
+            horizons.append(m)
+    if mission is None or "phantom" not in plan:
+        raise LogError(log.path, "no /mission and /plan/phantom: not a phantom-track log")
+
+    def arr(d: dict[str, list]) -> dict[str, np.ndarray]:
+        return {k: np.array(sorted(v)) for k, v in d.items()}
+
+    ids = sorted({k for m in metrics for k in m["tracking_error"]})
+    mt = np.array([m["t"] for m in metrics])
+    tracking = {v: np.array([m["tracking_error"].get(v, np.nan) for m in metrics])
+                for v in ids}
+    spread = np.array([np.nan if m.get("coherence_spread") is None else m["coherence_spread"]
+                       for m in metrics])
+    return _Data(mission, arr(plan), arr(flown), mt, tracking, spread, stop, horizons)
+
+
+def _bounds(lim: dict, v: np.ndarray) -> np.ndarray:
+    bound = np.full_like(v, np.inf if lim.get("turn_rate_max") is None
+                         else lim["turn_rate_max"])
+    if lim.get("min_turn_radius"):
+        bound = np.minimum(bound, v / lim["min_turn_radius"])
+    return bound
+
+
+def _save(fig, path: Path) -> None:
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _fig4(d: _Data, out: Path) -> Figure:
+    fig, ax = plt.subplots(figsize=(8, 7))
+    radars = {r["id"]: (r["x"], r["y"]) for r in d.mission["radars"]}
+    ph = d.plan["phantom"]
+    for rid, (x, y) in radars.items():
+        ax.plot(x / 1e3, y / 1e3, "^", color="tab:orange", ms=10)
+        ax.annotate(rid, (x / 1e3, y / 1e3), textcoords="offset points", xytext=(5, 5))
+    for k in np.linspace(0, len(ph) - 1, 5).astype(int):
+        for x, y in radars.values():
+            ax.plot([x / 1e3, ph[k, 1] / 1e3], [y / 1e3, ph[k, 2] / 1e3], color="0.75",
+                    lw=0.7, zorder=0)
+    ax.plot(ph[:, 1] / 1e3, ph[:, 2] / 1e3, color=PHANTOM_COLOR, lw=2, label="phantom")
+    for uid, tr in sorted(d.plan.items()):
+        if uid == "phantom":
+            continue
+        ax.plot(tr[:, 1] / 1e3, tr[:, 2] / 1e3, "--", lw=1.2, label=f"{uid} plan")
+        if uid in d.flown:
+            fl = d.flown[uid]
+            ax.plot(fl[:, 1] / 1e3, fl[:, 2] / 1e3, lw=0.8, label=f"{uid} flown")
+    for wp in d.mission["phantom"]["waypoints"]:
+        ax.plot(wp[0] / 1e3, wp[1] / 1e3, "x", color=PHANTOM_COLOR, ms=10)
+    title = "Fig. 4: tracks of the phantom and the UAVs"
+    ax.set(title=title, xlabel="east (km)", ylabel="north (km)", aspect="equal")
+    ax.legend(fontsize=7, loc="best")
+    _save(fig, out / "fig4_tracks.png")
+    return Figure(out / "fig4_tracks.png", title, (title,))
+
+
+def _per_vehicle(d: _Data):
+    lims = {u["id"]: u["limits"] for u in d.mission["uavs"]}
+    lims["phantom"] = d.mission["phantom"]["limits"]
+    for who in ["phantom", *sorted(k for k in d.plan if k != "phantom")]:
+        yield who, d.plan[who], lims[who]
+
+
+def _fig5(d: _Data, out: Path) -> Figure:
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(9, 7), sharex=True)
+    for who, tr, lim in _per_vehicle(d):
+        color = PHANTOM_COLOR if who == "phantom" else None
+        line, = a1.plot(tr[:, 0], tr[:, 4], label=who, color=color)
+        for b in (lim["speed_min"], lim["speed_max"]):
+            a1.axhline(b, ls=":", lw=0.8, color=line.get_color())
+        a2.plot(tr[:, 0], tr[:, 5], color=line.get_color(), label=who)
+        bound = _bounds(lim, tr[:, 4])
+        a2.plot(tr[:, 0], bound, ":", lw=0.8, color=line.get_color())
+        a2.plot(tr[:, 0], -bound, ":", lw=0.8, color=line.get_color())
+        if who in d.flown:
+            a1.plot(d.flown[who][:, 0], d.flown[who][:, 5], lw=0.6, alpha=0.6,
+                    color=line.get_color())
+    t1, t2 = "Fig. 5a: speed (m/s) with bounds", "Fig. 5b: turn rate (rad/s) with bounds"
+    a1.set(title=t1, ylabel="m/s")
+    a2.set(title=t2, ylabel="rad/s", xlabel="mission time (s)")
+    a1.legend(fontsize=7, ncol=5)
+    _save(fig, out / "fig5_speed_turn_rate.png")
+    return Figure(out / "fig5_speed_turn_rate.png", "Fig. 5: speed and turn rate", (t1, t2))
+
+
+def _fig6(d: _Data, out: Path) -> Figure:
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(9, 7), sharex=True)
+    for who, tr, _lim in _per_vehicle(d):
+        color = PHANTOM_COLOR if who == "phantom" else None
+        line, = a1.plot(tr[:, 0], tr[:, 7], label=who, color=color)
+        a2.plot(tr[:, 0], tr[:, 6], label=who, color=line.get_color())
+    tau = d.mission["phantom"]["limits"]["torque_max"]
+    f = d.mission["phantom"]["limits"]["force_max"]
+    for ax, b in ((a1, tau), (a2, f)):
+        ax.axhline(b, ls=":", color="k", lw=0.8)
+        ax.axhline(-b, ls=":", color="k", lw=0.8)
+    t1, t2 = "Fig. 6a: torque (rad/s², unit inertia)", "Fig. 6b: force (m/s², unit mass)"
+    a1.set(title=t1)
+    a2.set(title=t2, xlabel="mission time (s)")
+    a1.legend(fontsize=7, ncol=5)
+    _save(fig, out / "fig6_torque_force.png")
+    return Figure(out / "fig6_torque_force.png", "Fig. 6: torque and force", (t1, t2))
+
+
+def _fig7(d: _Data, out: Path) -> Figure:
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(9, 7), sharex=True)
+    ph = d.plan["phantom"]
+    radars = {r["id"]: (r["x"], r["y"]) for r in d.mission["radars"]}
+    for u in d.mission["uavs"]:
+        tr = d.plan.get(u["id"])
+        if tr is None:
+            continue
+        n = min(len(tr), len(ph))
+        bx, by = radars[u["radar"]]
+        line, = a1.plot(tr[:n, 0], tr[:n, 4] / ph[:n, 4], label=u["id"])
+        r = np.hypot(tr[:n, 1] - bx, tr[:n, 2] - by)
+        big_r = np.hypot(ph[:n, 1] - bx, ph[:n, 2] - by)
+        a2.plot(tr[:n, 0], r / big_r, color=line.get_color(), label=u["id"])
+        a2.axhline(u["speed_ratio"], ls=":", lw=0.8, color=line.get_color())
+    t1, t2 = "Fig. 7a: speed ratio v_i/v", "Fig. 7b: range ratio r_i/R_i (dotted: v_i/v)"
+    a1.set(title=t1)
+    a2.set(title=t2, xlabel="mission time (s)")
+    a1.legend(fontsize=7, ncol=5)
+    _save(fig, out / "fig7_ratios.png")
+    return Figure(out / "fig7_ratios.png", "Fig. 7: v_i/v and r_i/R_i", (t1, t2))
+
+
+def _fig_flight(d: _Data, out: Path) -> Figure:
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+    for vid, err in d.tracking.items():
+        a1.plot(d.metrics_t, err, label=vid)
+    a2.plot(d.metrics_t, d.spread, color="k")
+    t1 = "Tracking error (m): distance from the reference at the telemetry's time"
+    t2 = "Coherence spread (m): largest distance between the phantoms the radars see"
+    a1.set(title=t1)
+    a2.set(title=t2, xlabel="mission time (s)")
+    a1.legend(fontsize=7, ncol=5)
+    _save(fig, out / "flight_metrics.png")
+    return Figure(out / "flight_metrics.png", "Flight: tracking error and coherence", (t1, t2))
+
+
+def render(log: LogReader, out: Path) -> list[Figure]:
+    """Render every figure the log supports into ``out``; write ``out/index.html``."""
+    d = _load(log)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise LogError(str(out), f"cannot create: {exc.strerror or exc}") from None
+    figures = [_fig4(d, out), _fig5(d, out), _fig6(d, out), _fig7(d, out)]
+    if d.flown and len(d.metrics_t):
+        figures.append(_fig_flight(d, out))
+    _index(d, log, out, figures)
+    return figures
+
+
+def _index(d: _Data, log: LogReader, out: Path, figures: list[Figure]) -> None:
+    modes = defaultdict(int)
+    for h in d.horizons:
+        modes[h["mode"] if isinstance(h["mode"], str) else "partial"] += 1
+    rows = [("mission", d.mission.get("name", "?")),
+            ("log", log.path + ("" if log.complete else " (recovered, unfinished)")),
+            ("UAVs", ", ".join(u["id"] for u in d.mission["uavs"])),
+            ("horizons", ", ".join(f"{k} {v}" for k, v in sorted(modes.items()))),
+            ("stop", d.stop["message"] if d.stop else "-")]
+    if d.flown and len(d.metrics_t):
+        rows.append(("max tracking error", ", ".join(
+            f"{v} {np.nanmax(e):.2f} m" for v, e in d.tracking.items())))
+        rows.append(("max coherence spread", f"{np.nanmax(d.spread):.2f} m"
+                     if np.isfinite(d.spread).any() else "-"))
+    table = "\n".join(f"<tr><th>{html.escape(k)}</th><td>{html.escape(str(v))}</td></tr>"
+                      for k, v in rows)
+    imgs = "\n".join(f'<figure><img src="{f.path.name}" alt="{html.escape(f.title)}">'
+                     f"<figcaption>{html.escape(f.title)}</figcaption></figure>" for f in figures)
+    (out / "index.html").write_text(f"""<!doctype html>
+<html><head><meta charset="utf-8"><title>phantom-track report: {html.escape(
+        str(d.mission.get("name", "")))}</title>
+<style>body{{font-family:sans-serif;max-width:1000px;margin:2em auto}}
+th{{text-align:left;padding-right:1em}}img{{max-width:100%}}</style></head>
+<body><h1>phantom-track report</h1><table>{table}</table>
+{imgs}
+</body></html>
+""", encoding="utf-8")

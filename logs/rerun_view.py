@@ -1,0 +1,289 @@
+"""Rerun: one blueprint and one set of entity paths for live flights and replays.
+
+Views: a top-down 2-D view of radars, lines of sight, phantom and UAV tracks; a map view;
+time series of speed and turn rate with their limits, force and torque, ``v_i/v`` and
+``r_i/R_i``, tracking error and coherence spread. Timeline ``mission_time`` (duration).
+
+Replays send whole time series with ``rr.send_columns`` (about 100x faster than per-call
+``rr.log``); positions go at one sample per mission second.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import defaultdict
+from dataclasses import dataclass, field
+
+import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
+
+from logs.errors import LogError
+from logs.reader import LogReader
+from planner.geodesy import Geodetic
+
+TIMELINE = "mission_time"
+APP = "phantom_track"
+COLORS = {"radar": (230, 150, 30), "phantom": (230, 30, 50), "plan": (120, 120, 120),
+          "uav": (30, 130, 230), "los": (160, 160, 160)}
+
+
+def blueprint() -> rrb.Blueprint:
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Vertical(
+                rrb.Spatial2DView(name="Top-down (ENU m)", origin="/top"),
+                rrb.MapView(name="Map", origin="/map"),
+            ),
+            rrb.Vertical(
+                rrb.TimeSeriesView(name="Speed (m/s) and limits", origin="/speed"),
+                rrb.TimeSeriesView(name="Turn rate (rad/s) and limits", origin="/turn_rate"),
+                rrb.TimeSeriesView(name="Force (m/s²) and torque (rad/s²)", origin="/control"),
+                rrb.TimeSeriesView(name="v_i/v and r_i/R_i", origin="/ratio"),
+                rrb.TimeSeriesView(name="Tracking error and coherence spread (m)",
+                                   origin="/metrics"),
+            ),
+            column_shares=[2, 3],
+        ),
+        collapse_panels=True,
+    )
+
+
+def open_recording(mode: str) -> rr.RecordingStream:
+    """``mode``: a ``.rrd`` path, ``"spawn"`` (a local viewer) or ``"serve"`` (gRPC and
+    the web viewer)."""
+    rec = rr.RecordingStream(APP)
+    if mode == "spawn":
+        rec.spawn(default_blueprint=blueprint())
+    elif mode == "serve":
+        uri = rec.serve_grpc(default_blueprint=blueprint())
+        rr.serve_web_viewer(connect_to=uri)
+    else:
+        if not mode.endswith(".rrd"):
+            raise LogError(mode, "expected spawn, serve or a file ending in .rrd")
+        try:
+            rec.save(mode, default_blueprint=blueprint())
+        except Exception as exc:  # rerun reports I/O errors as its own exception types
+            raise LogError(mode, f"cannot write: {exc}") from None
+    return rec
+
+
+def static_scene(rec: rr.RecordingStream, mission: dict) -> Geodetic:
+    """Radars in both views, and the limits as flat series; returns the mission frame."""
+    o = mission["origin"]
+    geo = Geodetic(o["lat"], o["lon"], o["alt"])
+    radars = mission["radars"]
+    pts = [[r["x"], r["y"]] for r in radars]
+    rec.log("/top/radars", rr.Points2D(pts, labels=[r["id"] for r in radars], radii=300.0,
+                                       colors=COLORS["radar"]), static=True)
+    rec.log("/map/radars", rr.GeoPoints(lat_lon=[geo.to_geodetic(x, y, 0.0)[:2] for x, y in pts],
+                                        radii=rr.Radius.ui_points(8.0), colors=COLORS["radar"]),
+            static=True)
+    for kind, names in (("speed", ("min", "max")), ("turn_rate", ("bound",))):
+        for name in names:
+            rec.log(f"/{kind}/limit_{name}", rr.SeriesLines(colors=[200, 60, 60], widths=1.0,
+                                                            names=f"limit {name}"), static=True)
+    return geo
+
+
+def send_series(rec: rr.RecordingStream, path: str, t: np.ndarray, v: np.ndarray) -> None:
+    if len(t):
+        rec.send_columns(path, indexes=[rr.TimeColumn(TIMELINE, duration=t)],
+                         columns=rr.Scalars.columns(scalars=np.asarray(v, float)))
+
+
+def set_time(rec: rr.RecordingStream, t: float) -> None:
+    rec.set_time(TIMELINE, duration=t)
+
+
+@dataclass
+class _Series:
+    t: list[float] = field(default_factory=list)
+    v: list[float] = field(default_factory=list)
+
+    def add(self, t: float, v: float) -> None:
+        self.t.append(t)
+        self.v.append(v)
+
+
+def _wanted(topic: str) -> bool:
+    return (topic in ("/mission", "/plan/phantom", "/metrics") or topic.startswith("/plan/uav/")
+            or (topic.startswith("/vehicle/") and topic.endswith("/state")))
+
+
+def replay_to_rerun(log: LogReader, rec: rr.RecordingStream) -> int:
+    """Convert a plan or flight log; returns the number of messages read."""
+    names = log.topic_names()
+    topics = None if names is None else [t for t in names if _wanted(t)]
+    mission = None
+    series: dict[str, _Series] = defaultdict(_Series)
+    tracks: dict[str, list[tuple[float, float, float]]] = defaultdict(list)
+    n = 0
+    for topic, _, m in log.messages(topics):
+        n += 1
+        if topic == "/mission":
+            mission = m
+        elif topic == "/plan/phantom" or topic.startswith("/plan/uav/"):
+            who = "phantom" if topic == "/plan/phantom" else topic.rsplit("/", 1)[1]
+            t = m["t"]
+            tracks[f"plan/{who}"].append((t, m["x"], m["y"]))
+            series[f"/speed/{who}"].add(t, m["speed"])
+            series[f"/turn_rate/{who}"].add(t, m["turn_rate"])
+            series[f"/control/force/{who}"].add(t, m["force"])
+            series[f"/control/torque/{who}"].add(t, m["torque"])
+        elif topic.startswith("/vehicle/") and topic.endswith("/state"):
+            vid = topic.split("/")[2]
+            tracks[f"flown/{vid}"].append((m["t"], m["x"], m["y"]))
+            series[f"/speed/{vid}/flown"].add(m["t"], m["speed"])
+        elif topic == "/metrics":
+            for vid, err in m["tracking_error"].items():
+                series[f"/metrics/tracking_error/{vid}"].add(m["t"], err)
+            if m.get("coherence_spread") is not None:
+                series["/metrics/coherence_spread"].add(m["t"], m["coherence_spread"])
+    if mission is None:
+        raise LogError(log.path, "no /mission message: not a phantom-track log")
+    geo = static_scene(rec, mission)
+    _limits(rec, mission, series)
+    _ratios(mission, tracks, series)
+    for path, s in series.items():
+        order = np.argsort(s.t, kind="stable")
+        send_series(rec, path, np.asarray(s.t)[order], np.asarray(s.v)[order])
+    _tracks(rec, mission, geo, tracks)
+    return n
+
+
+def _limits(rec: rr.RecordingStream, mission: dict, series: dict[str, _Series]) -> None:
+    plan_t = series.get("/speed/phantom")
+    if plan_t is None or not plan_t.t:
+        return
+    ends = np.array([min(plan_t.t), max(plan_t.t)])
+    lims = [u["limits"] for u in mission["uavs"]] + [mission["phantom"]["limits"]]
+    for name, key in (("min", "speed_min"), ("max", "speed_max")):
+        for lim in {lm[key] for lm in lims}:
+            send_series(rec, f"/speed/limit_{name}/{lim:g}", ends, [lim, lim])
+    for lm in lims:
+        r, w = lm.get("min_turn_radius"), lm.get("turn_rate_max")
+        bound = min(x for x in (w, lm["speed_max"] / r if r else None) if x is not None)
+        send_series(rec, f"/turn_rate/limit_bound/{bound:.4g}", ends, [bound, bound])
+
+
+def _ratios(mission: dict, tracks: dict, series: dict[str, _Series]) -> None:
+    """``v_i/v`` and ``r_i/R_i`` of the plan (paper Fig. 7)."""
+    ph = np.array(tracks.get("plan/phantom", []))
+    if not len(ph):
+        return
+    radars = {r["id"]: (r["x"], r["y"]) for r in mission["radars"]}
+    ph_speed = dict(zip(series["/speed/phantom"].t, series["/speed/phantom"].v, strict=True))
+    for u in mission["uavs"]:
+        tr = np.array(tracks.get(f"plan/{u['id']}", []))
+        if not len(tr):
+            continue
+        bx, by = radars[u["radar"]]
+        n = min(len(tr), len(ph))
+        r = np.hypot(tr[:n, 1] - bx, tr[:n, 2] - by)
+        big_r = np.hypot(ph[:n, 1] - bx, ph[:n, 2] - by)
+        s = series[f"/ratio/r/{u['id']}"]
+        s.t, s.v = list(tr[:n, 0]), list(r / big_r)
+        sp = series[f"/speed/{u['id']}"]
+        ratio = series[f"/ratio/v/{u['id']}"]
+        ratio.t = sp.t
+        ratio.v = [v / ph_speed.get(t, math.nan) for t, v in zip(sp.t, sp.v, strict=True)]
+
+
+def _tracks(rec: rr.RecordingStream, mission: dict, geo: Geodetic, tracks: dict) -> None:
+    """Whole paths (static), and positions with lines of sight once a mission second."""
+    radars = {r["id"]: (r["x"], r["y"]) for r in mission["radars"]}
+    radar_of = {u["id"]: u["radar"] for u in mission["uavs"]}
+    for key, pts in tracks.items():
+        kind, who = key.split("/")
+        xy = np.array(pts)[:, 1:]
+        color = COLORS["phantom"] if who == "phantom" else (
+            COLORS["plan"] if kind == "plan" else COLORS["uav"])
+        rec.log(f"/top/{kind}/{who}", rr.LineStrips2D([xy], colors=color, radii=30.0),
+                static=True)
+        step = max(1, len(xy) // 2000)
+        ll = [geo.to_geodetic(x, y, 0.0)[:2] for x, y in xy[::step]]
+        rec.log(f"/map/{kind}/{who}", rr.GeoLineStrings(lat_lon=[ll], colors=color,
+                                                        radii=rr.Radius.ui_points(2.0)),
+                static=True)
+    phantom = tracks.get("plan/phantom", [])
+    current = {k: {} for k in tracks}
+    for key, pts in tracks.items():  # one sample per mission second
+        for t, x, y in pts:
+            current[key].setdefault(int(t), (x, y))
+    for sec in sorted({int(t) for t, _, _ in phantom}):
+        set_time(rec, float(sec))
+        px, py = current["plan/phantom"][sec]
+        rec.log("/top/phantom", rr.Points2D([[px, py]], radii=400.0, colors=COLORS["phantom"]))
+        rec.log("/map/phantom", rr.GeoPoints(lat_lon=[geo.to_geodetic(px, py, 0.0)[:2]],
+                                             radii=rr.Radius.ui_points(8.0),
+                                             colors=COLORS["phantom"]))
+        kind = "flown" if any(k.startswith("flown/") for k in tracks) else "plan"
+        for uid, rid in radar_of.items():
+            pos = current.get(f"{kind}/{uid}", {}).get(sec)
+            if pos is None:
+                continue
+            bx, by = radars[rid]
+            rec.log(f"/top/los/{uid}", rr.LineStrips2D([[[bx, by], [px, py]]],
+                                                       colors=COLORS["los"], radii=10.0))
+            rec.log(f"/top/uav/{uid}", rr.Points2D([pos], radii=250.0, labels=[uid],
+                                                   colors=COLORS["uav"]))
+            rec.log(f"/map/uav/{uid}", rr.GeoPoints(lat_lon=[geo.to_geodetic(*pos, 0.0)[:2]],
+                                                    radii=rr.Radius.ui_points(6.0),
+                                                    colors=COLORS["uav"]))
+
+
+class LiveRerun:
+    """Rerun during a flight: fed by the flight loop, the same paths as a replay."""
+
+    def __init__(self, mode: str, mission: dict) -> None:
+        self.rec = open_recording(mode)
+        self.mission = mission
+        self.geo = static_scene(self.rec, mission)
+        self.radars = {r["id"]: (r["x"], r["y"]) for r in mission["radars"]}
+
+    def horizon(self, times: np.ndarray, phantom: np.ndarray, uavs: np.ndarray,
+                ids: tuple[str, ...]) -> None:
+        """Plan samples of one horizon: ``phantom`` (K, 7), ``uavs`` (K, N, 7)."""
+        rec = self.rec
+        names = ("phantom", *ids)
+        cols = (phantom, *(uavs[:, i] for i in range(len(ids))))
+        for who, c in zip(names, cols, strict=True):
+            send_series(rec, f"/speed/{who}", times, c[:, 3])
+            send_series(rec, f"/turn_rate/{who}", times, c[:, 4])
+            send_series(rec, f"/control/force/{who}", times, c[:, 5])
+            send_series(rec, f"/control/torque/{who}", times, c[:, 6])
+        for i, u in enumerate(self.mission["uavs"]):
+            bx, by = self.radars[u["radar"]]
+            r = np.hypot(uavs[:, i, 0] - bx, uavs[:, i, 1] - by)
+            big_r = np.hypot(phantom[:, 0] - bx, phantom[:, 1] - by)
+            send_series(rec, f"/ratio/r/{u['id']}", times, r / big_r)
+            send_series(rec, f"/ratio/v/{u['id']}", times, uavs[:, i, 3] / phantom[:, 3])
+
+    def positions(self, t: float, phantom_xy: tuple[float, float],
+                  uavs: list[tuple[str, str, float, float]],
+                  tracking: dict[str, float], spread: float | None) -> None:
+        rec = self.rec
+        set_time(rec, t)
+        px, py = phantom_xy
+        rec.log("/top/phantom", rr.Points2D([[px, py]], radii=400.0, colors=COLORS["phantom"]))
+        rec.log("/map/phantom", rr.GeoPoints(lat_lon=[self.geo.to_geodetic(px, py, 0.0)[:2]],
+                                             radii=rr.Radius.ui_points(8.0),
+                                             colors=COLORS["phantom"]))
+        for uid, rid, x, y in uavs:
+            bx, by = self.radars[rid]
+            rec.log(f"/top/los/{uid}", rr.LineStrips2D([[[bx, by], [px, py]]],
+                                                       colors=COLORS["los"], radii=10.0))
+            rec.log(f"/top/uav/{uid}", rr.Points2D([[x, y]], radii=250.0, labels=[uid],
+                                                   colors=COLORS["uav"]))
+            rec.log(f"/map/uav/{uid}", rr.GeoPoints(lat_lon=[self.geo.to_geodetic(x, y, 0.0)[:2]],
+                                                    radii=rr.Radius.ui_points(6.0),
+                                                    colors=COLORS["uav"]))
+        for uid, err in tracking.items():
+            rec.log(f"/metrics/tracking_error/{uid}", rr.Scalars(err))
+        if spread is not None:
+            rec.log("/metrics/coherence_spread", rr.Scalars(spread))
+
+    def close(self) -> None:
+        self.rec.flush()
+        self.rec.disconnect()
