@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import signal
 import sys
 import time
 from collections.abc import Sequence
@@ -104,8 +105,14 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
+def _terminate(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt  # SIGTERM closes logs the way Ctrl-C does
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = _parser().parse_args(argv)
+    if args.command in ("fly", "demo"):
+        signal.signal(signal.SIGTERM, _terminate)
     from logs.errors import LogError
     from mavlink_bridge.errors import BridgeError
     from planner.errors import PlannerError
@@ -254,6 +261,9 @@ def _flight(args: argparse.Namespace, m, out: Path, urls: dict[str, str],
     for line in report.lines():
         print(line)
     print(f"wrote {out}")
+    if report.reason == "interrupted":
+        print("phantom: interrupted; the log is closed", file=sys.stderr)
+        return 130
     lost = [vid for vid, v in report.vehicles.items() if v.lost_at is not None]
     if lost:
         print(f"phantom: error: vehicle {lost[0]} lost: {report.reason}", file=sys.stderr)
@@ -350,9 +360,8 @@ def _replay(args: argparse.Namespace) -> int:
 
 
 def _report(args: argparse.Namespace) -> int:
-    from logs.report import render
-
     from logs.reader import LogReader
+    from logs.report import render
 
     figures = render(LogReader(args.file), Path(args.out))
     for f in figures:

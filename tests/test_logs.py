@@ -1,0 +1,225 @@
+"""Flight recorder and review: round trips, crash recovery, Rerun files, tlog export,
+figures, replay to a ground station, and clear errors on foreign or corrupt files."""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from logs.reader import LogReader
+from logs.recorder import Recorder
+from tests.conftest import run_cli
+from tests.flightkit import ROOT, Sim, fly
+
+SPEEDUP = "20"
+
+
+@pytest.fixture(scope="module")
+def flight_log(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("flight") / "flight.mcap"
+    with Sim("--speedup", SPEEDUP, "--port-base", "36540"):
+        res = fly("--speedup", SPEEDUP, "--port-base", "36540", "--out", str(out))
+    assert res.returncode == 0, res.stdout + res.stderr
+    return out
+
+
+def test_write_read_round_trip(tmp_path):
+    path = tmp_path / "rt.mcap"
+    sent = []
+    with Recorder(path) as rec:
+        for k in range(500):
+            msg = {"t": k * 0.1, "x": float(k), "name": f"n{k % 7}", "nested": {"a": [k, k]}}
+            topic = f"/topic/{k % 3}"
+            rec.write(topic, "test.Msg", {"type": "object"}, k * 100_000_000, msg)
+            sent.append((topic, k * 100_000_000, msg))
+        rec.close()  # safe twice
+    log = LogReader(path)
+    assert log.complete
+    assert sorted(log.messages(), key=lambda m: (m[1], m[0])) == sorted(
+        sent, key=lambda m: (m[1], m[0]))
+    s = log.summary()
+    assert s.messages == 500 and s.topics["/topic/1"] == ("test.Msg", 167)
+
+
+def test_flight_log_holds_everything(flight_log):
+    topics = LogReader(flight_log).topic_names()
+    for uid in ("U1", "U4"):
+        assert {f"/vehicle/{uid}/state", f"/vehicle/{uid}/setpoint", f"/vehicle/{uid}/fix",
+                f"/mavlink/{uid}/raw", f"/mavlink/{uid}/in/GLOBAL_POSITION_INT",
+                f"/mavlink/{uid}/in/HEARTBEAT", f"/mavlink/{uid}/in/COMMAND_ACK",
+                f"/mavlink/{uid}/out/SET_POSITION_TARGET_GLOBAL_INT",
+                f"/mavlink/{uid}/out/COMMAND_LONG"} <= set(topics)
+    assert {"/mission", "/flight", "/plan/phantom", "/plan/horizon", "/plan/stop", "/metrics",
+            "/log", "/phantom/fix", "/scene", "/tf"} <= set(topics)
+    log = LogReader(flight_log)
+    fix = next(m for _, _, m in log.messages(["/vehicle/U1/fix"]))
+    assert set(fix) >= {"timestamp", "latitude", "longitude", "altitude"}
+    assert set(fix["timestamp"]) == {"sec", "nsec"} and 47 < fix["latitude"] < 48
+    scene = next(m for _, _, m in log.messages(["/scene"]))
+    ids = {e["id"] for e in scene["entities"]}
+    assert ids == {"radars", "lines_of_sight", "phantom", "uavs"}
+    levels = {m["level"] for _, _, m in log.messages(["/log"])}
+    assert 2 in levels
+
+
+def test_info_describes_the_flight(flight_log):
+    res = run_cli("log", "info", str(flight_log))
+    assert res.code == 0, res.err
+    assert "complete MCAP" in res.out and "vehicles: U1, U2, U3, U4" in res.out
+    assert "gaps in vehicle state" in res.out and "/metrics" in res.out
+
+
+def test_tlog_export_reads_back_with_pymavlink(flight_log, tmp_path):
+    from pymavlink import mavutil
+
+    out = tmp_path / "f.tlog"
+    res = run_cli("log", "export", str(flight_log), "--tlog", str(out))
+    assert res.code == 0, res.err
+    conn = mavutil.mavlink_connection(str(out))
+    counts: dict[str, int] = {}
+    stamps = []
+    while (m := conn.recv_match()) is not None:
+        counts[m.get_type()] = counts.get(m.get_type(), 0) + 1
+        stamps.append(m._timestamp)
+    expected: dict[str, int] = {}
+    for topic, n in LogReader(flight_log).summary().topics.items():
+        parts = topic.split("/")
+        if len(parts) == 5 and parts[1] == "mavlink":
+            expected[parts[4]] = expected.get(parts[4], 0) + n[1]
+    assert counts == expected
+    assert stamps == sorted(stamps) and 80 < stamps[-1] - stamps[0] < 100  # mission pace
+
+
+def test_rrd_passes_rerun_verify(flight_log, tmp_path):
+    out = tmp_path / "f.rrd"
+    res = run_cli("replay", str(flight_log), "--rrd", str(out))
+    assert res.code == 0, res.err
+    rerun = Path(sys.executable).parent / "rerun"
+    proc = subprocess.run([str(rerun), "rrd", "verify", str(out)], capture_output=True,
+                          text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert "verified without error" in proc.stdout + proc.stderr
+
+
+def test_report_figures_have_their_panels(flight_log, tmp_path):
+    from matplotlib.image import imread
+
+    from logs.report import render
+
+    figures = render(LogReader(flight_log), tmp_path)
+    titles = [p for f in figures for p in f.panels]
+    for expected in ("Fig. 4", "Fig. 5a", "Fig. 5b", "Fig. 6a", "Fig. 6b", "Fig. 7a",
+                     "Fig. 7b", "Tracking error", "Coherence spread"):
+        assert any(t.startswith(expected) for t in titles), expected
+    for f in figures:
+        img = imread(f.path)
+        assert img.shape[0] > 400 and img[..., :3].std() > 0.05  # not blank
+    index = (tmp_path / "index.html").read_text()
+    assert all(f.path.name in index for f in figures) and "max tracking error" in index
+
+
+def test_replay_resends_the_telemetry_at_pace(flight_log):
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", 0))
+    sock.settimeout(0.5)
+    port = sock.getsockname()[1]
+    proc = subprocess.Popen([sys.executable, "-m", "mission.cli", "replay", str(flight_log),
+                             "--mavlink", f"udpout:127.0.0.1:{port}", "--speed", "30"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            cwd=ROOT)
+    got, t0 = 0, time.monotonic()
+    try:
+        while True:
+            try:
+                sock.recv(65535)
+                got += 1
+            except TimeoutError:
+                if proc.poll() is not None:
+                    break
+    finally:
+        sock.close()
+    wall = time.monotonic() - t0
+    out, err = proc.communicate(timeout=10)
+    assert proc.returncode == 0, err
+    sent = int(out.split("sent ")[1].split()[0])
+    assert got >= 0.99 * sent > 1000
+    assert 88 / 30 * 0.8 < wall < 88 / 30 + 5  # the recorded pace, 30 times faster
+
+
+def test_killed_flight_leaves_a_recoverable_log(tmp_path):
+    out = tmp_path / "killed.mcap"
+    base = "37540"
+    with Sim("--speedup", "10", "--port-base", base):
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "mission.cli", "fly", "paper", "--quiet", "--speedup",
+             "10", "--port-base", base, "--out", str(out)], cwd=ROOT,
+            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        time.sleep(5.0)
+        proc.send_signal(signal.SIGKILL)
+        killed = time.time()
+        proc.wait(10)
+    log = LogReader(out)
+    assert not log.complete
+    start = next(m for _, _, m in log.messages(["/flight"]))
+    t_kill = (killed - start["start_unix"]) * start["speedup"]
+    last = max(m["t"] for _, _, m in log.messages(["/vehicle/U1/state"]))
+    assert last > t_kill - 1.0 * start["speedup"]  # at most about a wall second lost
+    res = run_cli("log", "info", str(out))
+    assert res.code == 0 and "unfinished MCAP" in res.out
+    res = run_cli("replay", str(out), "--rrd", str(tmp_path / "k.rrd"))
+    assert res.code == 0, res.err
+
+
+def test_sigterm_closes_the_log(tmp_path):
+    out = tmp_path / "term.mcap"
+    base = "38540"
+    with Sim("--speedup", "10", "--port-base", base):
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "mission.cli", "fly", "paper", "--quiet", "--speedup",
+             "10", "--port-base", base, "--out", str(out)], cwd=ROOT,
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        time.sleep(4.0)
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=20)
+    assert proc.returncode == 130 and "Traceback" not in err
+    assert LogReader(out).complete
+
+
+@pytest.mark.parametrize("command", [["log", "info"], ["log", "export"], ["replay"],
+                                     ["report"]])
+@pytest.mark.parametrize("kind", ["foreign", "corrupt", "plan-only"])
+def test_readers_answer_bad_files_in_one_line(command, kind, tmp_path):
+    path = tmp_path / "bad.mcap"
+    if kind == "foreign":
+        path.write_text("name,value\na,1\n")
+    elif kind == "corrupt":
+        path.write_bytes(b"\x89MCAP0\r\n" + os.urandom(2000))
+    else:
+        assert run_cli("plan", "paper", "--out", str(path)).code == 0
+    extra = {"log export": ["--tlog", str(tmp_path / "o.tlog")],
+             "replay": ["--rrd", str(tmp_path / "o.rrd")],
+             "report": ["--out", str(tmp_path / "rep")]}.get(" ".join(command), [])
+    res = run_cli(*command, str(path), *extra)
+    if kind == "plan-only" and command != ["log", "export"]:
+        assert res.code == 0, res.err  # a plan log is a valid log for these
+        return
+    assert res.code == 2, (res.out, res.err)
+    lines = res.err.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in res.err and str(path) in lines[0]
+
+
+def test_plan_log_renders_without_flight_panels(tmp_path):
+    from logs.report import render
+
+    path = tmp_path / "p.mcap"
+    assert run_cli("plan", "paper", "--out", str(path)).code == 0
+    figures = render(LogReader(path), tmp_path / "rep")
+    assert [f.path.name for f in figures] == ["fig4_tracks.png", "fig5_speed_turn_rate.png",
+                                              "fig6_torque_force.png", "fig7_ratios.png"]
