@@ -49,12 +49,15 @@ class Channel:
 
     With ``key`` set, outgoing messages are signed and incoming unsigned or wrongly
     signed ones are rejected and counted. ``tap(direction, data)`` sees every raw
-    datagram, ``"out"`` or ``"in"`` (a recorder hooks in there).
+    datagram, ``"out"`` or ``"in"`` (a recorder hooks in there). A listening transport
+    answers the sender of the last valid message from ``peer_sysid`` (any, if None).
     """
 
     def __init__(self, transport: Transport, sysid: int, compid: int,
-                 key: bytes | None = None, link_id: int = 0, tap: Tap | None = None) -> None:
+                 key: bytes | None = None, link_id: int = 0, tap: Tap | None = None,
+                 peer_sysid: int | None = None) -> None:
         self.transport = transport
+        self.peer_sysid = peer_sysid  # a listening link follows only this system
         self.mav = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
         self.mav.robust_parsing = True
         self.counters = Counters()
@@ -107,6 +110,11 @@ class Channel:
                 c.malformed += 1  # a datagram ending in a cut-off frame
             for m in msgs or ():
                 name = m.get_type()
+                if name.startswith("UNKNOWN_"):
+                    # an id outside the dialect: its CRC cannot be checked (no CRC extra),
+                    # so it is as likely noise as a message
+                    c.malformed += 1
+                    continue
                 if name == "BAD_DATA":
                     if "signature" in str(getattr(m, "reason", "")):
                         c.bad_signature += 1
@@ -116,7 +124,7 @@ class Channel:
                 c.received += 1
                 c.by_type[name] = c.by_type.get(name, 0) + 1
                 out.append(m)
-                valid = True
+                valid = valid or self.peer_sysid is None or m.get_srcSystem() == self.peer_sysid
             if valid:
                 self.transport.accept(k)
         return out

@@ -345,7 +345,7 @@ class Flight:
             for i, u in enumerate(self.m.uavs):
                 url = self.opts.urls.get(u.id, vehicle_url(i, self.opts.base_port))
                 ch = Channel(open_transport(url), self.m.link.gcs_sysid, GCS_COMPID, key,
-                             tap=self._raw_tap(u.id))
+                             tap=self._raw_tap(u.id), peer_sysid=sysid(i))
                 session = VehicleSession(u.id, i, ch, sysid(i), self.geo,
                                          Encoder(self.opts.profile, self.geo, sysid(i)),
                                          self._event)

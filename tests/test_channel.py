@@ -66,3 +66,38 @@ def test_signing_rejects_unsigned_and_wrongly_signed():
 def test_signing_key_forms():
     assert signing_key("00" * 32) == bytes(32)
     assert len(signing_key("passphrase")) == 32
+
+
+def test_frames_of_unknown_ids_are_not_trusted():
+    """A frame whose id is outside the dialect has no checkable CRC: noise, not traffic."""
+    gcs, vehicle = pair()
+    frame = bytes([0xFD, 9, 0, 0, 7, 1, 1, 0xEE, 0xEE, 0xEE]) + bytes(9) + b"\x12\x34"
+    gcs.transport.send(frame)
+    assert vehicle.poll() == [] and vehicle.counters.malformed == 1
+
+
+def test_a_listening_link_follows_only_its_vehicle():
+    from mavlink_bridge.link import UdpTransport
+
+    listen = UdpTransport("udpin:127.0.0.1:0")
+    port = listen.local_address[1]
+    ch = Channel(listen, 255, 190, peer_sysid=1)
+    vehicle = Channel(UdpTransport(f"udpout:127.0.0.1:{port}"), 1, 1)
+    stranger = Channel(UdpTransport(f"udpout:127.0.0.1:{port}"), 9, 1)
+    vehicle.send(heartbeat())
+    _wait(ch)
+    peer = listen.peer
+    stranger.send(heartbeat())
+    _wait(ch)
+    assert listen.peer == peer == vehicle.transport.local_address
+    for c in (ch, vehicle, stranger):
+        c.close()
+
+
+def _wait(ch: Channel) -> None:
+    import time
+
+    for _ in range(100):
+        if ch.poll():
+            return
+        time.sleep(0.01)
