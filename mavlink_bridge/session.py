@@ -144,6 +144,7 @@ class VehicleSession:
             self.stats.acks[msg.command] = msg.result
             if msg.result == mavlink.MAV_RESULT_ACCEPTED:
                 self.stats.commands_acked += 1
+                self.event("info", f"command {msg.command} accepted")
             elif msg.result != mavlink.MAV_RESULT_IN_PROGRESS:
                 self.stats.commands_refused += 1
                 self.event("warn", f"command {msg.command} refused (result {msg.result})")

@@ -65,8 +65,9 @@ def test_flight_log_holds_everything(flight_log):
     scene = next(m for _, _, m in log.messages(["/scene"]))
     ids = {e["id"] for e in scene["entities"]}
     assert ids == {"radars", "lines_of_sight", "phantom", "uavs"}
-    levels = {m["level"] for _, _, m in log.messages(["/log"])}
-    assert 2 in levels
+    events = [m["message"] for _, _, m in log.messages(["/log"])]
+    assert any("connected" in e for e in events) and any("accepted" in e for e in events)
+    assert any("mode" in e for e in events) and any(e == "armed" for e in events)
 
 
 def test_info_describes_the_flight(flight_log):
@@ -106,6 +107,19 @@ def test_rrd_passes_rerun_verify(flight_log, tmp_path):
                           text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
     assert "verified without error" in proc.stdout + proc.stderr
+
+
+def test_live_rerun_file_passes_verify(tmp_path):
+    out = tmp_path / "live.rrd"
+    with Sim("--speedup", SPEEDUP, "--port-base", "39540"):
+        res = fly("--speedup", SPEEDUP, "--port-base", "39540", "--rerun", str(out),
+                  "--out", str(tmp_path / "live.mcap"))
+    assert res.returncode == 0, res.stdout + res.stderr
+    rerun = Path(sys.executable).parent / "rerun"
+    proc = subprocess.run([str(rerun), "rrd", "verify", str(out)], capture_output=True,
+                          text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert out.stat().st_size > 100_000
 
 
 def test_report_figures_have_their_panels(flight_log, tmp_path):
