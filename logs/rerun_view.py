@@ -211,26 +211,32 @@ def _tracks(rec: rr.RecordingStream, mission: dict, geo: Geodetic, tracks: dict)
     for key, pts in tracks.items():  # one sample per mission second
         for t, x, y in pts:
             current[key].setdefault(int(t), (x, y))
+    kind = "flown" if any(k.startswith("flown/") for k in tracks) else "plan"
     for sec in sorted({int(t) for t, _, _ in phantom}):
         set_time(rec, float(sec))
-        px, py = current["plan/phantom"][sec]
-        rec.log("/top/phantom", rr.Points2D([[px, py]], radii=400.0, colors=COLORS["phantom"]))
-        rec.log("/map/phantom", rr.GeoPoints(lat_lon=[geo.to_geodetic(px, py, 0.0)[:2]],
-                                             radii=rr.Radius.ui_points(8.0),
-                                             colors=COLORS["phantom"]))
-        kind = "flown" if any(k.startswith("flown/") for k in tracks) else "plan"
-        for uid, rid in radar_of.items():
-            pos = current.get(f"{kind}/{uid}", {}).get(sec)
-            if pos is None:
-                continue
-            bx, by = radars[rid]
-            rec.log(f"/top/los/{uid}", rr.LineStrips2D([[[bx, by], [px, py]]],
-                                                       colors=COLORS["los"], radii=10.0))
-            rec.log(f"/top/uav/{uid}", rr.Points2D([pos], radii=250.0, labels=[uid],
-                                                   colors=COLORS["uav"]))
-            rec.log(f"/map/uav/{uid}", rr.GeoPoints(lat_lon=[geo.to_geodetic(*pos, 0.0)[:2]],
-                                                    radii=rr.Radius.ui_points(6.0),
-                                                    colors=COLORS["uav"]))
+        uavs = [(uid, rid, *current[f"{kind}/{uid}"][sec]) for uid, rid in radar_of.items()
+                if sec in current.get(f"{kind}/{uid}", {})]
+        log_positions(rec, geo, radars, current["plan/phantom"][sec], uavs)
+
+
+def log_positions(rec: rr.RecordingStream, geo: Geodetic, radars: dict[str, tuple],
+                  phantom_xy: tuple[float, float], uavs: list[tuple[str, str, float, float]]
+                  ) -> None:
+    """Phantom, UAVs (id, radar id, x, y) and lines of sight, at the current time."""
+    px, py = phantom_xy
+    rec.log("/top/phantom", rr.Points2D([[px, py]], radii=400.0, colors=COLORS["phantom"]))
+    rec.log("/map/phantom", rr.GeoPoints(lat_lon=[geo.to_geodetic(px, py, 0.0)[:2]],
+                                         radii=rr.Radius.ui_points(8.0),
+                                         colors=COLORS["phantom"]))
+    for uid, rid, x, y in uavs:
+        bx, by = radars[rid]
+        rec.log(f"/top/los/{uid}", rr.LineStrips2D([[[bx, by], [px, py]]],
+                                                   colors=COLORS["los"], radii=10.0))
+        rec.log(f"/top/uav/{uid}", rr.Points2D([[x, y]], radii=250.0, labels=[uid],
+                                               colors=COLORS["uav"]))
+        rec.log(f"/map/uav/{uid}", rr.GeoPoints(lat_lon=[geo.to_geodetic(x, y, 0.0)[:2]],
+                                                radii=rr.Radius.ui_points(6.0),
+                                                colors=COLORS["uav"]))
 
 
 class LiveRerun:
@@ -265,20 +271,7 @@ class LiveRerun:
                   tracking: dict[str, float], spread: float | None) -> None:
         rec = self.rec
         set_time(rec, t)
-        px, py = phantom_xy
-        rec.log("/top/phantom", rr.Points2D([[px, py]], radii=400.0, colors=COLORS["phantom"]))
-        rec.log("/map/phantom", rr.GeoPoints(lat_lon=[self.geo.to_geodetic(px, py, 0.0)[:2]],
-                                             radii=rr.Radius.ui_points(8.0),
-                                             colors=COLORS["phantom"]))
-        for uid, rid, x, y in uavs:
-            bx, by = self.radars[rid]
-            rec.log(f"/top/los/{uid}", rr.LineStrips2D([[[bx, by], [px, py]]],
-                                                       colors=COLORS["los"], radii=10.0))
-            rec.log(f"/top/uav/{uid}", rr.Points2D([[x, y]], radii=250.0, labels=[uid],
-                                                   colors=COLORS["uav"]))
-            rec.log(f"/map/uav/{uid}", rr.GeoPoints(lat_lon=[self.geo.to_geodetic(x, y, 0.0)[:2]],
-                                                    radii=rr.Radius.ui_points(6.0),
-                                                    colors=COLORS["uav"]))
+        log_positions(rec, self.geo, self.radars, phantom_xy, uavs)
         for uid, err in tracking.items():
             rec.log(f"/metrics/tracking_error/{uid}", rr.Scalars(err))
         if spread is not None:

@@ -59,6 +59,8 @@ class Bridge:
         self._next_heartbeat = -float("inf")
         self._boot_wall = time.monotonic()
         self.stream_stats = StreamStats([])
+        # called with every setpoint sent (a recorder hooks in there)
+        self.on_setpoint: Callable[[VehicleSession, Setpoint], None] | None = None
 
     # -- receiving ---------------------------------------------------------------------
     def poll(self, timeout: float) -> None:
@@ -222,8 +224,6 @@ class Bridge:
             wake = min(heap[0][0] if heap else now + period, self._next_heartbeat,
                        next_tick if on_tick is not None else float("inf"))
             self.poll(self.clock.wall_until(wake))
-
-    on_setpoint: Callable[[VehicleSession, Setpoint], None] | None = None
 
     def close(self) -> None:
         self.sel.close()

@@ -130,8 +130,9 @@ class Planner:
                     for i, u in enumerate(ids)}
         if level is None:
             worst = cands[last]
-            fail = next(f for i, u in enumerate(ids) if not worst.ok[i]
-                        for f in [first_failure(worst.marg, worst.ys, worst.dys, times, i, u)])
+            i = int(np.flatnonzero(~worst.ok)[0])
+            fail = first_failure(worst.marg, worst.ys, worst.dys, times, i, ids[i])
+            assert fail is not None
             self.stop = Stop("infeasible", t0, "no feasible choice: even the feasibility "
                              "controls break a limit: " + fail.describe(), fail)
             empty = np.empty((0, 5, 2, self.problem.n))
