@@ -229,7 +229,7 @@ def render(log: LogReader, out: Path) -> list[Figure]:
 
 
 def _index(d: _Data, log: LogReader, out: Path, figures: list[Figure]) -> None:
-    modes = defaultdict(int)
+    modes: dict[str, int] = defaultdict(int)
     for h in d.horizons:
         modes[h["mode"] if isinstance(h["mode"], str) else "partial"] += 1
     rows = [("mission", d.mission.get("name", "?")),

@@ -86,7 +86,8 @@ def static_scene(rec: rr.RecordingStream, mission: dict) -> Geodetic:
     return geo
 
 
-def send_series(rec: rr.RecordingStream, path: str, t: np.ndarray, v: np.ndarray) -> None:
+def send_series(rec: rr.RecordingStream, path: str, t: np.ndarray | list[float],
+                v: np.ndarray | list[float]) -> None:
     if len(t):
         rec.send_columns(path, indexes=[rr.TimeColumn(TIMELINE, duration=t)],
                          columns=rr.Scalars.columns(scalars=np.asarray(v, float)))
@@ -207,7 +208,7 @@ def _tracks(rec: rr.RecordingStream, mission: dict, geo: Geodetic, tracks: dict)
                                                         radii=rr.Radius.ui_points(2.0)),
                 static=True)
     phantom = tracks.get("plan/phantom", [])
-    current = {k: {} for k in tracks}
+    current: dict[str, dict[int, tuple[float, float]]] = {k: {} for k in tracks}
     for key, pts in tracks.items():  # one sample per mission second
         for t, x, y in pts:
             current[key].setdefault(int(t), (x, y))

@@ -145,9 +145,12 @@ class Bridge:
     def configure(self, reference: Reference) -> None:
         """Message intervals, then mode and arming as the profile requires."""
         for msg_id, hz in TELEMETRY_HZ.items():
-            self.command_all(lambda s, m=msg_id, h=hz: mavlink.MAVLink_command_long_message(
-                s.target, 1, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0, m, 1e6 / h,
-                0, 0, 0, 0, 0), f"SET_MESSAGE_INTERVAL {msg_id}")
+            def interval(s: VehicleSession, m: int = msg_id, h: float = hz
+                         ) -> mavlink.MAVLink_message:
+                return mavlink.MAVLink_command_long_message(
+                    s.target, 1, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0, m, 1e6 / h,
+                    0, 0, 0, 0, 0)
+            self.command_all(interval, f"SET_MESSAGE_INTERVAL {msg_id}")
         if self.profile == "px4":
             # PX4 leaves OFFBOARD unless setpoints already stream (> 2 Hz) when it enters:
             # one second of wall time at 10 Hz first.

@@ -11,6 +11,7 @@ import hashlib
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import TypeAlias
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
@@ -19,7 +20,7 @@ from mavlink_bridge.link import Transport
 # Signing timestamps count 10 us units from 2015-01-01 (MAVLink 2 signing spec).
 _SIGNING_EPOCH = 1420070400
 
-Message = mavlink.MAVLink_message
+Message: TypeAlias = mavlink.MAVLink_message
 Tap = Callable[[str, bytes], None]
 
 

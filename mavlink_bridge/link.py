@@ -140,7 +140,7 @@ class TcpTransport:
             raise BridgeError(f"connection lost: {exc.strerror}", url=self.url) from None
 
     def recv(self) -> list[bytes]:
-        out = []
+        out: list[bytes] = []
         while True:
             try:
                 data = self.sock.recv(MAX_DATAGRAM)

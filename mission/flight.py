@@ -146,7 +146,7 @@ class Flight:
         self._queue: list[tuple] = []
         self._next_scene = self._next_tf = 0.0
         self.bridge: Bridge | None = None
-        self.viewer = None
+        self.viewer: LiveRerun | None = None
         self._next_view = 0.0
 
     def _ids(self) -> tuple[tuple[str, ...], tuple[str, ...]]:
@@ -287,10 +287,7 @@ class Flight:
             return
         ids = self._ids()[0]
         for h in self.live.fresh:
-            s, r = h.states[:-1], h.rates[:-1]
-            cols = np.stack([s[:, 0], s[:, 1], s[:, 2], s[:, 3], s[:, 4], r[:, 3], r[:, 4]],
-                            axis=-1)  # (K, 2, N, 7)
-            self.viewer.horizon(h.times[:-1], cols[:, 0, 0], cols[:, 1], ids)
+            self.viewer.horizon(*Plan(self.live.problem, (h,)).samples(), ids)
         self.live.fresh.clear()
         if t < self._next_view or self.live.plan is None:
             return

@@ -32,7 +32,8 @@ class _Table:
         self.file, self.path = file, path
         if not isinstance(data, dict):
             raise MissionError(file, path or "(top level)", "must be a table", data, True)
-        self.data, self.seen = data, set()
+        self.data: dict = data
+        self.seen: set[str] = set()
 
     def key(self, name: str) -> str:
         return f"{self.path}.{name}" if self.path else name
@@ -109,20 +110,14 @@ def _positive(v: float) -> bool:
 
 
 def _limits(t: _Table, base: Limits | None = None) -> Limits:
-    def num(name: str, current: float | None) -> float | None:
+    def num(name: str) -> float | None:
+        current = None if base is None else getattr(base, name)
         return t.number(name, current, required=current is None and name in _REQUIRED_LIMITS,
                         check=_positive, must="> 0")
 
-    b = base
-    lim = Limits(
-        speed_min=num("speed_min", b and b.speed_min),
-        speed_max=num("speed_max", b and b.speed_max),
-        force_max=num("force_max", b and b.force_max),
-        torque_max=num("torque_max", b and b.torque_max),
-        turn_rate_max=num("turn_rate_max", b and b.turn_rate_max),
-        min_turn_radius=num("min_turn_radius", b and b.min_turn_radius),
-        force_min=num("force_min", b and b.force_min),
-    )
+    names = ("speed_min", "speed_max", "force_max", "torque_max", "turn_rate_max",
+             "min_turn_radius", "force_min")
+    lim = Limits(**{name: num(name) for name in names})
     t.done()
     if lim.speed_min >= lim.speed_max:
         raise t.fail("speed_max", f"must exceed speed_min ({lim.speed_min:g})", lim.speed_max)

@@ -93,7 +93,7 @@ class LimitFailure:
 
 def feasible(marg: np.ndarray) -> np.ndarray:
     """Lanes (M,) whose every sample respects every limit."""
-    return ~(marg < -TOLERANCE).any(axis=(0, 1, 2))
+    return np.asarray(~(marg < -TOLERANCE).any(axis=(0, 1, 2)))
 
 
 def first_failure(marg: np.ndarray, ys: np.ndarray, dys: np.ndarray, times: np.ndarray,

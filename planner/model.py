@@ -33,7 +33,8 @@ class Limits:
 
     def turn_bound(self, v: np.ndarray | float) -> np.ndarray | float:
         """Largest admissible |turn rate| at speed ``v`` (rad/s)."""
-        bound = np.inf if self.turn_rate_max is None else self.turn_rate_max
+        bound: np.ndarray | float = np.inf if self.turn_rate_max is None \
+            else self.turn_rate_max
         if self.min_turn_radius is not None:
             bound = np.minimum(bound, np.asarray(v) / self.min_turn_radius)
         return bound

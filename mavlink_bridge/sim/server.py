@@ -197,9 +197,9 @@ def serve(config: SimConfig, out=sys.stdout) -> int:
     signal.signal(signal.SIGTERM, sim.stop)
 
     def ready(s: Simulator) -> None:
-        for ap, v in zip(s.autopilots, config.vehicles, strict=True):
+        for v in config.vehicles:
             print(f"sim: {v.id} sysid {v.sysid} sending to {v.url}, listening on "
-                  f"127.0.0.1:{ap.ch.transport.local_address[1]}", file=out, flush=True)
+                  f"127.0.0.1:{v.local_port or 'an ephemeral port'}", file=out, flush=True)
         print(f"sim: running {len(config.vehicles)} vehicles at {config.speedup:g}x "
               "(Ctrl-C to stop)", file=out, flush=True)
 
