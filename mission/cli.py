@@ -70,6 +70,9 @@ def _parser() -> argparse.ArgumentParser:
         f.add_argument("--signing-key", metavar="KEY",
                        help="MAVLink 2 signing: 64 hex digits or a passphrase")
         f.add_argument("--quiet", action="store_true", help="no live status line")
+        f.add_argument("--track-tolerance", type=float, default=25.0, metavar="M",
+                       help="a vehicle further than M metres from its reference is not "
+                            "tracked: the run fails (default 25)")
         f.add_argument("--rerun", metavar="spawn|serve|FILE.rrd",
                        help="live Rerun view: a local viewer, a served one, or a file")
         f.add_argument("--port-base", type=int, default=14540, metavar="P",
@@ -253,7 +256,7 @@ def _flight(args: argparse.Namespace, m, out: Path, urls: dict[str, str],
                          rate_hz=args.rate or m.link.setpoint_rate, urls=urls,
                          signing=args.signing_key or m.link.signing_key,
                          heartbeat_timeout=heartbeat_timeout, status=not args.quiet,
-                         rerun=args.rerun,
+                         rerun=args.rerun, track_tolerance=args.track_tolerance,
                          base_port=args.port_base)
     out.parent.mkdir(parents=True, exist_ok=True)
     with Recorder(out) as rec:

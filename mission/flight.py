@@ -49,6 +49,7 @@ class FlightOptions:
     heartbeat_timeout: float = 10.0
     status: bool = True
     rerun: str | None = None  # spawn, serve or FILE.rrd
+    track_tolerance: float = 25.0  # m: a vehicle further from its reference is not tracked
     base_port: int = BASE_PORT
 
 
@@ -62,6 +63,7 @@ class VehicleReport:
 @dataclass
 class FlightReport:
     completed: bool
+    track_tolerance: float
     reason: str
     t_end: float
     vehicles: dict[str, VehicleReport]
@@ -74,8 +76,9 @@ class FlightReport:
 
     @property
     def ok(self) -> bool:
-        return self.completed and all(not v.limit_breaks and v.lost_at is None
-                                      for v in self.vehicles.values())
+        return self.completed and all(
+            not v.limit_breaks and v.lost_at is None
+            and v.max_tracking_error <= self.track_tolerance for v in self.vehicles.values())
 
     def lines(self) -> list[str]:
         out = [f"flight: {self.reason} (t = {self.t_end:.1f} s)"]
@@ -83,7 +86,9 @@ class FlightReport:
             tail = f", lost at t={v.lost_at:.1f} s" if v.lost_at is not None else ""
             limits = "limits respected" if not v.limit_breaks else \
                 "limits broken: " + "; ".join(v.limit_breaks[:3])
-            out.append(f"  {vid}: max tracking error {v.max_tracking_error:.2f} m, "
+            tracked = "" if v.max_tracking_error <= self.track_tolerance else \
+                f" (NOT TRACKED: over {self.track_tolerance:g} m)"
+            out.append(f"  {vid}: max tracking error {v.max_tracking_error:.2f} m{tracked}, "
                        f"{limits}{tail}")
         out.append(f"  max coherence spread {self.max_coherence_spread:.2f} m")
         out.append(f"  setpoints sent {self.setpoints_sent}; commands sent "
@@ -418,7 +423,8 @@ class Flight:
         stats = [s.stats for s in bridge.sessions]
         counters = [s.ch.counters for s in bridge.sessions]
         report = FlightReport(
-            completed=completed, reason=reason, t_end=self.clock.now(), vehicles=self.reports,
+            completed=completed, track_tolerance=self.opts.track_tolerance, reason=reason,
+            t_end=self.clock.now(), vehicles=self.reports,
             max_coherence_spread=self.max_spread,
             setpoints_sent=sum(x.setpoints_sent for x in stats),
             commands_sent=sum(x.commands_sent for x in stats),

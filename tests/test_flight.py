@@ -48,6 +48,25 @@ def test_paper_flight_tracks_and_stays_coherent(tmp_path):
     assert any("armed" in m["message"] or "connected" in m["message"] for _, m in log["/log"])
 
 
+@pytest.mark.parametrize("profile", ["px4", "ardupilot"])
+def test_the_other_profiles_fly_the_paper_mission(profile, tmp_path):
+    base = {"px4": "40540", "ardupilot": "41540"}[profile]
+    flavour = "px4" if profile == "px4" else "ardupilot"
+    with Sim("--speedup", SPEEDUP, "--port-base", base, "--flavour", flavour):
+        res = fly("--speedup", SPEEDUP, "--port-base", base, "--profile", profile,
+                  "--track-tolerance", "15", "--out", str(tmp_path / "f.mcap"))
+    assert res.returncode == 0, res.stdout + res.stderr
+    log = topics(tmp_path / "f.mcap")
+    sent = {t.rsplit("/", 1)[1] for t in log if t.startswith("/mavlink/U1/out/")}
+    if profile == "px4":
+        assert "SET_POSITION_TARGET_GLOBAL_INT" in sent
+        modes = [m["custom_mode"] for _, m in log["/mavlink/U1/in/HEARTBEAT"]]
+        assert (6 << 16) in modes  # OFFBOARD
+    else:
+        assert {"COMMAND_INT", "COMMAND_LONG"} <= sent  # reposition, change speed
+        assert "SET_POSITION_TARGET_GLOBAL_INT" not in sent
+
+
 def test_a_vehicle_that_never_answers_is_one_clear_error(tmp_path):
     res = fly("--port-base", "26540", "--heartbeat-timeout", "1", "--out",
               str(tmp_path / "x.mcap"))

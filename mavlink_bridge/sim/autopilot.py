@@ -70,6 +70,7 @@ class Autopilot:
         self.started = False
         self.last_setpoint: float | None = None
         self._prev_position: tuple[float, float, float] | None = None
+        self._prev_velocity: tuple[float, float, float] | None = None
         self.goto_speed = 0.0
         self.gcs_offset: float | None = None
         self.pending_requests: list[int] = []
@@ -180,13 +181,6 @@ class Autopilot:
             x, y, alt = self.home[0] + m.y, self.home[1] + m.x, self.home[2] - m.z
         else:
             x, y, alt = self.geo.to_enu(m.lat_int * 1e-7, m.lon_int * 1e-7, m.alt)
-        if not m.type_mask & IGNORE_VEL:
-            vx, vy = m.vy, m.vx  # NED to ENU
-        elif self._prev_position is not None and 0 < t - self._prev_position[2] <= 2.0:
-            px, py, pt = self._prev_position
-            vx, vy = (x - px) / (t - pt), (y - py) / (t - pt)
-        else:
-            vx = vy = None
         # The setpoint holds at the sender's time_boot_ms; map that onto this clock by the
         # least offset seen (the least latency), so transport delay does not lag the
         # reference (it matters at high speed-ups).
@@ -194,12 +188,28 @@ class Autopilot:
         if self.gcs_offset is None or sample < self.gcs_offset:
             self.gcs_offset = sample
         t = min(t, m.time_boot_ms * 1e-3 + self.gcs_offset)
+        w_ref = 0.0 if m.type_mask & IGNORE_YAW_RATE else -m.yaw_rate
+        vx: float | None
+        vy: float | None
+        if not m.type_mask & IGNORE_VEL:
+            vx, vy = m.vy, m.vx  # NED to ENU
+        elif self._prev_position is not None and 0 < t - self._prev_position[2] <= 2.0:
+            # position only (PX4 fixed-wing OFFBOARD): the reference's velocity and turn
+            # rate from successive setpoints
+            px, py, pt = self._prev_position
+            vx, vy = (x - px) / (t - pt), (y - py) / (t - pt)
+            if self._prev_velocity is not None and m.type_mask & IGNORE_YAW_RATE:
+                pvx, pvy, pvt = self._prev_velocity
+                turn = math.atan2(pvx * vy - pvy * vx, pvx * vx + pvy * vy)
+                w_ref = turn / (t - pvt) if t > pvt else 0.0
+            self._prev_velocity = (vx, vy, t)
+        else:
+            vx = vy = None
         self._prev_position = (x, y, t)
         self.last_setpoint = t
         if vx is None:
             self._go(V.GOTO, t, cmd, px=x, py=y, alt=alt)
             return
-        w_ref = 0.0 if m.type_mask & IGNORE_YAW_RATE else -m.yaw_rate
         self._go(V.TRACK, t, cmd, px=x, py=y, alt=alt, vx=vx, vy=vy, w_ref=w_ref)
 
     def _go(self, mode: int, t: float, cmd: V.Command, px: float, py: float, alt: float,
