@@ -66,16 +66,17 @@ class LogReader:
             summary = make_reader(f).get_summary()
         return sorted({c.topic for c in summary.channels.values()})
 
-    def raw(self, topics: Iterable[str] | None = None
+    def raw(self, topics: Iterable[str] | None = None, ordered: bool = True
             ) -> Iterator[tuple[str, int, bytes, str]]:
-        """``(topic, log_time_ns, data bytes, schema name)`` in log-time order (finished
-        file) or file order (recovered file)."""
+        """``(topic, log_time_ns, data bytes, schema name)``, in log-time order when
+        ``ordered`` and the file is finished, else in file order (much faster: no merge)."""
         wanted = None if topics is None else set(topics)
         if self.complete:
             with open(self.path, "rb") as f:
                 try:
                     for schema, channel, message in make_reader(f).iter_messages(
-                            topics=list(wanted) if wanted is not None else None):
+                            topics=list(wanted) if wanted is not None else None,
+                            log_time_order=ordered):
                         yield channel.topic, message.log_time, message.data, \
                             schema.name if schema else ""
                 except McapError as exc:
@@ -107,9 +108,9 @@ class LogReader:
                         yield topic, record.log_time, record.data, \
                             schema_of.get(record.channel_id, "")
 
-    def messages(self, topics: Iterable[str] | None = None
+    def messages(self, topics: Iterable[str] | None = None, ordered: bool = True
                  ) -> Iterator[tuple[str, int, dict]]:
-        for topic, t, data, _ in self.raw(topics):
+        for topic, t, data, _ in self.raw(topics, ordered):
             try:
                 yield topic, t, json.loads(data)
             except ValueError:
@@ -117,7 +118,7 @@ class LogReader:
 
     def summary(self) -> LogSummary:
         s = LogSummary(self.complete)
-        for topic, t, _, schema in self.raw():
+        for topic, t, _, schema in self.raw(ordered=False):
             name, n = s.topics.get(topic, (schema, 0))
             s.topics[topic] = (name, n + 1)
             s.messages += 1

@@ -57,7 +57,7 @@ def _load(log: LogReader) -> _Data:
     flown: dict[str, list] = defaultdict(list)
     metrics: list[dict] = []
     horizons: list[dict] = []
-    for topic, _, m in log.messages(wanted):
+    for topic, _, m in log.messages(wanted, ordered=False):  # sorted below
         if topic == "/mission":
             mission = m
         elif topic == "/plan/phantom" or topic.startswith("/plan/uav/"):
@@ -78,6 +78,8 @@ def _load(log: LogReader) -> _Data:
     def arr(d: dict[str, list]) -> dict[str, np.ndarray]:
         return {k: np.array(sorted(v)) for k, v in d.items()}
 
+    metrics.sort(key=lambda m: m["t"])
+    horizons.sort(key=lambda h: h["t"])
     ids = sorted({k for m in metrics for k in m["tracking_error"]})
     mt = np.array([m["t"] for m in metrics])
     tracking = {v: np.array([m["tracking_error"].get(v, np.nan) for m in metrics])

@@ -120,7 +120,7 @@ def replay_to_rerun(log: LogReader, rec: rr.RecordingStream) -> int:
     series: dict[str, _Series] = defaultdict(_Series)
     tracks: dict[str, list[tuple[float, float, float]]] = defaultdict(list)
     n = 0
-    for topic, _, m in log.messages(topics):
+    for topic, _, m in log.messages(topics, ordered=False):  # every series is sorted below
         n += 1
         if topic == "/mission":
             mission = m
@@ -207,17 +207,49 @@ def _tracks(rec: rr.RecordingStream, mission: dict, geo: Geodetic, tracks: dict)
         rec.log(f"/map/{kind}/{who}", rr.GeoLineStrings(lat_lon=[ll], colors=color,
                                                         radii=rr.Radius.ui_points(2.0)),
                 static=True)
-    phantom = tracks.get("plan/phantom", [])
-    current: dict[str, dict[int, tuple[float, float]]] = {k: {} for k in tracks}
-    for key, pts in tracks.items():  # one sample per mission second
-        for t, x, y in pts:
-            current[key].setdefault(int(t), (x, y))
+    # positions and lines of sight, one sample per mission second, as columns
     kind = "flown" if any(k.startswith("flown/") for k in tracks) else "plan"
-    for sec in sorted({int(t) for t, _, _ in phantom}):
-        set_time(rec, float(sec))
-        uavs = [(uid, rid, *current[f"{kind}/{uid}"][sec]) for uid, rid in radar_of.items()
-                if sec in current.get(f"{kind}/{uid}", {})]
-        log_positions(rec, geo, radars, current["plan/phantom"][sec], uavs)
+    secs, phantom_xy = _per_second(tracks.get("plan/phantom", []))
+    if not len(secs):
+        return
+    _position_columns(rec, geo, "phantom", secs, phantom_xy, COLORS["phantom"], 400.0, 8.0)
+    for uid, rid in radar_of.items():
+        t_u, xy = _per_second(tracks.get(f"{kind}/{uid}", []))
+        if not len(t_u):
+            continue
+        _position_columns(rec, geo, f"uav/{uid}", t_u, xy, COLORS["uav"], 250.0, 6.0)
+        ph = dict(zip(secs.tolist(), map(tuple, phantom_xy), strict=True))
+        keep = [k for k, s in enumerate(t_u.tolist()) if s in ph]
+        bx, by = radars[rid]
+        strips = [np.array([[bx, by], ph[t_u[k]]]) for k in keep]
+        if strips:
+            rec.send_columns(f"/top/los/{uid}",
+                             indexes=[rr.TimeColumn(TIMELINE, duration=t_u[keep])],
+                             columns=rr.LineStrips2D.columns(strips=strips).partition(
+                                 [1] * len(strips)))
+            rec.log(f"/top/los/{uid}", rr.LineStrips2D.from_fields(
+                colors=COLORS["los"], radii=10.0), static=True)
+
+
+def _per_second(pts: list[tuple[float, float, float]]) -> tuple[np.ndarray, np.ndarray]:
+    """The first sample of every whole mission second: times (S,), positions (S, 2)."""
+    if not pts:
+        return np.empty(0), np.empty((0, 2))
+    a = np.array(sorted(pts))
+    _, first = np.unique(np.floor(a[:, 0]), return_index=True)
+    return np.floor(a[first, 0]), a[first, 1:]
+
+
+def _position_columns(rec: rr.RecordingStream, geo: Geodetic, who: str, t: np.ndarray,
+                      xy: np.ndarray, color: tuple[int, int, int], radius: float,
+                      ui_radius: float) -> None:
+    index = [rr.TimeColumn(TIMELINE, duration=t)]
+    rec.send_columns(f"/top/{who}", indexes=index, columns=rr.Points2D.columns(positions=xy))
+    rec.log(f"/top/{who}", rr.Points2D.from_fields(radii=radius, colors=color), static=True)
+    ll = np.array([geo.to_geodetic(x, y, 0.0)[:2] for x, y in xy])
+    rec.send_columns(f"/map/{who}", indexes=index, columns=rr.GeoPoints.columns(positions=ll))
+    rec.log(f"/map/{who}", rr.GeoPoints.from_fields(radii=rr.Radius.ui_points(ui_radius),
+                                                    colors=color), static=True)
 
 
 def log_positions(rec: rr.RecordingStream, geo: Geodetic, radars: dict[str, tuple],
