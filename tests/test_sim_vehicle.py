@@ -85,3 +85,19 @@ def test_loiter_settles_on_its_circle():
         s = V.step(s, cmd, lim, k * 0.05, 0.05)
     dist = np.hypot(s.x - cmd.cx, s.y - cmd.cy)
     assert abs(dist[0] - 1800.0) < 30.0
+
+
+def test_wind_drifts_the_ground_track_and_noise_is_seeded():
+    s, lim = fleet(1)
+    cmd = V.Command.idle(1, s.alt)
+    cmd.mode[:] = V.STRAIGHT
+    wind = V.Wind(east=5.0, north=-3.0)
+    calm = s
+    for k in range(500):  # 10 s
+        s = V.step(s, cmd, lim, k * 0.02, 0.02, wind)
+        calm = V.step(calm, cmd, lim, k * 0.02, 0.02)
+    np.testing.assert_allclose([s.x[0] - calm.x[0], s.y[0] - calm.y[0]], [50.0, -30.0],
+                               atol=1e-6)
+    a = V.Wind(noise=2.0, rng=np.random.default_rng(7)).rng.normal(0, 2.0, 3)
+    b = V.Wind(noise=2.0, rng=np.random.default_rng(7)).rng.normal(0, 2.0, 3)
+    np.testing.assert_array_equal(a, b)
