@@ -101,3 +101,36 @@ def _wait(ch: Channel) -> None:
         if ch.poll():
             return
         time.sleep(0.01)
+
+
+def test_tcp_transport_reassembles_the_stream():
+    """ArduPilot SITL serves TCP: frames may arrive split or joined."""
+    import socket
+    import time
+
+    from mavlink_bridge.link import TcpTransport
+
+    server = socket.socket()
+    server.bind(("127.0.0.1", 0))
+    server.listen(1)
+    port = server.getsockname()[1]
+    ch = Channel(TcpTransport(f"tcp:127.0.0.1:{port}"), 255, 190)
+    conn, _ = server.accept()
+    sender = Channel(memory_pair()[0], 1, 1)
+    data = b"".join(sender.pack(heartbeat()) for _ in range(3))
+    conn.sendall(data[:7])
+    time.sleep(0.05)
+    first = ch.poll()
+    conn.sendall(data[7:])
+    got = first
+    for _ in range(50):
+        got = got + ch.poll()
+        if len(got) == 3:
+            break
+        time.sleep(0.01)
+    assert first == [] and [m.get_type() for m in got] == ["HEARTBEAT"] * 3
+    ch.send(heartbeat())
+    assert len(conn.recv(1000)) == 21
+    conn.close()
+    server.close()
+    ch.close()
