@@ -62,6 +62,8 @@ class Recorder:
 
     def write(self, topic: str, schema_name: str, schema: dict, log_time_ns: int,
               message: dict) -> None:
+        if log_time_ns < 0:
+            raise ValueError(f"{topic}: log time {log_time_ns} ns is before the log's start")
         cid = self.channel(topic, schema_name, schema)
         data = json.dumps(message, separators=(",", ":"), allow_nan=False).encode()
         self._writer.add_message(cid, log_time_ns, data, log_time_ns)

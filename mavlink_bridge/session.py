@@ -54,6 +54,7 @@ class VehicleSession:
         self.geo, self.encoder = geo, encoder
         self.on_event = on_event
         self.on_message: MessageTap | None = None
+        self.on_state: Callable[[VehicleSession, VehicleState], None] | None = None
         self.heartbeat_t: float | None = None  # mission time of the last heartbeat
         self.heartbeat_wall: float | None = None
         self.custom_mode: int | None = None
@@ -136,6 +137,8 @@ class VehicleSession:
                        else math.atan2(vy, vx))
             self.state = VehicleState(boot + self.offset, x, y, up, heading,
                                       math.hypot(vx, vy), vx, vy)
+            if self.on_state is not None:
+                self.on_state(self, self.state)
         elif name == "VFR_HUD":
             self.airspeed = msg.airspeed
         elif name == "ATTITUDE":

@@ -24,7 +24,7 @@ from mavlink_bridge.channel import Channel, signing_key
 from mavlink_bridge.clock import Clock
 from mavlink_bridge.errors import BridgeError
 from mavlink_bridge.link import open_transport
-from mavlink_bridge.session import VehicleSession
+from mavlink_bridge.session import VehicleSession, VehicleState
 from mavlink_bridge.setpoints import Encoder, Setpoint
 from mission.model import Mission
 from mission.vehicles import BASE_PORT, sysid, vehicle_url
@@ -145,7 +145,7 @@ class Flight:
         self.live = LivePlan(mission, self.plan_writer)
         self.reports = {u.id: VehicleReport() for u in mission.uavs}
         self.max_spread = 0.0
-        self._last_state_t: dict[str, float] = {}
+        self.bridge_streaming = False  # positions count once the mission clock runs
         self._status_wall = 0.0
         self._flush_wall = time.monotonic()
         self._queue: list[tuple] = []
@@ -174,10 +174,25 @@ class Flight:
             return None
         queue, clock = self._queue, self.clock
         return lambda direction, data: queue.append(
-            (False, vid, max(clock.now(), 0.0), direction, data, None))
+            ("raw", vid, max(clock.now(), 0.0), direction, data))
 
     def _on_message(self, s: VehicleSession, direction: str, name: str, fields: dict) -> None:
-        self._queue.append((True, s.id, max(self.clock.now(), 0.0), direction, name, fields))
+        self._queue.append(("msg", s.id, max(self.clock.now(), 0.0), direction, name, fields))
+
+    def _on_state(self, s: VehicleSession, st: VehicleState) -> None:
+        """Every decoded position: recorded, held to the limits and to the reference."""
+        if not self.bridge_streaming:
+            return  # the handshake's positions are not part of the mission
+        if self.flight_writer is not None:
+            self._queue.append(("state", s.id, st))
+        self._check_limits(s)
+        plan = self.live.plan
+        if plan is not None and 0.0 <= st.t <= self.live.t_end \
+                and st.t >= plan.horizons[0].t:
+            ref = plan.at(st.t).uavs[s.index]
+            rep = self.reports[s.id]
+            rep.max_tracking_error = max(rep.max_tracking_error,
+                                         math.hypot(st.x - ref[0], st.y - ref[1]))
 
     def _drain(self, budget: float = math.inf) -> None:
         """Write queued link traffic, for at most ``budget`` wall seconds."""
@@ -185,11 +200,15 @@ class Flight:
         if w is None:
             return
         queue, end, k = self._queue, time.monotonic() + budget, 0
-        for k, (decoded, vid, t, direction, a, b) in enumerate(queue, 1):
-            if decoded:
-                w.mavlink(vid, t, direction, a, b)
+        for k, (kind, vid, *rest) in enumerate(queue, 1):
+            if kind == "raw":
+                w.raw(vid, *rest)
+            elif kind == "msg":
+                w.mavlink(vid, *rest)
             else:
-                w.raw(vid, t, direction, a)
+                st = rest[0]
+                w.state(vid, st.t, st.x, st.y, st.alt, st.heading, st.speed)
+                w.fix(vid, st.t, *self.geo.to_geodetic(st.x, st.y, st.alt))
             if k % 64 == 0 and time.monotonic() > end:
                 break
         del queue[:k]
@@ -219,20 +238,9 @@ class Flight:
             st = s.state
             if st is None or s.lost:
                 continue
-            if self._last_state_t.get(s.id) != st.t:
-                self._last_state_t[s.id] = st.t
-                if self.flight_writer is not None:
-                    self.flight_writer.state(s.id, st.t, st.x, st.y, st.alt, st.heading,
-                                             st.speed)
-                    lat, lon, alt = self.geo.to_geodetic(st.x, st.y, st.alt)
-                    self.flight_writer.fix(s.id, st.t, lat, lon, alt)
-                self._check_limits(s)
             if 0.0 <= st.t <= self.live.t_end and st.t >= plan.horizons[0].t:
                 ref = plan.at(st.t).uavs[s.index]
-                err = math.hypot(st.x - ref[0], st.y - ref[1])
-                tracking[s.id] = err
-                rep = self.reports[s.id]
-                rep.max_tracking_error = max(rep.max_tracking_error, err)
+                tracking[s.id] = math.hypot(st.x - ref[0], st.y - ref[1])
             # dead-reckon every vehicle to the common time t for the coherence figure
             dt = t - st.t
             positions.append((s.index, st.x + st.vx * dt, st.y + st.vy * dt))
@@ -353,6 +361,7 @@ class Flight:
                                          self._event)
                 if self.flight_writer is not None:
                     session.on_message = self._on_message
+                session.on_state = self._on_state
                 sessions.append(session)
         except BridgeError as exc:
             for s in sessions:
@@ -381,6 +390,7 @@ class Flight:
             bridge.configure(self.reference)
             self._drain()  # the handshake's traffic, before the clock starts
             bridge.restart_clock(0.0)
+            self.bridge_streaming = True
             if self.flight_writer is not None:
                 self.flight_writer.start(time.time(), self.opts.speedup, self.opts.profile)
 
