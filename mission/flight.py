@@ -181,8 +181,8 @@ class Flight:
 
     def _on_state(self, s: VehicleSession, st: VehicleState) -> None:
         """Every decoded position: recorded, held to the limits and to the reference."""
-        if not self.bridge_streaming:
-            return  # the handshake's positions are not part of the mission
+        if not self.bridge_streaming or st.t < 0.0:
+            return  # positions from before t = 0 (the handshake) are not part of the mission
         if self.flight_writer is not None:
             self._queue.append(("state", s.id, st))
         self._check_limits(s)
