@@ -205,6 +205,9 @@ class Flight:
                 w.raw(vid, *rest)
             elif kind == "msg":
                 w.mavlink(vid, *rest)
+            elif kind == "setpoint":
+                sp = rest[0]
+                w.setpoint(vid, sp.t, sp.x, sp.y, sp.alt, sp.vx, sp.vy, sp.heading)
             else:
                 st = rest[0]
                 w.state(vid, st.t, st.x, st.y, st.alt, st.heading, st.speed)
@@ -215,8 +218,7 @@ class Flight:
 
     def _on_setpoint(self, s: VehicleSession, sp: Setpoint) -> None:
         if self.flight_writer is not None:
-            self.flight_writer.setpoint(s.id, sp.t, sp.x, sp.y, sp.alt, sp.vx, sp.vy,
-                                        sp.heading)
+            self._queue.append(("setpoint", s.id, sp))
 
     def reference(self, i: int, t: float) -> Setpoint:
         plan = self.live.plan
