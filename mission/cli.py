@@ -252,6 +252,11 @@ def _flight(args: argparse.Namespace, m, out: Path, urls: dict[str, str],
 
     if not args.speedup > 0:
         raise CliError(f"--speedup {args.speedup:g}: must be > 0")
+    if args.rate is not None and not args.rate >= 2.0:
+        raise CliError(f"--rate {args.rate:g}: setpoints must stream at 2 Hz or more")
+    if out.exists():
+        raise CliError(f"{out}: exists; a flight log is never overwritten (choose another "
+                       "--out or remove it)")
     opts = FlightOptions(profile=args.profile or m.link.profile, speedup=args.speedup,
                          rate_hz=args.rate or m.link.setpoint_rate, urls=urls,
                          signing=args.signing_key or m.link.signing_key,

@@ -224,3 +224,14 @@ def test_vehicle_loiters_when_setpoints_stop():
     # circling counter-clockwise (NED yaw rate negative) at about v / (1.2 r_min)
     expected = -100.0 / (1.2 * 1500.0)
     assert abs(sum(rates) / len(rates) - expected) < 0.3 * abs(expected), rates
+
+
+def test_fly_refuses_bad_options_before_touching_anything(tmp_path):
+    existing = tmp_path / "old.mcap"
+    existing.write_bytes(b"precious")
+    res = fly("--out", str(existing))
+    assert res.returncode == 2 and "never overwritten" in res.stderr
+    assert existing.read_bytes() == b"precious"
+    res = fly("--rate", "1", "--out", str(tmp_path / "new.mcap"))
+    assert res.returncode == 2 and "2 Hz" in res.stderr and "Traceback" not in res.stderr
+    assert not (tmp_path / "new.mcap").exists()
