@@ -36,6 +36,7 @@ from planner.plan import Plan
 FLUSH_S = 0.5  # wall seconds between chunk flushes of the flight log
 DRAIN_BUDGET_S = 0.004  # wall seconds of log writing per tick, to keep the stream on time
 WINDOW = 4  # horizons kept for interpolation: the live reference never looks further back
+MAX_BREAKS = 10  # limit breaks kept per vehicle
 SPEED_TOLERANCE = 0.02  # relative, on the flown speed band and turn rate (telemetry noise)
 
 
@@ -186,13 +187,20 @@ class Flight:
         if self.flight_writer is not None:
             self._queue.append(("state", s.id, st))
         self._check_limits(s)
-        plan = self.live.plan
-        if plan is not None and 0.0 <= st.t <= self.live.t_end \
-                and st.t >= plan.horizons[0].t:
-            ref = plan.at(st.t).uavs[s.index]
+        err = self._tracking_error(s)
+        if err is not None:
             rep = self.reports[s.id]
-            rep.max_tracking_error = max(rep.max_tracking_error,
-                                         math.hypot(st.x - ref[0], st.y - ref[1]))
+            rep.max_tracking_error = max(rep.max_tracking_error, err)
+
+    def _tracking_error(self, s: VehicleSession) -> float | None:
+        """Distance (m) of the vehicle's latest position from its reference at the same
+        time; ``None`` outside the planned span still held for interpolation."""
+        st, plan = s.state, self.live.plan
+        if st is None or plan is None or not (
+                max(0.0, plan.horizons[0].t) <= st.t <= self.live.t_end):
+            return None
+        ref = plan.uav(st.t, s.index)
+        return math.hypot(st.x - ref[0], st.y - ref[1])
 
     def _drain(self, budget: float = math.inf) -> None:
         """Write queued link traffic, for at most ``budget`` wall seconds."""
@@ -223,8 +231,7 @@ class Flight:
     def reference(self, i: int, t: float) -> Setpoint:
         plan = self.live.plan
         assert plan is not None
-        ref = plan.at(min(t, self.live.t_end))
-        x, y, th, v, w = ref.uavs[i, :5]
+        x, y, th, v, w = plan.uav(min(t, self.live.t_end), i)[:5]
         return Setpoint(t, float(x), float(y), self.m.uavs[i].alt, float(v * math.cos(th)),
                         float(v * math.sin(th)), float(th), float(w))
 
@@ -240,9 +247,9 @@ class Flight:
             st = s.state
             if st is None or s.lost:
                 continue
-            if 0.0 <= st.t <= self.live.t_end and st.t >= plan.horizons[0].t:
-                ref = plan.at(st.t).uavs[s.index]
-                tracking[s.id] = math.hypot(st.x - ref[0], st.y - ref[1])
+            err = self._tracking_error(s)
+            if err is not None:
+                tracking[s.id] = err
             # dead-reckon every vehicle to the common time t for the coherence figure
             dt = t - st.t
             positions.append((s.index, st.x + st.vx * dt, st.y + st.vy * dt))
@@ -268,8 +275,10 @@ class Flight:
                                      p[:, None, 1] - p[None, :, 1])))
 
     def _check_limits(self, s: VehicleSession) -> None:
-        lim = self.m.uavs[s.index].limits
         rep = self.reports[s.id]
+        if len(rep.limit_breaks) >= MAX_BREAKS:
+            return  # enough to report; a sustained break would grow the list for ever
+        lim = self.m.uavs[s.index].limits
         speed = s.airspeed if s.airspeed is not None else s.state.speed
         tol = SPEED_TOLERANCE
         if not lim.speed_min * (1 - tol) <= speed <= lim.speed_max * (1 + tol):
@@ -310,11 +319,8 @@ class Flight:
         ph = self.live.plan.at(min(t, self.live.t_end)).phantom
         uavs = [(s.id, self.m.uavs[s.index].radar, s.state.x, s.state.y)
                 for s in self.bridge.sessions if s.state is not None]
-        tracking = {}
-        for s in self.bridge.sessions:
-            if s.state is not None and 0 <= s.state.t <= self.live.t_end:
-                ref = self.live.plan.at(s.state.t).uavs[s.index]
-                tracking[s.id] = math.hypot(s.state.x - ref[0], s.state.y - ref[1])
+        tracking = {s.id: e for s in self.bridge.sessions
+                    if (e := self._tracking_error(s)) is not None}
         self.viewer.positions(t, (float(ph[0]), float(ph[1])), uavs, tracking, None)
 
     def _flush(self) -> None:
@@ -332,19 +338,11 @@ class Flight:
         parts = []
         for s in self.bridge.sessions:
             link = "LOST" if s.lost else "ok"
-            err = self._last_err(s)
-            parts.append(f"{s.id} {s.mode} {'armed' if s.armed else 'disarmed'} {link} {err}")
+            err = self._tracking_error(s)
+            shown = "-" if err is None else f"{err:.1f}m"
+            parts.append(f"{s.id} {s.mode} {'armed' if s.armed else 'disarmed'} {link} {shown}")
         self.out.write(f"\rt={t:6.1f}s  " + " | ".join(parts) + "   ")
         self.out.flush()
-
-    def _last_err(self, s: VehicleSession) -> str:
-        if s.state is None or self.live.plan is None:
-            return "-"
-        try:
-            ref = self.live.plan.at(s.state.t).uavs[s.index]
-        except ValueError:
-            return "-"
-        return f"{math.hypot(s.state.x - ref[0], s.state.y - ref[1]):.1f}m"
 
     # -- the flight -----------------------------------------------------------------------
     def _sessions(self) -> list[VehicleSession]:

@@ -73,6 +73,15 @@ class Plan:
 
     def at(self, t: float) -> Reference:
         """Reference at time ``t`` (clamped to the planned span), cubic Hermite."""
+        t, cols = self._interpolate(t, slice(None))
+        return Reference(t, cols[0, 0], cols[1])
+
+    def uav(self, t: float, i: int) -> np.ndarray:
+        """UAV ``i``'s reference at ``t`` (7,), as :meth:`at` but for one lane only: the
+        bridge asks once per setpoint, so the cost must not grow with the team."""
+        return self._interpolate(t, slice(i, i + 1))[1][1, 0]
+
+    def _interpolate(self, t: float, lanes: slice) -> tuple[float, np.ndarray]:
         times, states, rates = self._stacked
         t = float(np.clip(t, times[0, 0], times[-1, -1]))
         hz = int(np.clip(np.searchsorted(times[:, 0], t, side="right") - 1, 0, len(times) - 1))
@@ -82,12 +91,11 @@ class Plan:
         u = (t - ts[k]) / dt
         h00, h10 = 2 * u**3 - 3 * u**2 + 1, u**3 - 2 * u**2 + u
         h01, h11 = -2 * u**3 + 3 * u**2, u**3 - u**2
-        s0, s1 = states[hz, k], states[hz, k + 1]
-        d0, d1 = rates[hz, k], rates[hz, k + 1]
+        s0, s1 = states[hz, k, ..., lanes], states[hz, k + 1, ..., lanes]
+        d0, d1 = rates[hz, k, ..., lanes], rates[hz, k + 1, ..., lanes]
         s = h00 * s0 + h10 * dt * d0 + h01 * s1 + h11 * dt * d1
         d = (1 - u) * d0 + u * d1  # force and torque: linear between samples
-        cols = np.stack([s[X], s[Y], s[TH], s[V], s[W], d[V], d[W]], axis=-1)  # (2, N, 7)
-        return Reference(t, cols[0, 0], cols[1])
+        return t, np.stack([s[X], s[Y], s[TH], s[V], s[W], d[V], d[W]], axis=-1)  # (2, n, 7)
 
     # -- figures of merit ----------------------------------------------------------------
     def los_deviation(self) -> float:

@@ -146,6 +146,9 @@ def test_interpolation_is_exact_at_samples_and_accurate_between(paper_plan):
         ref = paper_plan.at(float(times[k]))
         np.testing.assert_allclose(ref.phantom[:2], phantom[k, :2], atol=1e-9)
         np.testing.assert_allclose(ref.uavs[:, :5], uavs[k, :, :5], atol=1e-9)
+        for i in range(paper_plan.problem.n):  # one lane alone gives the same
+            np.testing.assert_array_equal(paper_plan.uav(float(times[k]) + 0.03, i),
+                                          paper_plan.at(float(times[k]) + 0.03).uavs[i])
     # between samples: against a direct integration of half a step from the sample before
     prob = paper_plan.problem
     p = planner.Planner(prob)

@@ -15,7 +15,6 @@ from dataclasses import dataclass, field
 import numpy as np
 
 HOLD, STRAIGHT, TRACK, GOTO, LOITER = range(5)
-MODE_NAMES = ("hold", "straight", "track", "goto", "loiter")
 
 # Tracking gains: along-track (1/s), cross-track (1/m^2 of the unicycle law), heading (1/m);
 # inner loops (1/s). Chosen for ~100 m/s vehicles with 1500 m turn radius.
