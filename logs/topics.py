@@ -18,7 +18,7 @@ from logs.recorder import Recorder
 from planner.engine import Horizon, Stop
 from planner.geodesy import Geodetic
 from planner.limits import LIMITS, LimitFailure
-from planner.plan import FIELDS, Plan
+from planner.plan import FIELDS, Plan, columns
 
 _NUM = {"type": "number"}
 _FAILURE = {"type": ["object", "null"], "properties": {
@@ -107,40 +107,38 @@ class PlanWriter:
                  geo: Geodetic | None = None, phantom_alt: float = 0.0) -> None:
         self.rec, self.ids, self.radars = rec, uav_ids, radar_ids
         self.geo, self.phantom_alt = geo, phantom_alt
-        self._last: Horizon | None = None
+        self._last: tuple[float, np.ndarray] | None = None  # the final sample, held back
 
     def mission(self, mission: dict) -> None:
         self.rec.write("/mission", "phantom.Mission", MISSION_SCHEMA, 0, mission)
 
-    def _samples(self, h: Horizon, k: int) -> None:
-        t = float(h.times[k])
+    def _samples(self, t: float, row: np.ndarray) -> None:
+        """One sample time: ``row`` (2, N, 7) as :func:`planner.plan.columns` gives it."""
         tn = ns(t)
-        s, r = h.states[k], h.rates[k]
-        ph = np.array([s[0, 0, 0], s[1, 0, 0], s[2, 0, 0], s[3, 0, 0], s[4, 0, 0],
-                       r[3, 0, 0], r[4, 0, 0]])
+        ph = row[0, 0]
         self.rec.write("/plan/phantom", "phantom.PlanSample", SAMPLE_SCHEMA, tn,
                        sample_message(t, ph))
         if self.geo is not None:
             lat, lon, alt = self.geo.to_geodetic(float(ph[0]), float(ph[1]), self.phantom_alt)
             foxglove.location_fix(self.rec, "/phantom/fix", tn, lat, lon, alt, "phantom")
         for i, uid in enumerate(self.ids):
-            row = np.array([s[0, 1, i], s[1, 1, i], s[2, 1, i], s[3, 1, i], s[4, 1, i],
-                            r[3, 1, i], r[4, 1, i]])
-            msg = sample_message(t, row)
+            msg = sample_message(t, row[1, i])
             msg["radar"] = self.radars[i]
             self.rec.write(f"/plan/uav/{uid}", "phantom.PlanSample", SAMPLE_SCHEMA, tn, msg)
 
     def horizon(self, h: Horizon) -> None:
         self.rec.write("/plan/horizon", "phantom.Horizon", HORIZON_SCHEMA, ns(h.t),
                        horizon_message(h, self.ids))
-        for k in range(len(h.times) - 1):
-            self._samples(h, k)
-        if h.times.size:
-            self._last = h
+        if not h.times.size:
+            return
+        cols = columns(h.states, h.rates)  # (K+1, 2, N, 7)
+        for k, t in enumerate(h.times[:-1].tolist()):
+            self._samples(t, cols[k])
+        self._last = (float(h.times[-1]), cols[-1])
 
     def finish(self, stop: Stop | None) -> None:
         if self._last is not None:
-            self._samples(self._last, len(self._last.times) - 1)
+            self._samples(*self._last)
         if stop is not None:
             self.rec.write("/plan/stop", "phantom.Stop", STOP_SCHEMA, ns(stop.t),
                            stop_message(stop))

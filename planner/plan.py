@@ -21,6 +21,14 @@ from planner.model import Problem
 FIELDS = ("t", "x", "y", "heading", "speed", "turn_rate", "force", "torque")
 
 
+def columns(states: np.ndarray, rates: np.ndarray) -> np.ndarray:
+    """States and rates (..., 5, 2, N) to sample rows (..., 2, N, 7) in :data:`FIELDS`
+    order without ``t``: x, y, heading, speed, turn rate, force, torque."""
+    return np.stack([states[..., X, :, :], states[..., Y, :, :], states[..., TH, :, :],
+                     states[..., V, :, :], states[..., W, :, :], rates[..., V, :, :],
+                     rates[..., W, :, :]], axis=-1)
+
+
 @dataclass(frozen=True)
 class Reference:
     """Reference state at one time: phantom scalars and per-UAV arrays (N,)."""
@@ -65,11 +73,8 @@ class Plan:
         times, states, rates = self._stacked
         keep = np.ones(times.shape, bool)
         keep[:-1, -1] = False  # a boundary sample is the next horizon's first
-        t = times[keep]
-        s, r = states[keep], rates[keep]
-        cols = np.stack([s[:, X], s[:, Y], s[:, TH], s[:, V], s[:, W], r[:, V], r[:, W]],
-                        axis=-1)  # (S, 2, N, 7)
-        return t, cols[:, 0, 0], cols[:, 1]
+        cols = columns(states[keep], rates[keep])  # (S, 2, N, 7)
+        return times[keep], cols[:, 0, 0], cols[:, 1]
 
     def at(self, t: float) -> Reference:
         """Reference at time ``t`` (clamped to the planned span), cubic Hermite."""
@@ -95,7 +100,7 @@ class Plan:
         d0, d1 = rates[hz, k, ..., lanes], rates[hz, k + 1, ..., lanes]
         s = h00 * s0 + h10 * dt * d0 + h01 * s1 + h11 * dt * d1
         d = (1 - u) * d0 + u * d1  # force and torque: linear between samples
-        return t, np.stack([s[X], s[Y], s[TH], s[V], s[W], d[V], d[W]], axis=-1)  # (2, n, 7)
+        return t, columns(s, d)  # (2, n, 7)
 
     # -- figures of merit ----------------------------------------------------------------
     def los_deviation(self) -> float:
