@@ -196,6 +196,38 @@ def memory_pair(name: str = "mem") -> tuple[MemoryTransport, MemoryTransport]:
     return a, b
 
 
+def udp_ports_free(ports: list[int], host: str = "127.0.0.1") -> bool:
+    """Whether every UDP port in ``ports`` can be bound on ``host`` now."""
+    socks = []
+    try:
+        for port in ports:
+            sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            socks.append(sock)
+            sock.bind((host, port))
+        return True
+    except OSError:
+        return False
+    finally:
+        for sock in socks:
+            sock.close()
+
+
+def free_port_base(offsets: list[int], preferred: int, tries: int = 200,
+                   seed: int | None = None) -> int:
+    """A base port ``b`` with every ``b + offset`` free on 127.0.0.1: ``preferred`` when
+    it is, else one drawn from 20000-59999 (for a private run, such as ``demo``'s, whose
+    two sides agree on the ports between themselves)."""
+    import random
+
+    rng = random.Random(seed)
+    span = max(offsets) + 1
+    candidates = [preferred] + [rng.randrange(20000, 60000 - span) for _ in range(tries)]
+    for base in candidates:
+        if udp_ports_free([base + o for o in offsets]):
+            return base
+    raise BridgeError(f"no block of {span} free UDP ports on 127.0.0.1")
+
+
 def open_transport(url: str, local_port: int | None = None) -> Transport:
     """The transport for ``url`` (see the module docstring)."""
     scheme, _, _ = parse_url(url)

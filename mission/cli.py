@@ -22,10 +22,20 @@ class CliError(Exception):
     """A usage problem found after parsing (one line, exit status 2)."""
 
 
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("phantom-track")
+    except PackageNotFoundError:  # run from a checkout that is not installed
+        return "unknown"
+
+
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="phantom", description="Cooperative multi-UAV phantom-track planner "
         "(Maithripala & Jayasuriya). MISSION is a TOML file or a built-in scenario name.")
+    p.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
     c = sub.add_parser("check", help="validate a mission file and say what it holds")
     c.add_argument("mission", metavar="MISSION")
@@ -75,8 +85,10 @@ def _parser() -> argparse.ArgumentParser:
                             "tracked: the run fails (default 25)")
         f.add_argument("--rerun", metavar="spawn|serve|FILE.rrd",
                        help="live Rerun view: a local viewer, a served one, or a file")
-        f.add_argument("--port-base", type=int, default=14540, metavar="P",
-                       help="listen for vehicle i on udpin:127.0.0.1:P+i (default 14540)")
+        f.add_argument("--port-base", type=int, default=14540 if name == "fly" else None,
+                       metavar="P", help="listen for vehicle i on udpin:127.0.0.1:P+i "
+                       "(default 14540" + (", or a free block when that is taken)"
+                                          if name == "demo" else ")"))
         if name == "fly":
             f.add_argument("--connect", action="append", default=[], metavar="ID=URL",
                            help="vehicle address (default udpin:127.0.0.1:<14540+i>)")
@@ -298,9 +310,16 @@ def _fly(args: argparse.Namespace) -> int:
 def _demo(args: argparse.Namespace) -> int:
     import subprocess
 
+    from mavlink_bridge.link import free_port_base
+    from mission.vehicles import BASE_PORT, listen_offset
+
     m = load(args.mission)
     out = Path(args.out) if args.out else Path("runs") / (
         datetime.now().strftime("%Y%m%d-%H%M%S") + ".mcap")
+    if args.port_base is None:  # demo's two sides agree on their ports: take free ones
+        n = len(m.uavs)
+        offsets = [*range(n), *(listen_offset(n) + i for i in range(n))]
+        args.port_base = free_port_base(offsets, BASE_PORT)
     cmd = [sys.executable, "-m", "mission.cli", "sim", args.mission, "--speedup",
            str(args.speedup),
            "--flavour", "px4" if (args.profile or m.link.profile) == "px4" else "ardupilot",

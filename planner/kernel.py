@@ -13,9 +13,34 @@ Parameter vector ``par`` (float64):
 from __future__ import annotations
 
 import math
+import os
+import sys
+from pathlib import Path
 
 import numba
 import numpy as np
+
+
+def user_cache_dir() -> Path:
+    """The platform's per-user cache folder for this project's compiled kernels.
+
+    Compiled code is never written beside the sources: in an installed package that folder
+    is ``site-packages/planner/__pycache__``, which outlives an uninstall and, left as a bare
+    directory, shadows an editable install of the same package.
+    """
+    if sys.platform == "win32":
+        base = Path(os.environ.get("LOCALAPPDATA") or Path.home() / "AppData" / "Local")
+    elif sys.platform == "darwin":
+        base = Path.home() / "Library" / "Caches"
+    else:
+        base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+    return base / "phantom-track" / "numba"
+
+
+# Read by numba when each cached function is first compiled or loaded; NUMBA_CACHE_DIR,
+# when a user sets it, wins.
+if not numba.config.CACHE_DIR:
+    numba.config.CACHE_DIR = str(user_cache_dir())
 
 PARAMS = ("k_w", "k_beta", "k_v", "k_wi", "v_min", "v_max", "f_max", "decel_max",
           "tau_max", "heading_threshold")
