@@ -7,7 +7,9 @@ incoming telemetry updates each session; a vehicle is lost after 3 s without hea
 
 from __future__ import annotations
 
+import contextlib
 import heapq
+import math
 import selectors
 import time
 from collections.abc import Callable
@@ -20,7 +22,6 @@ from mavlink_bridge.errors import BridgeError, CommandRejected, NoHeartbeat
 from mavlink_bridge.session import VehicleSession
 from mavlink_bridge.setpoints import (
     ARDUPLANE_GUIDED,
-    LEAD_S,
     PX4_OFFBOARD_MAIN,
     Setpoint,
 )
@@ -116,9 +117,11 @@ class Bridge:
             self.poll(min(left, 0.05))
 
     def command_all(self, make: Callable[[VehicleSession], mavlink.MAVLink_message],
-                    what: str, timeout: float = 2.0, retries: int = 3) -> None:
-        """Send a command to every vehicle and wait for each one's acceptance."""
-        pending = {s.id: s for s in self.sessions}
+                    what: str, timeout: float = 2.0, retries: int = 3,
+                    sessions: list[VehicleSession] | None = None) -> None:
+        """Send a command to every vehicle (or ``sessions``) and wait for each one's
+        acceptance."""
+        pending = {s.id: s for s in (self.sessions if sessions is None else sessions)}
         for _ in range(retries):
             cmd_id = None
             for s in pending.values():
@@ -143,7 +146,13 @@ class Bridge:
         raise CommandRejected(f"{what} not acknowledged within {timeout:g} s", s.id, s.url)
 
     def configure(self, reference: Reference) -> None:
-        """Message intervals, then mode and arming as the profile requires."""
+        """Message intervals, then mode and arming as the profile requires (an air start:
+        the vehicles are flying, or waiting in the air, at their start states)."""
+        self.request_telemetry()
+        self.engage(reference)
+
+    def request_telemetry(self) -> None:
+        """The message intervals the bridge needs, from every vehicle."""
         for msg_id, hz in TELEMETRY_HZ.items():
             def interval(s: VehicleSession, m: int = msg_id, h: float = hz
                          ) -> mavlink.MAVLink_message:
@@ -151,6 +160,9 @@ class Bridge:
                     s.target, 1, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0, m, 1e6 / h,
                     0, 0, 0, 0, 0)
             self.command_all(interval, f"SET_MESSAGE_INTERVAL {msg_id}")
+
+    def engage(self, reference: Reference) -> None:
+        """The profile's setpoint mode, then arming."""
         if self.profile == "px4":
             # PX4 leaves OFFBOARD unless setpoints already stream (> 2 Hz) when it enters:
             # one second of wall time at 10 Hz first.
@@ -172,6 +184,99 @@ class Bridge:
         self.command_all(lambda s: mavlink.MAVLink_command_long_message(
             s.target, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0), "arm")
 
+    # -- the phases of a flight from the ground ------------------------------------------
+    def wait_for(self, done: Callable[[VehicleSession], bool], timeout: float, what: str,
+                 on_tick: Callable[[], None] | None = None) -> None:
+        """Poll until ``done(s)`` holds for every vehicle, for at most ``timeout`` mission
+        seconds; :class:`BridgeError` names the first vehicle that did not get there (with
+        the autopilot's latest warning) or that was lost."""
+        deadline = time.monotonic() + max(timeout / self.clock.speedup, MIN_LOST_WALL)
+        while True:
+            pending = [s for s in self.sessions if not done(s)]
+            if not pending:
+                return
+            self.check_lost()
+            lost = next((s for s in self.sessions if s.lost), None)
+            if lost is not None:
+                raise BridgeError(f"lost while waiting: {what}", lost.id, lost.url)
+            if time.monotonic() > deadline:
+                s = pending[0]
+                said = f" (autopilot: {s.last_text})" if s.last_text else ""
+                raise BridgeError(f"not {what} within {timeout:g} s{said}", s.id, s.url)
+            self.poll(0.05)
+            self.heartbeat()
+            if on_tick is not None:
+                on_tick()
+
+    def set_param(self, name: str, value: float, timeout: float = 3.0) -> None:
+        """PARAM_SET on every vehicle, each confirmed by its PARAM_VALUE echo."""
+        for s in self.sessions:
+            s.params.pop(name, None)
+        pid = name.encode()
+        sent_wall = -math.inf
+        deadline = time.monotonic() + timeout
+        while True:
+            pending = [s for s in self.sessions
+                       if s.params.get(name) is None or abs(s.params[name] - value) > 1e-3]
+            if not pending:
+                return
+            if time.monotonic() > deadline:
+                s = pending[0]
+                raise CommandRejected(f"parameter {name} = {value:g} not confirmed within "
+                                      f"{timeout:g} s", s.id, s.url)
+            if time.monotonic() - sent_wall > timeout / 3:
+                sent_wall = time.monotonic()
+                for s in pending:
+                    s.send(mavlink.MAVLink_param_set_message(
+                        s.target, 1, pid, value, mavlink.MAV_PARAM_TYPE_REAL32))
+            self.poll(0.02)
+            self.heartbeat()
+
+    def set_mode(self, custom: int, name: str, only: list[VehicleSession] | None = None,
+                 timeout: float = 2.0) -> None:
+        """DO_SET_MODE (ArduPilot custom mode numbers) on every vehicle (or ``only``)."""
+        self.command_all(lambda s: mavlink.MAVLink_command_long_message(
+            s.target, 1, mavlink.MAV_CMD_DO_SET_MODE, 0,
+            mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, custom, 0, 0, 0, 0, 0),
+            f"DO_SET_MODE {name}", timeout, sessions=only)
+
+    def arm(self, timeout: float, retry: float = 2.0) -> None:
+        """Arm every vehicle, retrying a refused arm every ``retry`` mission seconds until
+        ``timeout``; then fail with the autopilot's own reason (its STATUSTEXT)."""
+        deadline = time.monotonic() + max(timeout / self.clock.speedup, 1.0)
+        every = max(retry / self.clock.speedup, 0.5)
+        pending = {s.id: s for s in self.sessions if not s.armed}
+        arm = mavlink.MAV_CMD_COMPONENT_ARM_DISARM
+        while pending:
+            for s in pending.values():
+                s.stats.acks.pop(arm, None)
+                s.send(mavlink.MAVLink_command_long_message(s.target, 1, arm, 0, 1, 0, 0, 0,
+                                                            0, 0, 0))
+            until = min(time.monotonic() + every, deadline)
+            while pending and time.monotonic() < until:
+                self.poll(0.02)
+                self.heartbeat()
+                for vid, s in list(pending.items()):
+                    if s.stats.acks.get(arm) == mavlink.MAV_RESULT_ACCEPTED:
+                        del pending[vid]
+            if pending and time.monotonic() >= deadline:
+                s = next(iter(pending.values()))
+                result = s.stats.acks.get(arm)
+                why = f"autopilot: {s.last_text}" if s.last_text else (
+                    "no answer" if result is None else f"MAV_RESULT {result}")
+                raise CommandRejected(f"arming refused for {timeout:g} s ({why})", s.id,
+                                      s.url)
+
+    def release(self, custom: int, name: str) -> list[str]:
+        """Best effort at the end or on abort: every vehicle still heard to ``custom``
+        mode (LOITER, RTL). Returns the ids that did not confirm; never raises."""
+        live = [s for s in self.sessions if not s.lost]
+        with contextlib.suppress(BridgeError):
+            self.set_mode(custom, name, only=live)
+        return [s.id for s in live if s.custom_mode != custom
+                and s.stats.acks.get(mavlink.MAV_CMD_DO_SET_MODE)
+                != mavlink.MAV_RESULT_ACCEPTED]
+
     def _boot_ms(self) -> int:
         """The bridge's own ``time_boot_ms``: monotonic, on the (scaled) mission clock's
         rate, never restarted, so a vehicle can map it onto its own clock."""
@@ -191,7 +296,6 @@ class Bridge:
         # after it, phases are staggered across the period
         heap = [(t0, i) for i in range(n)]
         first = [True] * n
-        lead = LEAD_S[self.profile]
         next_tick = t0
         lateness = self.stream_stats.lateness
         while True:
@@ -205,8 +309,7 @@ class Bridge:
                     t = self.clock.now()
                     lateness.append((t - t_due) / self.clock.speedup)
                     sp = reference(i, t)
-                    ahead = reference(i, t + lead) if lead else None
-                    s.send_setpoint(sp, self._boot_ms(), ahead)
+                    s.send_setpoint(sp, self._boot_ms())
                     self.stream_stats.sent += 1
                     if self.on_setpoint is not None:
                         self.on_setpoint(s, sp)

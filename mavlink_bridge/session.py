@@ -10,9 +10,24 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from mavlink_bridge.channel import Channel, Message
-from mavlink_bridge.frames import heading_from_yaw
-from mavlink_bridge.setpoints import Encoder, Setpoint
+from mavlink_bridge.frames import heading_from_yaw, yaw_from_heading
+from mavlink_bridge.setpoints import Encoder, Setpoint, Steer
+from planner import guidance
 from planner.geodesy import Geodetic
+
+
+@dataclass(frozen=True)
+class GuidanceSettings:
+    """The ardupilot profile's outer loop: tracking gains, the airspeed band it may ask
+    for (m/s), the largest bank (rad), and the autopilot's heading-controller gain
+    (``GUIDED_P``, centidegrees of bank per radian of course error) to assume when the
+    vehicle does not report it."""
+
+    gains: guidance.TrackingGains = field(default_factory=guidance.TrackingGains)
+    airspeed_min: float = 0.0
+    airspeed_max: float = math.inf
+    bank_max: float = math.radians(45.0)
+    heading_p: float = 5000.0
 
 
 @dataclass(frozen=True)
@@ -67,6 +82,13 @@ class VehicleSession:
         self.yaw_rate: float | None = None
         self.offset: float | None = None  # mission time - vehicle boot time (s)
         self.stats = SessionStats()
+        self.rel_alt: float | None = None  # m above home (GLOBAL_POSITION_INT)
+        self.prearm_ok: bool | None = None  # SYS_STATUS pre-arm bit; None: not reported
+        self.last_text: str | None = None  # the latest STATUSTEXT of severity <= WARNING
+        self.params: dict[str, float] = {}  # PARAM_VALUE answers
+        self.refusals: dict[tuple[int, int], int] = {}  # (command, result) -> count
+        self.wind: tuple[float, float] | None = None  # estimated wind (m/s east, north)
+        self.guidance = GuidanceSettings()
 
     @property
     def url(self) -> str:
@@ -84,20 +106,41 @@ class VehicleSession:
             self.on_message(self, "out", msg.get_type(), msg.to_dict())
         return data
 
-    def send_setpoint(self, sp: Setpoint, time_boot_ms: int, ahead: Setpoint | None = None
-                      ) -> None:
-        speed = None
-        if self.encoder.profile == "ardupilot" and self.state is not None:
-            # ArduPlane flies to the reposition point at the speed it is given: close the
-            # along-track gap by adjusting that speed (within 15 %).
-            ref_speed = sp.speed
-            if ref_speed > 0:
-                along = ((sp.x - self.state.x) * sp.vx + (sp.y - self.state.y) * sp.vy) \
-                    / ref_speed
-                speed = ref_speed * min(1.15, max(0.85, 1.0 + 0.02 * along / ref_speed))
-        for msg in self.encoder.encode(sp, time_boot_ms, ahead, speed):
+    def send_setpoint(self, sp: Setpoint, time_boot_ms: int) -> None:
+        steer = self.steer(sp) if self.encoder.profile == "ardupilot" else None
+        for msg in self.encoder.encode(sp, time_boot_ms, steer):
             self.send(msg)
         self.stats.setpoints_sent += 1
+
+    def steer(self, sp: Setpoint) -> Steer | None:
+        """Close the loop for an autopilot that takes no trajectory (ArduPlane GUIDED): the
+        tracking law's turn rate becomes a course ahead of the measured one by the error
+        that makes the autopilot's heading controller bank for that turn (its gain
+        ``GUIDED_P``, centidegrees of bank per radian); the ground speed becomes an
+        airspeed through the estimated wind."""
+        st = self.state
+        if st is None:
+            return None
+        g = self.guidance
+        course = math.atan2(st.vy, st.vx) if st.speed > 3.0 else st.heading
+        # the state dead-reckoned from its telemetry time to the setpoint's
+        dt = min(max(sp.t - st.t, 0.0), 1.0)
+        x, y = st.x + st.vx * dt, st.y + st.vy * dt
+        if self.yaw_rate is not None:
+            course += self.yaw_rate * dt
+        cmd = guidance.track((sp.x, sp.y, sp.heading, sp.speed, sp.turn_rate), x, y, course,
+                             st.speed, g.gains)
+        wind = self.wind or (0.0, 0.0)
+        air = guidance.airspeed_for(cmd.ground_speed, course, wind)
+        air = min(max(air, g.airspeed_min), g.airspeed_max)
+        bank = guidance.bank_for(cmd.turn_rate, air)
+        bank = min(max(bank, -g.bank_max), g.bank_max)
+        p = self.params.get("GUIDED_P") or g.heading_p
+        target = course + math.degrees(bank) * 100.0 / p
+        compass = math.degrees(yaw_from_heading(target)) % 360.0
+        _, _, alt_amsl = self.geo.to_geodetic(sp.x, sp.y, sp.alt)
+        return Steer(compass, air, alt_amsl,
+                     guidance.GRAVITY * math.tan(g.bank_max))
 
     def handle(self, msg: Message, t: float, wall: float) -> None:
         """Take one message received at mission time ``t``."""
@@ -137,10 +180,26 @@ class VehicleSession:
                        else math.atan2(vy, vx))
             self.state = VehicleState(boot + self.offset, x, y, up, heading,
                                       math.hypot(vx, vy), vx, vy)
+            self.rel_alt = msg.relative_alt * 1e-3
             if self.on_state is not None:
                 self.on_state(self, self.state)
         elif name == "VFR_HUD":
             self.airspeed = msg.airspeed
+            self._estimate_wind()
+        elif name == "SYS_STATUS":
+            bit = mavlink.MAV_SYS_STATUS_PREARM_CHECK
+            if msg.onboard_control_sensors_present & bit:
+                self.prearm_ok = bool(msg.onboard_control_sensors_health & bit)
+        elif name == "STATUSTEXT":
+            text = msg.text.rstrip("\x00") if isinstance(msg.text, str) else str(msg.text)
+            if msg.severity <= mavlink.MAV_SEVERITY_WARNING:
+                self.last_text = text
+            self.event("warn" if msg.severity <= mavlink.MAV_SEVERITY_WARNING else "info",
+                       f"autopilot says: {text}")
+        elif name == "PARAM_VALUE":
+            pid = msg.param_id.rstrip("\x00") if isinstance(msg.param_id, str) \
+                else str(msg.param_id)
+            self.params[pid] = float(msg.param_value)
         elif name == "ATTITUDE":
             self.yaw_rate = -msg.yawspeed  # NED yaw rate to ENU turn rate
         elif name == "COMMAND_ACK":
@@ -150,7 +209,31 @@ class VehicleSession:
                 self.event("info", f"command {msg.command} accepted")
             elif msg.result != mavlink.MAV_RESULT_IN_PROGRESS:
                 self.stats.commands_refused += 1
-                self.event("warn", f"command {msg.command} refused (result {msg.result})")
+                kind = (msg.command, msg.result)
+                self.refusals[kind] = self.refusals.get(kind, 0) + 1
+                # once per kind on the console; every one in the log
+                self.event("warn" if self.refusals[kind] == 1 else "info",
+                           f"command {msg.command} refused (result {msg.result})")
+
+    def _estimate_wind(self) -> None:
+        """Wind from the ground velocity and the air velocity (airspeed along the heading),
+        low-pass filtered; only in flight, where the airspeed means something."""
+        st, v_air = self.state, self.airspeed
+        if st is None or v_air is None or v_air < 5.0 or (self.rel_alt or 0.0) < 5.0:
+            return
+        we = st.vx - v_air * math.cos(st.heading)
+        wn = st.vy - v_air * math.sin(st.heading)
+        if self.wind is None:
+            self.wind = (we, wn)
+        else:
+            a = 0.1
+            self.wind = (self.wind[0] + a * (we - self.wind[0]),
+                         self.wind[1] + a * (wn - self.wind[1]))
+
+    def refusal_summary(self) -> list[str]:
+        """One line per kind of refused command: command, result, how often."""
+        return [f"command {c} refused {n} time{'s' if n > 1 else ''} (result {r})"
+                for (c, r), n in sorted(self.refusals.items())]
 
     def check_lost(self, wall: float, after_wall: float, speedup: float) -> bool:
         """Declare the vehicle lost after ``after_wall`` wall seconds without a heartbeat;

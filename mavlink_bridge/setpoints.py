@@ -2,8 +2,11 @@
 
 ``generic``    SET_POSITION_TARGET_GLOBAL_INT: position, velocity, yaw and yaw rate
 ``px4``        SET_POSITION_TARGET_GLOBAL_INT: position only (PX4 fixed-wing OFFBOARD)
-``ardupilot``  COMMAND_INT DO_REPOSITION to a point ahead on the reference, plus
-               COMMAND_LONG GUIDED_CHANGE_SPEED when the speed changes (ArduPlane GUIDED)
+``ardupilot``  ArduPlane GUIDED has no trajectory input: the bridge closes the loop
+               (:mod:`planner.guidance`) and steers with COMMAND_INT
+               GUIDED_CHANGE_HEADING (course over ground, every setpoint),
+               GUIDED_CHANGE_SPEED (airspeed, when it changes) and
+               GUIDED_CHANGE_ALTITUDE (AMSL, when it changes)
 
 Global frames (lat/lon degE7, altitude AMSL) are built from the mission's geodetic origin,
 never from a vehicle's own LOCAL_NED origin.
@@ -71,10 +74,41 @@ def reposition(sp: Setpoint, geo: Geodetic, target: int
         lat, lon, alt)
 
 
-def change_speed(speed: float, target: int) -> mavlink.MAVLink_command_long_message:
-    """COMMAND_LONG MAV_CMD_GUIDED_CHANGE_SPEED: ground speed ``speed`` m/s, at once."""
-    return mavlink.MAVLink_command_long_message(
-        target, 1, mavlink.MAV_CMD_GUIDED_CHANGE_SPEED, 0, 1.0, speed, 0.0, 0, 0, 0, 0)
+def change_airspeed(speed: float, target: int) -> mavlink.MAVLink_command_int_message:
+    """COMMAND_INT MAV_CMD_GUIDED_CHANGE_SPEED: airspeed (type 0, the only one ArduPlane
+    takes) ``speed`` m/s, at the autopilot's largest acceleration (param3 = 0)."""
+    return mavlink.MAVLink_command_int_message(
+        target, 1, mavlink.MAV_FRAME_GLOBAL, mavlink.MAV_CMD_GUIDED_CHANGE_SPEED, 0, 0,
+        0.0, speed, 0.0, 0.0, 0, 0, 0.0)
+
+
+def change_course(compass_deg: float, accel_limit: float, target: int
+                  ) -> mavlink.MAVLink_command_int_message:
+    """COMMAND_INT MAV_CMD_GUIDED_CHANGE_HEADING: course over ground (type 0) to
+    ``compass_deg`` (degrees clockwise from north, in [0, 360)), lateral acceleration at
+    most ``accel_limit`` m/s^2."""
+    return mavlink.MAVLink_command_int_message(
+        target, 1, mavlink.MAV_FRAME_GLOBAL, mavlink.MAV_CMD_GUIDED_CHANGE_HEADING, 0, 0,
+        0.0, compass_deg % 360.0, accel_limit, 0.0, 0, 0, 0.0)
+
+
+def change_altitude(alt_amsl: float, target: int) -> mavlink.MAVLink_command_int_message:
+    """COMMAND_INT MAV_CMD_GUIDED_CHANGE_ALTITUDE to ``alt_amsl`` m (MAV_FRAME_GLOBAL), at
+    the autopilot's largest climb rate (param3 = 0)."""
+    return mavlink.MAVLink_command_int_message(
+        target, 1, mavlink.MAV_FRAME_GLOBAL, mavlink.MAV_CMD_GUIDED_CHANGE_ALTITUDE, 0, 0,
+        0.0, 0.0, 0.0, 0.0, 0, 0, alt_amsl)
+
+
+@dataclass(frozen=True)
+class Steer:
+    """What the ardupilot profile sends for one setpoint: a course (degrees clockwise
+    from north), an airspeed (m/s) and an altitude (m AMSL)."""
+
+    compass_deg: float
+    airspeed: float
+    alt_amsl: float
+    accel_limit: float = 9.8  # m/s^2 of lateral acceleration: about 45 degrees of bank
 
 
 class Encoder:
@@ -89,24 +123,30 @@ class Encoder:
             raise ValueError(f"unknown profile {profile!r}")
         self.profile, self.geo, self.target = profile, geo, target
         self._speed_sent: float | None = None
-        self._speed_t = -math.inf
+        self._alt_sent: float | None = None
+        self._alt_t = -math.inf
 
-    def encode(self, sp: Setpoint, time_boot_ms: int, ahead: Setpoint | None = None,
-               speed: float | None = None) -> list[mavlink.MAVLink_message]:
-        """Messages for ``sp``; ardupilot flies to ``ahead`` at ``speed`` (default the
-        reference's speed)."""
+    def encode(self, sp: Setpoint, time_boot_ms: int, steer: Steer | None = None
+               ) -> list[mavlink.MAVLink_message]:
+        """Messages for ``sp``; the ardupilot profile sends ``steer`` (nothing without
+        one: no telemetry yet to close the loop on)."""
         if self.profile == "generic":
             return [position_target(sp, self.geo, self.target, time_boot_ms, MASK_GENERIC)]
         if self.profile == "px4":
             return [position_target(sp, self.geo, self.target, time_boot_ms, MASK_POSITION)]
-        out: list[mavlink.MAVLink_message] = [reposition(ahead or sp, self.geo, self.target)]
-        speed = sp.speed if speed is None else speed
-        if (self._speed_sent is None or abs(speed - self._speed_sent) > 0.2
-                or sp.t - self._speed_t >= 1.0):
-            out.append(change_speed(speed, self.target))
-            self._speed_sent, self._speed_t = speed, sp.t
+        if steer is None:
+            return []
+        out: list[mavlink.MAVLink_message] = [
+            change_course(steer.compass_deg, steer.accel_limit, self.target)]
+        speed = round(steer.airspeed, 1)  # ArduPlane ignores a repeat of the same value
+        if self._speed_sent is None or speed != self._speed_sent:
+            out.append(change_airspeed(speed, self.target))
+            self._speed_sent = speed
+        if self._alt_sent is None or abs(steer.alt_amsl - self._alt_sent) > 0.5 \
+                or sp.t - self._alt_t >= 5.0:
+            out.append(change_altitude(steer.alt_amsl, self.target))
+            self._alt_sent, self._alt_t = steer.alt_amsl, sp.t
         return out
 
 
 PROFILES = ("generic", "px4", "ardupilot")
-LEAD_S = {"generic": 0.0, "px4": 0.0, "ardupilot": 3.0}

@@ -14,9 +14,20 @@ import numpy as np
 
 from mission import scenarios
 from mission.errors import MissionError
-from mission.model import Link, Mission, Origin, Phantom, Radar, Uav
+from mission.model import (
+    END_MODES,
+    START_MODES,
+    Launch,
+    Link,
+    Mission,
+    Origin,
+    Phantom,
+    Radar,
+    Uav,
+)
 from planner.controllers import uav_turn_rate_target
 from planner.errors import NoInitialHeading
+from planner.geodesy import Geodetic
 from planner.initial import heading_root_argument, initial_state
 from planner.model import Gains, Limits, PhantomStart, Settings
 
@@ -180,13 +191,15 @@ def parse(text: str, file: str) -> Mission:
     if ul is not None:
         default_uav_limits = _limits(ul)
     uav_tables = top.tables("uavs")
-    uavs = [_uav(t, default_uav_limits, phantom, radars) for t in uav_tables]
+    uavs = [_uav(t, default_uav_limits, phantom, radars, origin) for t in uav_tables]
     _unique(top, "uavs", [u.id for u in uavs])
     _engagement(top, radars, uavs, uav_tables)
     settings = _settings(top.table("planner", required=False))
     link = _link(top.table("link", required=False))
+    launch = _launch(top.table("launch", required=False))
     top.done()
-    mission = Mission(name, file, origin, tuple(radars), phantom, tuple(uavs), settings, link)
+    mission = Mission(name, file, origin, tuple(radars), phantom, tuple(uavs), settings, link,
+                      launch)
     _initial_feasibility(mission, uav_tables)
     return mission
 
@@ -220,7 +233,7 @@ def _phantom(t: _Table) -> Phantom:
 
 
 def _uav(t: _Table, default_limits: Limits | None, phantom: Phantom,
-         radars: list[Radar]) -> Uav:
+         radars: list[Radar], origin: Origin) -> Uav:
     ident = t.string("id")
     radar_id = t.string("radar")
     radar = next((r for r in radars if r.id == radar_id), None)
@@ -246,8 +259,48 @@ def _uav(t: _Table, default_limits: Limits | None, phantom: Phantom,
                      f"outside the UAV's [{limits.speed_min:g}, {limits.speed_max:g}]",
                      t.data[key])
     alt = t.number("alt")
+    home = _home(t.table("home", required=False), origin)
     t.done()
-    return Uav(ident, radar_id, lam, k, alt, limits)
+    return Uav(ident, radar_id, lam, k, alt, limits, home)
+
+
+def _home(t: _Table | None, origin: Origin) -> tuple[float, float, float] | None:
+    """A UAV's home: ``x``/``y`` (ENU m) or ``lat``/``lon`` (degrees); ``alt`` m above
+    the origin (default 0, the origin's ground)."""
+    if t is None:
+        return None
+    if (t.has("x") or t.has("y")) and (t.has("lat") or t.has("lon")):
+        raise t.fail("lat", "give either x and y or lat and lon, not both")
+    alt = t.number("alt", 0.0)
+    if t.has("lat") or t.has("lon"):
+        lat = t.number("lat", check=lambda v: -90.0 <= v <= 90.0, must="in [-90, 90] degrees")
+        lon = t.number("lon", check=lambda v: -180.0 <= v <= 180.0,
+                       must="in [-180, 180] degrees")
+        x, y, _ = Geodetic(origin.lat, origin.lon, origin.alt).to_enu(lat, lon, origin.alt)
+    else:
+        x, y = t.number("x"), t.number("y")
+    t.done()
+    return (float(x), float(y), alt)
+
+
+def _launch(t: _Table | None) -> Launch:
+    d = Launch()
+    if t is None:
+        return d
+    launch = Launch(
+        start=t.string("start", d.start, START_MODES),
+        takeoff_alt=t.number("takeoff_alt", d.takeoff_alt, check=lambda v: 5.0 <= v <= 5000.0,
+                             must="in [5, 5000] m"),
+        home_distance=t.number("home_distance", d.home_distance,
+                               check=lambda v: 0.0 <= v <= 1e5, must="in [0, 100000] m"),
+        run_in=t.number("run_in", d.run_in, check=lambda v: 0.0 <= v <= 600.0,
+                        must="in [0, 600] s"),
+        end=t.string("end", d.end, END_MODES),
+        ready_timeout=t.number("ready_timeout", d.ready_timeout,
+                               check=lambda v: 1.0 <= v <= 3600.0, must="in [1, 3600] s"),
+    )
+    t.done()
+    return launch
 
 
 def _los_fraction(t: _Table, radar: Radar, phantom: Phantom) -> float:

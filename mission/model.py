@@ -35,7 +35,9 @@ class Phantom:
 
 @dataclass(frozen=True)
 class Uav:
-    """One UAV: ``los_fraction`` = ``r/R`` at t = 0, ``speed_ratio`` = ``v_i/v``."""
+    """One UAV: ``los_fraction`` = ``r/R`` at t = 0, ``speed_ratio`` = ``v_i/v``;
+    ``home``: where it stands on the ground before a ground start (ENU m, m above the
+    origin), ``None`` for the default (see :attr:`Launch.home_distance`)."""
 
     id: str
     radar: str
@@ -43,6 +45,31 @@ class Uav:
     speed_ratio: float
     alt: float
     limits: Limits
+    home: tuple[float, float, float] | None = None
+
+
+START_MODES = ("air", "ground")
+END_MODES = ("loiter", "rtl")
+
+
+@dataclass(frozen=True)
+class Launch:
+    """How a flight begins and ends.
+
+    ``start``: ``"air"`` (vehicles wait in the air at their start states, as the built-in
+    simulator's do by default) or ``"ground"`` (take off from ``home``, join up, then run).
+    ``takeoff_alt``: m above home at which the take-off ends. ``home_distance``: default
+    home, m behind the start point on the start heading. ``run_in``: s of straight flight
+    at the start speed before the gate. ``end``: what the vehicles do after the run (or
+    on abort): ``"loiter"`` where they are, or ``"rtl"``. ``ready_timeout``: s to wait
+    for each vehicle to be ready to arm (the autopilot's own checks) and armed."""
+
+    start: str = "air"
+    takeoff_alt: float = 60.0
+    home_distance: float = 3000.0
+    run_in: float = 15.0
+    end: str = "loiter"
+    ready_timeout: float = 120.0
 
 
 @dataclass(frozen=True)
@@ -66,6 +93,7 @@ class Mission:
     uavs: tuple[Uav, ...]
     settings: Settings
     link: Link = field(default_factory=Link)
+    launch: Launch = field(default_factory=Launch)
 
     def radar(self, radar_id: str) -> Radar:
         return next(r for r in self.radars if r.id == radar_id)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 from mavlink_bridge.sim.server import SimConfig, SimVehicle
 from mission.model import Mission
@@ -29,24 +30,77 @@ def vehicle_url(index: int, base: int = BASE_PORT) -> str:
     return f"udpin:127.0.0.1:{base + index}"
 
 
+@dataclass(frozen=True)
+class Gate:
+    """Where and how UAV ``index`` starts the run: ENU m, heading CCW from east (rad),
+    speed m/s, turn rate rad/s, altitude m above the origin."""
+
+    x: float
+    y: float
+    heading: float
+    speed: float
+    turn_rate: float
+    alt: float
+
+
+@dataclass(frozen=True)
+class Home:
+    """Where a UAV stands before a ground start, and its runway heading (rad, CCW from
+    east): ENU m, altitude m above the origin."""
+
+    x: float
+    y: float
+    alt: float
+    heading: float
+
+
+def gates(m: Mission) -> list[Gate]:
+    """Every UAV's start state (the plan's state at t = 0)."""
+    state = initial_state(m.problem())
+    return [Gate(float(state[0, 1, i]), float(state[1, 1, i]), float(state[2, 1, i]),
+                 float(state[3, 1, i]), float(state[4, 1, i]), u.alt)
+            for i, u in enumerate(m.uavs)]
+
+
+def homes(m: Mission) -> list[Home]:
+    """Every UAV's home: the mission's, facing its start point, or by default
+    ``launch.home_distance`` behind the start point on the start heading."""
+    out = []
+    for u, g in zip(m.uavs, gates(m), strict=True):
+        if u.home is not None:
+            x, y, alt = u.home
+            far = math.hypot(g.x - x, g.y - y) > 1.0
+            heading = math.atan2(g.y - y, g.x - x) if far else g.heading
+            out.append(Home(x, y, alt, heading))
+        else:
+            d = m.launch.home_distance
+            out.append(Home(g.x - d * math.cos(g.heading), g.y - d * math.sin(g.heading), 0.0,
+                            g.heading))
+    return out
+
+
 def sim_config(m: Mission, speedup: float = 1.0, only: tuple[str, ...] | None = None,
                base: int = BASE_PORT, **options) -> SimConfig:
-    """One endpoint per UAV of ``m`` at its initial state (``only``: a subset by id)."""
-    state = initial_state(m.problem())
+    """One endpoint per UAV of ``m`` (``only``: a subset by id): in the air at its start
+    state, or on the ground at its home for a ground start."""
     offset = listen_offset(len(m.uavs))
     vehicles = []
-    for i, u in enumerate(m.uavs):
+    ground = m.launch.start == "ground"
+    starts = [(h.x, h.y, h.heading, 0.0, 0.0, h.alt) for h in homes(m)] if ground else \
+        [(g.x, g.y, g.heading, g.speed, g.turn_rate, g.alt) for g in gates(m)]
+    for i, (u, (x, y, heading, speed, turn_rate, alt)) in enumerate(
+            zip(m.uavs, starts, strict=True)):
         if only is not None and u.id not in only:
             continue
         lim = u.limits
         vehicles.append(SimVehicle(
             id=u.id, sysid=sysid(i), url=f"udpout:127.0.0.1:{base + i}",
-            local_port=base + offset + i,
-            x=float(state[0, 1, i]), y=float(state[1, 1, i]), heading=float(state[2, 1, i]),
-            speed=float(state[3, 1, i]), turn_rate=float(state[4, 1, i]), alt=u.alt,
+            local_port=base + offset + i, x=x, y=y, heading=heading, speed=speed,
+            turn_rate=turn_rate, alt=alt, on_ground=ground,
             v_min=lim.speed_min, v_max=lim.speed_max,
             w_max=math.inf if lim.turn_rate_max is None else lim.turn_rate_max,
             r_min=math.inf if lim.min_turn_radius is None else lim.min_turn_radius,
             f_max=lim.force_max, decel=lim.decel_max, tau_max=lim.torque_max))
     o = m.origin
+    options.setdefault("takeoff_alt", m.launch.takeoff_alt)
     return SimConfig(tuple(vehicles), (o.lat, o.lon, o.alt), speedup=speedup, **options)

@@ -39,8 +39,8 @@ def user_cache_dir() -> Path:
 
 # Read by numba when each cached function is first compiled or loaded; NUMBA_CACHE_DIR,
 # when a user sets it, wins.
-if not numba.config.CACHE_DIR:
-    numba.config.CACHE_DIR = str(user_cache_dir())
+if not numba.config.CACHE_DIR:  # type: ignore[attr-defined]
+    numba.config.CACHE_DIR = str(user_cache_dir())  # type: ignore[attr-defined]
 
 PARAMS = ("k_w", "k_beta", "k_v", "k_wi", "v_min", "v_max", "f_max", "decel_max",
           "tau_max", "heading_threshold")

@@ -2,10 +2,18 @@
 sees it: heartbeat and telemetry at their intervals, commands acknowledged, setpoints
 honoured in GUIDED (ArduPlane) or OFFBOARD (PX4) mode.
 
-Flight behaviour: the vehicle waits at the mission's initial state, frozen, until it is
-armed and receives its first setpoint or reposition (a start gate, so every vehicle starts
-on the mission clock). After that it never stops: with no setpoint for ``timeout`` it
-circles where it is, as ArduPlane does.
+Flight behaviour, for an air start: the vehicle waits at the mission's initial state,
+frozen, until it is armed and receives its first setpoint or reposition (a start gate, so
+every vehicle starts on the mission clock). After that it never stops: with no setpoint
+for ``timeout`` it circles where it is, as ArduPlane does.
+
+For a ground start it stands at its home as ArduPlane SITL does: arming is refused (with
+the reason in a STATUSTEXT) until its checks pass ``ready_after`` seconds after boot; armed
+in GUIDED on the ground it holds the throttle at zero; TAKEOFF (mode 13) rolls, lifts off
+and climbs on the runway heading to ``TKOFF_ALT`` above home, then circles there; GUIDED in
+the air circles the current position until told otherwise, and takes
+GUIDED_CHANGE_HEADING / _SPEED (airspeed only) / _ALTITUDE; LOITER circles where it is; RTL
+flies home and circles over it.
 """
 
 from __future__ import annotations
@@ -16,7 +24,7 @@ from dataclasses import dataclass
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from mavlink_bridge.channel import Channel, Message
-from mavlink_bridge.frames import yaw_from_heading
+from mavlink_bridge.frames import heading_from_yaw, yaw_from_heading
 from mavlink_bridge.setpoints import (
     ARDUPLANE_GUIDED,
     IGNORE_VEL,
@@ -27,7 +35,12 @@ from mavlink_bridge.sim import vehicle as V
 from planner.geodesy import Geodetic
 
 # ArduPlane mode numbers this simulator flies; PX4 main modes are in bits 16-23.
-ARDUPLANE_LOITER, ARDUPLANE_CIRCLE = 12, 1
+ARDUPLANE_MANUAL, ARDUPLANE_CIRCLE, ARDUPLANE_RTL, ARDUPLANE_LOITER = 0, 1, 11, 12
+ARDUPLANE_TAKEOFF = 13
+ARDUPLANE_MODES = (ARDUPLANE_MANUAL, ARDUPLANE_CIRCLE, ARDUPLANE_RTL, ARDUPLANE_LOITER,
+                   ARDUPLANE_TAKEOFF, ARDUPLANE_GUIDED)
+HEADING_TYPE_COG, HEADING_TYPE_HEADING = 0, 1
+SPEED_TYPE_AIRSPEED = 0
 PX4_AUTO_MAIN, PX4_LOITER_SUB = 4, 3
 GRAVITY = 9.80665
 WP_RADIUS = 90.0  # m: a go-to point is reached inside this (ArduPlane's WP_RADIUS default)
@@ -44,7 +57,9 @@ DEFAULT_INTERVALS = {  # seconds of simulated time
 }
 STREAMABLE = set(DEFAULT_INTERVALS)
 _ADDRESSED = frozenset(("COMMAND_LONG", "COMMAND_INT", "SET_POSITION_TARGET_GLOBAL_INT",
-                        "SET_POSITION_TARGET_LOCAL_NED", "SET_MODE"))
+                        "SET_POSITION_TARGET_LOCAL_NED", "SET_MODE", "PARAM_SET",
+                        "PARAM_REQUEST_READ", "PARAM_REQUEST_LIST"))
+ARM_WAITING = "Arm: AHRS: waiting for home"  # what ArduPlane SITL says while it settles
 
 
 @dataclass
@@ -59,11 +74,19 @@ class Autopilot:
 
     def __init__(self, index: int, ident: str, sysid: int, channel: Channel, geo: Geodetic,
                  gcs_sysid: int, flavour: str, home: tuple[float, float, float],
-                 timeout: float, loiter_radius: float) -> None:
+                 timeout: float, loiter_radius: float, takeoff_alt: float = 60.0,
+                 ready_after: float = 0.0,
+                 airspeeds: tuple[float, float, float] = (0.0, 0.0, math.inf)) -> None:
         self.index, self.id, self.sysid, self.ch, self.geo = index, ident, sysid, channel, geo
         self.gcs_sysid, self.flavour, self.timeout = gcs_sysid, flavour, timeout
         self.home = home  # ENU (x, y, alt above origin) of the local NED origin
-        self.loiter_radius = loiter_radius
+        self.ready_after = ready_after
+        # the parameters this simulator flies by, under ArduPlane's names
+        self.params: dict[str, float] = {
+            "TKOFF_ALT": takeoff_alt, "WP_LOITER_RAD": loiter_radius,
+            "AIRSPEED_MIN": airspeeds[0], "AIRSPEED_CRUISE": airspeeds[1],
+            "AIRSPEED_MAX": airspeeds[2], "SYSID_THISMAV": float(sysid)}
+        self.outbox: list[Message] = []  # sent by the server after the current message
         self.armed = False
         self.custom_mode = 0 if flavour == "ardupilot" else (PX4_AUTO_MAIN << 16)
         self.intervals = dict(DEFAULT_INTERVALS)
@@ -77,6 +100,13 @@ class Autopilot:
         self.changed_intervals: list[int] = []
         self.stats = Stats()
 
+    @property
+    def loiter_radius(self) -> float:
+        return self.params["WP_LOITER_RAD"]
+
+    def text(self, severity: int, text: str) -> None:
+        self.outbox.append(mavlink.MAVLink_statustext_message(severity, text.encode()[:50]))
+
     # -- modes -----------------------------------------------------------------------
     @property
     def guided(self) -> bool:
@@ -86,7 +116,7 @@ class Autopilot:
 
     def _mode_ok(self, custom: int) -> bool:
         if self.flavour == "ardupilot":
-            return custom in (ARDUPLANE_GUIDED, ARDUPLANE_LOITER, ARDUPLANE_CIRCLE)
+            return custom in ARDUPLANE_MODES
         main = (custom >> 16) & 0xFF
         return main == PX4_OFFBOARD_MAIN or (main == PX4_AUTO_MAIN and
                                              (custom >> 24) & 0xFF in (0, PX4_LOITER_SUB))
@@ -108,15 +138,44 @@ class Autopilot:
                 self._set_mode(msg.custom_mode, s, cmd)
         elif name.startswith("SET_POSITION_TARGET"):
             self._setpoint(msg, name.endswith("LOCAL_NED"), t, s, cmd)
+        elif name.startswith("PARAM_"):
+            self._param(msg, name)
+
+    def _param(self, m: Message, name: str) -> None:
+        names = list(self.params)
+        if name == "PARAM_REQUEST_LIST":
+            wanted = names
+        else:
+            pid = m.param_id if isinstance(m.param_id, str) else m.param_id.decode()
+            pid = pid.rstrip("\x00")
+            if name == "PARAM_REQUEST_READ" and m.param_index >= 0:
+                wanted = names[m.param_index:m.param_index + 1]
+            elif pid in self.params:
+                wanted = [pid]
+                if name == "PARAM_SET":
+                    self.params[pid] = float(m.param_value)
+            else:
+                return  # unknown parameter: ArduPilot stays silent
+        for pid in wanted:
+            self.outbox.append(mavlink.MAVLink_param_value_message(
+                pid.encode(), self.params[pid], mavlink.MAV_PARAM_TYPE_REAL32, len(names),
+                names.index(pid)))
 
     def _command(self, m: Message, is_int: bool, t: float, s: V.VehicleState,
                  cmd: V.Command) -> int:
         c = m.command
+        i = self.index
         if c == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
-            self.armed = m.param1 >= 0.5
+            arm = m.param1 >= 0.5
+            if arm and not self.armed and t < self.ready_after:
+                self.text(mavlink.MAV_SEVERITY_CRITICAL, ARM_WAITING)
+                return mavlink.MAV_RESULT_FAILED
+            self.armed = arm
             if not self.armed:
-                cmd.mode[self.index] = V.HOLD
+                cmd.mode[i] = V.HOLD
                 self.started = False
+            elif self.custom_mode == ARDUPLANE_TAKEOFF and self.flavour == "ardupilot":
+                self._takeoff(s, cmd)
             return mavlink.MAV_RESULT_ACCEPTED
         if c == mavlink.MAV_CMD_DO_SET_MODE:
             if not int(m.param1) & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
@@ -156,21 +215,77 @@ class Autopilot:
                 self.goto_speed = float(m.param1)
             self._go(V.GOTO, t, cmd, px=x, py=y, alt=alt)
             return mavlink.MAV_RESULT_ACCEPTED
-        if c == mavlink.MAV_CMD_GUIDED_CHANGE_SPEED:
-            if m.param2 > 0:
-                self.goto_speed = float(m.param2)
-                cmd.speed[self.index] = self.goto_speed
-            return mavlink.MAV_RESULT_ACCEPTED
+        if c in (mavlink.MAV_CMD_GUIDED_CHANGE_SPEED, mavlink.MAV_CMD_GUIDED_CHANGE_HEADING,
+                 mavlink.MAV_CMD_GUIDED_CHANGE_ALTITUDE):
+            return self._slew(m, is_int, s, cmd)
         self.stats.unsupported_commands += 1
         return mavlink.MAV_RESULT_UNSUPPORTED
+
+    def _slew(self, m: Message, is_int: bool, s: V.VehicleState, cmd: V.Command) -> int:
+        """ArduPlane's GUIDED slew commands: airspeed, altitude, course."""
+        if not self.guided:
+            return mavlink.MAV_RESULT_FAILED
+        i, c = self.index, m.command
+        if c == mavlink.MAV_CMD_GUIDED_CHANGE_SPEED:
+            if int(m.param1) != SPEED_TYPE_AIRSPEED:
+                return mavlink.MAV_RESULT_DENIED
+            if not self.params["AIRSPEED_MIN"] <= m.param2 <= self.params["AIRSPEED_MAX"]:
+                return mavlink.MAV_RESULT_FAILED
+            self.goto_speed = float(m.param2)
+            cmd.speed[i] = self.goto_speed
+            return mavlink.MAV_RESULT_ACCEPTED
+        if c == mavlink.MAV_CMD_GUIDED_CHANGE_ALTITUDE:
+            z = m.z if is_int else m.param7
+            frame = m.frame if is_int else mavlink.MAV_FRAME_GLOBAL
+            if z in (0.0, -1.0):
+                return mavlink.MAV_RESULT_DENIED
+            if frame in (mavlink.MAV_FRAME_GLOBAL, mavlink.MAV_FRAME_GLOBAL_INT):
+                cmd.alt_ref[i] = z - self.geo.alt0
+            elif frame in (mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT,
+                           mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT):
+                cmd.alt_ref[i] = self.home[2] + z
+            else:
+                return mavlink.MAV_RESULT_DENIED
+            return mavlink.MAV_RESULT_ACCEPTED
+        if not 0.0 <= m.param2 < 360.0 or int(m.param1) not in (HEADING_TYPE_COG,
+                                                                  HEADING_TYPE_HEADING):
+            return mavlink.MAV_RESULT_DENIED
+        cmd.mode[i], cmd.course[i] = V.COURSE, heading_from_yaw(math.radians(m.param2))
+        if cmd.speed[i] <= 0:
+            cmd.speed[i] = s.v[i]
+        return mavlink.MAV_RESULT_ACCEPTED
+
+    def _takeoff(self, s: V.VehicleState, cmd: V.Command) -> None:
+        """Roll and climb on the runway heading to TKOFF_ALT above home."""
+        i = self.index
+        if s.airborne[i]:
+            self.loiter_here(s, cmd)
+            return
+        cmd.mode[i] = V.TAKEOFF
+        cmd.alt_ref[i] = self.home[2] + self.params["TKOFF_ALT"]
+        cmd.speed[i] = self.params["AIRSPEED_CRUISE"]
+        self.started = True
+        self.text(mavlink.MAV_SEVERITY_INFO, f"Takeoff to {self.params['TKOFF_ALT']:.0f}m")
 
     def _set_mode(self, custom: int, s: V.VehicleState, cmd: V.Command) -> bool:
         if not self._mode_ok(custom):
             return False
         self.custom_mode = custom
-        if not self.guided and self.armed:
+        if self.flavour == "ardupilot" and self.armed:
+            if custom == ARDUPLANE_TAKEOFF:
+                self._takeoff(s, cmd)
+            elif custom == ARDUPLANE_RTL:
+                self._rtl(s, cmd)
+            elif self.started and s.airborne[self.index]:
+                self.loiter_here(s, cmd)  # GUIDED, LOITER, CIRCLE: circle where it is
+        elif not self.guided and self.armed:
             self.loiter_here(s, cmd)
         return True
+
+    def _rtl(self, s: V.VehicleState, cmd: V.Command) -> None:
+        i = self.index
+        self._go(V.GOTO, 0.0, cmd, px=self.home[0], py=self.home[1], alt=s.alt[i])
+        cmd.speed[i] = self.params["AIRSPEED_CRUISE"]
 
     def _setpoint(self, m: Message, local: bool, t: float, s: V.VehicleState,
                   cmd: V.Command) -> None:
@@ -238,7 +353,10 @@ class Autopilot:
             cmd.mode[i] = V.HOLD
             return
         mode = cmd.mode[i]
-        if mode == V.TRACK and self.last_setpoint is not None \
+        if mode == V.TAKEOFF and s.airborne[i] and s.alt[i] >= cmd.alt_ref[i] - 1.0:
+            self.text(mavlink.MAV_SEVERITY_INFO, "Takeoff complete")
+            self.loiter_here(s, cmd)
+        elif mode == V.TRACK and self.last_setpoint is not None \
                 and t - self.last_setpoint > self.timeout:
             self.loiter_here(s, cmd)
         elif mode == V.GOTO and math.hypot(cmd.px[i] - s.x[i], cmd.py[i] - s.y[i]) \
@@ -249,12 +367,16 @@ class Autopilot:
 
     # -- outgoing ----------------------------------------------------------------------
     def telemetry(self, msg_id: int, t: float, boot_ms: int, s: V.VehicleState,
-                  errors: int, rng_noise: tuple[float, float]) -> Message:
+                  errors: int, rng_noise: tuple[float, float],
+                  wind: tuple[float, float] = (0.0, 0.0)) -> Message:
         i = self.index
         x, y = s.x[i] + rng_noise[0], s.y[i] + rng_noise[1]
         alt, th, v, w = s.alt[i], s.th[i], s.v[i], s.w[i]
         yaw = yaw_from_heading(th)
         origin_alt = self.geo.alt0
+        # ground velocity: the air velocity plus the wind, once in the air
+        we, wn = wind if s.airborne[i] else (0.0, 0.0)
+        ve, vn = v * math.cos(th) + we, v * math.sin(th) + wn
         if msg_id == mavlink.MAVLINK_MSG_ID_HEARTBEAT:
             base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (
                 mavlink.MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0)
@@ -267,27 +389,27 @@ class Autopilot:
                 mavlink.MAV_STATE_ACTIVE if self.armed else mavlink.MAV_STATE_STANDBY, 3)
         if msg_id == mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
             lat, lon, alt_amsl = self.geo.to_int(x, y, alt)
-            vn, ve = v * math.sin(th), v * math.cos(th)
             return mavlink.MAVLink_global_position_int_message(
                 boot_ms, lat, lon, round(alt_amsl * 1000), round((alt - self.home[2]) * 1000),
                 round(vn * 100), round(ve * 100), 0, round(math.degrees(yaw) % 360 * 100) % 36000)
         if msg_id == mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
             return mavlink.MAVLink_local_position_ned_message(
-                boot_ms, y - self.home[1], x - self.home[0], self.home[2] - alt,
-                v * math.sin(th), v * math.cos(th), 0.0)
+                boot_ms, y - self.home[1], x - self.home[0], self.home[2] - alt, vn, ve, 0.0)
         if msg_id == mavlink.MAVLINK_MSG_ID_ATTITUDE:
             roll = math.atan(v * w / GRAVITY)  # coordinated turn, banked left for w > 0
             return mavlink.MAVLink_attitude_message(boot_ms, -roll, 0.0, yaw, 0.0, 0.0, -w)
         if msg_id == mavlink.MAVLINK_MSG_ID_VFR_HUD:
             return mavlink.MAVLink_vfr_hud_message(
-                v, v, round(math.degrees(yaw)) % 360, 60 if self.armed else 0,
-                origin_alt + alt, 0.0)
+                v, math.hypot(ve, vn), round(math.degrees(yaw)) % 360,
+                60 if self.armed and (s.airborne[i] or v > 0) else 0, origin_alt + alt, 0.0)
         if msg_id == mavlink.MAVLINK_MSG_ID_SYS_STATUS:
             sensors = (mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink.MAV_SYS_STATUS_SENSOR_GPS
                        | mavlink.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE)
+            prearm = mavlink.MAV_SYS_STATUS_PREARM_CHECK
+            health = sensors | (prearm if t >= self.ready_after else 0)
             return mavlink.MAVLink_sys_status_message(
-                sensors, sensors, sensors, 150, 12600, 1000, 95, 0, min(errors, 65535),
-                0, 0, 0, 0, 0, 0, 0)
+                sensors | prearm, sensors | prearm, health, 150, 12600, 1000, 95, 0,
+                min(errors, 65535), 0, 0, 0, 0, 0, 0, 0)
         lat, lon, home_amsl = self.geo.to_int(*self.home)
         if msg_id == mavlink.MAVLINK_MSG_ID_HOME_POSITION:
             return mavlink.MAVLink_home_position_message(

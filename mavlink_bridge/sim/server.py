@@ -49,6 +49,7 @@ class SimVehicle:
     f_max: float
     decel: float
     tau_max: float
+    on_ground: bool = False
 
 
 @dataclass(frozen=True)
@@ -65,6 +66,8 @@ class SimConfig:
     seed: int = 0
     tick: float = 0.02  # s of simulated time per dynamics step
     duration: float = math.inf  # s of simulated time, then exit
+    takeoff_alt: float = 60.0  # m above home: TKOFF_ALT
+    ready_after: float = 0.0  # s of simulated time before the arming checks pass
 
 
 @dataclass
@@ -79,7 +82,7 @@ class Simulator:
         self.geo = Geodetic(*c.origin)
         arr = lambda name: np.array([getattr(v, name) for v in vs], float)  # noqa: E731
         self.state = V.VehicleState(arr("x"), arr("y"), arr("heading"), arr("speed"),
-                                    arr("turn_rate"), arr("alt"))
+                                    arr("turn_rate"), arr("alt"), ~arr("on_ground").astype(bool))
         self.limits = V.VehicleLimits(arr("v_min"), arr("v_max"), arr("w_max"), arr("r_min"),
                                       arr("f_max"), arr("decel"), arr("tau_max"))
         self.cmd = V.Command.idle(len(vs), self.state.alt)
@@ -90,7 +93,8 @@ class Simulator:
             ch = Channel(UdpTransport(v.url, v.local_port), v.sysid, AUTOPILOT_COMPID, key)
             self.autopilots.append(Autopilot(
                 i, v.id, v.sysid, ch, self.geo, c.gcs_sysid, c.flavour, (v.x, v.y, v.alt),
-                c.timeout, 1.2 * v.r_min))
+                c.timeout, 1.2 * v.r_min, takeoff_alt=c.takeoff_alt, ready_after=c.ready_after,
+                airspeeds=(v.v_min, 0.5 * (v.v_min + v.v_max), v.v_max)))
         self.t_state = 0.0
         self._due: list[tuple[float, int, int, int]] = []
         self._version: dict[tuple[int, int], int] = {}
@@ -140,14 +144,19 @@ class Simulator:
         if self.wind.noise > 0:
             noise = tuple(self.wind.rng.normal(0.0, self.wind.noise, 2))
         c = ap.ch.counters
-        msg = ap.telemetry(msg_id, t, boot_ms, self.state, c.malformed + c.bad_signature, noise)
+        msg = ap.telemetry(msg_id, t, boot_ms, self.state, c.malformed + c.bad_signature, noise,
+                           (self.wind.east, self.wind.north))
         ap.ch.send(msg)
+        while ap.outbox:
+            ap.ch.send(ap.outbox.pop(0))
 
     def receive(self, i: int) -> None:
         ap = self.autopilots[i]
         now = self.clock.now()
         for msg in ap.ch.poll():
             ap.handle(msg, now, self.state, self.cmd)
+        while ap.outbox:
+            ap.ch.send(ap.outbox.pop(0))
         while ap.changed_intervals:
             self._reschedule(i, ap.changed_intervals.pop())
 

@@ -3,9 +3,12 @@
 Each vehicle is a unicycle with first-order-controlled speed and turn rate, bounded by
 the mission's limits (speed band, turn rate, force, torque). A trajectory-tracking
 controller (Kanayama-style, with position and velocity feed-forward) follows a moving
-reference; the other modes fly to a point, circle, fly straight, or hold still (a
-vehicle that has not started yet). Arrays are (N,) over vehicles, SI units, ENU,
-heading counter-clockwise from east.
+reference; the other modes fly to a point, circle, fly straight, hold a course over the
+ground, take off, or hold still (a vehicle that has not started yet). A vehicle on the
+ground does not move unless it takes off: it rolls along its heading, accelerating at its
+force limit, lifts off at its minimum speed and climbs straight ahead. Airspeed ``v`` and
+air heading ``th`` are the unicycle's; the wind adds to the ground velocity. Arrays are
+(N,) over vehicles, SI units, ENU, heading counter-clockwise from east.
 """
 
 from __future__ import annotations
@@ -14,7 +17,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-HOLD, STRAIGHT, TRACK, GOTO, LOITER = range(5)
+HOLD, STRAIGHT, TRACK, GOTO, LOITER, TAKEOFF, COURSE = range(7)
+CLIMB_RATE = 5.0  # m/s, up and down
 
 # Tracking gains: along-track (1/s), cross-track (1/m^2 of the unicycle law), heading (1/m);
 # inner loops (1/s). Chosen for ~100 m/s vehicles with 1500 m turn radius.
@@ -34,10 +38,15 @@ class VehicleState:
     v: np.ndarray
     w: np.ndarray
     alt: np.ndarray
+    airborne: np.ndarray = None  # type: ignore[assignment]  # bool; default: all in the air
+
+    def __post_init__(self) -> None:
+        if self.airborne is None:
+            self.airborne = np.ones(self.x.shape, bool)
 
     def copy(self) -> VehicleState:
         return VehicleState(*(a.copy() for a in (self.x, self.y, self.th, self.v, self.w,
-                                                 self.alt)))
+                                                 self.alt, self.airborne)))
 
 
 @dataclass
@@ -62,7 +71,10 @@ class Command:
 
     TRACK: reference ``(px, py)`` at ``t_ref`` moving at ``(vx, vy)``, turning at ``w_ref``,
     altitude ``alt_ref``. GOTO: fly to ``(px, py)`` at ``speed``. LOITER: circle
-    ``(cx, cy)`` of ``radius``, direction ``turn`` (+1 counter-clockwise).
+    ``(cx, cy)`` of ``radius``, direction ``turn`` (+1 counter-clockwise). COURSE: hold
+    the ground course ``course`` (rad, CCW from east) at airspeed ``speed``. TAKEOFF: roll,
+    lift off and climb to ``alt_ref`` on the current heading, then fly straight at
+    ``speed``.
     """
 
     mode: np.ndarray
@@ -78,12 +90,14 @@ class Command:
     cy: np.ndarray
     radius: np.ndarray
     turn: np.ndarray
+    course: np.ndarray
 
     @classmethod
     def idle(cls, n: int, alt: np.ndarray) -> Command:
         z = np.zeros(n)
         return cls(np.full(n, HOLD), z.copy(), z.copy(), z.copy(), z.copy(), z.copy(),
-                   z.copy(), alt.copy(), z.copy(), z.copy(), z.copy(), np.ones(n), np.ones(n))
+                   z.copy(), alt.copy(), z.copy(), z.copy(), z.copy(), np.ones(n), np.ones(n),
+                   z.copy())
 
 
 @dataclass
@@ -138,26 +152,41 @@ def step(s: VehicleState, cmd: Command, lim: VehicleLimits, t: float, dt: float,
         w_loiter = cmd.turn * s.v / cmd.radius + K_HEADING * _wrap(desired - s.th)
         v_cmd = np.where(loiter, s.v, v_cmd)
         w_cmd = np.where(loiter, w_loiter, w_cmd)
-    straight = mode == STRAIGHT
-    v_cmd = np.where(straight, s.v, v_cmd)
+    we, wn = (wind.east, wind.north) if wind is not None else (0.0, 0.0)
+    course = mode == COURSE
+    if course.any():
+        # the air heading that makes good the commanded ground course (the crab angle)
+        cross = -we * np.sin(cmd.course) + wn * np.cos(cmd.course)
+        crab = np.arcsin(np.clip(cross / np.maximum(s.v, 1e-6), -1.0, 1.0))
+        heading = cmd.course - crab
+        v_cmd = np.where(course, np.where(cmd.speed > 0, cmd.speed, s.v), v_cmd)
+        w_cmd = np.where(course, K_HEADING * _wrap(heading - s.th), w_cmd)
+    straight = (mode == STRAIGHT) | (mode == TAKEOFF)
+    v_cmd = np.where(straight, np.where((mode == TAKEOFF) & (cmd.speed > 0), cmd.speed, s.v),
+                     v_cmd)
     w_cmd = np.where(straight, 0.0, w_cmd)
 
+    airborne = s.airborne
+    rolling = ~airborne & (mode == TAKEOFF)
+    v_lo = np.where(airborne, lim.v_min, 0.0)
     v_cmd = np.clip(v_cmd, lim.v_min, lim.v_max)
     force = np.clip(K_V * (v_cmd - s.v), -lim.decel, lim.f_max)
-    v = np.clip(s.v + force * dt, lim.v_min, lim.v_max)
-    bound = lim.turn_bound(v)
+    force = np.where(rolling, lim.f_max, force)  # the take-off roll: full throttle
+    v = np.clip(s.v + force * dt, v_lo, lim.v_max)
+    bound = np.where(airborne, lim.turn_bound(v), 0.0)
     w_cmd = np.clip(w_cmd, -bound, bound)
     torque = np.clip(K_W * (w_cmd - s.w), -lim.tau_max, lim.tau_max)
     w = np.clip(s.w + torque * dt, -bound, bound)
     th = s.th + 0.5 * (s.w + w) * dt
     mid = 0.5 * (s.th + th)
     vm = 0.5 * (s.v + v)
-    we, wn = (wind.east, wind.north) if wind is not None else (0.0, 0.0)
-    x = s.x + (vm * np.cos(mid) + we) * dt
-    y = s.y + (vm * np.sin(mid) + wn) * dt
-    alt_target = np.where(mode == HOLD, s.alt, cmd.alt_ref)
-    alt = s.alt + np.clip(alt_target - s.alt, -5.0 * dt, 5.0 * dt)  # 5 m/s climb
-    moving = mode != HOLD
+    # wind moves what is in the air; the wheels hold what is on the ground
+    x = s.x + (vm * np.cos(mid) + np.where(airborne, we, 0.0)) * dt
+    y = s.y + (vm * np.sin(mid) + np.where(airborne, wn, 0.0)) * dt
+    lift = airborne | (rolling & (v >= lim.v_min))
+    alt_target = np.where((mode == HOLD) | ~lift, s.alt, cmd.alt_ref)
+    alt = s.alt + np.clip(alt_target - s.alt, -CLIMB_RATE * dt, CLIMB_RATE * dt)
+    moving = (mode != HOLD) & (airborne | rolling)
     return VehicleState(
         np.where(moving, x, s.x), np.where(moving, y, s.y), np.where(moving, th, s.th),
-        np.where(moving, v, s.v), np.where(moving, w, s.w), alt)
+        np.where(moving, v, s.v), np.where(moving, w, s.w), alt, lift)
