@@ -232,6 +232,12 @@ class Bridge:
             self.poll(0.02)
             self.heartbeat()
 
+    def request_param(self, name: str) -> None:
+        """PARAM_REQUEST_READ of ``name`` from every vehicle; the answers land in each
+        session's ``params`` (an autopilot without it stays silent)."""
+        for s in self.sessions:
+            s.send(mavlink.MAVLink_param_request_read_message(s.target, 1, name.encode(), -1))
+
     def set_mode(self, custom: int, name: str, only: list[VehicleSession] | None = None,
                  timeout: float = 2.0) -> None:
         """DO_SET_MODE (ArduPilot custom mode numbers) on every vehicle (or ``only``)."""

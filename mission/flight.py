@@ -6,7 +6,9 @@ planner, the bridge and the recorder, which know nothing of one another.
 
 from __future__ import annotations
 
+import dataclasses
 import math
+import shutil
 import sys
 import time
 from dataclasses import dataclass, field
@@ -27,6 +29,7 @@ from mavlink_bridge.link import open_transport
 from mavlink_bridge.session import VehicleSession, VehicleState
 from mavlink_bridge.setpoints import Encoder, Setpoint
 from mission.model import Mission
+from mission.phases import ARDUPLANE, GroundStart
 from mission.vehicles import BASE_PORT, sysid, vehicle_url
 from planner import Planner
 from planner.engine import Horizon, Stop
@@ -52,6 +55,7 @@ class FlightOptions:
     rerun: str | None = None  # spawn, serve or FILE.rrd
     track_tolerance: float = 25.0  # m: a vehicle further from its reference is not tracked
     base_port: int = BASE_PORT
+    end: str | None = None  # loiter or rtl; None: the mission's launch.end
 
 
 @dataclass
@@ -74,6 +78,8 @@ class FlightReport:
     commands_acked: int
     malformed: int
     bad_signature: int
+    gates: list = field(default_factory=list)  # GateError per UAV, for a ground start
+    refusals: list[str] = field(default_factory=list)
 
     @property
     def ok(self) -> bool:
@@ -83,6 +89,10 @@ class FlightReport:
 
     def lines(self) -> list[str]:
         out = [f"flight: {self.reason} (t = {self.t_end:.1f} s)"]
+        out += ["  " + g.line() for g in self.gates]
+        if self.gates:
+            timing = [g.timing for g in self.gates]
+            out.append(f"  gate timing spread {max(timing) - min(timing):.2f} s")
         for vid, v in self.vehicles.items():
             tail = f", lost at t={v.lost_at:.1f} s" if v.lost_at is not None else ""
             limits = "limits respected" if not v.limit_breaks else \
@@ -95,6 +105,7 @@ class FlightReport:
         out.append(f"  setpoints sent {self.setpoints_sent}; commands sent "
                    f"{self.commands_sent}, acknowledged {self.commands_acked}; "
                    f"malformed {self.malformed}, bad signature {self.bad_signature}")
+        out += ["  " + r for r in self.refusals]
         return out
 
 
@@ -154,6 +165,9 @@ class Flight:
         self.bridge: Bridge | None = None
         self.viewer: LiveRerun | None = None
         self._next_view = 0.0
+        self.phase = "connect"
+        self.ground: GroundStart | None = None
+        self._tty = bool(getattr(out, "isatty", lambda: False)())
 
     def _ids(self) -> tuple[tuple[str, ...], tuple[str, ...]]:
         return tuple(u.id for u in self.m.uavs), tuple(u.radar for u in self.m.uavs)
@@ -225,10 +239,15 @@ class Flight:
         del queue[:k]
 
     def _on_setpoint(self, s: VehicleSession, sp: Setpoint) -> None:
-        if self.flight_writer is not None:
+        # the log's clock starts at the gates: join-up references (t < 0) are not recorded
+        if self.flight_writer is not None and sp.t >= 0.0:
             self._queue.append(("setpoint", s.id, sp))
 
     def reference(self, i: int, t: float) -> Setpoint:
+        if t < 0.0 and self.ground is not None and self.ground.paths:
+            x, y, th, v, w = self.ground.reference(i, t)
+            return Setpoint(t, x, y, self.m.uavs[i].alt, v * math.cos(th), v * math.sin(th),
+                            th, w)
         plan = self.live.plan
         assert plan is not None
         x, y, th, v, w = plan.uav(min(t, self.live.t_end), i)[:5]
@@ -239,8 +258,8 @@ class Flight:
     def _measure(self, t: float) -> None:
         sessions = self.bridge.sessions if self.bridge else []
         plan = self.live.plan
-        if plan is None:
-            return
+        if plan is None or not self.bridge_streaming:
+            return  # the figures of merit are the run's
         tracking: dict[str, float] = {}
         positions = []
         for s in sessions:
@@ -330,9 +349,19 @@ class Flight:
             self._flush_wall = wall
             self.rec.flush()
 
+    def say(self, text: str) -> None:
+        """A phase's news: on the console (its own line) and in the log."""
+        if self.flight_writer is not None:
+            self.flight_writer.log(max(self.clock.now(), 0.0), "info", "flight", text)
+        if self.opts.status:
+            self.out.write(("\n" if self._tty else "") + text + "\n")
+            self.out.flush()
+
     def _status(self, t: float) -> None:
+        """The live status line: redrawn on a terminal, a line every 5 s otherwise."""
         wall = time.monotonic()
-        if not self.opts.status or wall - self._status_wall < 0.25:
+        every = 0.25 if self._tty else 5.0
+        if not self.opts.status or wall - self._status_wall < every:
             return
         self._status_wall = wall
         parts = []
@@ -340,11 +369,35 @@ class Flight:
             link = "LOST" if s.lost else "ok"
             err = self._tracking_error(s)
             shown = "-" if err is None else f"{err:.1f}m"
-            parts.append(f"{s.id} {s.mode} {'armed' if s.armed else 'disarmed'} {link} {shown}")
-        self.out.write(f"\rt={t:6.1f}s  " + " | ".join(parts) + "   ")
+            alt = "" if s.rel_alt is None else f" {s.rel_alt:.0f}m agl"
+            parts.append(f"{s.id} {s.mode} {'armed' if s.armed else 'disarmed'}{alt} {link} "
+                         f"{shown}")
+        clock = f" t={t:6.1f}s" if t > -1e5 else ""  # the clock runs from the join-up on
+        line = f"{self.phase}{clock}  " + " | ".join(parts)
+        if self._tty:
+            width = shutil.get_terminal_size((100, 24)).columns
+            self.out.write("\r" + line[:width - 1].ljust(width - 1))
+        else:
+            self.out.write(line + "\n")
         self.out.flush()
 
     # -- the flight -----------------------------------------------------------------------
+    def _recover(self, bridge: Bridge) -> None:
+        """Every vehicle still heard to loiter where it is (or RTL), at the end or on
+        abort; never raises, so the log closes whatever happened."""
+        end = self.opts.end or self.m.launch.end
+        self.phase = "recovery"
+        if self.opts.profile == "px4":
+            return  # PX4 holds (loiters) by itself when the OFFBOARD stream stops
+        mode = "RTL" if end == "rtl" else "LOITER"
+        missing = bridge.release(ARDUPLANE[mode], mode)
+        live = [s.id for s in bridge.sessions if not s.lost]
+        done = [vid for vid in live if vid not in missing]
+        if done:
+            self.say(f"recovery: {', '.join(done)} in {mode}")
+        for vid in missing:
+            self.say(f"recovery: {vid} did not confirm {mode}")
+
     def _sessions(self) -> list[VehicleSession]:
         key = signing_key(self.opts.signing) if self.opts.signing else None
         unknown = set(self.opts.urls) - {u.id for u in self.m.uavs}
@@ -384,24 +437,58 @@ class Flight:
                                       self.opts.profile)
         bridge.on_setpoint = self._on_setpoint
         reason = ""
+        gate_errors = []
+        started = False  # whether any vehicle may be flying: then it is sent to recover
+
+        def tick(t: float) -> None:
+            self.live.ahead(max(t, 0.0))
+            self._measure(t)
+            self._status(t)
+            self._scene(t)
+            self._view(t)
+            self._drain(DRAIN_BUDGET_S)
+            self._flush()
+
+        def pre_tick() -> None:
+            self._status(self.clock.now())
+            self._drain(DRAIN_BUDGET_S)
+            self._flush()
+
         try:
             self.clock.start(-1e6)  # before t = 0 the clock only paces the handshake
             bridge.wait_heartbeats(self.opts.heartbeat_timeout)
-            bridge.configure(self.reference)
-            self._drain()  # the handshake's traffic, before the clock starts
-            bridge.restart_clock(0.0)
+            if self.m.launch.start == "ground":
+                self.ground = ground = GroundStart(self.m, bridge, self.say, pre_tick)
+                for s, u in zip(bridge.sessions, self.m.uavs, strict=True):
+                    s.guidance = dataclasses.replace(s.guidance,
+                                                     airspeed_min=u.limits.speed_min,
+                                                     airspeed_max=u.limits.speed_max)
+                self.phase = "preflight"
+                ground.preflight()
+                self.phase = "launch"
+                started = True
+                ground.launch()
+                self.phase = "join-up"
+                t_join = ground.join_up()
+                self._drain()
+                bridge.restart_clock(-t_join)
+                bridge.stream(self.reference, lambda t: t >= 0.0 or any(
+                    s.lost for s in bridge.sessions), tick)
+                if any(s.lost for s in bridge.sessions):
+                    lost = next(s for s in bridge.sessions if s.lost)
+                    raise BridgeError("lost during the join-up", lost.id, lost.url)
+                gate_errors = ground.gate_errors(0.0)
+                for g in gate_errors:
+                    self.say(g.line())
+            else:
+                bridge.configure(self.reference)
+                started = True
+                self._drain()  # the handshake's traffic, before the clock starts
+                bridge.restart_clock(0.0)
+            self.phase = "run"
             self.bridge_streaming = True
             if self.flight_writer is not None:
                 self.flight_writer.start(time.time(), self.opts.speedup, self.opts.profile)
-
-            def tick(t: float) -> None:
-                self.live.ahead(t)
-                self._measure(t)
-                self._status(t)
-                self._scene(t)
-                self._view(t)
-                self._drain(DRAIN_BUDGET_S)
-                self._flush()
 
             def done(t: float) -> bool:
                 nonlocal reason
@@ -421,6 +508,8 @@ class Flight:
         finally:
             if self.opts.status:
                 self.out.write("\n")
+            if started:
+                self._recover(bridge)
             self._drain()
             if self.plan_writer is not None:
                 self.plan_writer.finish(self.live.stop)
@@ -440,7 +529,8 @@ class Flight:
             commands_sent=sum(x.commands_sent for x in stats),
             commands_acked=sum(x.commands_acked for x in stats),
             malformed=sum(c.malformed for c in counters),
-            bad_signature=sum(c.bad_signature for c in counters))
+            bad_signature=sum(c.bad_signature for c in counters), gates=gate_errors,
+            refusals=[f"{s.id}: {r}" for s in bridge.sessions for r in s.refusal_summary()])
         if self.flight_writer is not None:
             for line in report.lines():
                 self.flight_writer.log(report.t_end, "info" if report.ok else "error",

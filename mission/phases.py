@@ -1,0 +1,143 @@
+"""The phases of a flight from the ground, before and after the run: preflight, launch,
+join-up, and recovery.
+
+Each phase drives the bridge until every vehicle is through it and says so in events (the
+status line and the flight log); a vehicle that cannot get through fails the flight with
+its own reason. The run itself is :class:`mission.flight.Flight`'s.
+
+ArduPlane's custom mode numbers are used on the wire (the ardupilot and generic profiles;
+the built-in simulator flies them too).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from mavlink_bridge.bridge import Bridge
+from mavlink_bridge.errors import BridgeError
+from mission.model import Mission
+from mission.vehicles import Gate, gates
+from planner import joinup
+
+ARDUPLANE = {"GUIDED": 15, "LOITER": 12, "RTL": 11, "TAKEOFF": 13}
+TURN_MARGIN = 1.3  # join-up turns at this multiple of the UAV's minimum turn radius
+CLIMB_RATE = 3.0  # m/s assumed for the climb from take-off altitude to mission altitude
+SPEED_BAND = 0.1  # the transit flies within this fraction of the gate speed
+
+
+@dataclass(frozen=True)
+class GateError:
+    """How far UAV ``vid`` was from its start state when the mission clock started:
+    position (m), heading (rad), speed (m/s), timing (s, positive when late)."""
+
+    vid: str
+    position: float
+    heading: float
+    speed: float
+    timing: float
+
+    def line(self) -> str:
+        return (f"gate: {self.vid} off by {self.position:.1f} m, heading "
+                f"{math.degrees(self.heading):+.1f} deg, speed {self.speed:+.1f} m/s, "
+                f"timing {self.timing:+.2f} s")
+
+
+Say = Callable[[str], None]
+
+
+class GroundStart:
+    """Preflight, take-off and join-up of every vehicle of ``m`` on ``bridge``."""
+
+    def __init__(self, m: Mission, bridge: Bridge, say: Say,
+                 on_tick: Callable[[], None] | None = None) -> None:
+        self.m, self.bridge, self.say, self.on_tick = m, bridge, say, on_tick
+        self.gates = gates(m)
+        self.paths: list[joinup.JoinPath] = []
+
+    def preflight(self) -> None:
+        """Telemetry, then every vehicle ready to arm (its own pre-arm checks), then the
+        parameters the bridge flies by."""
+        b, launch = self.bridge, self.m.launch
+        b.request_telemetry()
+        self.say("preflight: waiting for every vehicle's pre-arm checks")
+        b.wait_for(lambda s: s.prearm_ok is not False, launch.ready_timeout,
+                   "ready to arm (pre-arm checks)", self.on_tick)
+        b.set_param("TKOFF_ALT", launch.takeoff_alt)
+        if b.profile == "ardupilot":
+            b.request_param("GUIDED_P")  # the heading controller's gain, for the outer loop
+
+    def launch(self) -> None:
+        """TAKEOFF mode, arm (retried while the autopilot refuses), climb to take-off
+        altitude."""
+        b, launch = self.bridge, self.m.launch
+        b.set_mode(ARDUPLANE["TAKEOFF"], "TAKEOFF")
+        self.say("launch: arming")
+        b.arm(launch.ready_timeout)
+        self.say(f"launch: taking off to {launch.takeoff_alt:g} m")
+        climb = launch.takeoff_alt / 1.0 + 120.0  # mission seconds: a slow climb and more
+        b.wait_for(lambda s: (s.rel_alt or 0.0) >= 0.9 * launch.takeoff_alt, climb,
+                   f"at take-off altitude ({launch.takeoff_alt:g} m)", self.on_tick)
+
+    def join_up(self) -> float:
+        """GUIDED, and each UAV's path to its gate; returns ``T``, the join-up's duration
+        (the caller starts the mission clock at ``-T`` and streams :meth:`reference`)."""
+        b, launch = self.bridge, self.m.launch
+        b.set_mode(ARDUPLANE["GUIDED"], "GUIDED")
+        vehicles = []
+        climb = 0.0
+        for s, u, g in zip(b.sessions, self.m.uavs, self.gates, strict=True):
+            st = s.state
+            if st is None:
+                raise BridgeError("no position for the join-up", s.id, s.url)
+            course = math.atan2(st.vy, st.vx) if st.speed > 3.0 else st.heading
+            lim = u.limits
+            radius = TURN_MARGIN * _turn_radius(lim, g.speed)
+            lo = max(lim.speed_min, (1 - SPEED_BAND) * g.speed)
+            hi = min(lim.speed_max, (1 + SPEED_BAND) * g.speed)
+            vehicles.append(joinup.Vehicle(joinup.Pose(st.x, st.y, course),
+                                           joinup.Pose(g.x, g.y, g.heading), radius,
+                                           lo, hi, g.speed, g.speed))
+            climb = max(climb, abs(g.alt - st.alt) / CLIMB_RATE)
+        t, self.paths = joinup.schedule(vehicles, launch.run_in, t_min=climb + launch.run_in)
+        for s, p in zip(b.sessions, self.paths, strict=True):
+            orbit = f", {p.orbits} holding orbit{'s' if p.orbits > 1 else ''}" \
+                if p.orbits else ""
+            self.say(f"join-up: {s.id} {joinup.path_length(p.segments):.0f} m at "
+                     f"{p.speed:.1f} m/s{orbit}, then {launch.run_in:g} s run-in")
+        self.say(f"join-up: the team crosses its start gates in {t:.0f} s")
+        return t
+
+    def reference(self, i: int, t: float) -> tuple[float, float, float, float, float]:
+        """UAV ``i``'s join-up reference at mission time ``t`` (< 0)."""
+        return self.paths[i].at(t)
+
+    def gate_errors(self, t: float) -> list[GateError]:
+        """Every vehicle's error against its gate, its latest state dead-reckoned to
+        ``t``: the mission clock's start."""
+        out = []
+        for s, g in zip(self.bridge.sessions, self.gates, strict=True):
+            st = s.state
+            if st is None:
+                continue
+            out.append(gate_error(s.id, st, g, t))
+        return out
+
+
+def gate_error(vid: str, st, g: Gate, t: float) -> GateError:
+    dt = t - st.t
+    x, y = st.x + st.vx * dt, st.y + st.vy * dt
+    ux, uy = math.cos(g.heading), math.sin(g.heading)
+    along = (x - g.x) * ux + (y - g.y) * uy  # positive: ahead of the gate, early
+    course = math.atan2(st.vy, st.vx)
+    return GateError(vid, math.hypot(x - g.x, y - g.y),
+                     math.atan2(math.sin(course - g.heading), math.cos(course - g.heading)),
+                     st.speed - g.speed, -along / max(g.speed, 1.0))
+
+
+def _turn_radius(lim, speed: float) -> float:
+    r = lim.min_turn_radius or 0.0
+    if lim.turn_rate_max:
+        r = max(r, speed / lim.turn_rate_max)
+    return r
