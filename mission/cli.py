@@ -65,6 +65,12 @@ def _parser() -> argparse.ArgumentParser:
     sim.add_argument("--duration", type=float, metavar="S", help="stop after S sim seconds")
     sim.add_argument("--port-base", type=int, default=14540, metavar="P",
                      help="vehicle i sends to P+i and listens on P+40+i (default 14540)")
+    st = sub.add_parser("sitl", help="run one ArduPlane SITL instance per UAV (real "
+                        "autopilots), until Ctrl-C")
+    st.add_argument("mission", metavar="MISSION")
+    _sitl_args(st)
+    st.add_argument("--port-base", type=int, default=14540, metavar="P",
+                    help="instance i sends MAVLink to udp 127.0.0.1:P+i (default 14540)")
     for name, helptext in (("fly", "plan online and fly a mission on MAVLink vehicles"),
                            ("demo", "sim + fly in one command, log to runs/<timestamp>.mcap")):
         f = sub.add_parser(name, help=helptext)
@@ -89,10 +95,17 @@ def _parser() -> argparse.ArgumentParser:
                        metavar="P", help="listen for vehicle i on udpin:127.0.0.1:P+i "
                        "(default 14540" + (", or a free block when that is taken)"
                                           if name == "demo" else ")"))
+        f.add_argument("--end", choices=("loiter", "rtl"),
+                       help="after the run (or on abort): loiter where the vehicles are, or "
+                       "return to launch (default: the mission's launch.end, loiter)")
         if name == "fly":
             f.add_argument("--connect", action="append", default=[], metavar="ID=URL",
                            help="vehicle address (default udpin:127.0.0.1:<14540+i>)")
-            f.add_argument("--heartbeat-timeout", type=float, default=10.0, metavar="S")
+            f.add_argument("--heartbeat-timeout", type=float, default=10.0, metavar="S",
+                           help="seconds to wait for every vehicle's first heartbeat "
+                           "(default 10)")
+        else:
+            _sitl_args(f, demo=True)
     lg = sub.add_parser("log", help="inspect and export logs")
     lgs = lg.add_subparsers(dest="action", required=True, metavar="ACTION")
     info = lgs.add_parser("info", help="duration, vehicles, topics, message counts, gaps")
@@ -120,21 +133,85 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
+def _sitl_args(p: argparse.ArgumentParser, demo: bool = False) -> None:
+    p.add_argument("--arduplane", metavar="PATH", required=False,
+                   help=("fly ArduPlane SITL instead of the built-in simulator: " if demo
+                         else "") + "the SITL binary (default: $PHANTOM_ARDUPLANE)")
+    p.add_argument("--defaults", metavar="FILE[,FILE]",
+                   help="SITL parameter files (default: plane.parm beside the binary)")
+    p.add_argument("--instance-base", type=int, default=0, metavar="N",
+                   help="SITL instance numbers from N (each opens TCP 5760+10*(N+i)...)")
+    p.add_argument("--sitl-wind", metavar="SPEED,FROM",
+                   help="SITL wind: m/s and the direction it comes from, degrees")
+    if not demo:
+        p.add_argument("--speedup", type=float, default=1.0, metavar="S",
+                       help="SITL clock rate (default 1; fly at the same --speedup)")
+
+
+def _sitl_options(args: argparse.Namespace, m, workdir: Path):
+    from mission.sitl import SitlOptions, default_parm, find_binary
+
+    binary = find_binary(args.arduplane)
+    if args.defaults:
+        defaults = tuple(Path(p) for p in args.defaults.split(","))
+        missing = [p for p in defaults if not p.is_file()]
+        if missing:
+            raise CliError(f"--defaults: {missing[0]}: no such file")
+    else:
+        defaults = default_parm(binary)
+    speed = direction = 0.0
+    if args.sitl_wind:
+        try:
+            speed, direction = (float(v) for v in args.sitl_wind.split(","))
+        except ValueError:
+            raise CliError(f"--sitl-wind {args.sitl_wind!r}: expected SPEED,FROM "
+                           "(m/s, degrees)") from None
+    if not args.speedup > 0:
+        raise CliError(f"--speedup {args.speedup:g}: must be > 0")
+    return SitlOptions(binary, args.speedup, args.port_base, args.instance_base, defaults,
+                       speed, direction, workdir)
+
+
+def _sitl(args: argparse.Namespace) -> int:
+    from mission.sitl import Sitl
+
+    m = load(args.mission)
+    stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
+    opts = _sitl_options(args, m, Path("runs") / f"sitl-{m.name}-{stamp}")
+    with Sitl(m, opts) as sitl:
+        for vid, wd, cmd in sitl.commands():
+            print(f"sitl: {vid} in {wd}: {' '.join(cmd)}", flush=True)
+        print(f"sitl: running {len(sitl.procs)} ArduPlane instances at {opts.speedup:g}x "
+              "(Ctrl-C to stop)", flush=True)
+        try:
+            while all(p.poll() is None for _, p in sitl.procs):
+                time.sleep(0.5)
+        except KeyboardInterrupt:
+            pass
+        dead = [(vid, p.returncode) for vid, p in sitl.procs if p.poll() is not None]
+    if dead:
+        print(f"phantom: error: SITL for {dead[0][0]} exited (status {dead[0][1]})",
+              file=sys.stderr)
+        return EXIT_ERROR
+    return EXIT_OK
+
+
 def _terminate(signum: int, frame: object) -> None:
     raise KeyboardInterrupt  # SIGTERM closes logs the way Ctrl-C does
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = _parser().parse_args(argv)
-    if args.command in ("fly", "demo"):
+    if args.command in ("fly", "demo", "sitl"):
         signal.signal(signal.SIGTERM, _terminate)
     from logs.errors import LogError
     from mavlink_bridge.errors import BridgeError
+    from mission.sitl import SitlError
     from planner.errors import PlannerError
 
     try:
         return _COMMANDS[args.command](args)
-    except (MissionError, PlannerError, LogError, BridgeError, CliError) as exc:
+    except (MissionError, PlannerError, LogError, BridgeError, CliError, SitlError) as exc:
         print(f"phantom: error: {exc}", file=sys.stderr)
         return EXIT_ERROR
     except KeyboardInterrupt:
@@ -269,12 +346,16 @@ def _flight(args: argparse.Namespace, m, out: Path, urls: dict[str, str],
     if out.exists():
         raise CliError(f"{out}: exists; a flight log is never overwritten (choose another "
                        "--out or remove it)")
-    opts = FlightOptions(profile=args.profile or m.link.profile, speedup=args.speedup,
+    profile = args.profile or m.link.profile
+    if m.launch.start == "ground" and profile == "px4":
+        raise CliError(f"{m.source}: launch.start = ground: the px4 profile has no take-off "
+                       "sequence yet (use --profile ardupilot or generic)")
+    opts = FlightOptions(profile=profile, speedup=args.speedup,
                          rate_hz=args.rate or m.link.setpoint_rate, urls=urls,
                          signing=args.signing_key or m.link.signing_key,
                          heartbeat_timeout=heartbeat_timeout, status=not args.quiet,
                          rerun=args.rerun, track_tolerance=args.track_tolerance,
-                         base_port=args.port_base)
+                         base_port=args.port_base, end=args.end)
     out.parent.mkdir(parents=True, exist_ok=True)
     with Recorder(out) as rec:
         report = Flight(m, opts, rec).run()
@@ -320,13 +401,18 @@ def _demo(args: argparse.Namespace) -> int:
         n = len(m.uavs)
         offsets = [*range(n), *(listen_offset(n) + i for i in range(n))]
         args.port_base = free_port_base(offsets, BASE_PORT)
+    if args.arduplane is not None:
+        return _demo_sitl(args, m, out)
     cmd = [sys.executable, "-m", "mission.cli", "sim", args.mission, "--speedup",
            str(args.speedup),
            "--flavour", "px4" if (args.profile or m.link.profile) == "px4" else "ardupilot",
            "--port-base", str(args.port_base)]
     if args.signing_key:
         cmd += ["--signing-key", args.signing_key]
-    sim = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    from mission.sitl import child_kwargs
+
+    sim = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                           **child_kwargs())
     try:
         for line in sim.stdout:
             if line.startswith("sim: running"):
@@ -340,6 +426,22 @@ def _demo(args: argparse.Namespace) -> int:
             sim.wait(5)
         except subprocess.TimeoutExpired:
             sim.kill()
+
+
+def _demo_sitl(args: argparse.Namespace, m, out: Path) -> int:
+    """``demo --arduplane``: SITL instances, then the flight with the ardupilot profile."""
+    import dataclasses
+
+    from mission.sitl import Sitl
+
+    if args.profile not in (None, "ardupilot"):
+        raise CliError("--arduplane flies the ardupilot profile (drop --profile)")
+    args.profile = "ardupilot"
+    if m.launch.start != "ground":
+        m = dataclasses.replace(m, launch=dataclasses.replace(m.launch, start="ground"))
+    opts = _sitl_options(args, m, out.with_suffix("").with_name(out.stem + "-sitl"))
+    with Sitl(m, opts):
+        return _flight(args, m, out, {}, 30.0)
 
 
 def _log(args: argparse.Namespace) -> int:
@@ -399,7 +501,7 @@ def _report(args: argparse.Namespace) -> int:
 
 _COMMANDS = {"check": _check, "log": _log, "replay": _replay, "report": _report,
              "plan": _plan, "scenarios": _scenarios, "scenario": _scenario, "sim": _sim,
-             "fly": _fly, "demo": _demo}
+             "fly": _fly, "demo": _demo, "sitl": _sitl}
 
 
 if __name__ == "__main__":
