@@ -28,6 +28,8 @@ class GuidanceSettings:
     airspeed_max: float = math.inf
     bank_max: float = math.radians(45.0)
     heading_p: float = 5000.0
+    turn_rate_max: float = math.inf  # rad/s
+    min_turn_radius: float = 0.0  # m
 
 
 @dataclass(frozen=True)
@@ -133,7 +135,10 @@ class VehicleSession:
         wind = self.wind or (0.0, 0.0)
         air = guidance.airspeed_for(cmd.ground_speed, course, wind)
         air = min(max(air, g.airspeed_min), g.airspeed_max)
-        bank = guidance.bank_for(cmd.turn_rate, air)
+        # within the vehicle's own turn-rate bound at that airspeed
+        bound = min(g.turn_rate_max, air / g.min_turn_radius if g.min_turn_radius else math.inf)
+        turn = min(max(cmd.turn_rate, -bound), bound)
+        bank = guidance.bank_for(turn, air)
         bank = min(max(bank, -g.bank_max), g.bank_max)
         p = self.params.get("GUIDED_P") or g.heading_p
         target = course + math.degrees(bank) * 100.0 / p

@@ -65,6 +65,10 @@ def _parser() -> argparse.ArgumentParser:
     sim.add_argument("--duration", type=float, metavar="S", help="stop after S sim seconds")
     sim.add_argument("--port-base", type=int, default=14540, metavar="P",
                      help="vehicle i sends to P+i and listens on P+40+i (default 14540)")
+    sim.add_argument("--ready-after", type=float, default=0.0, metavar="S",
+                     help="seconds after boot before the pre-arm checks pass (default 0)")
+    sim.add_argument("--refuse-arm", metavar="REASON",
+                     help="fault injection: refuse every arm, saying 'Arm: REASON'")
     st = sub.add_parser("sitl", help="run one ArduPlane SITL instance per UAV (real "
                         "autopilots), until Ctrl-C")
     st.add_argument("mission", metavar="MISSION")
@@ -327,7 +331,8 @@ def _sim(args: argparse.Namespace) -> int:
                      signing=args.signing_key or m.link.signing_key, timeout=args.timeout,
                      flavour=args.flavour,
                      wind=wind, noise=args.noise, seed=args.seed,
-                     duration=args.duration or float("inf"))
+                     duration=args.duration or float("inf"), ready_after=args.ready_after,
+                     refuse_arm=args.refuse_arm)
     try:
         return serve(cfg)
     except BridgeError as exc:

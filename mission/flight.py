@@ -460,9 +460,11 @@ class Flight:
             if self.m.launch.start == "ground":
                 self.ground = ground = GroundStart(self.m, bridge, self.say, pre_tick)
                 for s, u in zip(bridge.sessions, self.m.uavs, strict=True):
-                    s.guidance = dataclasses.replace(s.guidance,
-                                                     airspeed_min=u.limits.speed_min,
-                                                     airspeed_max=u.limits.speed_max)
+                    lim = u.limits
+                    s.guidance = dataclasses.replace(
+                        s.guidance, airspeed_min=lim.speed_min, airspeed_max=lim.speed_max,
+                        turn_rate_max=lim.turn_rate_max or math.inf,
+                        min_turn_radius=0.97 * (lim.min_turn_radius or 0.0))
                 self.phase = "preflight"
                 ground.preflight()
                 self.phase = "launch"

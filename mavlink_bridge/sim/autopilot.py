@@ -75,12 +75,12 @@ class Autopilot:
     def __init__(self, index: int, ident: str, sysid: int, channel: Channel, geo: Geodetic,
                  gcs_sysid: int, flavour: str, home: tuple[float, float, float],
                  timeout: float, loiter_radius: float, takeoff_alt: float = 60.0,
-                 ready_after: float = 0.0,
+                 ready_after: float = 0.0, refuse_arm: str | None = None,
                  airspeeds: tuple[float, float, float] = (0.0, 0.0, math.inf)) -> None:
         self.index, self.id, self.sysid, self.ch, self.geo = index, ident, sysid, channel, geo
         self.gcs_sysid, self.flavour, self.timeout = gcs_sysid, flavour, timeout
         self.home = home  # ENU (x, y, alt above origin) of the local NED origin
-        self.ready_after = ready_after
+        self.ready_after, self.refuse_arm = ready_after, refuse_arm
         # the parameters this simulator flies by, under ArduPlane's names
         self.params: dict[str, float] = {
             "TKOFF_ALT": takeoff_alt, "WP_LOITER_RAD": loiter_radius,
@@ -167,8 +167,9 @@ class Autopilot:
         i = self.index
         if c == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
             arm = m.param1 >= 0.5
-            if arm and not self.armed and t < self.ready_after:
-                self.text(mavlink.MAV_SEVERITY_CRITICAL, ARM_WAITING)
+            if arm and not self.armed and (t < self.ready_after or self.refuse_arm):
+                self.text(mavlink.MAV_SEVERITY_CRITICAL, f"Arm: {self.refuse_arm}"
+                          if self.refuse_arm else ARM_WAITING)
                 return mavlink.MAV_RESULT_FAILED
             self.armed = arm
             if not self.armed:

@@ -68,6 +68,7 @@ class SimConfig:
     duration: float = math.inf  # s of simulated time, then exit
     takeoff_alt: float = 60.0  # m above home: TKOFF_ALT
     ready_after: float = 0.0  # s of simulated time before the arming checks pass
+    refuse_arm: str | None = None  # fault injection: every arm refused with this reason
 
 
 @dataclass
@@ -94,6 +95,7 @@ class Simulator:
             self.autopilots.append(Autopilot(
                 i, v.id, v.sysid, ch, self.geo, c.gcs_sysid, c.flavour, (v.x, v.y, v.alt),
                 c.timeout, 1.2 * v.r_min, takeoff_alt=c.takeoff_alt, ready_after=c.ready_after,
+                refuse_arm=c.refuse_arm,
                 airspeeds=(v.v_min, 0.5 * (v.v_min + v.v_max), v.v_max)))
         self.t_state = 0.0
         self._due: list[tuple[float, int, int, int]] = []

@@ -1,0 +1,166 @@
+"""Flights from the ground against the built-in simulator, over loopback UDP, at 10x:
+preflight, launch, join-up, run and recovery, and each way a launch can fail."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import pytest
+
+from mission import scenarios
+from tests.flightkit import ROOT, Sim, fly, topics
+
+pytestmark = pytest.mark.integration
+SPEEDUP = "10"
+ARDUPLANE_LOITER = 12
+
+
+def _last_mode(log: dict, vid: str) -> int | None:
+    """The mode the vehicle last accepted by DO_SET_MODE (176), from the log."""
+    sent = [m for _, m in log[f"/mavlink/{vid}/out/COMMAND_LONG"] if m["command"] == 176]
+    acks = [m for _, m in log[f"/mavlink/{vid}/in/COMMAND_ACK"] if m["command"] == 176]
+    return int(sent[-1]["param2"]) if acks and acks[-1]["result"] == 0 else None
+
+
+def _events(log: dict) -> list[str]:
+    return [m["message"] for _, m in log["/log"]]
+
+
+@pytest.mark.parametrize("profile,base", [("ardupilot", "42540"), ("generic", "43540")])
+def test_from_the_ground_through_every_phase(profile, base, tmp_path):
+    out = tmp_path / "f.mcap"
+    with Sim("--speedup", SPEEDUP, "--port-base", base, "--ready-after", "3",
+             mission="plane") as sim:
+        res = fly("--speedup", SPEEDUP, "--port-base", base, "--profile", profile,
+                  "--track-tolerance", "10", "--out", str(out), mission="plane")
+        sim.stop()
+    assert res.returncode == 0, res.stdout + res.stderr
+    text = res.stdout
+    assert "gate timing spread" in text
+    spread = float(text.split("gate timing spread ")[1].split(" s")[0])
+    assert spread <= 0.5
+    for vid in ("U1", "U2", "U3", "U4"):
+        err = float(text.split(f"{vid}: max tracking error ")[1].split(" m")[0])
+        assert err <= 10.0, (vid, err)
+    log = topics(out)
+    events = _events(log)
+    order = [next(i for i, e in enumerate(events) if e.startswith(p))
+             for p in ("preflight:", "launch: arming", "launch: taking off", "join-up:",
+                       "gate:", "recovery:")]
+    assert order == sorted(order), events
+    assert any("Takeoff to 60m" in e for e in events)  # the autopilot's own STATUSTEXT
+    # every vehicle ends in LOITER, as the recovery phase asked
+    assert all(_last_mode(log, v) == ARDUPLANE_LOITER for v in ("U1", "U2", "U3", "U4"))
+    # the run's clock starts at the gates: states from 0 to the waypoint
+    states = [m for _, m in log["/vehicle/U1/state"]]
+    assert -0.5 < states[0]["t"] < 1.0 and states[-1]["t"] > 80.0
+    # on the ground every vehicle stood at its home: the first positions are on the ground
+    first = log["/mavlink/U1/in/GLOBAL_POSITION_INT"][0][1]
+    assert abs(first["relative_alt"]) < 1000  # mm
+
+
+def _mission_with(tmp_path, **launch: str) -> str:
+    text = scenarios.text("plane")
+    extra = "".join(f"{k} = {v}\n" for k, v in launch.items())
+    text = text.replace("[launch]\n", "[launch]\n" + extra)
+    path = tmp_path / "m.toml"
+    path.write_text(text)
+    return str(path)
+
+
+def test_a_vehicle_never_ready_fails_with_its_reason(tmp_path):
+    base = "44540"
+    mission = _mission_with(tmp_path, ready_timeout="5.0")
+    with Sim("--speedup", SPEEDUP, "--port-base", base, "--ready-after", "1000",
+             mission=mission):
+        res = fly("--speedup", SPEEDUP, "--port-base", base, "--out",
+                  str(tmp_path / "f.mcap"), mission=mission)
+    assert res.returncode == 2, res.stdout + res.stderr
+    err = res.stderr.strip().splitlines()
+    assert len(err) == 1 and "not ready to arm (pre-arm checks) within 5 s" in err[0], err
+    assert (tmp_path / "f.mcap").exists()
+
+
+def test_arming_refused_is_retried_then_fails_with_the_autopilots_reason(tmp_path):
+    base = "45540"
+    mission = _mission_with(tmp_path, ready_timeout="20.0")
+    with Sim("--speedup", SPEEDUP, "--port-base", base, "--refuse-arm",
+             "Throttle too high", mission=mission) as sim:
+        res = fly("--speedup", SPEEDUP, "--port-base", base, "--out",
+                  str(tmp_path / "f.mcap"), mission=mission)
+        sim.stop()
+    assert res.returncode == 2, res.stdout + res.stderr
+    err = res.stderr.strip().splitlines()
+    assert len(err) == 1 and "arming refused" in err[0], err
+    assert "Arm: Throttle too high" in err[0]
+    log = topics(tmp_path / "f.mcap")
+    arms = [m for _, m in log["/mavlink/U1/out/COMMAND_LONG"] if m["command"] == 400]
+    assert len(arms) >= 3  # retried (every 2 s of mission time, 0.5 s of wall time at least)
+
+
+def _fly_process(*args: str, mission: str) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "mission.cli", "fly", mission, *args],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            cwd=ROOT, env={**os.environ, "PYTHONUNBUFFERED": "1"})
+
+
+def _wait_for_line(proc: subprocess.Popen, prefix: str, timeout: float = 90.0) -> list[str]:
+    seen: list[str] = []
+    deadline = time.monotonic() + timeout
+    for line in proc.stdout:
+        seen.append(line)
+        if line.startswith(prefix):
+            return seen
+        if time.monotonic() > deadline:
+            break
+    raise AssertionError(f"no line {prefix!r} in: {''.join(seen)[-2000:]}")
+
+
+def test_a_vehicle_lost_during_the_join_up_fails_and_the_others_loiter(tmp_path):
+    base = "46540"
+    out = tmp_path / "f.mcap"
+    with Sim("--speedup", SPEEDUP, "--port-base", base, "--vehicles", "U2",
+             mission="plane") as lone, \
+            Sim("--speedup", SPEEDUP, "--port-base", base, "--vehicles", "U1,U3,U4",
+                mission="plane"):
+        proc = _fly_process("--speedup", SPEEDUP, "--port-base", base, "--out", str(out),
+                            mission="plane")
+        try:
+            _wait_for_line(proc, "join-up: the team")
+            lone.kill()
+            stdout, stderr = proc.communicate(timeout=60)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+    assert proc.returncode == 2, stdout + stderr
+    assert "U2" in stderr and "lost" in stderr, stderr
+    log = topics(out)
+    assert any(e.startswith("recovery: U1, U3, U4 in LOITER") for e in _events(log)), \
+        _events(log)
+    assert all(_last_mode(log, v) == ARDUPLANE_LOITER for v in ("U1", "U3", "U4"))
+
+
+def test_an_abort_during_the_run_sends_every_vehicle_to_loiter(tmp_path):
+    base = "47540"
+    out = tmp_path / "f.mcap"
+    with Sim("--speedup", SPEEDUP, "--port-base", base, mission="plane"):
+        proc = _fly_process("--speedup", SPEEDUP, "--port-base", base, "--out", str(out),
+                            mission="plane")
+        try:
+            _wait_for_line(proc, "gate:")
+            timer = threading.Timer(1.0, proc.send_signal, (signal.SIGINT,))
+            timer.start()
+            stdout, stderr = proc.communicate(timeout=60)
+            timer.join()
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+    assert proc.returncode == 130, stdout + stderr
+    log = topics(out)
+    assert any(e.startswith("recovery: U1, U2, U3, U4 in LOITER") for e in _events(log))
+    assert all(_last_mode(log, v) == ARDUPLANE_LOITER for v in ("U1", "U2", "U3", "U4"))
