@@ -52,6 +52,7 @@ def test_every_uav_reaches_its_gate_at_t0_at_a_speed_in_its_band(pairs):
         assert abs(joinup.path_length(p.segments) - p.speed * (t - 15.0)) < 1e-6
         x, y, th, speed, _ = p.at(0.0)
         assert math.hypot(x - v.gate.x, y - v.gate.y) < 1e-6 and speed == v.gate_speed
+        assert th == v.gate.heading
         before, after = p.at(-15.0 - 1e-6), p.at(-15.0)
         assert math.hypot(before[0] - after[0], before[1] - after[1]) < 1e-3
         sx, sy, *_ = p.at(-t)
