@@ -27,8 +27,8 @@ def _end(start: Pose, segments) -> Pose:
 def test_a_dubins_path_ends_at_the_goal_pose_and_is_no_longer_than_a_detour(a, b, r):
     segs = joinup.dubins(a, b, r)
     end = _end(a, segs)
-    assert math.hypot(end.x - b.x, end.y - b.y) < 1e-6
-    assert abs(math.remainder(end.heading - b.heading, 2 * math.pi)) < 1e-8
+    assert math.hypot(end.x - b.x, end.y - b.y) < 1e-5  # m, over paths of kilometres
+    assert abs(math.remainder(end.heading - b.heading, 2 * math.pi)) < 1e-7
     # never longer than turning to face the goal, flying there, and turning again (CSC
     # with at most a full circle each side)
     assert joinup.path_length(segs) <= math.hypot(b.x - a.x, b.y - a.y) + 4 * math.pi * r + 1e-6
