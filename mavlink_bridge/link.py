@@ -36,10 +36,14 @@ class Transport(Protocol):
 
 
 def parse_url(url: str) -> tuple[str, str, int]:
-    """``scheme:host:port`` to its parts; raises :class:`BadUrl`."""
+    """``scheme:host:port`` to its parts; raises :class:`BadUrl`. ``udp:`` is MAVProxy's
+    and mavutil's spelling of ``udpin:`` (listen there)."""
     parts = url.split(":")
+    if len(parts) == 3 and parts[0] == "udp":
+        parts[0] = "udpin"
     if len(parts) != 3 or parts[0] not in ("udpin", "udpout", "tcp"):
-        raise BadUrl("expected udpin:HOST:PORT, udpout:HOST:PORT or tcp:HOST:PORT", url=url)
+        raise BadUrl("expected udpin:HOST:PORT (or udp:), udpout:HOST:PORT or tcp:HOST:PORT",
+                     url=url)
     scheme, host, port_s = parts
     try:
         port = int(port_s)

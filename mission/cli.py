@@ -361,6 +361,17 @@ def _flight(args: argparse.Namespace, m, out: Path, urls: dict[str, str],
                          heartbeat_timeout=heartbeat_timeout, status=not args.quiet,
                          rerun=args.rerun, track_tolerance=args.track_tolerance,
                          base_port=args.port_base, end=args.end)
+    from mavlink_bridge.errors import BadUrl
+    from mavlink_bridge.link import parse_url
+
+    ids = {u.id for u in m.uavs}
+    for vid, url in urls.items():  # checked before the log is opened: a retry finds no file
+        if vid not in ids:
+            raise CliError(f"--connect {vid}={url}: no UAV {vid!r} in {m.source}")
+        try:
+            parse_url(url)
+        except BadUrl as exc:
+            raise CliError(f"--connect {vid}={url}: {exc.reason}") from None
     out.parent.mkdir(parents=True, exist_ok=True)
     with Recorder(out) as rec:
         report = Flight(m, opts, rec).run()
@@ -467,6 +478,9 @@ def _log(args: argparse.Namespace) -> int:
 def _replay(args: argparse.Namespace) -> int:
     from logs.reader import LogReader
 
+    if args.speed != 1.0 and not args.mavlink:
+        raise CliError("--speed paces a --mavlink replay only (Rerun replays are written "
+                       "whole)")
     log = LogReader(args.file)
     if args.mavlink:
         from logs.tlog import raw_frames

@@ -243,6 +243,10 @@ def _uav(t: _Table, default_limits: Limits | None, phantom: Phantom,
     lim_t = t.table("limits", required=default_limits is None)
     limits = _limits(lim_t, default_limits) if lim_t is not None else default_limits
     assert limits is not None
+    unknown = sorted(set(t.data) - _UAV_KEYS)
+    if unknown:  # before the either-or checks, so a misspelt key is named as such
+        raise t.fail(unknown[0], "unknown key (expected one of: " + ", ".join(sorted(_UAV_KEYS))
+                     + ")")
     lam = _los_fraction(t, radar, phantom)
     p = phantom.start
     if t.has("speed") == t.has("speed_ratio"):
@@ -262,6 +266,10 @@ def _uav(t: _Table, default_limits: Limits | None, phantom: Phantom,
     home = _home(t.table("home", required=False), origin)
     t.done()
     return Uav(ident, radar_id, lam, k, alt, limits, home)
+
+
+_UAV_KEYS = frozenset(("id", "radar", "limits", "los_fraction", "x", "y", "speed_ratio",
+                       "speed", "alt", "home"))
 
 
 def _home(t: _Table | None, origin: Origin) -> tuple[float, float, float] | None:
