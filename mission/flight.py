@@ -454,17 +454,17 @@ class Flight:
             self._drain(DRAIN_BUDGET_S)
             self._flush()
 
+        for s, u in zip(bridge.sessions, self.m.uavs, strict=True):
+            lim = u.limits  # the ardupilot profile's outer loop flies within them
+            s.guidance = dataclasses.replace(
+                s.guidance, airspeed_min=lim.speed_min, airspeed_max=lim.speed_max,
+                turn_rate_max=lim.turn_rate_max or math.inf,
+                min_turn_radius=0.97 * (lim.min_turn_radius or 0.0))
         try:
             self.clock.start(-1e6)  # before t = 0 the clock only paces the handshake
             bridge.wait_heartbeats(self.opts.heartbeat_timeout)
             if self.m.launch.start == "ground":
                 self.ground = ground = GroundStart(self.m, bridge, self.say, pre_tick)
-                for s, u in zip(bridge.sessions, self.m.uavs, strict=True):
-                    lim = u.limits
-                    s.guidance = dataclasses.replace(
-                        s.guidance, airspeed_min=lim.speed_min, airspeed_max=lim.speed_max,
-                        turn_rate_max=lim.turn_rate_max or math.inf,
-                        min_turn_radius=0.97 * (lim.min_turn_radius or 0.0))
                 self.phase = "preflight"
                 ground.preflight()
                 self.phase = "launch"

@@ -85,7 +85,8 @@ class Autopilot:
         self.params: dict[str, float] = {
             "TKOFF_ALT": takeoff_alt, "WP_LOITER_RAD": loiter_radius,
             "AIRSPEED_MIN": airspeeds[0], "AIRSPEED_CRUISE": airspeeds[1],
-            "AIRSPEED_MAX": airspeeds[2], "SYSID_THISMAV": float(sysid)}
+            "AIRSPEED_MAX": airspeeds[2], "SYSID_THISMAV": float(sysid),
+            "GUIDED_P": 100.0 * V.GUIDED_P}
         self.outbox: list[Message] = []  # sent by the server after the current message
         self.armed = False
         self.custom_mode = 0 if flavour == "ardupilot" else (PX4_AUTO_MAIN << 16)
@@ -252,6 +253,9 @@ class Autopilot:
                                                                   HEADING_TYPE_HEADING):
             return mavlink.MAV_RESULT_DENIED
         cmd.mode[i], cmd.course[i] = V.COURSE, heading_from_yaw(math.radians(m.param2))
+        cmd.accel[i] = max(m.param3, 0.05)  # ArduPlane's floor
+        if self.armed:
+            self.started = True  # an air start's gate opens on the first steering command
         if cmd.speed[i] <= 0:
             cmd.speed[i] = s.v[i]
         return mavlink.MAV_RESULT_ACCEPTED

@@ -25,6 +25,9 @@ CLIMB_RATE = 5.0  # m/s, up and down
 K_X, K_Y, K_TH = 0.5, 4e-5, 0.012
 K_V, K_W = 0.8, 2.0
 K_HEADING = 0.5  # go-to and loiter heading gain (1/s)
+GUIDED_P = 50.0  # COURSE: degrees of bank per radian of course error (ArduPlane's GUIDED_P,
+#                  5000 centidegrees per radian)
+GRAVITY = 9.80665
 
 
 @dataclass
@@ -91,13 +94,14 @@ class Command:
     radius: np.ndarray
     turn: np.ndarray
     course: np.ndarray
+    accel: np.ndarray  # COURSE: lateral acceleration limit, m/s^2
 
     @classmethod
     def idle(cls, n: int, alt: np.ndarray) -> Command:
         z = np.zeros(n)
         return cls(np.full(n, HOLD), z.copy(), z.copy(), z.copy(), z.copy(), z.copy(),
                    z.copy(), alt.copy(), z.copy(), z.copy(), z.copy(), np.ones(n), np.ones(n),
-                   z.copy())
+                   z.copy(), np.full(n, GRAVITY))
 
 
 @dataclass
@@ -160,7 +164,12 @@ def step(s: VehicleState, cmd: Command, lim: VehicleLimits, t: float, dt: float,
         crab = np.arcsin(np.clip(cross / np.maximum(s.v, 1e-6), -1.0, 1.0))
         heading = cmd.course - crab
         v_cmd = np.where(course, np.where(cmd.speed > 0, cmd.speed, s.v), v_cmd)
-        w_cmd = np.where(course, K_HEADING * _wrap(heading - s.th), w_cmd)
+        # ArduPlane's GUIDED heading hold: bank in proportion to the course error, within
+        # the commanded lateral acceleration; a coordinated turn at that bank
+        limit = np.arctan(cmd.accel / GRAVITY)
+        bank = np.clip(np.radians(GUIDED_P) * _wrap(heading - s.th), -limit, limit)
+        w_course = GRAVITY * np.tan(bank) / np.maximum(s.v, 1.0)
+        w_cmd = np.where(course, w_course, w_cmd)
     straight = (mode == STRAIGHT) | (mode == TAKEOFF)
     v_cmd = np.where(straight, np.where((mode == TAKEOFF) & (cmd.speed > 0), cmd.speed, s.v),
                      v_cmd)
