@@ -13,7 +13,7 @@ from pymavlink.generator.mavcrc import x25crc
 
 from mavlink_bridge.channel import Channel
 from mavlink_bridge.link import memory_pair
-from mavlink_bridge.setpoints import Encoder, Setpoint
+from mavlink_bridge.setpoints import Encoder, Setpoint, Steer
 from planner.geodesy import Geodetic
 
 ORIGIN = (47.397742, 8.545594, 488.0)
@@ -39,11 +39,11 @@ def degE7(e: float, n: float, u: float) -> tuple[int, int, float]:
     return round(float(lat) * 1e7), round(float(lon) * 1e7), float(alt)
 
 
-def packed(profile: str, speed: float | None = None) -> list[bytes]:
+def packed(profile: str, steer: Steer | None = None) -> list[bytes]:
     """What goes on the wire, through a channel on an in-memory pipe."""
     ours, theirs = memory_pair()
     ch = Channel(ours, *GCS)
-    for m in Encoder(profile, Geodetic(*ORIGIN), target=3).encode(SP, 4567, AHEAD, speed):
+    for m in Encoder(profile, Geodetic(*ORIGIN), target=3).encode(SP, 4567, steer):
         ch.send(m)
     return theirs.recv()
 
@@ -68,21 +68,29 @@ def test_px4_is_position_only():
     assert packed("px4") == [target_global(mask)]
 
 
-def test_ardupilot_repositions_ahead_and_sets_speed():
-    lat, lon, alt = degE7(AHEAD.x, AHEAD.y, AHEAD.alt)
-    reposition = struct.pack("<ffffiifHBBBBB", -1.0, 1.0, 0.0, math.nan, lat, lon, alt, 192,
-                             3, 1, mavlink.MAV_FRAME_GLOBAL, 0, 0)
-    speed = struct.pack("<fffffffHBBB", 1.0, 101.0, 0.0, 0.0, 0.0, 0.0, 0.0, 43000, 3, 1, 0)
-    assert packed("ardupilot", speed=101.0) == [frame(0, 75, 158, reposition),
-                                                frame(1, 76, 152, speed)]
+def _command_int(command: int, p1: float, p2: float, p3: float, z: float) -> bytes:
+    return struct.pack("<ffffiifHBBBBB", p1, p2, p3, 0.0, 0, 0, z, command, 3, 1,
+                       mavlink.MAV_FRAME_GLOBAL, 0, 0)
 
 
-def test_ardupilot_speed_is_sent_only_when_it_changes():
+def test_ardupilot_steers_by_course_airspeed_and_altitude():
+    steer = Steer(compass_deg=75.5, airspeed=21.3, alt_amsl=612.0, accel_limit=9.8)
+    course = _command_int(43002, 0.0, 75.5, 9.8, 0.0)  # course over ground (type 0)
+    speed = _command_int(43000, 0.0, 21.3, 0.0, 0.0)  # airspeed (type 0), fastest
+    alt = _command_int(43001, 0.0, 0.0, 0.0, 612.0)  # AMSL, fastest climb
+    assert packed("ardupilot", steer) == [frame(0, 75, 158, course), frame(1, 75, 158, speed),
+                                          frame(2, 75, 158, alt)]
+    assert packed("ardupilot") == []  # no telemetry yet: nothing to steer by
+
+
+def test_ardupilot_speed_and_altitude_are_sent_only_when_they_change():
     enc = Encoder("ardupilot", Geodetic(*ORIGIN), target=3)
-    assert len(enc.encode(SP, 0, AHEAD)) == 2
-    assert len(enc.encode(SP, 100, AHEAD)) == 1  # same speed, same second
-    later = Setpoint(**{**SP.__dict__, "t": SP.t + 1.5})
-    assert len(enc.encode(later, 1600, AHEAD)) == 2  # refreshed every second
+    steer = Steer(75.5, 21.3, 612.0)
+    assert len(enc.encode(SP, 0, steer)) == 3
+    assert len(enc.encode(SP, 100, steer)) == 1  # the course only
+    assert len(enc.encode(SP, 200, Steer(80.0, 22.0, 612.2))) == 2  # new airspeed
+    later = Setpoint(**{**SP.__dict__, "t": SP.t + 6.0})
+    assert len(enc.encode(later, 6000, Steer(80.0, 22.0, 612.2))) == 2  # altitude refreshed
 
 
 def test_encoded_position_decodes_back():
