@@ -11,6 +11,7 @@ waiting now. Endpoints bind to 127.0.0.1 unless a URL names another address.
 from __future__ import annotations
 
 import errno
+import random
 import socket
 from typing import Protocol
 
@@ -221,8 +222,6 @@ def free_port_base(offsets: list[int], preferred: int, tries: int = 200,
     """A base port ``b`` with every ``b + offset`` free on 127.0.0.1: ``preferred`` when
     it is, else one drawn from 20000-59999 (for a private run, such as ``demo``'s, whose
     two sides agree on the ports between themselves)."""
-    import random
-
     rng = random.Random(seed)
     span = max(offsets) + 1
     candidates = [preferred] + [rng.randrange(20000, 60000 - span) for _ in range(tries)]

@@ -14,22 +14,21 @@ from mavlink_bridge.frames import heading_from_yaw, yaw_from_heading
 from mavlink_bridge.setpoints import Encoder, Setpoint, Steer
 from planner import guidance
 from planner.geodesy import Geodetic
+from planner.model import Limits
 
 
 @dataclass(frozen=True)
 class GuidanceSettings:
-    """The ardupilot profile's outer loop: tracking gains, the airspeed band it may ask
-    for (m/s), the largest bank (rad), and the autopilot's heading-controller gain
+    """The ardupilot profile's outer loop: tracking gains, the vehicle's limits (its
+    speed band as the airspeeds it may be asked for, and its turn-rate bound; ``None``:
+    unbounded), the largest bank (rad), and the autopilot's heading-controller gain
     (``GUIDED_P``, centidegrees of bank per radian of course error) to assume when the
     vehicle does not report it."""
 
     gains: guidance.TrackingGains = field(default_factory=guidance.TrackingGains)
-    airspeed_min: float = 0.0
-    airspeed_max: float = math.inf
+    limits: Limits | None = None
     bank_max: float = math.radians(45.0)
     heading_p: float = 5000.0
-    turn_rate_max: float = math.inf  # rad/s
-    min_turn_radius: float = 0.0  # m
 
 
 @dataclass(frozen=True)
@@ -134,10 +133,11 @@ class VehicleSession:
                              st.speed, g.gains)
         wind = self.wind or (0.0, 0.0)
         air = guidance.airspeed_for(cmd.ground_speed, course, wind)
-        air = min(max(air, g.airspeed_min), g.airspeed_max)
-        # within the vehicle's own turn-rate bound at that airspeed
-        bound = min(g.turn_rate_max, air / g.min_turn_radius if g.min_turn_radius else math.inf)
-        turn = min(max(cmd.turn_rate, -bound), bound)
+        turn = cmd.turn_rate
+        if g.limits is not None:  # within the vehicle's band and its turn bound there
+            air = min(max(air, g.limits.speed_min), g.limits.speed_max)
+            bound = float(g.limits.turn_bound(air))
+            turn = min(max(turn, -bound), bound)
         bank = guidance.bank_for(turn, air)
         bank = min(max(bank, -g.bank_max), g.bank_max)
         p = self.params.get("GUIDED_P") or g.heading_p

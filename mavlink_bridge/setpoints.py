@@ -64,16 +64,6 @@ def position_target(sp: Setpoint, geo: Geodetic, target: int, time_boot_ms: int,
         yaw_from_heading(sp.heading), -sp.turn_rate)
 
 
-def reposition(sp: Setpoint, geo: Geodetic, target: int
-               ) -> mavlink.MAVLink_command_int_message:
-    """COMMAND_INT MAV_CMD_DO_REPOSITION to ``sp`` (switching to GUIDED if needed)."""
-    lat, lon, alt = geo.to_int(sp.x, sp.y, sp.alt)
-    return mavlink.MAVLink_command_int_message(
-        target, 1, mavlink.MAV_FRAME_GLOBAL, mavlink.MAV_CMD_DO_REPOSITION, 0, 0,
-        -1.0, float(mavlink.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE), 0.0, math.nan,
-        lat, lon, alt)
-
-
 def change_airspeed(speed: float, target: int) -> mavlink.MAVLink_command_int_message:
     """COMMAND_INT MAV_CMD_GUIDED_CHANGE_SPEED: airspeed (type 0, the only one ArduPlane
     takes) ``speed`` m/s, at the autopilot's largest acceleration (param3 = 0)."""

@@ -455,11 +455,8 @@ class Flight:
             self._flush()
 
         for s, u in zip(bridge.sessions, self.m.uavs, strict=True):
-            lim = u.limits  # the ardupilot profile's outer loop flies within them
-            s.guidance = dataclasses.replace(
-                s.guidance, airspeed_min=lim.speed_min, airspeed_max=lim.speed_max,
-                turn_rate_max=lim.turn_rate_max or math.inf,
-                min_turn_radius=0.97 * (lim.min_turn_radius or 0.0))
+            # the ardupilot profile's outer loop flies within the UAV's limits
+            s.guidance = dataclasses.replace(s.guidance, limits=u.limits)
         try:
             self.clock.start(-1e6)  # before t = 0 the clock only paces the handshake
             bridge.wait_heartbeats(self.opts.heartbeat_timeout)

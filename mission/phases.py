@@ -93,7 +93,7 @@ class GroundStart:
                 raise BridgeError("no position for the join-up", s.id, s.url)
             course = math.atan2(st.vy, st.vx) if st.speed > 3.0 else st.heading
             lim = u.limits
-            radius = TURN_MARGIN * _turn_radius(lim, g.speed)
+            radius = TURN_MARGIN * g.speed / float(lim.turn_bound(g.speed))
             lo = max(lim.speed_min, (1 - SPEED_BAND) * g.speed)
             hi = min(lim.speed_max, (1 + SPEED_BAND) * g.speed)
             vehicles.append(joinup.Vehicle(joinup.Pose(st.x, st.y, course),
@@ -134,10 +134,3 @@ def gate_error(vid: str, st, g: Gate, t: float) -> GateError:
     return GateError(vid, math.hypot(x - g.x, y - g.y),
                      math.atan2(math.sin(course - g.heading), math.cos(course - g.heading)),
                      st.speed - g.speed, -along / max(g.speed, 1.0))
-
-
-def _turn_radius(lim, speed: float) -> float:
-    r = lim.min_turn_radius or 0.0
-    if lim.turn_rate_max:
-        r = max(r, speed / lim.turn_rate_max)
-    return r
