@@ -20,11 +20,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from mavlink_bridge.clock import Clock
 from mavlink_bridge.errors import BridgeError, CommandRejected, NoHeartbeat
 from mavlink_bridge.session import VehicleSession
-from mavlink_bridge.setpoints import (
-    ARDUPLANE_GUIDED,
-    PX4_OFFBOARD_MAIN,
-    Setpoint,
-)
+from mavlink_bridge.setpoints import ARDUPLANE_MODES, PX4_MODES, Setpoint, px4_custom
 
 GCS_SYSID, GCS_COMPID = 255, 190
 LOST_AFTER = 3.0  # mission seconds without heartbeat ...
@@ -163,28 +159,25 @@ class Bridge:
 
     def engage(self, reference: Reference) -> None:
         """The profile's setpoint mode, then arming."""
-        if self.profile == "px4":
-            # PX4 leaves OFFBOARD unless setpoints already stream (> 2 Hz) when it enters:
-            # one second of wall time at 10 Hz first.
-            start = time.monotonic()
-            for k in range(10):
-                for s in self.sessions:
-                    s.send_setpoint(reference(s.index, 0.0), self._boot_ms())
-                while (left := start + 0.1 * (k + 1) - time.monotonic()) > 0:
-                    self.poll(left)
-            self.command_all(lambda s: mavlink.MAVLink_command_long_message(
-                s.target, 1, mavlink.MAV_CMD_DO_SET_MODE, 0,
-                mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, PX4_OFFBOARD_MAIN, 0, 0, 0, 0, 0),
-                "DO_SET_MODE OFFBOARD")
-        else:
-            self.command_all(lambda s: mavlink.MAVLink_command_long_message(
-                s.target, 1, mavlink.MAV_CMD_DO_SET_MODE, 0,
-                mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, ARDUPLANE_GUIDED, 0, 0, 0, 0, 0),
-                "DO_SET_MODE GUIDED")
+        self.enter_setpoint_mode(reference)
         self.command_all(lambda s: mavlink.MAVLink_command_long_message(
             s.target, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0), "arm")
 
-    # -- the phases of a flight from the ground ------------------------------------------
+    def enter_setpoint_mode(self, reference: Reference) -> None:
+        """GUIDED (ArduPilot numbers) or OFFBOARD (px4). PX4 leaves OFFBOARD unless
+        setpoints already stream (> 2 Hz) when it enters: one second of wall time at 10 Hz
+        of ``reference`` at the clock's time goes first."""
+        if self.profile == "px4":
+            start = time.monotonic()
+            for k in range(10):
+                for s in self.sessions:
+                    s.send_setpoint(reference(s.index, self.clock.now()), self._boot_ms())
+                while (left := start + 0.1 * (k + 1) - time.monotonic()) > 0:
+                    self.poll(left)
+                self.heartbeat()
+        self.set_mode("GUIDED")
+
+        # -- the phases of a flight from the ground ------------------------------------------
     def wait_for(self, done: Callable[[VehicleSession], bool], timeout: float, what: str,
                  on_tick: Callable[[], None] | None = None) -> None:
         """Poll until ``done(s)`` holds for every vehicle, for at most ``timeout`` mission
@@ -238,13 +231,37 @@ class Bridge:
         for s in self.sessions:
             s.send(mavlink.MAVLink_param_request_read_message(s.target, 1, name.encode(), -1))
 
-    def set_mode(self, custom: int, name: str, only: list[VehicleSession] | None = None,
+    def mode_numbers(self, name: str) -> tuple[int, int, int]:
+        """DO_SET_MODE's param2 and param3 for the bridge's mode ``name`` on this profile,
+        and the ``custom_mode`` the vehicle then reports."""
+        if self.profile == "px4":
+            main, sub = PX4_MODES[name]
+            return main, sub, px4_custom(main, sub)
+        return ARDUPLANE_MODES[name], 0, ARDUPLANE_MODES[name]
+
+    def set_mode(self, name: str, only: list[VehicleSession] | None = None,
                  timeout: float = 2.0) -> None:
-        """DO_SET_MODE (ArduPilot custom mode numbers) on every vehicle (or ``only``)."""
+        """DO_SET_MODE to ``name`` (GUIDED, LOITER, RTL, TAKEOFF: see
+        :meth:`mode_numbers`) on every vehicle (or ``only``)."""
+        p2, p3, _ = self.mode_numbers(name)
+        shown = "OFFBOARD" if self.profile == "px4" and name == "GUIDED" else name
         self.command_all(lambda s: mavlink.MAVLink_command_long_message(
             s.target, 1, mavlink.MAV_CMD_DO_SET_MODE, 0,
-            mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, custom, 0, 0, 0, 0, 0),
-            f"DO_SET_MODE {name}", timeout, sessions=only)
+            mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, p2, p3, 0, 0, 0, 0),
+            f"DO_SET_MODE {shown}", timeout, sessions=only)
+
+    def takeoff(self, alt: float) -> None:
+        """MAV_CMD_NAV_TAKEOFF to ``alt`` metres above each vehicle's home (PX4's take-off:
+        AUTO.TAKEOFF, then AUTO.LOITER at the altitude). param7 is AMSL: the vehicle's
+        altitude less its height above home, plus ``alt``."""
+        def make(s: VehicleSession) -> mavlink.MAVLink_message:
+            if s.amsl is None or s.rel_alt is None:
+                raise BridgeError("no position for the take-off", s.id, s.url)
+            amsl = s.amsl - s.rel_alt + alt
+            nan = math.nan
+            return mavlink.MAVLink_command_long_message(
+                s.target, 1, mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, nan, nan, nan, amsl)
+        self.command_all(make, "NAV_TAKEOFF")
 
     def arm(self, timeout: float, retry: float = 2.0) -> None:
         """Arm every vehicle, retrying a refused arm every ``retry`` mission seconds until
@@ -273,12 +290,13 @@ class Bridge:
                 raise CommandRejected(f"arming refused for {timeout:g} s ({why})", s.id,
                                       s.url)
 
-    def release(self, custom: int, name: str) -> list[str]:
-        """Best effort at the end or on abort: every vehicle still heard to ``custom``
-        mode (LOITER, RTL). Returns the ids that did not confirm; never raises."""
+    def release(self, name: str) -> list[str]:
+        """Best effort at the end or on abort: every vehicle still heard to mode ``name``
+        (LOITER, RTL). Returns the ids that did not confirm; never raises."""
         live = [s for s in self.sessions if not s.lost]
+        custom = self.mode_numbers(name)[2]
         with contextlib.suppress(BridgeError):
-            self.set_mode(custom, name, only=live)
+            self.set_mode(name, only=live)
         return [s.id for s in live if s.custom_mode != custom
                 and s.stats.acks.get(mavlink.MAV_CMD_DO_SET_MODE)
                 != mavlink.MAV_RESULT_ACCEPTED]

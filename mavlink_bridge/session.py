@@ -84,6 +84,7 @@ class VehicleSession:
         self.offset: float | None = None  # mission time - vehicle boot time (s)
         self.stats = SessionStats()
         self.rel_alt: float | None = None  # m above home (GLOBAL_POSITION_INT)
+        self.amsl: float | None = None  # m above mean sea level (GLOBAL_POSITION_INT)
         self.prearm_ok: bool | None = None  # SYS_STATUS pre-arm bit; None: not reported
         self.last_text: str | None = None  # the latest STATUSTEXT of severity <= WARNING
         self.params: dict[str, float] = {}  # PARAM_VALUE answers
@@ -186,6 +187,7 @@ class VehicleSession:
             self.state = VehicleState(boot + self.offset, x, y, up, heading,
                                       math.hypot(vx, vy), vx, vy)
             self.rel_alt = msg.relative_alt * 1e-3
+            self.amsl = msg.alt * 1e-3
             if self.on_state is not None:
                 self.on_state(self, self.state)
         elif name == "VFR_HUD":

@@ -29,10 +29,22 @@ IGNORE_YAW, IGNORE_YAW_RATE = 1024, 2048
 MASK_GENERIC = IGNORE_ACC  # position, velocity, yaw, yaw rate
 MASK_POSITION = IGNORE_VEL | IGNORE_ACC | IGNORE_YAW | IGNORE_YAW_RATE
 
-# Custom modes: ArduPlane GUIDED; PX4 main mode OFFBOARD in bits 16-23 of custom_mode.
+# Custom modes: ArduPlane's numbers; PX4's main mode in bits 16-23 of custom_mode and its
+# sub-mode in bits 24-31 (DO_SET_MODE takes them as param2 and param3).
 ARDUPLANE_GUIDED = 15
+ARDUPLANE_MODES = {"GUIDED": ARDUPLANE_GUIDED, "LOITER": 12, "RTL": 11, "TAKEOFF": 13}
 PX4_OFFBOARD_MAIN = 6
 PX4_OFFBOARD = PX4_OFFBOARD_MAIN << 16
+PX4_AUTO_MAIN = 4
+PX4_TAKEOFF_SUB, PX4_LOITER_SUB, PX4_RTL_SUB = 2, 3, 5
+# the bridge's mode names on PX4: GUIDED is OFFBOARD, LOITER is AUTO.LOITER (Hold)
+PX4_MODES = {"GUIDED": (PX4_OFFBOARD_MAIN, 0), "LOITER": (PX4_AUTO_MAIN, PX4_LOITER_SUB),
+             "RTL": (PX4_AUTO_MAIN, PX4_RTL_SUB), "TAKEOFF": (PX4_AUTO_MAIN, PX4_TAKEOFF_SUB)}
+
+
+def px4_custom(main: int, sub: int) -> int:
+    """PX4's ``custom_mode`` (as in its HEARTBEAT) for a main mode and sub-mode."""
+    return (main << 16) | (sub << 24)
 
 
 @dataclass(frozen=True)

@@ -352,9 +352,6 @@ def _flight(args: argparse.Namespace, m, out: Path, urls: dict[str, str],
         raise CliError(f"{out}: exists; a flight log is never overwritten (choose another "
                        "--out or remove it)")
     profile = args.profile or m.link.profile
-    if m.launch.start == "ground" and profile == "px4":
-        raise CliError(f"{m.source}: launch.start = ground: the px4 profile has no take-off "
-                       "sequence yet (use --profile ardupilot or generic)")
     opts = FlightOptions(profile=profile, speedup=args.speedup,
                          rate_hz=args.rate or m.link.setpoint_rate, urls=urls,
                          signing=args.signing_key or m.link.signing_key,

@@ -29,7 +29,7 @@ from mavlink_bridge.link import open_transport
 from mavlink_bridge.session import VehicleSession, VehicleState
 from mavlink_bridge.setpoints import Encoder, Setpoint
 from mission.model import Mission
-from mission.phases import ARDUPLANE, GroundStart
+from mission.phases import GroundStart
 from mission.vehicles import BASE_PORT, sysid, vehicle_url
 from planner import Planner
 from planner.engine import Horizon, Stop
@@ -387,10 +387,8 @@ class Flight:
         abort; never raises, so the log closes whatever happened."""
         end = self.opts.end or self.m.launch.end
         self.phase = "recovery"
-        if self.opts.profile == "px4":
-            return  # PX4 holds (loiters) by itself when the OFFBOARD stream stops
         mode = "RTL" if end == "rtl" else "LOITER"
-        missing = bridge.release(ARDUPLANE[mode], mode)
+        missing = bridge.release(mode)
         live = [s.id for s in bridge.sessions if not s.lost]
         done = [vid for vid in live if vid not in missing]
         if done:
@@ -454,9 +452,12 @@ class Flight:
             self._drain(DRAIN_BUDGET_S)
             self._flush()
 
+        g = self.m.link.guidance
         for s, u in zip(bridge.sessions, self.m.uavs, strict=True):
-            # the ardupilot profile's outer loop flies within the UAV's limits
-            s.guidance = dataclasses.replace(s.guidance, limits=u.limits)
+            # the ardupilot profile's outer loop: the mission's gains, within the UAV's
+            # limits
+            s.guidance = dataclasses.replace(s.guidance, gains=g.gains, limits=u.limits,
+                                             bank_max=math.radians(g.bank_max))
         try:
             self.clock.start(-1e6)  # before t = 0 the clock only paces the handshake
             bridge.wait_heartbeats(self.opts.heartbeat_timeout)
@@ -468,6 +469,7 @@ class Flight:
                 started = True
                 ground.launch()
                 self.phase = "join-up"
+                ground.engage()
                 t_join = ground.join_up()
                 self._drain()
                 bridge.restart_clock(-t_join)
@@ -477,8 +479,8 @@ class Flight:
                     lost = next(s for s in bridge.sessions if s.lost)
                     raise BridgeError("lost during the join-up", lost.id, lost.url)
                 gate_errors = ground.gate_errors(0.0)
-                for g in gate_errors:
-                    self.say(g.line())
+                for ge in gate_errors:
+                    self.say(ge.line())
             else:
                 bridge.configure(self.reference)
                 started = True

@@ -17,6 +17,7 @@ from mission.errors import MissionError
 from mission.model import (
     END_MODES,
     START_MODES,
+    Guidance,
     Launch,
     Link,
     Mission,
@@ -28,6 +29,7 @@ from mission.model import (
 from planner.controllers import uav_turn_rate_target
 from planner.errors import NoInitialHeading
 from planner.geodesy import Geodetic
+from planner.guidance import TrackingGains
 from planner.initial import heading_root_argument, initial_state
 from planner.model import Gains, Limits, PhantomStart, Settings
 
@@ -354,9 +356,32 @@ def _link(t: _Table | None) -> Link:
                                must=">= 2 Hz"),
         gcs_sysid=t.integer("gcs_sysid", d.gcs_sysid, lambda v: 1 <= v <= 255, "in [1, 255]"),
         signing_key=t.string("signing_key", "") or None,
+        guidance=_guidance(t.table("guidance", required=False)),
     )
     t.done()
     return link
+
+
+_GAIN_RANGES = {  # [link.guidance] keys: (low, high, unit), exclusive of 0
+    "omega": (0.0, 2.0, "rad/s"), "zeta": (0.0, 3.0, ""), "k_x": (0.0, 2.0, "1/s"),
+    "speed_authority": (0.0, 1.0, ""), "lead": (0.0, 5.0, "s")}
+
+
+def _guidance(t: _Table | None) -> Guidance:
+    d = Guidance()
+    if t is None:
+        return d
+    values = {}
+    for name, (lo, hi, unit) in _GAIN_RANGES.items():
+        def within(v: float, lo: float = lo, hi: float = hi) -> bool:
+            return lo < v <= hi
+        values[name] = t.number(name, getattr(d.gains, name), check=within,
+                                must=f"in ({lo:g}, {hi:g}] {unit}".rstrip())
+    g = Guidance(TrackingGains(**values),
+                 t.number("bank_max", d.bank_max, check=lambda v: 5.0 <= v <= 80.0,
+                          must="in [5, 80] deg"))
+    t.done()
+    return g
 
 
 def _settings(t: _Table | None) -> Settings:

@@ -6,6 +6,7 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
+from planner.guidance import TrackingGains
 from planner.model import Limits, PhantomStart, Problem, Settings
 
 
@@ -81,6 +82,16 @@ class Link:
     setpoint_rate: float = 10.0
     gcs_sysid: int = 255
     signing_key: str | None = field(default=None, repr=False)
+    guidance: Guidance = field(default_factory=lambda: Guidance())
+
+
+@dataclass(frozen=True)
+class Guidance:
+    """The ardupilot profile's outer loop (``[link.guidance]``): the tracking gains and
+    the largest bank (degrees) it may ask for."""
+
+    gains: TrackingGains = field(default_factory=TrackingGains)
+    bank_max: float = 45.0
 
 
 @dataclass(frozen=True)

@@ -5,8 +5,9 @@ Each phase drives the bridge until every vehicle is through it and says so in ev
 status line and the flight log); a vehicle that cannot get through fails the flight with
 its own reason. The run itself is :class:`mission.flight.Flight`'s.
 
-ArduPlane's custom mode numbers are used on the wire (the ardupilot and generic profiles;
-the built-in simulator flies them too).
+ArduPlane (and the generic profile) takes off in TAKEOFF mode and is steered in GUIDED;
+PX4 is armed, takes off on MAV_CMD_NAV_TAKEOFF (AUTO.TAKEOFF, then AUTO.LOITER) and is
+steered in OFFBOARD. The built-in simulator flies both.
 """
 
 from __future__ import annotations
@@ -17,14 +18,17 @@ from dataclasses import dataclass
 
 from mavlink_bridge.bridge import Bridge
 from mavlink_bridge.errors import BridgeError
+from mavlink_bridge.session import VehicleState
+from mavlink_bridge.setpoints import Setpoint
 from mission.model import Mission
 from mission.vehicles import Gate, gates
 from planner import joinup
 
-ARDUPLANE = {"GUIDED": 15, "LOITER": 12, "RTL": 11, "TAKEOFF": 13}
 TURN_MARGIN = 1.3  # join-up turns at this multiple of the UAV's minimum turn radius
 CLIMB_RATE = 3.0  # m/s assumed for the climb from take-off altitude to mission altitude
 SPEED_BAND = 0.1  # the transit flies within this fraction of the gate speed
+HOLD_LEAD = 3.0  # s: rolling out, each vehicle is sent this far ahead on its course
+ROLL_OUT = 8.0  # s straight on before the join-up is planned
 
 
 @dataclass(frozen=True)
@@ -64,27 +68,32 @@ class GroundStart:
         self.say("preflight: waiting for every vehicle's pre-arm checks")
         b.wait_for(lambda s: s.prearm_ok is not False, launch.ready_timeout,
                    "ready to arm (pre-arm checks)", self.on_tick)
+        if b.profile == "px4":
+            return  # the take-off command carries its altitude
         b.set_param("TKOFF_ALT", launch.takeoff_alt)
         if b.profile == "ardupilot":
             b.request_param("GUIDED_P")  # the heading controller's gain, for the outer loop
 
     def launch(self) -> None:
-        """TAKEOFF mode, arm (retried while the autopilot refuses), climb to take-off
-        altitude."""
+        """TAKEOFF mode and arm (ArduPlane), or arm and NAV_TAKEOFF (PX4); the arm is
+        retried while the autopilot refuses; then the climb to take-off altitude."""
         b, launch = self.bridge, self.m.launch
-        b.set_mode(ARDUPLANE["TAKEOFF"], "TAKEOFF")
+        if b.profile != "px4":
+            b.set_mode("TAKEOFF")
         self.say("launch: arming")
         b.arm(launch.ready_timeout)
+        if b.profile == "px4":
+            b.takeoff(launch.takeoff_alt)  # straight after arming: PX4 disarms if idle
         self.say(f"launch: taking off to {launch.takeoff_alt:g} m")
         climb = launch.takeoff_alt / 1.0 + 120.0  # mission seconds: a slow climb and more
         b.wait_for(lambda s: (s.rel_alt or 0.0) >= 0.9 * launch.takeoff_alt, climb,
                    f"at take-off altitude ({launch.takeoff_alt:g} m)", self.on_tick)
 
     def join_up(self) -> float:
-        """GUIDED, and each UAV's path to its gate; returns ``T``, the join-up's duration
-        (the caller starts the mission clock at ``-T`` and streams :meth:`reference`)."""
+        """Each UAV's path to its gate; returns ``T``, the join-up's duration (the caller
+        starts the mission clock at ``-T``, calls :meth:`engage` and streams
+        :meth:`reference`)."""
         b, launch = self.bridge, self.m.launch
-        b.set_mode(ARDUPLANE["GUIDED"], "GUIDED")
         vehicles = []
         climb = 0.0
         for s, u, g in zip(b.sessions, self.m.uavs, self.gates, strict=True):
@@ -108,6 +117,37 @@ class GroundStart:
                      f"{p.speed:.1f} m/s{orbit}, then {launch.run_in:g} s run-in")
         self.say(f"join-up: the team crosses its start gates in {t:.0f} s")
         return t
+
+    def engage(self) -> None:
+        """The setpoint mode, then ``ROLL_OUT`` seconds straight on, before the join-up is
+        planned from where each vehicle then is: out of the take-off's orbit, on a course
+        and not turning, so that the join-up's first turn can go either way. GUIDED, or
+        OFFBOARD (PX4), entered on the stream of that straight line."""
+        b = self.bridge
+
+        def state(i: int) -> VehicleState:
+            st = b.sessions[i].state
+            if st is None:
+                raise BridgeError("no position for the join-up", b.sessions[i].id,
+                                  b.sessions[i].url)
+            return st
+
+        def on_course(t: float, st: VehicleState) -> Setpoint:
+            tau = t - st.t + HOLD_LEAD
+            return Setpoint(t, st.x + tau * st.vx, st.y + tau * st.vy, st.alt, st.vx, st.vy,
+                            math.atan2(st.vy, st.vx), 0.0)
+        # entering the mode: ahead of each vehicle on its latest course; then straight on
+        # along the course it had when the mode was in
+        b.enter_setpoint_mode(lambda i, t: on_course(t, state(i)))
+        lines = [state(i) for i in range(len(b.sessions))]
+        t_engage = b.clock.now()
+        b.stream(lambda i, t: on_course(t, lines[i]), lambda t: t >= t_engage + ROLL_OUT
+                 or any(s.lost for s in b.sessions),
+                 lambda t: self.on_tick() if self.on_tick else None)
+        lost = next((s for s in b.sessions if s.lost), None)
+        if lost is not None:
+            raise BridgeError("lost while rolling out of the take-off orbit", lost.id,
+                              lost.url)
 
     def reference(self, i: int, t: float) -> tuple[float, float, float, float, float]:
         """UAV ``i``'s join-up reference at mission time ``t`` (< 0)."""

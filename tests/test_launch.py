@@ -18,24 +18,28 @@ from tests.flightkit import ROOT, Sim, fly, topics
 pytestmark = pytest.mark.integration
 SPEEDUP = "10"
 ARDUPLANE_LOITER = 12
+PX4_HOLD = (4, 3)  # AUTO.LOITER
 
 
-def _last_mode(log: dict, vid: str) -> int | None:
-    """The mode the vehicle last accepted by DO_SET_MODE (176), from the log."""
+def _last_mode(log: dict, vid: str) -> tuple[int, int] | None:
+    """The mode (param2, param3) the vehicle last accepted by DO_SET_MODE (176)."""
     sent = [m for _, m in log[f"/mavlink/{vid}/out/COMMAND_LONG"] if m["command"] == 176]
     acks = [m for _, m in log[f"/mavlink/{vid}/in/COMMAND_ACK"] if m["command"] == 176]
-    return int(sent[-1]["param2"]) if acks and acks[-1]["result"] == 0 else None
+    return (int(sent[-1]["param2"]), int(sent[-1]["param3"])) \
+        if acks and acks[-1]["result"] == 0 else None
 
 
 def _events(log: dict) -> list[str]:
     return [m["message"] for _, m in log["/log"]]
 
 
-@pytest.mark.parametrize("profile,base", [("ardupilot", "42540"), ("generic", "43540")])
+@pytest.mark.parametrize("profile,base", [("ardupilot", "42540"), ("generic", "43540"),
+                                          ("px4", "41040")])
 def test_from_the_ground_through_every_phase(profile, base, tmp_path):
     out = tmp_path / "f.mcap"
+    flavour = "px4" if profile == "px4" else "ardupilot"
     with Sim("--speedup", SPEEDUP, "--port-base", base, "--ready-after", "3",
-             mission="plane") as sim:
+             "--flavour", flavour, mission="plane") as sim:
         res = fly("--speedup", SPEEDUP, "--port-base", base, "--profile", profile,
                   "--track-tolerance", "10", "--out", str(out), mission="plane")
         sim.stop()
@@ -55,7 +59,13 @@ def test_from_the_ground_through_every_phase(profile, base, tmp_path):
     assert order == sorted(order), events
     assert any("Takeoff to 60m" in e for e in events)  # the autopilot's own STATUSTEXT
     # every vehicle ends in LOITER, as the recovery phase asked
-    assert all(_last_mode(log, v) == ARDUPLANE_LOITER for v in ("U1", "U2", "U3", "U4"))
+    loiter = PX4_HOLD if profile == "px4" else (ARDUPLANE_LOITER, 0)
+    assert all(_last_mode(log, v) == loiter for v in ("U1", "U2", "U3", "U4"))
+    if profile == "px4":  # took off on NAV_TAKEOFF (22), to 60 m above home (AMSL)
+        first = log["/mavlink/U1/in/GLOBAL_POSITION_INT"][0][1]
+        takeoff = [m for _, m in log["/mavlink/U1/out/COMMAND_LONG"] if m["command"] == 22]
+        home_amsl = (first["alt"] - first["relative_alt"]) * 1e-3
+        assert len(takeoff) == 1 and abs(takeoff[0]["param7"] - home_amsl - 60.0) < 0.5
     # the run's clock starts at the gates: states from 0 to the waypoint
     states = [m for _, m in log["/vehicle/U1/state"]]
     assert -0.5 < states[0]["t"] < 1.0 and states[-1]["t"] > 80.0
@@ -142,7 +152,7 @@ def test_a_vehicle_lost_during_the_join_up_fails_and_the_others_loiter(tmp_path)
     log = topics(out)
     assert any(e.startswith("recovery: U1, U3, U4 in LOITER") for e in _events(log)), \
         _events(log)
-    assert all(_last_mode(log, v) == ARDUPLANE_LOITER for v in ("U1", "U3", "U4"))
+    assert all(_last_mode(log, v) == (ARDUPLANE_LOITER, 0) for v in ("U1", "U3", "U4"))
 
 
 def test_an_abort_during_the_run_sends_every_vehicle_to_loiter(tmp_path):
@@ -163,4 +173,53 @@ def test_an_abort_during_the_run_sends_every_vehicle_to_loiter(tmp_path):
     assert proc.returncode == 130, stdout + stderr
     log = topics(out)
     assert any(e.startswith("recovery: U1, U2, U3, U4 in LOITER") for e in _events(log))
-    assert all(_last_mode(log, v) == ARDUPLANE_LOITER for v in ("U1", "U2", "U3", "U4"))
+    assert all(_last_mode(log, v) == (ARDUPLANE_LOITER, 0) for v in ("U1", "U2", "U3", "U4"))
+
+
+def test_the_px4_sim_disarms_when_idle_and_takes_off_on_nav_takeoff():
+    from pymavlink import mavutil
+
+    base = 41240
+    with Sim("--port-base", str(base), "--vehicles", "U1", "--speedup", SPEEDUP, "--flavour",
+             "px4", mission="plane"):
+        gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{base}", source_system=255)
+        hb = gcs.wait_heartbeat(timeout=5)
+        assert hb.autopilot == mavutil.mavlink.MAV_AUTOPILOT_PX4
+        assert (hb.custom_mode >> 16 & 0xFF, hb.custom_mode >> 24) == PX4_HOLD
+
+        def command(cmd: int, *params: float) -> int:
+            gcs.mav.command_long_send(1, 1, cmd, 0, *params)
+            ack = gcs.recv_match(type="COMMAND_ACK", blocking=True, timeout=3,
+                                 condition=f"COMMAND_ACK.command == {cmd}")
+            return ack.result
+
+        nan = float("nan")
+        assert command(22, 0, 0, 0, nan, nan, nan, 600.0) == 1  # disarmed: rejected
+        assert command(400, 1, 0, 0, 0, 0, 0, 0) == 0
+        text = gcs.recv_match(type="STATUSTEXT", blocking=True, timeout=3,
+                              condition="'auto preflight' in STATUSTEXT.text")
+        assert text is not None  # 10 s (1 s of wall time at 10x) armed on the ground
+        gcs.recv_match(type="HEARTBEAT", blocking=True, timeout=2)
+        assert not gcs.motors_armed()
+        pos = gcs.recv_match(type="GLOBAL_POSITION_INT", blocking=True, timeout=2)
+        home = (pos.alt - pos.relative_alt) / 1000
+        assert command(400, 1, 0, 0, 0, 0, 0, 0) == 0
+        assert command(22, 0, 0, 0, nan, nan, nan, home + 40.0) == 0
+        deadline = time.monotonic() + 10
+        modes, rel = set(), 0.0
+        while time.monotonic() < deadline and rel < 39.0:
+            m = gcs.recv_match(type=["HEARTBEAT", "GLOBAL_POSITION_INT"], blocking=True,
+                               timeout=1)
+            if m is not None and m.get_type() == "HEARTBEAT":
+                modes.add((m.custom_mode >> 16 & 0xFF, m.custom_mode >> 24))
+            elif m is not None:
+                rel = m.relative_alt / 1000
+        assert (4, 2) in modes and rel >= 39.0  # AUTO.TAKEOFF, climbed to 40 m
+        deadline = time.monotonic() + 3
+        while time.monotonic() < deadline:
+            m = gcs.recv_match(type="HEARTBEAT", blocking=True, timeout=1)
+            if (m.custom_mode >> 16 & 0xFF, m.custom_mode >> 24) == PX4_HOLD:
+                break
+        assert (m.custom_mode >> 16 & 0xFF, m.custom_mode >> 24) == PX4_HOLD
+        assert gcs.motors_armed()
+        gcs.close()

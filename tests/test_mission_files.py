@@ -57,6 +57,12 @@ CASES = {
                          "link.profile = 'mavros'", "must be one of generic, px4, ardupilot"),
     "slow setpoint rate": (edit("[planner]\n", "[link]\nsetpoint_rate = 1.0\n\n[planner]\n"),
                            "link.setpoint_rate = 1.0", "must be >= 2 Hz"),
+    "guidance gain out of range": (
+        edit("[planner]\n", "[link.guidance]\nomega = 5.0\n\n[planner]\n"),
+        "link.guidance.omega = 5.0", "must be in (0, 2] rad/s"),
+    "unknown guidance key": (
+        edit("[planner]\n", "[link.guidance]\nkp = 1.0\n\n[planner]\n"),
+        "link.guidance.kp", "unknown key"),
     "not a table": (edit("[origin]\nlat = 47.397742\nlon = 8.545594\nalt = 488.0\n",
                          "origin = 3\n"), "origin = 3", "must be a table"),
 }
@@ -128,3 +134,13 @@ def test_signing_key_is_never_written_out():
     m = parse(edit("[planner]\n", '[link]\nsigning_key = "s3cret"\n\n[planner]\n'), "m.toml")
     assert m.link.signing_key == "s3cret"
     assert m.to_dict()["link"]["signing_key"] == "<set>" and "s3cret" not in repr(m)
+
+
+def test_guidance_settings_are_read_and_recorded():
+    text = paper_text().replace("[planner]\n", "[link.guidance]\nomega = 0.3\nlead = 0.5\n"
+                                "bank_max = 35.0\n\n[planner]\n")
+    m = parse(text, "m.toml")
+    g = m.link.guidance
+    assert (g.gains.omega, g.gains.lead, g.bank_max) == (0.3, 0.5, 35.0)
+    assert g.gains.zeta == 0.8  # the default for what the file does not say
+    assert m.to_dict()["link"]["guidance"]["gains"]["omega"] == 0.3

@@ -14,6 +14,12 @@ and climbs on the runway heading to ``TKOFF_ALT`` above home, then circles there
 the air circles the current position until told otherwise, and takes
 GUIDED_CHANGE_HEADING / _SPEED (airspeed only) / _ALTITUDE; LOITER circles where it is; RTL
 flies home and circles over it.
+
+The px4 flavour has PX4's lifecycle instead: it boots in AUTO.LOITER (Hold); arming is
+allowed in any mode, and an armed vehicle still on the ground disarms itself after
+``PX4_AUTO_DISARM`` seconds (COM_DISARM_PRFLT); MAV_CMD_NAV_TAKEOFF (param7 AMSL, or
+MIS_TAKEOFF_ALT above home when NaN) switches to AUTO.TAKEOFF, climbs on the current heading
+and then holds in AUTO.LOITER; OFFBOARD takes setpoints; AUTO.RTL flies home.
 """
 
 from __future__ import annotations
@@ -29,7 +35,12 @@ from mavlink_bridge.setpoints import (
     ARDUPLANE_GUIDED,
     IGNORE_VEL,
     IGNORE_YAW_RATE,
+    PX4_AUTO_MAIN,
+    PX4_LOITER_SUB,
     PX4_OFFBOARD_MAIN,
+    PX4_RTL_SUB,
+    PX4_TAKEOFF_SUB,
+    px4_custom,
 )
 from mavlink_bridge.sim import vehicle as V
 from planner.geodesy import Geodetic
@@ -41,7 +52,10 @@ ARDUPLANE_MODES = (ARDUPLANE_MANUAL, ARDUPLANE_CIRCLE, ARDUPLANE_RTL, ARDUPLANE_
                    ARDUPLANE_TAKEOFF, ARDUPLANE_GUIDED)
 HEADING_TYPE_COG, HEADING_TYPE_HEADING = 0, 1
 SPEED_TYPE_AIRSPEED = 0
-PX4_AUTO_MAIN, PX4_LOITER_SUB = 4, 3
+PX4_HOLD = px4_custom(PX4_AUTO_MAIN, PX4_LOITER_SUB)
+PX4_TAKEOFF = px4_custom(PX4_AUTO_MAIN, PX4_TAKEOFF_SUB)
+PX4_RTL = px4_custom(PX4_AUTO_MAIN, PX4_RTL_SUB)
+PX4_AUTO_DISARM = 10.0  # s armed on the ground without a take-off (PX4's COM_DISARM_PRFLT)
 GRAVITY = 9.80665
 WP_RADIUS = 90.0  # m: a go-to point is reached inside this (ArduPlane's WP_RADIUS default)
 
@@ -87,9 +101,12 @@ class Autopilot:
             "AIRSPEED_MIN": airspeeds[0], "AIRSPEED_CRUISE": airspeeds[1],
             "AIRSPEED_MAX": airspeeds[2], "SYSID_THISMAV": float(sysid),
             "GUIDED_P": 100.0 * V.GUIDED_P}
+        if flavour == "px4":
+            self.params["MIS_TAKEOFF_ALT"] = takeoff_alt
+        self.armed_at: float | None = None
         self.outbox: list[Message] = []  # sent by the server after the current message
         self.armed = False
-        self.custom_mode = 0 if flavour == "ardupilot" else (PX4_AUTO_MAIN << 16)
+        self.custom_mode = 0 if flavour == "ardupilot" else PX4_HOLD
         self.intervals = dict(DEFAULT_INTERVALS)
         self.started = False
         self.last_setpoint: float | None = None
@@ -119,8 +136,9 @@ class Autopilot:
         if self.flavour == "ardupilot":
             return custom in ARDUPLANE_MODES
         main = (custom >> 16) & 0xFF
-        return main == PX4_OFFBOARD_MAIN or (main == PX4_AUTO_MAIN and
-                                             (custom >> 24) & 0xFF in (0, PX4_LOITER_SUB))
+        return main == PX4_OFFBOARD_MAIN or (main == PX4_AUTO_MAIN and (custom >> 24) & 0xFF
+                                             in (0, PX4_LOITER_SUB, PX4_RTL_SUB,
+                                                 PX4_TAKEOFF_SUB))
 
     # -- incoming ----------------------------------------------------------------------
     def handle(self, msg: Message, t: float, s: V.VehicleState, cmd: V.Command) -> None:
@@ -172,12 +190,25 @@ class Autopilot:
                 self.text(mavlink.MAV_SEVERITY_CRITICAL, f"Arm: {self.refuse_arm}"
                           if self.refuse_arm else ARM_WAITING)
                 return mavlink.MAV_RESULT_FAILED
+            if arm and not self.armed:
+                self.armed_at = t
             self.armed = arm
             if not self.armed:
                 cmd.mode[i] = V.HOLD
                 self.started = False
-            elif self.custom_mode == ARDUPLANE_TAKEOFF and self.flavour == "ardupilot":
+            elif self.custom_mode == (ARDUPLANE_TAKEOFF if self.flavour == "ardupilot"
+                                      else PX4_TAKEOFF):
                 self._takeoff(s, cmd)
+            return mavlink.MAV_RESULT_ACCEPTED
+        if c == mavlink.MAV_CMD_NAV_TAKEOFF and self.flavour == "px4":
+            if not self.armed:
+                self.text(mavlink.MAV_SEVERITY_CRITICAL, "Takeoff denied: disarmed")
+                return mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+            alt = m.z if is_int else m.param7
+            if math.isfinite(alt):
+                self.params["MIS_TAKEOFF_ALT"] = alt - self.geo.alt0 - self.home[2]
+            self.custom_mode = PX4_TAKEOFF
+            self._takeoff(s, cmd)
             return mavlink.MAV_RESULT_ACCEPTED
         if c == mavlink.MAV_CMD_DO_SET_MODE:
             if not int(m.param1) & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
@@ -260,17 +291,27 @@ class Autopilot:
             cmd.speed[i] = s.v[i]
         return mavlink.MAV_RESULT_ACCEPTED
 
+    @property
+    def takeoff_alt(self) -> float:
+        return self.params["TKOFF_ALT" if self.flavour == "ardupilot" else "MIS_TAKEOFF_ALT"]
+
     def _takeoff(self, s: V.VehicleState, cmd: V.Command) -> None:
-        """Roll and climb on the runway heading to TKOFF_ALT above home."""
+        """Roll and climb on the runway heading to the take-off altitude above home."""
         i = self.index
         if s.airborne[i]:
-            self.loiter_here(s, cmd)
+            self._hold(s, cmd)
             return
         cmd.mode[i] = V.TAKEOFF
-        cmd.alt_ref[i] = self.home[2] + self.params["TKOFF_ALT"]
+        cmd.alt_ref[i] = self.home[2] + self.takeoff_alt
         cmd.speed[i] = self.params["AIRSPEED_CRUISE"]
         self.started = True
-        self.text(mavlink.MAV_SEVERITY_INFO, f"Takeoff to {self.params['TKOFF_ALT']:.0f}m")
+        self.text(mavlink.MAV_SEVERITY_INFO, f"Takeoff to {self.takeoff_alt:.0f}m")
+
+    def _hold(self, s: V.VehicleState, cmd: V.Command) -> None:
+        """Circle where it is (PX4: in AUTO.LOITER, as after a take-off)."""
+        if self.flavour == "px4":
+            self.custom_mode = PX4_HOLD
+        self.loiter_here(s, cmd)
 
     def _set_mode(self, custom: int, s: V.VehicleState, cmd: V.Command) -> bool:
         if not self._mode_ok(custom):
@@ -283,8 +324,13 @@ class Autopilot:
                 self._rtl(s, cmd)
             elif self.started and s.airborne[self.index]:
                 self.loiter_here(s, cmd)  # GUIDED, LOITER, CIRCLE: circle where it is
-        elif not self.guided and self.armed:
-            self.loiter_here(s, cmd)
+        elif self.flavour == "px4" and self.armed:
+            if custom == PX4_TAKEOFF:
+                self._takeoff(s, cmd)
+            elif custom == PX4_RTL:
+                self._rtl(s, cmd)
+            elif not self.guided and self.started and s.airborne[self.index]:
+                self.loiter_here(s, cmd)
         return True
 
     def _rtl(self, s: V.VehicleState, cmd: V.Command) -> None:
@@ -354,13 +400,18 @@ class Autopilot:
     def supervise(self, t: float, s: V.VehicleState, cmd: V.Command) -> None:
         """Timeouts and arrival: called once per simulation tick."""
         i = self.index
+        if self.flavour == "px4" and self.armed and not s.airborne[i] \
+                and cmd.mode[i] != V.TAKEOFF and self.armed_at is not None \
+                and t - self.armed_at > PX4_AUTO_DISARM:
+            self.armed = self.started = False
+            self.text(mavlink.MAV_SEVERITY_INFO, "Disarmed by auto preflight disarming")
         if not self.armed or not self.started:
             cmd.mode[i] = V.HOLD
             return
         mode = cmd.mode[i]
         if mode == V.TAKEOFF and s.airborne[i] and s.alt[i] >= cmd.alt_ref[i] - 1.0:
             self.text(mavlink.MAV_SEVERITY_INFO, "Takeoff complete")
-            self.loiter_here(s, cmd)
+            self._hold(s, cmd)
         elif mode == V.TRACK and self.last_setpoint is not None \
                 and t - self.last_setpoint > self.timeout:
             self.loiter_here(s, cmd)
