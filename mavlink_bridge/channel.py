@@ -24,6 +24,34 @@ Message: TypeAlias = mavlink.MAVLink_message
 Tap = Callable[[str, bytes], None]
 
 
+class _MAVLink(mavlink.MAVLink):
+    """pymavlink's parser with the signature checked before its timestamp is believed.
+
+    pymavlink stores a stream's timestamp before it verifies the signature, so one forged
+    frame dated 2^48 - 2 would make every later genuine frame "old" and kill the link.
+    Here a frame whose signature does not verify changes nothing; a verified frame must
+    still be newer than the last one of its stream (a replay is rejected)."""
+
+    def check_signature(self, msgbuf: bytearray, srcSystem: int, srcComponent: int) -> bool:
+        sign = self.signing
+        assert sign.secret_key is not None
+        h = hashlib.sha256(sign.secret_key)
+        h.update(msgbuf[:-6])
+        if h.digest()[:6] != bytes(msgbuf[-6:]):
+            return False
+        tlow, thigh = self.mav_sign_unpacker.unpack(msgbuf[-12:-6])
+        timestamp = tlow + (thigh << 32)
+        stream = (msgbuf[-13], srcSystem, srcComponent)
+        last = sign.stream_timestamps.get(stream)
+        if last is not None and timestamp <= last:
+            return False  # a replay, or out of order
+        if last is None and timestamp + 6000 * 1000 < sign.timestamp:
+            return False  # a new stream more than a minute behind this side's clock
+        sign.stream_timestamps[stream] = timestamp
+        sign.timestamp = max(sign.timestamp, timestamp)
+        return True
+
+
 def signing_key(secret: str) -> bytes:
     """A 32-byte key from 64 hex digits, or else the SHA-256 of a passphrase (as MAVProxy)."""
     try:
@@ -59,7 +87,7 @@ class Channel:
                  peer_sysid: int | None = None) -> None:
         self.transport = transport
         self.peer_sysid = peer_sysid  # a listening link follows only this system
-        self.mav = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+        self.mav = _MAVLink(None, srcSystem=sysid, srcComponent=compid)
         self.mav.robust_parsing = True
         self.counters = Counters()
         self.tap = tap

@@ -14,6 +14,7 @@ from pathlib import Path
 from mission import scenarios
 from mission.errors import MissionError
 from mission.loader import load
+from mission.model import Mission
 
 EXIT_OK, EXIT_NOT_REACHED, EXIT_ERROR = 0, 1, 2
 
@@ -21,6 +22,39 @@ EXIT_OK, EXIT_NOT_REACHED, EXIT_ERROR = 0, 1, 2
 class CliError(Exception):
     """A usage problem found after parsing (one line, exit status 2)."""
 
+
+SIGNING_ENV = "PHANTOM_SIGNING_KEY"
+MAX_KEY_FILE = 4096
+
+
+def _signing_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--signing-key", metavar="KEY",
+                   help="MAVLink 2 signing: 64 hex digits or a passphrase (visible to other "
+                        "users in ps: prefer --signing-key-file or $PHANTOM_SIGNING_KEY)")
+    p.add_argument("--signing-key-file", metavar="PATH",
+                   help="read the signing key from the first line of PATH")
+
+
+def _signing(args: argparse.Namespace, m: Mission) -> str | None:
+    """The signing key: --signing-key-file, --signing-key, $PHANTOM_SIGNING_KEY, then the
+    mission's link.signing_key; None for an unsigned link."""
+    if getattr(args, "signing_key_file", None):
+        path = Path(args.signing_key_file)
+        try:
+            with path.open("rb") as f:
+                raw = f.read(MAX_KEY_FILE + 1)
+        except OSError as exc:
+            raise CliError(f"--signing-key-file {path}: {exc.strerror or exc}") from None
+        try:
+            lines = raw.decode().splitlines()
+        except UnicodeDecodeError:
+            raise CliError(f"--signing-key-file {path}: not text") from None
+        key = lines[0].strip() if lines else ""
+        if len(raw) > MAX_KEY_FILE or not key:
+            raise CliError(f"--signing-key-file {path}: expected one line with the key")
+        return key
+    return (getattr(args, "signing_key", None) or os.environ.get(SIGNING_ENV)
+            or m.link.signing_key)
 
 def _version() -> str:
     from importlib.metadata import PackageNotFoundError, version
@@ -52,8 +86,7 @@ def _parser() -> argparse.ArgumentParser:
     sim.add_argument("--vehicles", metavar="IDS", help="comma-separated UAV ids (default all)")
     sim.add_argument("--flavour", choices=("ardupilot", "px4"), default="ardupilot",
                      help="heartbeat autopilot and mode numbering (default ardupilot)")
-    sim.add_argument("--signing-key", metavar="KEY",
-                     help="MAVLink 2 signing: 64 hex digits or a passphrase")
+    _signing_args(sim)
     sim.add_argument("--gcs-sysid", type=int, metavar="N", help="the only system whose "
                      "commands are obeyed (default: the mission's link.gcs_sysid, 255)")
     sim.add_argument("--wind", metavar="E,N", help="constant wind, m/s east,north")
@@ -87,8 +120,7 @@ def _parser() -> argparse.ArgumentParser:
         f.add_argument("--rate", type=float, metavar="HZ", help="setpoint rate per vehicle, "
                        ">= 2 (default: the mission's link.setpoint_rate, 10)")
         f.add_argument("--out", metavar="FILE.mcap", help="flight log")
-        f.add_argument("--signing-key", metavar="KEY",
-                       help="MAVLink 2 signing: 64 hex digits or a passphrase")
+        _signing_args(f)
         f.add_argument("--quiet", action="store_true", help="no live status line")
         f.add_argument("--track-tolerance", type=float, default=25.0, metavar="M",
                        help="a vehicle further than M metres from its reference is not "
@@ -328,7 +360,7 @@ def _sim(args: argparse.Namespace) -> int:
         raise CliError(f"--speedup {args.speedup:g}: must be > 0")
     gcs = args.gcs_sysid if args.gcs_sysid is not None else m.link.gcs_sysid
     cfg = sim_config(m, args.speedup, only, args.port_base, gcs_sysid=gcs,
-                     signing=args.signing_key or m.link.signing_key, timeout=args.timeout,
+                     signing=_signing(args, m), timeout=args.timeout,
                      flavour=args.flavour,
                      wind=wind, noise=args.noise, seed=args.seed,
                      duration=args.duration or float("inf"), ready_after=args.ready_after,
@@ -354,7 +386,7 @@ def _flight(args: argparse.Namespace, m, out: Path, urls: dict[str, str],
     profile = args.profile or m.link.profile
     opts = FlightOptions(profile=profile, speedup=args.speedup,
                          rate_hz=args.rate or m.link.setpoint_rate, urls=urls,
-                         signing=args.signing_key or m.link.signing_key,
+                         signing=_signing(args, m),
                          heartbeat_timeout=heartbeat_timeout, status=not args.quiet,
                          rerun=args.rerun, track_tolerance=args.track_tolerance,
                          base_port=args.port_base, end=args.end)
@@ -420,12 +452,14 @@ def _demo(args: argparse.Namespace) -> int:
            str(args.speedup),
            "--flavour", "px4" if (args.profile or m.link.profile) == "px4" else "ardupilot",
            "--port-base", str(args.port_base)]
-    if args.signing_key:
-        cmd += ["--signing-key", args.signing_key]
+    env = dict(os.environ)
+    key = _signing(args, m)
+    if key:  # to the child by its environment, not its command line (visible in ps)
+        env[SIGNING_ENV] = key
     from mission.sitl import child_kwargs
 
     sim = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                           **child_kwargs())
+                           env=env, **child_kwargs())
     try:
         for line in sim.stdout:
             if line.startswith("sim: running"):

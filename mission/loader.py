@@ -6,6 +6,7 @@ Every rejection is a :class:`MissionError` naming the file, the key path and the
 from __future__ import annotations
 
 import math
+import re
 import tomllib
 from collections.abc import Callable
 from pathlib import Path
@@ -13,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from mission import scenarios
-from mission.errors import MissionError
+from mission.errors import MissionError, shown
 from mission.model import (
     END_MODES,
     START_MODES,
@@ -35,6 +36,9 @@ from planner.model import Gains, Limits, PhantomStart, Settings
 
 # A UAV given by position must lie this close (m) to its radar-phantom line.
 LOS_TOLERANCE = 1.0
+MAX_FILE_CHARS = 1_000_000
+ID_PATTERN = re.compile(r"[A-Za-z0-9_.-]{1,32}")
+MAX_OUTPUT_SAMPLES = 2_000_000  # max_time / dt * samples: the plan's size
 _MISSING = object()
 
 
@@ -73,7 +77,10 @@ class _Table:
             return default
         if isinstance(raw, bool) or not isinstance(raw, int | float):
             raise self.fail(name, "must be a number", raw)
-        value = float(raw)
+        try:
+            value = float(raw)
+        except OverflowError:
+            raise self.fail(name, "must be finite", raw) from None
         if not math.isfinite(value):
             raise self.fail(name, "must be finite", raw)
         if check is not None and not check(value):
@@ -91,14 +98,24 @@ class _Table:
         return raw
 
     def string(self, name: str, default: str | None = None,
-               choices: tuple[str, ...] | None = None) -> str:
+               choices: tuple[str, ...] | None = None, max_len: int = 200) -> str:
         raw = self._get(name, default is None)
         if raw is _MISSING:
             return default  # type: ignore[return-value]
         if not isinstance(raw, str) or not raw:
             raise self.fail(name, "must be a non-empty string", raw)
+        if len(raw) > max_len:
+            raise self.fail(name, f"must be at most {max_len} characters", raw)
         if choices is not None and raw not in choices:
             raise self.fail(name, "must be one of " + ", ".join(choices), raw)
+        return raw
+
+    def ident(self, name: str) -> str:
+        """An id: 1-32 letters, digits, ``_``, ``-`` or ``.`` (it names topics and
+        lines)."""
+        raw = self.string(name, max_len=32)
+        if not ID_PATTERN.fullmatch(raw):
+            raise self.fail(name, "must be letters, digits, '_', '-' or '.'", raw)
         return raw
 
     def table(self, name: str, required: bool = True) -> _Table | None:
@@ -150,7 +167,11 @@ def load(source: str | Path) -> Mission:
 
 def read_source(source: str | Path) -> tuple[str, str]:
     path = Path(source)
-    if path.is_file():
+    try:
+        is_file = path.is_file()
+    except OSError as exc:  # a name too long, and the like
+        raise MissionError(shown(str(source)), None, f"cannot read: {exc.strerror}") from None
+    if is_file:
         try:
             return path.read_text(encoding="utf-8"), str(path)
         except (OSError, UnicodeDecodeError) as exc:
@@ -166,13 +187,20 @@ def read_source(source: str | Path) -> tuple[str, str]:
 
 def parse(text: str, file: str) -> Mission:
     """Validate a mission given as TOML text; ``file`` names it in errors."""
+    if len(text) > MAX_FILE_CHARS:
+        raise MissionError(file, None, f"too large ({len(text)} characters; a mission is "
+                           f"at most {MAX_FILE_CHARS})")
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise MissionError(file, None, f"invalid TOML: {exc}") from None
+    except ValueError as exc:  # an integer of more than 4300 digits
+        raise MissionError(file, None, f"invalid TOML: {exc}") from None
+    except RecursionError:
+        raise MissionError(file, None, "invalid TOML: nested too deeply") from None
     top = _Table(data, "", file)
     name = top.string("name", Path(file).stem)
-    top.string("description", "")
+    top.string("description", "", max_len=10_000)
 
     o = top.table("origin")
     origin = Origin(
@@ -183,11 +211,15 @@ def parse(text: str, file: str) -> Mission:
 
     radars = []
     for t in top.tables("radars"):
-        radars.append(Radar(t.string("id"), t.number("x"), t.number("y")))
+        radars.append(Radar(t.ident("id"), t.number("x"), t.number("y")))
         t.done()
     _unique(top, "radars", [r.id for r in radars])
 
     phantom = _phantom(top.table("phantom"))
+    for i, r in enumerate(radars):
+        if math.hypot(r.x - phantom.start.x, r.y - phantom.start.y) < 1.0:
+            raise MissionError(file, f"radars[{i}].x", "is at the phantom's start: no line "
+                               "of sight", r.x, True)
     default_uav_limits = None
     ul = top.table("uav_limits", required=False)
     if ul is not None:
@@ -236,8 +268,8 @@ def _phantom(t: _Table) -> Phantom:
 
 def _uav(t: _Table, default_limits: Limits | None, phantom: Phantom,
          radars: list[Radar], origin: Origin) -> Uav:
-    ident = t.string("id")
-    radar_id = t.string("radar")
+    ident = t.ident("id")
+    radar_id = t.ident("radar")
     radar = next((r for r in radars if r.id == radar_id), None)
     if radar is None:
         raise t.fail("radar", "names no radar (radars: " + ", ".join(r.id for r in radars)
@@ -355,7 +387,7 @@ def _link(t: _Table | None) -> Link:
         setpoint_rate=t.number("setpoint_rate", d.setpoint_rate, check=lambda v: v >= 2.0,
                                must=">= 2 Hz"),
         gcs_sysid=t.integer("gcs_sysid", d.gcs_sysid, lambda v: 1 <= v <= 255, "in [1, 255]"),
-        signing_key=t.string("signing_key", "") or None,
+        signing_key=t.string("signing_key", "", max_len=1024) or None,
         guidance=_guidance(t.table("guidance", required=False)),
     )
     t.done()
@@ -395,18 +427,23 @@ def _settings(t: _Table | None) -> Settings:
                          for name in ("k_w", "k_beta", "k_v", "k_wi")})
         g.done()
     s = Settings(
-        dt=t.number("dt", d.dt, check=_positive, must="> 0 s"),
-        samples=t.integer("samples", d.samples, lambda v: 10 <= v <= 10000, "in [10, 10000]"),
+        dt=t.number("dt", d.dt, check=lambda v: 0.01 <= v <= 60.0, must="in [0.01, 60] s"),
+        samples=t.integer("samples", d.samples, lambda v: 10 <= v <= 1000, "in [10, 1000]"),
         heading_threshold=t.number("heading_threshold", d.heading_threshold,
                                    check=lambda v: 0.0 < v <= math.pi, must="in (0, pi] rad"),
         goal_radius=t.number("goal_radius", d.goal_radius, check=_positive, must="> 0 m"),
-        max_time=t.number("max_time", d.max_time, check=_positive, must="> 0 s"),
+        max_time=t.number("max_time", d.max_time, check=lambda v: 0.0 < v <= 86400.0,
+                          must="in (0, 86400] s"),
         vote=t.string("vote", d.vote, ("binary", "graded")),
         ladder_depth=t.integer("ladder_depth", d.ladder_depth, lambda v: 1 <= v <= 30,
                                "in [1, 30]"),
         gains=gains,
     )
     t.done()
+    if s.max_time / s.dt * s.samples > MAX_OUTPUT_SAMPLES:
+        raise t.fail("max_time", f"makes a plan of {s.max_time / s.dt * s.samples:.3g} "
+                     f"samples (max_time / dt * samples; at most {MAX_OUTPUT_SAMPLES:g})",
+                     s.max_time)
     return s
 
 

@@ -119,10 +119,12 @@ class GroundStart:
         return t
 
     def engage(self) -> None:
-        """The setpoint mode, then ``ROLL_OUT`` seconds straight on, before the join-up is
-        planned from where each vehicle then is: out of the take-off's orbit, on a course
-        and not turning, so that the join-up's first turn can go either way. GUIDED, or
-        OFFBOARD (PX4), entered on the stream of that straight line."""
+        """The setpoint mode, then ``ROLL_OUT`` seconds straight on at the gate speed,
+        before the join-up is planned from where each vehicle then is: out of the
+        take-off's orbit, on a course, not turning (so that the join-up's first turn can
+        go either way) and at the speed of its gate (the take-off's climb ends fast, and
+        a vehicle ahead of its join-up cannot lose much time). GUIDED, or OFFBOARD (PX4),
+        entered on the stream of that straight line."""
         b = self.bridge
 
         def state(i: int) -> VehicleState:
@@ -132,16 +134,24 @@ class GroundStart:
                                   b.sessions[i].url)
             return st
 
-        def on_course(t: float, st: VehicleState) -> Setpoint:
-            tau = t - st.t + HOLD_LEAD
-            return Setpoint(t, st.x + tau * st.vx, st.y + tau * st.vy, st.alt, st.vx, st.vy,
-                            math.atan2(st.vy, st.vx), 0.0)
-        # entering the mode: ahead of each vehicle on its latest course; then straight on
-        # along the course it had when the mode was in
-        b.enter_setpoint_mode(lambda i, t: on_course(t, state(i)))
+        lead = HOLD_LEAD if b.profile == "px4" else 0.0  # PX4 flies to the point
+
+        def on_course(i: int, t: float, line: VehicleState) -> Setpoint:
+            """On ``line`` (through a state, on its course) at the gate speed, abreast of
+            the vehicle's latest position (plus the lead): cross-track and speed are
+            corrected, the along-track position is the vehicle's own."""
+            st, v = state(i), self.gates[i].speed
+            course = math.atan2(line.vy, line.vx)
+            ux, uy = math.cos(course), math.sin(course)
+            along = (st.x - line.x) * ux + (st.y - line.y) * uy + (t - st.t + lead) * v
+            return Setpoint(t, line.x + along * ux, line.y + along * uy, line.alt, v * ux,
+                            v * uy, course, 0.0)
+        # entering the mode: on each vehicle's latest course; then straight on along the
+        # course it had when the mode was in
+        b.enter_setpoint_mode(lambda i, t: on_course(i, t, state(i)))
         lines = [state(i) for i in range(len(b.sessions))]
         t_engage = b.clock.now()
-        b.stream(lambda i, t: on_course(t, lines[i]), lambda t: t >= t_engage + ROLL_OUT
+        b.stream(lambda i, t: on_course(i, t, lines[i]), lambda t: t >= t_engage + ROLL_OUT
                  or any(s.lost for s in b.sessions),
                  lambda t: self.on_tick() if self.on_tick else None)
         lost = next((s for s in b.sessions if s.lost), None)

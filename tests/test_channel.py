@@ -134,3 +134,31 @@ def test_tcp_transport_reassembles_the_stream():
     conn.close()
     server.close()
     ch.close()
+
+
+def test_a_forged_future_timestamp_cannot_kill_a_signed_link():
+    key = signing_key("correct horse battery staple")
+    gcs, vehicle = pair(key, key)
+    gcs.send(heartbeat())
+    assert len(vehicle.poll()) == 1
+    # the same link id and system, dated 2^48 - 2, with a signature made by a wrong key
+    forger, _ = pair(signing_key("wrong"), None)
+    forger.mav.signing.timestamp = 2**48 - 3
+    forger.mav.signing.link_id = gcs.mav.signing.link_id
+    gcs.transport.send(forger.pack(heartbeat()))
+    assert vehicle.poll() == [] and vehicle.counters.bad_signature == 1
+    for _ in range(3):  # genuine traffic carries on; this side's own clock did not move
+        gcs.send(heartbeat())
+    assert len(vehicle.poll()) == 3
+    assert vehicle.mav.signing.timestamp < 2**47
+
+
+def test_a_replayed_signed_frame_is_rejected():
+    key = signing_key("correct horse battery staple")
+    gcs, vehicle = pair(key, key)
+    frame = gcs.pack(heartbeat())
+    gcs.transport.send(frame)
+    gcs.send(heartbeat())
+    assert len(vehicle.poll()) == 2
+    gcs.transport.send(frame)  # the first frame again: its timestamp is not newer
+    assert vehicle.poll() == [] and vehicle.counters.bad_signature == 1

@@ -42,3 +42,37 @@ def test_speed_without_mavlink_is_refused(tmp_path):
 def test_version():
     res = run_cli("--version")
     assert res.code == 0 and res.out.startswith("phantom ")
+
+
+def test_a_missing_or_empty_signing_key_file_is_one_line(tmp_path):
+    empty = tmp_path / "empty"
+    empty.write_text("\n")
+    for path, why in ((tmp_path / "nokey", "No such file"), (empty, "expected one line")):
+        out = tmp_path / "f.mcap"
+        res = run_cli("fly", "paper", "--signing-key-file", str(path), "--out", str(out))
+        assert res.code == 2 and why in res.err and len(res.err.strip().splitlines()) == 1, res
+        assert not out.exists()
+
+
+def test_a_mission_name_too_long_or_with_a_newline_is_one_line():
+    for name in ("a" * 300, "a\nb"):
+        res = run_cli("check", name)
+        assert res.code == 2 and "Traceback" not in res.err, res
+        assert len(res.err.strip().splitlines()) == 1, res.err
+
+
+def test_a_radar_on_the_phantom_and_an_overlong_id_are_mission_errors(tmp_path):
+    from mission import scenarios
+
+    text = scenarios.text("paper")
+    cases = {"radar on the phantom": (text.replace('id = "R1"\nx = 0.0\ny = 0.0',
+                                                   'id = "R1"\nx = 30000.0\ny = 25000.0'),
+                                      "phantom's start"),
+             "id with a space": (text.replace('id = "U1"', 'id = "U 1"'), "letters, digits"),
+             "dt too small": (text.replace("dt = 1.0", "dt = 1e-9"), "in [0.01, 60] s")}
+    for label, (mutated, why) in cases.items():
+        path = tmp_path / "m.toml"
+        path.write_text(mutated)
+        res = run_cli("check", str(path))
+        assert res.code == 2 and why in res.err, (label, res)
+        assert len(res.err.strip().splitlines()) == 1, res.err

@@ -147,7 +147,10 @@ def test_signing_rejects_unsigned_commands_and_flies_signed(tmp_path):
                        str(tmp_path / "u.mcap"))
         wrong = fly("--speedup", "20", "--port-base", base, "--signing-key", "wrong key",
                     "--out", str(tmp_path / "w.mcap"))
-        signed = fly("--speedup", "20", "--port-base", base, "--signing-key", key, "--out",
+        keyfile = tmp_path / "key"
+        keyfile.write_text(key + "\n")  # a key file keeps the key out of ps
+        signed = fly("--speedup", "20", "--port-base", base, "--signing-key-file",
+                     str(keyfile), "--out",
                      str(tmp_path / "s.mcap"))
         lines = sim.stop()
     # unsigned: the vehicle drops the bridge's commands; wrong key: each side drops the other's
@@ -238,3 +241,26 @@ def test_fly_refuses_bad_options_before_touching_anything(tmp_path):
     res = fly("--rate", "1", "--out", str(tmp_path / "new.mcap"))
     assert res.returncode == 2 and "2 Hz" in res.stderr and "Traceback" not in res.stderr
     assert not (tmp_path / "new.mcap").exists()
+
+
+def test_absurd_message_intervals_are_clamped_and_the_sim_still_stops():
+    from pymavlink import mavutil
+
+    base = 33740
+    with Sim("--port-base", str(base), "--vehicles", "U1") as sim:
+        gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{base}", source_system=255)
+        gcs.wait_heartbeat(timeout=5)
+        gcs.mav.command_long_send(1, 1, 511, 0, 33, 1e-45, 0, 0, 0, 0, 0)
+        assert gcs.recv_match(type="COMMAND_ACK", blocking=True, timeout=3).result == 0
+        n, t0 = 0, time.monotonic()
+        while time.monotonic() - t0 < 1.0:
+            if gcs.recv_match(type="GLOBAL_POSITION_INT", blocking=True, timeout=0.5):
+                n += 1
+        assert 50 <= n <= 110  # clamped to 100 Hz, not an endless loop
+        gcs.mav.command_long_send(1, 1, 511, 0, 33, float("inf"), 0, 0, 0, 0, 0)
+        ack = gcs.recv_match(type="COMMAND_ACK", blocking=True, timeout=3)
+        assert ack.result == mavutil.mavlink.MAV_RESULT_DENIED
+        gcs.close()
+        t0 = time.monotonic()
+        sim.stop()  # SIGTERM is answered at once
+        assert sim.proc.returncode == 0 and time.monotonic() - t0 < 2.0

@@ -33,7 +33,7 @@ CASES = {
     "bad vote": (edit('vote = "binary"', 'vote = "majority"'), "planner.vote = 'majority'",
                  "must be one of binary, graded"),
     "too few samples": (edit("samples = 10 ", "samples = 4 "), "planner.samples = 4",
-                        "must be in [10, 10000]"),
+                        "must be in [10, 1000]"),
     "radar engaged by none": (edit("[phantom]\n", '[[radars]]\nid = "R5"\nx = 1.0\ny = 2.0\n\n'
                                    "[phantom]\n"), "radars[4].id = 'R5'", "engaged by no UAV"),
     "radar engaged by two": (edit('radar = "R4"', 'radar = "R1"'), "uavs[3].radar = 'R1'",

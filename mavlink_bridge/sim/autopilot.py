@@ -57,6 +57,7 @@ PX4_TAKEOFF = px4_custom(PX4_AUTO_MAIN, PX4_TAKEOFF_SUB)
 PX4_RTL = px4_custom(PX4_AUTO_MAIN, PX4_RTL_SUB)
 PX4_AUTO_DISARM = 10.0  # s armed on the ground without a take-off (PX4's COM_DISARM_PRFLT)
 GRAVITY = 9.80665
+MIN_INTERVAL, MAX_INTERVAL = 0.01, 3600.0  # s of simulated time: telemetry 100 Hz at most
 WP_RADIUS = 90.0  # m: a go-to point is reached inside this (ArduPlane's WP_RADIUS default)
 
 DEFAULT_INTERVALS = {  # seconds of simulated time
@@ -225,8 +226,11 @@ class Autopilot:
                 self.intervals[msg_id] = DEFAULT_INTERVALS[msg_id]
             elif interval < 0:
                 self.intervals[msg_id] = math.inf
-            else:
-                self.intervals[msg_id] = interval * 1e-6
+            elif not math.isfinite(interval):
+                return mavlink.MAV_RESULT_DENIED
+            else:  # within a sane range: a 1e-45 us interval is not an endless loop
+                self.intervals[msg_id] = min(max(interval * 1e-6, MIN_INTERVAL),
+                                             MAX_INTERVAL)
             self.changed_intervals.append(msg_id)
             return mavlink.MAV_RESULT_ACCEPTED
         if c == mavlink.MAV_CMD_REQUEST_MESSAGE:
