@@ -22,11 +22,11 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from mission import scenarios  # noqa: E402
-from mission.errors import MissionError  # noqa: E402
-from mission.loader import parse  # noqa: E402
-from planner import plan  # noqa: E402
-from planner.errors import PlannerError  # noqa: E402
+from mission import scenarios
+from mission.errors import MissionError
+from mission.loader import parse
+from planner import plan
+from planner.errors import PlannerError
 
 VALUES = ["0", "-1", "0.0", "-0.0", "1e308", "-1e308", "1e-308", "1e-9", "inf", "-inf",
           "nan", "9" * 5000, "-" + "9" * 400, "18446744073709551617", '"x"', '""', "true",
@@ -116,7 +116,7 @@ def main() -> int:
             if "\n" in str(exc):
                 counts["multi-line"] += 1
                 crashes.setdefault("multi-line error", what)
-        except Exception as exc:  # noqa: BLE001 - what the fuzzer is for
+        except Exception as exc:
             counts["crashed"] += 1
             crashes.setdefault(f"{type(exc).__name__}: {str(exc)[:80]}", what)
     dt = time.perf_counter() - t0
@@ -133,7 +133,7 @@ def main() -> int:
             counts["planned"] += 1
         except PlannerError:
             counts["plan_refused"] += 1
-        except Exception as exc:  # noqa: BLE001
+        except Exception as exc:
             counts["plan_crashed"] += 1
             plan_crashes.setdefault(f"{type(exc).__name__}: {str(exc)[:80]}", what)
     dt = time.perf_counter() - t0

@@ -50,10 +50,8 @@ def test_any_mutated_mission_is_a_mission_or_one_line_of_mission_error(name, edi
     for where, new, rename in edits:
         spots = list(ASSIGNMENT.finditer(text))
         m = spots[where % len(spots)]
-        if rename:  # a misspelt key, with a value it cannot have
-            line = m[1].replace("=", "_x =", 1) + new
-        else:
-            line = m[1] + new
+        # rename: a misspelt key, with a value it cannot have
+        line = (m[1].replace("=", "_x =", 1) if rename else m[1]) + new
         text = text[:m.start()] + line + text[m.end():]
     try:
         parse(text, "fuzz.toml")
