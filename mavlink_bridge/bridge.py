@@ -26,6 +26,10 @@ GCS_SYSID, GCS_COMPID = 255, 190
 LOST_AFTER = 3.0  # mission seconds without heartbeat ...
 MIN_LOST_WALL = 0.3  # ... and never under this many wall seconds
 MIN_RATE_HZ = 2.0
+COMMAND_TIMEOUT = 5.0  # wall s for every vehicle to accept a command ...
+RETRY_FIRST, RETRY_MAX = 0.25, 1.0  # ... resent after these waits (wall s), growing 1.5x
+SYNC_EVERY = 0.5  # wall s between TIMESYNC requests to each vehicle
+FIRST_COPIES = 3  # the stream's first setpoint to each vehicle, sent this many times
 TELEMETRY_HZ = {  # requested from every vehicle (mission time)
     mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 10.0,
     mavlink.MAVLINK_MSG_ID_ATTITUDE: 10.0,
@@ -53,7 +57,9 @@ class Bridge:
         self.sel = selectors.DefaultSelector()
         for s in sessions:
             self.sel.register(s.ch.transport.fileno(), selectors.EVENT_READ, s)
+            s.speedup = clock.speedup
         self._next_heartbeat = -float("inf")
+        self._next_sync = -float("inf")
         self._boot_wall = time.monotonic()
         self.stream_stats = StreamStats([])
         # called with every setpoint sent (a recorder hooks in there)
@@ -85,7 +91,15 @@ class Bridge:
             s.shift_clock(jump)
 
     def heartbeat(self) -> None:
-        """The ground station's heartbeat, 1 Hz of mission time, to every vehicle."""
+        """The ground station's heartbeat, 1 Hz of mission time, to every vehicle; and a
+        TIMESYNC request every ``SYNC_EVERY`` wall seconds (the link's delay)."""
+        wall = time.monotonic()
+        if wall >= self._next_sync:
+            self._next_sync = wall + SYNC_EVERY
+            ts1 = self._boot_ms() * 1_000_000
+            for s in self.sessions:
+                if not s.lost:
+                    s.send_timesync(ts1)
         t = self.clock.now()
         if t < self._next_heartbeat:
             return
@@ -113,20 +127,28 @@ class Bridge:
             self.poll(min(left, 0.05))
 
     def command_all(self, make: Callable[[VehicleSession], mavlink.MAVLink_message],
-                    what: str, timeout: float = 2.0, retries: int = 3,
+                    what: str, timeout: float = COMMAND_TIMEOUT,
                     sessions: list[VehicleSession] | None = None) -> None:
         """Send a command to every vehicle (or ``sessions``) and wait for each one's
-        acceptance."""
+        acceptance, resending to those that have not answered with back-off (from
+        ``RETRY_FIRST`` wall seconds, times 1.5, at most ``RETRY_MAX``) until ``timeout``
+        wall seconds: a lossy link loses commands and acknowledgements."""
         pending = {s.id: s for s in (self.sessions if sessions is None else sessions)}
-        for _ in range(retries):
-            cmd_id = None
+        start = time.monotonic()
+        deadline, wait = start + timeout, RETRY_FIRST
+        cmd_id = None
+        sent = 0
+        while pending:
             for s in pending.values():
                 msg = make(s)
                 cmd_id = msg.command
-                s.stats.acks.pop(cmd_id, None)
+                if sent == 0:
+                    s.stats.acks.pop(cmd_id, None)
                 s.send(msg)
-            deadline = time.monotonic() + timeout / retries
-            while pending and time.monotonic() < deadline:
+            sent += 1
+            until = min(time.monotonic() + wait, deadline)
+            wait = min(wait * 1.5, RETRY_MAX)
+            while pending and time.monotonic() < until:
                 self.poll(0.01)
                 self.heartbeat()
                 for vid, s in list(pending.items()):
@@ -136,16 +158,29 @@ class Bridge:
                     elif result is not None and result != mavlink.MAV_RESULT_IN_PROGRESS:
                         raise CommandRejected(f"{what} refused (MAV_RESULT {result})", s.id,
                                               s.url)
-            if not pending:
-                return
-        s = next(iter(pending.values()))
-        raise CommandRejected(f"{what} not acknowledged within {timeout:g} s", s.id, s.url)
+            if pending and time.monotonic() >= deadline:
+                s = next(iter(pending.values()))
+                raise CommandRejected(f"{what} not acknowledged within {timeout:g} s "
+                                      f"({sent} tries)", s.id, s.url)
 
     def configure(self, reference: Reference) -> None:
         """Message intervals, then mode and arming as the profile requires (an air start:
-        the vehicles are flying, or waiting in the air, at their start states)."""
+        the vehicles are flying, or waiting in the air, at their start states); then the
+        link delays measured."""
         self.request_telemetry()
         self.engage(reference)
+        self.measure_delay()
+
+    def measure_delay(self, n: int = 20, every: float = 0.025) -> None:
+        """``n`` TIMESYNC round trips to every vehicle, ``every`` wall seconds apart (the
+        least of them, and of every command's, dates telemetry and setpoints)."""
+        for _ in range(n):
+            ts1 = self._boot_ms() * 1_000_000
+            for s in self.sessions:
+                s.send_timesync(ts1)
+            until = time.monotonic() + every
+            while time.monotonic() < until:
+                self.poll(until - time.monotonic())
 
     def request_telemetry(self) -> None:
         """The message intervals the bridge needs, from every vehicle."""
@@ -201,7 +236,7 @@ class Bridge:
             if on_tick is not None:
                 on_tick()
 
-    def set_param(self, name: str, value: float, timeout: float = 3.0) -> None:
+    def set_param(self, name: str, value: float, timeout: float = COMMAND_TIMEOUT) -> None:
         """PARAM_SET on every vehicle, each confirmed by its PARAM_VALUE echo."""
         for s in self.sessions:
             s.params.pop(name, None)
@@ -217,7 +252,7 @@ class Bridge:
                 s = pending[0]
                 raise CommandRejected(f"parameter {name} = {value:g} not confirmed within "
                                       f"{timeout:g} s", s.id, s.url)
-            if time.monotonic() - sent_wall > timeout / 3:
+            if time.monotonic() - sent_wall > RETRY_MAX / 2:
                 sent_wall = time.monotonic()
                 for s in pending:
                     s.send(mavlink.MAVLink_param_set_message(
@@ -240,7 +275,7 @@ class Bridge:
         return ARDUPLANE_MODES[name], 0, ARDUPLANE_MODES[name]
 
     def set_mode(self, name: str, only: list[VehicleSession] | None = None,
-                 timeout: float = 2.0) -> None:
+                 timeout: float = COMMAND_TIMEOUT) -> None:
         """DO_SET_MODE to ``name`` (GUIDED, LOITER, RTL, TAKEOFF: see
         :meth:`mode_numbers`) on every vehicle (or ``only``)."""
         p2, p3, _ = self.mode_numbers(name)
@@ -332,8 +367,11 @@ class Bridge:
                 if not s.lost:
                     t = self.clock.now()
                     lateness.append((t - t_due) / self.clock.speedup)
-                    sp = reference(i, t)
-                    s.send_setpoint(sp, self._boot_ms())
+                    # the reference for when it arrives: one link delay ahead
+                    sp = reference(i, t + s.one_way)
+                    # the first, which may open a start gate, goes out thrice against loss
+                    for _ in range(FIRST_COPIES if first[i] else 1):
+                        s.send_setpoint(sp, self._boot_ms())
                     self.stream_stats.sent += 1
                     if self.on_setpoint is not None:
                         self.on_setpoint(s, sp)

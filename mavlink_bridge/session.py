@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -61,6 +62,12 @@ Event = Callable[["VehicleSession", str, str], None]  # (session, level, text)
 MessageTap = Callable[["VehicleSession", str, str, dict], None]
 
 
+REBOOT_BACK = 1.0  # s: time_boot_ms going back this far is a reboot (not reordering)
+CLOCK_JUMP = 1.0  # s: a clock offset this far below the one believed is a jump
+MAX_RTT = 10.0  # wall s: a longer "round trip" is not one
+SYNC_PENDING = 32  # TIMESYNC requests remembered while unanswered
+
+
 class VehicleSession:
     """Link state and telemetry of one vehicle (``target`` is its sysid)."""
 
@@ -91,6 +98,26 @@ class VehicleSession:
         self.refusals: dict[tuple[int, int], int] = {}  # (command, result) -> count
         self.wind: tuple[float, float] | None = None  # estimated wind (m/s east, north)
         self.guidance = GuidanceSettings()
+        self.heard_wall: float | None = None  # wall time of the last valid message
+        self.last_boot: float | None = None  # the latest time_boot_ms seen (s)
+        self.fault: str | None = None  # a reboot or a jumped clock: the flight fails
+        self.speedup = 1.0  # mission seconds per wall second (the bridge sets it)
+        self.rtt: float | None = None  # the least command round trip (wall s)
+        self._cmd_sent: dict[int, float | None] = {}  # command -> wall time it went out
+        self._sync_sent: dict[int, float] = {}  # unanswered TIMESYNC: ts1 -> wall sent
+        self.uplink: float | None = None  # least (vehicle clock - mission time), TIMESYNC
+
+    @property
+    def one_way(self) -> float:
+        """The link's one-way delay in mission seconds. With TIMESYNC answers: half the
+        sum of the least uplink offset (vehicle clock - mission time, from TIMESYNC) and
+        the least downlink offset (mission time - vehicle clock, from every dated
+        message): the least delay each way, each taken over its own samples, the clock
+        difference cancelling. Else half the least round trip of a command and its
+        acknowledgement; 0 until either is measured."""
+        if self.uplink is not None and self.offset is not None:
+            return max(0.0, 0.5 * (self.uplink + self.offset))
+        return 0.0 if self.rtt is None else 0.5 * self.rtt * self.speedup
 
     @property
     def url(self) -> str:
@@ -103,6 +130,9 @@ class VehicleSession:
     def send(self, msg: Message) -> bytes:
         if msg.get_type() in ("COMMAND_LONG", "COMMAND_INT"):
             self.stats.commands_sent += 1
+            # a command sent again makes its acknowledgement's round trip ambiguous
+            c = msg.command
+            self._cmd_sent[c] = None if c in self._cmd_sent else time.monotonic()
         data = self.ch.send(msg)
         if self.on_message is not None:
             self.on_message(self, "out", msg.get_type(), msg.to_dict())
@@ -156,6 +186,11 @@ class VehicleSession:
         name = msg.get_type()
         if self.on_message is not None:
             self.on_message(self, "in", name, msg.to_dict())
+        self.heard_wall = wall  # any valid message is a sign of life, not only HEARTBEAT
+        boot_ms = getattr(msg, "time_boot_ms", None)
+        if boot_ms is not None and msg.get_srcComponent() == 1 \
+                and not self._check_boot(boot_ms * 1e-3, t):
+            return  # from before a reboot's detection, or a jumped clock: not believed
         if name == "HEARTBEAT":
             if msg.get_srcComponent() != 1 and self.heartbeat_t is not None:
                 return
@@ -180,11 +215,14 @@ class VehicleSession:
             sample = t - boot
             if self.offset is None or sample < self.offset:
                 self.offset = sample  # least latency seen: the best clock estimate
+            assert self.offset is not None
             x, y, up = self.geo.to_enu(msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3)
             vx, vy = msg.vy * 0.01, msg.vx * 0.01  # NED cm/s to ENU m/s
             heading = (heading_from_yaw(math.radians(msg.hdg * 0.01)) if msg.hdg != 65535
                        else math.atan2(vy, vx))
-            self.state = VehicleState(boot + self.offset, x, y, up, heading,
+            # the least offset still holds the least downlink delay: take off the one-way
+            # delay (half the least command round trip) to date the position when it was
+            self.state = VehicleState(boot + self.offset - self.one_way, x, y, up, heading,
                                       math.hypot(vx, vy), vx, vy)
             self.rel_alt = msg.relative_alt * 1e-3
             self.amsl = msg.alt * 1e-3
@@ -209,7 +247,20 @@ class VehicleSession:
             self.params[pid] = float(msg.param_value)
         elif name == "ATTITUDE":
             self.yaw_rate = -msg.yawspeed  # NED yaw rate to ENU turn rate
+        elif name == "TIMESYNC":
+            # an answer to ours: tc1 is the vehicle's time, ts1 our send time echoed
+            sent = self._sync_sent.pop(msg.ts1, None) if msg.tc1 != 0 else None
+            if sent is not None:
+                self._round_trip(wall - sent)
+                # the uplink's offset: the vehicle's clock when our request arrived, less
+                # the mission time when it left (its least: plus the least uplink delay)
+                up = msg.tc1 * 1e-9 - (t - (wall - sent) * self.speedup)
+                if self.uplink is None or up < self.uplink:
+                    self.uplink = up
         elif name == "COMMAND_ACK":
+            sent = self._cmd_sent.pop(msg.command, None)
+            if sent is not None:
+                self._round_trip(wall - sent)
             self.stats.acks[msg.command] = msg.result
             if msg.result == mavlink.MAV_RESULT_ACCEPTED:
                 self.stats.commands_acked += 1
@@ -237,20 +288,55 @@ class VehicleSession:
             self.wind = (self.wind[0] + a * (we - self.wind[0]),
                          self.wind[1] + a * (wn - self.wind[1]))
 
+    def _round_trip(self, rtt: float) -> None:
+        if 0.0 <= rtt < MAX_RTT:
+            self.rtt = rtt if self.rtt is None else min(self.rtt, rtt)
+
+    def send_timesync(self, ts1: int) -> None:
+        """A TIMESYNC request (tc1 = 0; ``ts1``: the bridge's clock in ns, on the same
+        base as its setpoints' ``time_boot_ms``); the answer gives a round trip. At most
+        ``SYNC_PENDING`` are outstanding (the oldest unanswered is forgotten)."""
+        if len(self._sync_sent) >= SYNC_PENDING:
+            del self._sync_sent[next(iter(self._sync_sent))]
+        self._sync_sent[ts1] = time.monotonic()
+        self.send(mavlink.MAVLink_timesync_message(0, ts1))
+
+    def _check_boot(self, boot: float, t: float) -> bool:
+        """Watch the vehicle's ``time_boot_ms`` (``boot`` s, received at mission time
+        ``t``): going back by more than ``REBOOT_BACK`` is a reboot; an offset from the
+        mission clock ``CLOCK_JUMP`` below the one believed so far (the vehicle's clock
+        ran ahead of the link) is a jumped clock. Either is a fault (an event and
+        ``fault`` set; the flight fails): the vehicle's state and clock are no longer
+        those of the mission. Returns whether the message can be believed."""
+        if self.fault is not None:
+            return False
+        last = self.last_boot
+        if last is not None and boot < last - REBOOT_BACK:
+            self.fault = (f"rebooted (time_boot_ms went back from {last:.1f} s to "
+                          f"{boot:.1f} s)")
+        elif self.offset is not None and t - boot < self.offset - CLOCK_JUMP:
+            self.fault = (f"clock jumped {self.offset - (t - boot):.1f} s ahead "
+                          "(time_boot_ms no longer matches the link)")
+        if self.fault is not None:
+            self.event("error", self.fault)
+            return False
+        self.last_boot = boot if last is None else max(last, boot)
+        return True
+
     def refusal_summary(self) -> list[str]:
         """One line per kind of refused command: command, result, how often."""
         return [f"command {c} refused {n} time{'s' if n > 1 else ''} (result {r})"
                 for (c, r), n in sorted(self.refusals.items())]
 
     def check_lost(self, wall: float, after_wall: float, speedup: float) -> bool:
-        """Declare the vehicle lost after ``after_wall`` wall seconds without a heartbeat;
-        returns True when it has just become lost."""
-        if self.lost or self.heartbeat_wall is None:
+        """Declare the vehicle lost after ``after_wall`` wall seconds without any valid
+        message from it; returns True when it has just become lost."""
+        if self.lost or self.heartbeat_wall is None or self.heard_wall is None:
             return False
-        silent = wall - self.heartbeat_wall
+        silent = wall - self.heard_wall
         if silent > after_wall:
             self.lost = True
-            self.event("error", f"lost: no heartbeat for {silent * speedup:.1f} s")
+            self.event("error", f"lost: nothing heard for {silent * speedup:.1f} s")
             return True
         return False
 
@@ -258,6 +344,8 @@ class VehicleSession:
         """The mission clock jumped by ``jump`` seconds: move every time estimate along."""
         if self.offset is not None:
             self.offset += jump
+        if self.uplink is not None:
+            self.uplink -= jump
         if self.heartbeat_t is not None:
             self.heartbeat_t += jump
         self.state = None  # positions from before the mission are not part of it

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import signal
 import sys
@@ -102,6 +103,9 @@ def _parser() -> argparse.ArgumentParser:
                      help="seconds after boot before the pre-arm checks pass (default 0)")
     sim.add_argument("--refuse-arm", metavar="REASON",
                      help="fault injection: refuse every arm, saying 'Arm: REASON'")
+    sim.add_argument("--reboot", metavar="ID@T", action="append", default=[],
+                     help="fault injection: vehicle ID reboots at simulated time T s (silent "
+                          "2 s, then up disarmed with its clock restarted); repeatable")
     st = sub.add_parser("sitl", help="run one ArduPlane SITL instance per UAV (real "
                         "autopilots), until Ctrl-C")
     st.add_argument("mission", metavar="MISSION")
@@ -364,7 +368,7 @@ def _sim(args: argparse.Namespace) -> int:
                      flavour=args.flavour,
                      wind=wind, noise=args.noise, seed=args.seed,
                      duration=args.duration or float("inf"), ready_after=args.ready_after,
-                     refuse_arm=args.refuse_arm)
+                     refuse_arm=args.refuse_arm, reboots=_reboots(args.reboot, m))
     try:
         return serve(cfg)
     except BridgeError as exc:
@@ -414,7 +418,27 @@ def _flight(args: argparse.Namespace, m, out: Path, urls: dict[str, str],
     if lost:
         print(f"phantom: error: vehicle {lost[0]} lost: {report.reason}", file=sys.stderr)
         return EXIT_ERROR
+    faulty = [(vid, v.fault) for vid, v in report.vehicles.items() if v.fault is not None]
+    if faulty:
+        print(f"phantom: error: vehicle {faulty[0][0]} {faulty[0][1]}", file=sys.stderr)
+        return EXIT_ERROR
     return EXIT_OK if report.ok else EXIT_NOT_REACHED
+
+
+def _reboots(items: list[str], m: Mission) -> tuple[tuple[str, float], ...]:
+    out = []
+    ids = {u.id for u in m.uavs}
+    for item in items:
+        vid, sep, when = item.partition("@")
+        try:
+            t = float(when)
+        except ValueError:
+            t = math.nan
+        if not sep or vid not in ids or not t >= 0:
+            raise CliError(f"--reboot {item!r}: expected ID@T, a UAV of {m.source} and a "
+                           "time >= 0 s")
+        out.append((vid, t))
+    return tuple(out)
 
 
 def _parse_connect(items: list[str]) -> dict[str, str]:

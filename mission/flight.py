@@ -40,6 +40,8 @@ FLUSH_S = 0.5  # wall seconds between chunk flushes of the flight log
 DRAIN_BUDGET_S = 0.004  # wall seconds of log writing per tick, to keep the stream on time
 WINDOW = 4  # horizons kept for interpolation: the live reference never looks further back
 MAX_BREAKS = 10  # limit breaks kept per vehicle
+MAX_UNMEASURED = 1.0  # mission s: a vehicle unmeasured for longer fails the run
+START_LEAD = 1.0  # mission s: an air start's first setpoints go out this early (jitter)
 SPEED_TOLERANCE = 0.02  # relative, on the flown speed band and turn rate (telemetry noise)
 
 
@@ -63,6 +65,9 @@ class VehicleReport:
     max_tracking_error: float = 0.0
     lost_at: float | None = None
     limit_breaks: list[str] = field(default_factory=list)
+    fault: str | None = None  # a reboot or a jumped clock
+    last_measured: float | None = None  # mission time of the last tracking measurement
+    max_gap: float = 0.0  # the longest stretch of the run without one (s)
 
 
 @dataclass
@@ -84,7 +89,8 @@ class FlightReport:
     @property
     def ok(self) -> bool:
         return self.completed and all(
-            not v.limit_breaks and v.lost_at is None
+            not v.limit_breaks and v.lost_at is None and v.fault is None
+            and v.max_gap <= MAX_UNMEASURED
             and v.max_tracking_error <= self.track_tolerance for v in self.vehicles.values())
 
     def lines(self) -> list[str]:
@@ -99,6 +105,11 @@ class FlightReport:
                 "limits broken: " + "; ".join(v.limit_breaks[:3])
             tracked = "" if v.max_tracking_error <= self.track_tolerance else \
                 f" (NOT TRACKED: over {self.track_tolerance:g} m)"
+            if v.max_gap > MAX_UNMEASURED:
+                tracked += (f" (NOT MEASURED for {v.max_gap:.1f} s: no position over "
+                            f"{MAX_UNMEASURED:g} s)")
+            if v.fault is not None:
+                tail += f", {v.fault}"
             out.append(f"  {vid}: max tracking error {v.max_tracking_error:.2f} m{tracked}, "
                        f"{limits}{tail}")
         out.append(f"  max coherence spread {self.max_coherence_spread:.2f} m")
@@ -205,6 +216,8 @@ class Flight:
         if err is not None:
             rep = self.reports[s.id]
             rep.max_tracking_error = max(rep.max_tracking_error, err)
+            rep.max_gap = max(rep.max_gap, st.t - (rep.last_measured or 0.0))
+            rep.last_measured = st.t
 
     def _tracking_error(self, s: VehicleSession) -> float | None:
         """Distance (m) of the vehicle's latest position from its reference at the same
@@ -250,7 +263,9 @@ class Flight:
                             th, w)
         plan = self.live.plan
         assert plan is not None
-        x, y, th, v, w = plan.uav(min(t, self.live.t_end), i)[:5]
+        x, y, th, v, w = plan.uav(min(max(t, 0.0), self.live.t_end), i)[:5]
+        if t < 0.0:  # an air start's lead: the start state, flown straight back
+            x, y = x + v * math.cos(th) * t, y + v * math.sin(th) * t
         return Setpoint(t, float(x), float(y), self.m.uavs[i].alt, float(v * math.cos(th)),
                         float(v * math.sin(th)), float(th), float(w))
 
@@ -258,14 +273,14 @@ class Flight:
     def _measure(self, t: float) -> None:
         sessions = self.bridge.sessions if self.bridge else []
         plan = self.live.plan
-        if plan is None or not self.bridge_streaming:
+        if plan is None or not self.bridge_streaming or t < 0.0:
             return  # the figures of merit are the run's
         tracking: dict[str, float] = {}
         positions = []
         for s in sessions:
             st = s.state
-            if st is None or s.lost:
-                continue
+            if st is None or s.lost or st.t < 0.0:
+                continue  # a position from before the run is not dead-reckoned into it
             err = self._tracking_error(s)
             if err is not None:
                 tracking[s.id] = err
@@ -485,7 +500,13 @@ class Flight:
                 bridge.configure(self.reference)
                 started = True
                 self._drain()  # the handshake's traffic, before the clock starts
-                bridge.restart_clock(0.0)
+                # the vehicles wait at their start states for their first setpoint: start
+                # the clock a link delay and a margin for its jitter early, so that it is
+                # there before t = 0 (the references before 0 are the start states, back;
+                # a setpoint's position lets the simulator's gate place the vehicle on it).
+                # ArduPlane's course commands carry no position: one delay early only.
+                lead = START_LEAD if self.opts.profile != "ardupilot" else 0.0
+                bridge.restart_clock(-max(s.one_way for s in bridge.sessions) - lead)
             self.phase = "run"
             self.bridge_streaming = True
             if self.flight_writer is not None:
@@ -493,6 +514,10 @@ class Flight:
 
             def done(t: float) -> bool:
                 nonlocal reason
+                faulty = [s for s in bridge.sessions if s.fault is not None]
+                if faulty:
+                    reason = f"vehicle fault: {faulty[0].id} {faulty[0].fault}"
+                    return True
                 if any(s.lost for s in bridge.sessions):
                     lost = [s.id for s in bridge.sessions if s.lost]
                     reason = "vehicle lost: " + ", ".join(lost)
@@ -517,9 +542,19 @@ class Flight:
             if self.viewer is not None:
                 self.viewer.close()
             bridge.close()
+        if self.bridge_streaming:
+            # the run's last stretch counts too: to the end of the plan, or to the latest
+            # position (a link's delay holds the last ones back; silence is "lost")
+            for sess in bridge.sessions:
+                rep = self.reports[sess.id]
+                latest = sess.state.t if sess.state is not None else 0.0
+                t_run = min(latest, self.live.t_end)
+                rep.max_gap = max(rep.max_gap, t_run - (rep.last_measured or 0.0))
+        for sess in bridge.sessions:
+            self.reports[sess.id].fault = sess.fault
         stop = self.live.stop
         completed = stop is not None and stop.kind == "reached" and not reason.startswith(
-            ("vehicle lost", "interrupted"))
+            ("vehicle lost", "vehicle fault", "interrupted"))
         stats = [s.stats for s in bridge.sessions]
         counters = [s.ch.counters for s in bridge.sessions]
         report = FlightReport(

@@ -79,3 +79,87 @@ def topics(path: Path) -> dict[str, list[tuple[int, dict]]]:
 def report_value(lines: list[str], vid: str, key: str) -> int:
     line = next(x for x in lines if x.startswith(f"sim: {vid} ") and "received" in x)
     return int(line.split(f"{key} ")[1].split(",")[0])
+
+
+class LossyLink:
+    """A UDP impairment proxy between simulated vehicles and the bridge, in a thread.
+
+    Vehicle ``i`` sends to ``sim_base + i`` (the proxy); the proxy forwards to the bridge
+    at ``bridge_base + i`` from its own socket, and the bridge's answers back to the
+    vehicle. Each datagram, either way, is dropped with probability ``loss`` or else
+    delivered after ``delay`` +/- ``jitter`` wall seconds (uniform; so datagrams can be
+    reordered). Seeded.
+    """
+
+    def __init__(self, n: int, sim_base: int, bridge_base: int, loss: float = 0.0,
+                 delay: float = 0.0, jitter: float = 0.0, seed: int = 0) -> None:
+        import heapq
+        import random
+        import selectors
+        import socket
+
+        self._heapq, self.rng = heapq, random.Random(seed)
+        self.loss, self.delay, self.jitter = loss, delay, jitter
+        self.sel = selectors.DefaultSelector()
+        self.pairs = []
+        for i in range(n):
+            outer = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            outer.bind(("127.0.0.1", sim_base + i))
+            inner = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            inner.bind(("127.0.0.1", 0))
+            pair = {"outer": outer, "inner": inner, "vehicle": None,
+                    "bridge": ("127.0.0.1", bridge_base + i)}
+            self.sel.register(outer, selectors.EVENT_READ, (pair, "up"))
+            self.sel.register(inner, selectors.EVENT_READ, (pair, "down"))
+            self.pairs.append(pair)
+        self.queue: list = []
+        self.dropped = self.delivered = 0
+        self._stop = False
+        self._k = 0
+        self.thread = threading.Thread(target=self._run, daemon=True)
+        self.thread.start()
+
+    def _run(self) -> None:
+        while not self._stop:
+            now = time.monotonic()
+            while self.queue and self.queue[0][0] <= now:
+                _, _, sock, data, addr = self._heapq.heappop(self.queue)
+                try:
+                    sock.sendto(data, addr)
+                    self.delivered += 1
+                except OSError:
+                    pass
+            wait = min(0.005, max(0.0, self.queue[0][0] - now)) if self.queue else 0.005
+            for key, _ in self.sel.select(wait):
+                pair, way = key.data
+                try:
+                    data, addr = key.fileobj.recvfrom(65536)
+                except OSError:
+                    continue
+                if way == "up":
+                    pair["vehicle"] = addr
+                    sock, dest = pair["inner"], pair["bridge"]
+                else:
+                    sock, dest = pair["outer"], pair["vehicle"]
+                    if dest is None:
+                        continue
+                if self.rng.random() < self.loss:
+                    self.dropped += 1
+                    continue
+                at = now + max(0.0, self.delay + self.rng.uniform(-self.jitter, self.jitter))
+                self._k += 1
+                self._heapq.heappush(self.queue, (at, self._k, sock, data, dest))
+
+    def close(self) -> None:
+        self._stop = True
+        self.thread.join(2)
+        for p in self.pairs:
+            p["outer"].close()
+            p["inner"].close()
+        self.sel.close()
+
+    def __enter__(self) -> LossyLink:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

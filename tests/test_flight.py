@@ -10,7 +10,7 @@ import time
 
 import pytest
 
-from tests.flightkit import Sim, fly, report_value, topics
+from tests.flightkit import LossyLink, Sim, fly, report_value, topics
 
 pytestmark = pytest.mark.integration
 SPEEDUP = "10"
@@ -264,3 +264,35 @@ def test_absurd_message_intervals_are_clamped_and_the_sim_still_stops():
         t0 = time.monotonic()
         sim.stop()  # SIGTERM is answered at once
         assert sim.proc.returncode == 0 and time.monotonic() - t0 < 2.0
+
+
+def test_a_vehicle_that_reboots_inside_the_loss_window_fails_the_flight(tmp_path):
+    base = "34740"
+    out = tmp_path / "f.mcap"
+    with Sim("--speedup", SPEEDUP, "--port-base", base, "--reboot", "U2@20") as sim:
+        res = fly("--speedup", SPEEDUP, "--port-base", base, "--out", str(out))
+        sim.stop()
+    # silent 2 s (under the 3 s loss window), back disarmed with its clock restarted
+    assert res.returncode == 2, res.stdout + res.stderr
+    err = res.stderr.strip().splitlines()
+    assert len(err) == 1 and "U2 rebooted" in err[0] and "Traceback" not in res.stderr, err
+    assert "vehicle fault: U2 rebooted" in res.stdout
+    events = [m["message"] for _, m in topics(out)["/log"]]
+    assert any(e.startswith("rebooted (time_boot_ms went back") for e in events), events
+
+
+def test_twenty_percent_loss_and_a_jittery_100_ms_delay_at_5x_still_track(tmp_path):
+    """20 % of datagrams lost each way, the rest 100 +/- 50 ms late (reordered), at 5x:
+    0.5 +/- 0.25 s of mission time each way. Handshake commands are retried; liveness is
+    any message; the link's delay (TIMESYNC) dates telemetry and leads setpoints."""
+    out = tmp_path / "f.mcap"
+    with Sim("--speedup", "5", "--port-base", "37740") as sim, \
+            LossyLink(4, 37740, 38740, loss=0.2, delay=0.1, jitter=0.05, seed=7) as link:
+        res = fly("--speedup", "5", "--port-base", "38740", "--track-tolerance", "15",
+                  "--out", str(out), timeout=240)
+        sim.stop()
+    assert res.returncode == 0, res.stdout + res.stderr
+    assert link.dropped > 0.15 * (link.dropped + link.delivered)
+    for vid in ("U1", "U2", "U3", "U4"):
+        err = float(res.stdout.split(f"{vid}: max tracking error ")[1].split(" m")[0])
+        assert err <= 15.0, (vid, err)

@@ -58,6 +58,7 @@ PX4_RTL = px4_custom(PX4_AUTO_MAIN, PX4_RTL_SUB)
 PX4_AUTO_DISARM = 10.0  # s armed on the ground without a take-off (PX4's COM_DISARM_PRFLT)
 GRAVITY = 9.80665
 MIN_INTERVAL, MAX_INTERVAL = 0.01, 3600.0  # s of simulated time: telemetry 100 Hz at most
+MAX_CATCH_UP = 3.0  # s of flight: the most an air start's gate moves a vehicle on
 WP_RADIUS = 90.0  # m: a go-to point is reached inside this (ArduPlane's WP_RADIUS default)
 
 DEFAULT_INTERVALS = {  # seconds of simulated time
@@ -115,9 +116,29 @@ class Autopilot:
         self._prev_velocity: tuple[float, float, float] | None = None
         self.goto_speed = 0.0
         self.gcs_offset: float | None = None
+        self.sync_offset: float | None = None  # the GCS's clock, from its TIMESYNC requests
         self.pending_requests: list[int] = []
         self.changed_intervals: list[int] = []
         self.stats = Stats()
+        self.boot_t = 0.0  # simulated time of the last (re)boot
+        self.silent_until = 0.0  # a rebooting vehicle sends and hears nothing until then
+
+    def boot_ms(self, t: float) -> int:
+        """``time_boot_ms`` at simulated time ``t``: from the last (re)boot."""
+        return int((t - self.boot_t) * 1000)
+
+    def reboot(self, t: float, silent: float, s: V.VehicleState, cmd: V.Command) -> None:
+        """Fault injection: restart at ``t``, silent for ``silent`` seconds, then up
+        again disarmed in its boot mode with default rates and no setpoints (disarmed,
+        it holds where it is, as every disarmed vehicle of this simulator does)."""
+        self.boot_t, self.silent_until = t, t + silent
+        self.armed = self.started = False
+        self.custom_mode = 0 if self.flavour == "ardupilot" else PX4_HOLD
+        self.intervals = dict(DEFAULT_INTERVALS)
+        self.changed_intervals.extend(self.intervals)
+        self.gcs_offset = self.sync_offset = None
+        self._prev_position = self._prev_velocity = None
+        self.last_setpoint = None
 
     @property
     def loiter_radius(self) -> float:
@@ -160,6 +181,13 @@ class Autopilot:
             self._setpoint(msg, name.endswith("LOCAL_NED"), t, s, cmd)
         elif name.startswith("PARAM_"):
             self._param(msg, name)
+        elif name == "TIMESYNC" and msg.tc1 == 0:  # a request: answer with our time
+            self.outbox.append(mavlink.MAVLink_timesync_message(
+                max(1, int((t - self.boot_t) * 1e9)), msg.ts1))  # time_boot_ms's base
+            if msg.get_srcSystem() == self.gcs_sysid:
+                sample = t - msg.ts1 * 1e-9  # the least: the ground station's clock
+                if self.sync_offset is None or sample < self.sync_offset:
+                    self.sync_offset = sample
 
     def _param(self, m: Message, name: str) -> None:
         names = list(self.params)
@@ -357,6 +385,8 @@ class Autopilot:
         sample = t - m.time_boot_ms * 1e-3
         if self.gcs_offset is None or sample < self.gcs_offset:
             self.gcs_offset = sample
+        if not self.started and s.airborne[self.index]:
+            self._catch_up(t, m.time_boot_ms * 1e-3, x, y, s)
         t = min(t, m.time_boot_ms * 1e-3 + self.gcs_offset)
         w_ref = 0.0 if m.type_mask & IGNORE_YAW_RATE else -m.yaw_rate
         vx: float | None
@@ -381,6 +411,29 @@ class Autopilot:
             self._go(V.GOTO, t, cmd, px=x, py=y, alt=alt)
             return
         self._go(V.TRACK, t, cmd, px=x, py=y, alt=alt, vx=vx, vy=vy, w_ref=w_ref)
+
+    def _catch_up(self, now: float, stamp: float, x: float, y: float,
+                  s: V.VehicleState) -> None:
+        """An air start's gate. The vehicle waits at its start state (flying it, as far as
+        the mission is concerned) for its first setpoint, whose position ``(x, y)`` holds
+        from ``stamp`` (the sender's clock; dated by the ground station's clock as its
+        TIMESYNC requests show it, when known). It goes on from there: moved along its
+        start heading abreast of that position, plus what it flew while the setpoint was
+        on its way. So neither the link's delay nor the ground station's start lead makes
+        it start late or early; across track it is not moved. A setpoint more than
+        ``MAX_CATCH_UP`` seconds of flight away along track opens the gate where the
+        vehicle is."""
+        i = self.index
+        late = 0.0
+        if self.sync_offset is not None:
+            late = min(max(now - (stamp + self.sync_offset), 0.0), MAX_CATCH_UP)
+        c, sn = math.cos(s.th[i]), math.sin(s.th[i])
+        along = (x - s.x[i]) * c + (y - s.y[i]) * sn
+        if abs(along) > MAX_CATCH_UP * s.v[i]:
+            return
+        along += s.v[i] * late
+        s.x[i] += along * c
+        s.y[i] += along * sn
 
     def _go(self, mode: int, t: float, cmd: V.Command, px: float, py: float, alt: float,
             vx: float = 0.0, vy: float = 0.0, w_ref: float = 0.0) -> None:

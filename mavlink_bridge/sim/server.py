@@ -52,6 +52,9 @@ class SimVehicle:
     on_ground: bool = False
 
 
+REBOOT_S = 2.0  # s of simulated time a rebooting vehicle is silent
+
+
 @dataclass(frozen=True)
 class SimConfig:
     vehicles: tuple[SimVehicle, ...]
@@ -69,6 +72,8 @@ class SimConfig:
     takeoff_alt: float = 60.0  # m above home: TKOFF_ALT
     ready_after: float = 0.0  # s of simulated time before the arming checks pass
     refuse_arm: str | None = None  # fault injection: every arm refused with this reason
+    # fault injection: (vehicle id, simulated time) of reboots; each is silent REBOOT_S
+    reboots: tuple[tuple[str, float], ...] = ()
 
 
 @dataclass
@@ -97,6 +102,7 @@ class Simulator:
                 c.timeout, 1.2 * v.r_min, takeoff_alt=c.takeoff_alt, ready_after=c.ready_after,
                 refuse_arm=c.refuse_arm,
                 airspeeds=(v.v_min, 0.5 * (v.v_min + v.v_max), v.v_max)))
+        self._reboots = sorted((t, vid) for vid, t in c.reboots)
         self.t_state = 0.0
         self._due: list[tuple[float, int, int, int]] = []
         self._version: dict[tuple[int, int], int] = {}
@@ -108,6 +114,13 @@ class Simulator:
     # -- one iteration ---------------------------------------------------------------
     def advance(self, now: float) -> None:
         tick = self.config.tick
+        while self._reboots and self._reboots[0][0] <= self.t_state:
+            _, vid = self._reboots.pop(0)
+            for i, ap in enumerate(self.autopilots):
+                if ap.id == vid:
+                    ap.reboot(self.t_state, REBOOT_S, self.state, self.cmd)
+                    while ap.changed_intervals:
+                        self._reschedule(i, ap.changed_intervals.pop())
         while self.t_state + tick <= now:
             for ap in self.autopilots:
                 ap.supervise(self.t_state, self.state, self.cmd)
@@ -118,7 +131,6 @@ class Simulator:
     def send_due(self) -> None:
         """Send every message whose interval has come, at the state's time."""
         t = self.t_state
-        boot_ms = int(t * 1000)
         due = self._due
         while due and due[0][0] <= t:
             t_due, i, msg_id, version = heapq.heappop(due)
@@ -127,14 +139,15 @@ class Simulator:
                 continue  # superseded by a SET_MESSAGE_INTERVAL
             interval = ap.intervals.get(msg_id, math.inf)
             if math.isfinite(interval):
-                self._send(ap, msg_id, t, boot_ms)
+                if t >= ap.silent_until:
+                    self._send(ap, msg_id, t, ap.boot_ms(t))
                 nxt = t_due + interval
                 if nxt < t:  # fell behind (a stalled process): keep cadence from now
                     nxt = t + interval
                 heapq.heappush(due, (nxt, i, msg_id, version))
         for ap in self.autopilots:
             while ap.pending_requests:
-                self._send(ap, ap.pending_requests.pop(0), t, boot_ms)
+                self._send(ap, ap.pending_requests.pop(0), t, ap.boot_ms(t))
 
     def _reschedule(self, i: int, msg_id: int) -> None:
         key = (i, msg_id)
@@ -156,7 +169,8 @@ class Simulator:
         ap = self.autopilots[i]
         now = self.clock.now()
         for msg in ap.ch.poll():
-            ap.handle(msg, now, self.state, self.cmd)
+            if self.t_state >= ap.silent_until:  # a rebooting vehicle hears nothing
+                ap.handle(msg, now, self.state, self.cmd)
         while ap.outbox:
             ap.ch.send(ap.outbox.pop(0))
         while ap.changed_intervals:
