@@ -11,6 +11,7 @@ import math
 import shutil
 import sys
 import time
+from collections import deque
 from dataclasses import dataclass, field
 from typing import TextIO
 
@@ -37,10 +38,13 @@ from planner.geodesy import Geodetic
 from planner.plan import Plan
 
 FLUSH_S = 0.5  # wall seconds between chunk flushes of the flight log
-DRAIN_BUDGET_S = 0.004  # wall seconds of log writing per tick, to keep the stream on time
+DRAIN_BUDGET_S = 0.01  # wall seconds of link-traffic writing per tick (10 Hz) at most
+TRAFFIC_MAX = 50_000  # link-traffic records queued for the log at most ...
+TRAFFIC_MAX_AGE = 0.5  # ... and none older than this (wall s): dropped, counted
 WINDOW = 4  # horizons kept for interpolation: the live reference never looks further back
 MAX_BREAKS = 10  # limit breaks kept per vehicle
 MAX_UNMEASURED = 1.0  # mission s: a vehicle unmeasured for longer fails the run
+MIN_RATE_KEPT = 0.9  # a run that kept less of the setpoint rate is not a success
 START_LEAD = 1.0  # mission s: an air start's first setpoints go out this early (jitter)
 SPEED_TOLERANCE = 0.02  # relative, on the flown speed band and turn rate (telemetry noise)
 
@@ -85,9 +89,14 @@ class FlightReport:
     bad_signature: int
     gates: list = field(default_factory=list)  # GateError per UAV, for a ground start
     refusals: list[str] = field(default_factory=list)
+    rate_kept: float | None = None  # fraction of the setpoint rate kept over the run
+    rate_hz: float = 10.0
+    log_dropped: int = 0  # link-traffic records the log writer dropped (it fell behind)
 
     @property
     def ok(self) -> bool:
+        if self.rate_kept is not None and self.rate_kept < MIN_RATE_KEPT:
+            return False
         return self.completed and all(
             not v.limit_breaks and v.lost_at is None and v.fault is None
             and v.max_gap <= MAX_UNMEASURED
@@ -117,6 +126,14 @@ class FlightReport:
                    f"{self.commands_sent}, acknowledged {self.commands_acked}; "
                    f"malformed {self.malformed}, bad signature {self.bad_signature}")
         out += ["  " + r for r in self.refusals]
+        if self.rate_kept is not None:
+            slow = (f" (NOT KEPT: under {100 * MIN_RATE_KEPT:.0f} %)"
+                    if self.rate_kept < MIN_RATE_KEPT else "")
+            out.append(f"  setpoint rate kept {100 * min(self.rate_kept, 1.0):.0f} % of "
+                       f"{self.rate_hz:g} Hz{slow}")
+        if self.log_dropped:
+            out.append(f"  log: {self.log_dropped} link-traffic records dropped (the writer "
+                       "fell behind; states and setpoints are all there)")
         return out
 
 
@@ -171,7 +188,10 @@ class Flight:
         self.bridge_streaming = False  # positions count once the mission clock runs
         self._status_wall = 0.0
         self._flush_wall = time.monotonic()
-        self._queue: list[tuple] = []
+        self._queue: list[tuple] = []  # states and setpoints: never dropped
+        self._traffic: deque[tuple[float, tuple]] = deque(maxlen=TRAFFIC_MAX)
+        self.traffic_dropped = 0
+        self._run_start: tuple[float, int] | None = None  # (t, setpoints sent) at the run
         self._next_scene = self._next_tf = 0.0
         self.bridge: Bridge | None = None
         self.viewer: LiveRerun | None = None
@@ -198,12 +218,21 @@ class Flight:
     def _raw_tap(self, vid: str):
         if self.flight_writer is None:
             return None
-        queue, clock = self._queue, self.clock
-        return lambda direction, data: queue.append(
+        clock = self.clock
+        return lambda direction, data: self._traffic_in(
             ("raw", vid, max(clock.now(), 0.0), direction, data))
 
     def _on_message(self, s: VehicleSession, direction: str, name: str, fields: dict) -> None:
-        self._queue.append(("msg", s.id, max(self.clock.now(), 0.0), direction, name, fields))
+        self._traffic_in(("msg", s.id, max(self.clock.now(), 0.0), direction, name, fields))
+
+    def _traffic_in(self, item: tuple) -> None:
+        """Link traffic (raw datagrams, decoded messages) for the log: a bounded queue
+        that drops its oldest when full, counted; states and setpoints queue apart and
+        are never dropped."""
+        q = self._traffic
+        if len(q) == q.maxlen:
+            self.traffic_dropped += 1
+        q.append((time.monotonic(), item))
 
     def _on_state(self, s: VehicleSession, st: VehicleState) -> None:
         """Every decoded position: recorded, held to the limits and to the reference."""
@@ -230,26 +259,38 @@ class Flight:
         return math.hypot(st.x - ref[0], st.y - ref[1])
 
     def _drain(self, budget: float = math.inf) -> None:
-        """Write queued link traffic, for at most ``budget`` wall seconds."""
+        """Write the queued log: every state and setpoint, then link traffic for what is
+        left of ``budget`` wall seconds. Traffic older than ``TRAFFIC_MAX_AGE`` is dropped
+        (counted) rather than written late: the file keeps up with the flight at any
+        team size, so a crash loses about a flush interval of it."""
         w = self.flight_writer
         if w is None:
             return
-        queue, end, k = self._queue, time.monotonic() + budget, 0
-        for k, (kind, vid, *rest) in enumerate(queue, 1):
-            if kind == "raw":
-                w.raw(vid, *rest)
-            elif kind == "msg":
-                w.mavlink(vid, *rest)
-            elif kind == "setpoint":
+        start = time.monotonic()
+        queue, self._queue = self._queue, []
+        for kind, vid, *rest in queue:
+            if kind == "setpoint":
                 sp = rest[0]
                 w.setpoint(vid, sp.t, sp.x, sp.y, sp.alt, sp.vx, sp.vy, sp.heading)
             else:
                 st = rest[0]
                 w.state(vid, st.t, st.x, st.y, st.alt, st.heading, st.speed)
                 w.fix(vid, st.t, *self.geo.to_geodetic(st.x, st.y, st.alt))
+        traffic, end = self._traffic, start + budget
+        stale = time.monotonic() - TRAFFIC_MAX_AGE if budget != math.inf else -math.inf
+        k = 0
+        while traffic:
+            queued, (kind, vid, *rest) = traffic.popleft()
+            if queued < stale:
+                self.traffic_dropped += 1
+                continue
+            if kind == "raw":
+                w.raw(vid, *rest)
+            else:
+                w.mavlink(vid, *rest)
+            k += 1
             if k % 64 == 0 and time.monotonic() > end:
                 break
-        del queue[:k]
 
     def _on_setpoint(self, s: VehicleSession, sp: Setpoint) -> None:
         # the log's clock starts at the gates: join-up references (t < 0) are not recorded
@@ -388,13 +429,28 @@ class Flight:
             parts.append(f"{s.id} {s.mode} {'armed' if s.armed else 'disarmed'}{alt} {link} "
                          f"{shown}")
         clock = f" t={t:6.1f}s" if t > -1e5 else ""  # the clock runs from the join-up on
-        line = f"{self.phase}{clock}  " + " | ".join(parts)
+        rate = self._rate_kept(t)
+        behind = f" SETPOINT RATE {100 * rate:.0f}%" if rate is not None and rate < 0.95 \
+            else ""
+        line = f"{self.phase}{clock}{behind}  " + " | ".join(parts)
         if self._tty:
             width = shutil.get_terminal_size((100, 24)).columns
             self.out.write("\r" + line[:width - 1].ljust(width - 1))
         else:
             self.out.write(line + "\n")
         self.out.flush()
+
+    def _rate_kept(self, t: float) -> float | None:
+        """The fraction of the setpoint rate kept since the run began (to vehicles not
+        lost); None before a second of the run."""
+        if self._run_start is None or self.bridge is None:
+            return None
+        t0, sent0 = self._run_start
+        live = sum(not s.lost for s in self.bridge.sessions)
+        span = min(t, self.live.t_end) - t0
+        if span < 1.0 or live == 0:
+            return None
+        return (self.bridge.stream_stats.sent - sent0) / (live * self.bridge.rate_hz * span)
 
     # -- the flight -----------------------------------------------------------------------
     def _recover(self, bridge: Bridge) -> None:
@@ -509,8 +565,11 @@ class Flight:
                 bridge.restart_clock(-max(s.one_way for s in bridge.sessions) - lead)
             self.phase = "run"
             self.bridge_streaming = True
+            self._run_start = (max(self.clock.now(), 0.0), bridge.stream_stats.sent)
             if self.flight_writer is not None:
-                self.flight_writer.start(time.time(), self.opts.speedup, self.opts.profile)
+                # the unix time of mission t = 0 (an air start's clock starts a little before)
+                self.flight_writer.start(time.time() - self.clock.now() / self.opts.speedup,
+                                         self.opts.speedup, self.opts.profile)
 
             def done(t: float) -> bool:
                 nonlocal reason
@@ -566,7 +625,9 @@ class Flight:
             commands_acked=sum(x.commands_acked for x in stats),
             malformed=sum(c.malformed for c in counters),
             bad_signature=sum(c.bad_signature for c in counters), gates=gate_errors,
-            refusals=[f"{s.id}: {r}" for s in bridge.sessions for r in s.refusal_summary()])
+            refusals=[f"{s.id}: {r}" for s in bridge.sessions for r in s.refusal_summary()],
+            rate_kept=self._rate_kept(self.clock.now()), rate_hz=bridge.rate_hz,
+            log_dropped=self.traffic_dropped)
         if self.flight_writer is not None:
             for line in report.lines():
                 self.flight_writer.log(report.t_end, "info" if report.ok else "error",

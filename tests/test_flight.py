@@ -26,6 +26,8 @@ def test_paper_flight_tracks_and_stays_coherent(tmp_path):
         sim.stop()
     assert res.returncode == 0, res.stdout + res.stderr
     assert "limits respected" in res.stdout and "acknowledged" in res.stdout
+    kept = float(res.stdout.split("setpoint rate kept ")[1].split(" %")[0])
+    assert kept >= 95.0, res.stdout
     assert wall < 88.1 / float(SPEEDUP) + 10
     log = topics(out)
     metrics = [m for _, m in log["/metrics"]]

@@ -237,3 +237,33 @@ def test_plan_log_renders_without_flight_panels(tmp_path):
     figures = render(LogReader(path), tmp_path / "rep")
     assert [f.path.name for f in figures] == ["fig4_tracks.png", "fig5_speed_turn_rate.png",
                                               "fig6_torque_force.png", "fig7_ratios.png"]
+
+
+def test_sigkill_at_64_vehicles_loses_at_most_a_second_of_the_log(tmp_path):
+    """The log's queue is bounded and drained every tick: at 64 vehicles, a SIGKILL
+    loses about a flush interval, not the backlog of a writer that fell behind."""
+    from mission.synthetic import mission_text
+
+    mission = tmp_path / "m64.toml"
+    mission.write_text(mission_text(64, seed=1))
+    out = tmp_path / "killed64.mcap"
+    base = "50540"
+    with Sim("--port-base", base, mission=str(mission), timeout=60.0):
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "mission.cli", "fly", str(mission), "--quiet",
+             "--port-base", base, "--out", str(out)], cwd=ROOT,
+            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and not (out.exists() and out.stat().st_size
+                                                   > 200_000):
+            time.sleep(0.2)
+        time.sleep(6.0)  # well into the run
+        proc.send_signal(signal.SIGKILL)
+        killed = time.time()
+        proc.wait(10)
+    log = LogReader(out)
+    start = next(m for _, _, m in log.messages(["/flight"]))
+    t_kill = (killed - start["start_unix"]) * start["speedup"]
+    for vid in ("U1", "U32", "U64"):
+        last = max(m["t"] for _, _, m in log.messages([f"/vehicle/{vid}/state"]))
+        assert last > t_kill - 1.0, (vid, t_kill - last)  # speed-up 1: a wall second
