@@ -27,8 +27,14 @@ class Recorder:
     """
 
     def __init__(self, path: str | Path, chunk_size: int = 1 << 20,
-                 compression: CompressionType = CompressionType.ZSTD) -> None:
+                 compression: CompressionType = CompressionType.ZSTD,
+                 hold_errors: bool = False) -> None:
         self.path = str(path)
+        # a write that fails (disk full, file too large, I/O error) raises LogError; with
+        # ``hold_errors`` it is kept in ``failed`` instead and every later write is dropped,
+        # so a flight can land its vehicles and print its summary before it reports it
+        self.hold_errors = hold_errors
+        self.failed: LogError | None = None
         try:
             self._file: IO[bytes] = open(path, "wb")  # noqa: SIM115 - closed in close()
         except OSError as exc:
@@ -60,25 +66,50 @@ class Recorder:
             self._channels[topic] = cid
         return cid
 
+    def _fail(self, exc: OSError) -> None:
+        self.failed = LogError(self.path, f"write failed: {exc.strerror or exc}")
+        if not self.hold_errors:
+            raise self.failed from None
+
     def write(self, topic: str, schema_name: str, schema: dict, log_time_ns: int,
               message: dict) -> None:
         if log_time_ns < 0:
             raise ValueError(f"{topic}: log time {log_time_ns} ns is before the log's start")
-        cid = self.channel(topic, schema_name, schema)
+        if self.failed is not None:
+            return
         data = json.dumps(message, separators=(",", ":"), allow_nan=False).encode()
-        self._writer.add_message(cid, log_time_ns, data, log_time_ns)
+        try:
+            cid = self.channel(topic, schema_name, schema)
+            self._writer.add_message(cid, log_time_ns, data, log_time_ns)
+        except OSError as exc:
+            self._fail(exc)
+            return
         self.count += 1
 
     def flush(self) -> None:
         """Close the open chunk and push it to the file (bounds what a crash can lose)."""
-        self._writer.flush()
-        self._file.flush()
+        if self.failed is not None:
+            return
+        try:
+            self._writer.flush()
+            self._file.flush()
+        except OSError as exc:
+            self._fail(exc)
 
     def close(self) -> None:
+        """Finish the file (summary and footer). After a failed write the file is closed
+        as it is: readable up to its last whole chunk."""
         if self._closed:
             return
         self._closed = True
         try:
-            self._writer.finish()
+            if self.failed is None:
+                self._writer.finish()
+        except OSError as exc:
+            self._fail(exc)
         finally:
-            self._file.close()
+            try:
+                self._file.close()
+            except OSError as exc:  # the last buffered bytes did not fit either
+                if self.failed is None:
+                    self._fail(exc)

@@ -291,6 +291,7 @@ def _plan(args: argparse.Namespace) -> int:
     import dataclasses
 
     import planner
+    from logs.errors import LogError
     from logs.recorder import Recorder
     from logs.topics import write_plan
     from planner import kernel
@@ -307,12 +308,19 @@ def _plan(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     result = planner.plan(problem)
     wall = time.perf_counter() - t0
-    out.parent.mkdir(parents=True, exist_ok=True)
+    _make_parent(out)
     partial = out.with_name(out.name + ".partial")
     o = m.origin
-    with Recorder(partial) as rec:
-        write_plan(rec, m.to_dict(), result, Geodetic(o.lat, o.lon, o.alt), m.phantom.alt)
-    os.replace(partial, out)
+    try:
+        with Recorder(partial) as rec:
+            write_plan(rec, m.to_dict(), result, Geodetic(o.lat, o.lon, o.alt),
+                       m.phantom.alt)
+        os.replace(partial, out)
+    except (LogError, OSError) as exc:
+        partial.unlink(missing_ok=True)  # a plan is whole or not there
+        if isinstance(exc, LogError):
+            raise
+        raise CliError(f"{out}: cannot write: {exc.strerror or exc}") from None
     _summary(m, result, wall, out, rec.count)
     stop = result.stop
     if stop is not None and stop.kind == "infeasible":
@@ -405,11 +413,15 @@ def _flight(args: argparse.Namespace, m, out: Path, urls: dict[str, str],
             parse_url(url)
         except BadUrl as exc:
             raise CliError(f"--connect {vid}={url}: {exc.reason}") from None
-    out.parent.mkdir(parents=True, exist_ok=True)
-    with Recorder(out) as rec:
+    _make_parent(out)
+    with Recorder(out, hold_errors=True) as rec:
         report = Flight(m, opts, rec).run()
     for line in report.lines():
         print(line)
+    if rec.failed is not None:  # the vehicles are loitering and the summary is out
+        print(f"phantom: error: {rec.failed} (the log holds the flight up to then)",
+              file=sys.stderr)
+        return EXIT_ERROR
     print(f"wrote {out}")
     if report.reason == "interrupted":
         print("phantom: interrupted; the log is closed", file=sys.stderr)
@@ -423,6 +435,15 @@ def _flight(args: argparse.Namespace, m, out: Path, urls: dict[str, str],
         print(f"phantom: error: vehicle {faulty[0][0]} {faulty[0][1]}", file=sys.stderr)
         return EXIT_ERROR
     return EXIT_OK if report.ok else EXIT_NOT_REACHED
+
+
+def _make_parent(out: Path) -> None:
+    """The output's folder, created if missing (as ``plan`` and ``fly`` do); a parent that
+    is a file, or a folder that cannot be made, is one line."""
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise CliError(f"{out}: cannot create its folder: {exc.strerror or exc}") from None
 
 
 def _reboots(items: list[str], m: Mission) -> tuple[tuple[str, float], ...]:

@@ -18,6 +18,7 @@ from typing import TextIO
 import numpy as np
 
 from logs import foxglove
+from logs.errors import LogError
 from logs.flight import FlightWriter
 from logs.recorder import Recorder
 from logs.rerun_view import LiveRerun
@@ -440,6 +441,11 @@ class Flight:
             self.out.write(line + "\n")
         self.out.flush()
 
+    def _check_log(self) -> None:
+        """Raise the recorder's held write error: the flight stops, its vehicles loiter."""
+        if self.rec is not None and self.rec.failed is not None:
+            raise self.rec.failed
+
     def _rate_kept(self, t: float) -> float | None:
         """The fraction of the setpoint rate kept since the run began (to vehicles not
         lost); None before a second of the run."""
@@ -510,6 +516,7 @@ class Flight:
         started = False  # whether any vehicle may be flying: then it is sent to recover
 
         def tick(t: float) -> None:
+            self._check_log()
             self.live.ahead(max(t, 0.0))
             self._measure(t)
             self._status(t)
@@ -519,6 +526,7 @@ class Flight:
             self._flush()
 
         def pre_tick() -> None:
+            self._check_log()
             self._status(self.clock.now())
             self._drain(DRAIN_BUDGET_S)
             self._flush()
@@ -590,6 +598,8 @@ class Flight:
             self._measure(self.clock.now())
         except KeyboardInterrupt:
             reason = "interrupted"
+        except LogError as exc:  # the disk is full, or the like: land, then report it
+            reason = f"log write failed ({exc.reason})"
         finally:
             if self.opts.status:
                 self.out.write("\n")
@@ -613,7 +623,7 @@ class Flight:
             self.reports[sess.id].fault = sess.fault
         stop = self.live.stop
         completed = stop is not None and stop.kind == "reached" and not reason.startswith(
-            ("vehicle lost", "vehicle fault", "interrupted"))
+            ("vehicle lost", "vehicle fault", "interrupted", "log write failed"))
         stats = [s.stats for s in bridge.sessions]
         counters = [s.ch.counters for s in bridge.sessions]
         report = FlightReport(

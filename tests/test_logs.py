@@ -267,3 +267,50 @@ def test_sigkill_at_64_vehicles_loses_at_most_a_second_of_the_log(tmp_path):
     for vid in ("U1", "U32", "U64"):
         last = max(m["t"] for _, _, m in log.messages([f"/vehicle/{vid}/state"]))
         assert last > t_kill - 1.0, (vid, t_kill - last)  # speed-up 1: a wall second
+
+
+def _file_size_limit(limit: int):
+    """A child's preexec: writes past ``limit`` bytes fail (EFBIG), like a full disk."""
+    import resource
+
+    def pre() -> None:
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # an error, not a signal
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+    return pre
+
+
+def test_a_full_disk_during_a_flight_lands_reports_and_keeps_the_log(tmp_path):
+    out = tmp_path / "full.mcap"
+    base = "39940"
+    with Sim("--speedup", "10", "--port-base", base):
+        res = subprocess.run(
+            [sys.executable, "-m", "mission.cli", "fly", "paper", "--quiet", "--speedup",
+             "10", "--port-base", base, "--out", str(out)], cwd=ROOT, capture_output=True,
+            text=True, timeout=120, preexec_fn=_file_size_limit(300_000))
+    assert res.returncode == 2, res.stdout + res.stderr
+    err = res.stderr.strip().splitlines()
+    assert len(err) == 1 and "write failed" in err[0] and "Traceback" not in res.stderr, err
+    assert "log write failed" in res.stdout and "max tracking error" in res.stdout  # summary
+    info = run_cli("log", "info", str(out))  # readable up to the failure
+    assert info.code == 0 and "unfinished MCAP" in info.out, info
+    modes = [m for _, _, m in LogReader(out).messages(["/mavlink/U1/out/COMMAND_LONG"])]
+    assert modes  # the handshake is in the file
+
+
+def test_a_full_disk_during_plan_leaves_no_partial_file(tmp_path):
+    out = tmp_path / "p.mcap"
+    res = subprocess.run([sys.executable, "-m", "mission.cli", "plan", "paper", "--out",
+                          str(out)], cwd=ROOT, capture_output=True, text=True, timeout=120,
+                         preexec_fn=_file_size_limit(20_000))
+    assert res.returncode == 2 and "write failed" in res.stderr, res
+    assert len(res.stderr.strip().splitlines()) == 1 and "Traceback" not in res.stderr
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_an_output_under_a_file_is_one_line(tmp_path):
+    parent = tmp_path / "afile"
+    parent.write_text("x")
+    for cmd in (["plan", "paper"], ["fly", "paper", "--heartbeat-timeout", "1"]):
+        res = run_cli(*cmd, "--out", str(parent / "x.mcap"))
+        assert res.code == 2 and "cannot create its folder" in res.err, res
+        assert len(res.err.strip().splitlines()) == 1
