@@ -73,6 +73,12 @@ class Bridge:
             t, wall = self.clock.now(), time.monotonic()
             for msg in s.ch.poll():
                 s.handle(msg, t, wall)
+            two = getattr(s.ch.transport, "conflict", None)
+            if two is not None:
+                (h1, p1), (h2, p2) = two
+                raise BridgeError(f"two vehicles answer as system {s.target} (from {h1}:{p1} "
+                                  f"and {h2}:{p2}): not flown; stop the other one", s.id,
+                                  s.url)
 
     def check_lost(self) -> list[VehicleSession]:
         wall = time.monotonic()

@@ -11,8 +11,10 @@ waiting now. Endpoints bind to 127.0.0.1 unless a URL names another address.
 from __future__ import annotations
 
 import errno
+import math
 import random
 import socket
+import time
 from typing import Protocol
 
 from mavlink_bridge.errors import BadUrl, BridgeError
@@ -55,6 +57,9 @@ def parse_url(url: str) -> tuple[str, str, int]:
     return scheme, host or "127.0.0.1", port
 
 
+TWO_PEERS_S = 2.0  # wall s: two senders of one system id heard within this are two vehicles
+
+
 class UdpTransport:
     """UDP, either bound (``udpin``) or aimed (``udpout``)."""
 
@@ -78,6 +83,8 @@ class UdpTransport:
             raise BridgeError(f"cannot bind: {exc.strerror}", url=url) from None
         self.sock.setblocking(False)
         self.dropped = 0
+        self.conflict: tuple[tuple[str, int], tuple[str, int]] | None = None
+        self._peer_seen = -math.inf
 
     @property
     def local_address(self) -> tuple[str, int]:
@@ -110,8 +117,15 @@ class UdpTransport:
             out.append(data)
 
     def accept(self, index: int) -> None:
-        if not self._fixed:
-            self.peer = self._senders[index]
+        """The sender of datagram ``index`` (valid, from the peer's system) is the peer.
+        Another sender than the last, while the last was heard under ``TWO_PEERS_S`` ago,
+        is a second vehicle with the same system id: kept in ``conflict``."""
+        if self._fixed:
+            return
+        addr, now = self._senders[index], time.monotonic()
+        if self.peer is not None and addr != self.peer and now - self._peer_seen < TWO_PEERS_S:
+            self.conflict = (self.peer, addr)
+        self.peer, self._peer_seen = addr, now
 
     def fileno(self) -> int:
         return self.sock.fileno()

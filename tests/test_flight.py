@@ -298,3 +298,32 @@ def test_twenty_percent_loss_and_a_jittery_100_ms_delay_at_5x_still_track(tmp_pa
     for vid in ("U1", "U2", "U3", "U4"):
         err = float(res.stdout.split(f"{vid}: max tracking error ")[1].split(" m")[0])
         assert err <= 15.0, (vid, err)
+
+
+def test_a_second_vehicle_with_the_same_system_id_is_refused(tmp_path):
+    from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+    base = 33940
+    stop = threading.Event()
+
+    def impostor() -> None:  # another process heartbeating as system 1 to U1's port
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+        while not stop.is_set():
+            msg = mavlink.MAVLink_heartbeat_message(1, 3, 0, 0, 3, 3)
+            sock.sendto(msg.pack(mav), ("127.0.0.1", base))
+            time.sleep(0.1)
+        sock.close()
+
+    thread = threading.Thread(target=impostor, daemon=True)
+    with Sim("--speedup", SPEEDUP, "--port-base", str(base)):
+        thread.start()
+        try:
+            res = fly("--speedup", SPEEDUP, "--port-base", str(base), "--out",
+                      str(tmp_path / "f.mcap"))
+        finally:
+            stop.set()
+            thread.join(2)
+    assert res.returncode == 2, res.stdout + res.stderr
+    err = res.stderr.strip().splitlines()
+    assert len(err) == 1 and "two vehicles answer as system 1" in err[0], err
