@@ -31,6 +31,11 @@ class LogSummary:
     end_ns: int | None = None
 
 
+def _one_line(text: str) -> str:
+    text = " ".join(text.split())
+    return text if len(text) <= 200 else text[:197] + "..."
+
+
 class LogReader:
     """``LogReader(path).messages(topics)`` -> ``(topic, log_time_ns, data)``, ``data``
     the decoded JSON. Raises :class:`LogError` (one line) for what is not an MCAP log."""
@@ -80,7 +85,11 @@ class LogReader:
                         yield channel.topic, message.log_time, message.data, \
                             schema.name if schema else ""
                 except McapError as exc:
-                    raise LogError(self.path, f"corrupt MCAP: {exc}") from None
+                    raise LogError(self.path, _one_line(f"corrupt MCAP: {exc}")) from None
+                except Exception as exc:  # noqa: BLE001 - a damaged chunk trips the reader
+                    # anywhere (a bad zstd frame, a record naming no channel): say so
+                    raise LogError(self.path, _one_line(
+                        f"corrupt MCAP ({type(exc).__name__}: {exc})")) from None
             return
         yield from self._recover(wanted)
 

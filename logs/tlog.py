@@ -20,9 +20,15 @@ def raw_frames(log: LogReader, direction: str | None = None) -> list[tuple[int, 
     frames = []
     for topic, t_ns, blob, _ in log.raw():
         if topic.startswith("/mavlink/") and topic.endswith("/raw"):
-            data = json.loads(blob)
-            if direction is None or data["direction"] == direction:
-                frames.append((t_ns, base64.b64decode(data["data"])))
+            try:
+                data = json.loads(blob)
+                keep = direction is None or data["direction"] == direction
+                frame = base64.b64decode(data["data"], validate=True) if keep else b""
+            except (ValueError, KeyError, TypeError):  # bad UTF-8, JSON or base64
+                raise LogError(log.path, f"a damaged message on {topic} at "
+                               f"{t_ns * 1e-9:.3f} s (corrupt MCAP)") from None
+            if keep:
+                frames.append((t_ns, frame))
     if not frames:
         raise LogError(log.path, "holds no raw MAVLink (/mavlink/<id>/raw): not a flight log")
     frames.sort(key=lambda f: f[0])

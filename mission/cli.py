@@ -395,6 +395,13 @@ def _flight(args: argparse.Namespace, m, out: Path, urls: dict[str, str],
     if out.exists():
         raise CliError(f"{out}: exists; a flight log is never overwritten (choose another "
                        "--out or remove it)")
+    if args.rerun and args.rerun not in ("spawn", "serve"):  # before the log is opened
+        rrd = Path(args.rerun)
+        if rrd.suffix != ".rrd":
+            raise CliError(f"--rerun {args.rerun}: expected spawn, serve or a file ending "
+                           "in .rrd")
+        if not rrd.resolve().parent.is_dir():
+            raise CliError(f"--rerun {args.rerun}: no folder {rrd.parent}")
     profile = args.profile or m.link.profile
     opts = FlightOptions(profile=profile, speedup=args.speedup,
                          rate_hz=args.rate or m.link.setpoint_rate, urls=urls,

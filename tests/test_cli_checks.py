@@ -76,3 +76,13 @@ def test_a_radar_on_the_phantom_and_an_overlong_id_are_mission_errors(tmp_path):
         res = run_cli("check", str(path))
         assert res.code == 2 and why in res.err, (label, res)
         assert len(res.err.strip().splitlines()) == 1, res.err
+
+
+def test_bad_rerun_targets_leave_no_log_behind(tmp_path):
+    out = tmp_path / "f.mcap"
+    for target, said in (("foo.txt", "expected spawn, serve"),
+                         (str(tmp_path / "nodir" / "x.rrd"), "no folder")):
+        res = run_cli("fly", "paper", "--rerun", target, "--out", str(out))
+        assert res.code == 2 and said in res.err, res
+        assert len(res.err.strip().splitlines()) == 1
+        assert not out.exists()

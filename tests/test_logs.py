@@ -314,3 +314,31 @@ def test_an_output_under_a_file_is_one_line(tmp_path):
         res = run_cli(*cmd, "--out", str(parent / "x.mcap"))
         assert res.code == 2 and "cannot create its folder" in res.err, res
         assert len(res.err.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("where", [0.3, 0.5, 0.7])
+def test_every_reader_answers_a_damaged_chunk_in_one_line(flight_log, where, tmp_path):
+    """A real flight log with 64 bytes scrambled inside it: every reader either recovers
+    (exit 0) or says what is wrong in one line (exit 2), never a traceback."""
+    data = bytearray(flight_log.read_bytes())
+    at = int(len(data) * where)
+    data[at:at + 64] = bytes(b ^ 0x5A for b in data[at:at + 64])
+    path = tmp_path / "damaged.mcap"
+    path.write_bytes(bytes(data))
+    commands = [["log", "info"], ["log", "export", "--tlog", str(tmp_path / "o.tlog")],
+                ["replay", "--rrd", str(tmp_path / "o.rrd")],
+                ["replay", "--mavlink", "udpout:127.0.0.1:9", "--speed", "1000"],
+                ["report", "--out", str(tmp_path / "rep")]]
+    for cmd in commands:
+        res = run_cli(*_split(cmd, path))
+        assert res.code in (0, 2), (cmd, res.code, res.err[-2000:])
+        assert "Traceback" not in res.err, (cmd, res.err[-2000:])
+        if res.code == 2:
+            lines = res.err.strip().splitlines()
+            assert len(lines) == 1 and str(path) in lines[0], (cmd, lines)
+
+
+def _split(cmd: list[str], path: Path) -> list[str]:
+    """``phantom <command> [<sub>] FILE <options>``."""
+    head = cmd[:2] if cmd[0] == "log" else cmd[:1]
+    return [*head, str(path), *cmd[len(head):]]
