@@ -86,7 +86,7 @@ class LogReader:
                             schema.name if schema else ""
                 except McapError as exc:
                     raise LogError(self.path, _one_line(f"corrupt MCAP: {exc}")) from None
-                except Exception as exc:  # noqa: BLE001 - a damaged chunk trips the reader
+                except Exception as exc:
                     # anywhere (a bad zstd frame, a record naming no channel): say so
                     raise LogError(self.path, _one_line(
                         f"corrupt MCAP ({type(exc).__name__}: {exc})")) from None
