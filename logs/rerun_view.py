@@ -11,6 +11,7 @@ Replays send whole time series with ``rr.send_columns`` (about 100x faster than 
 from __future__ import annotations
 
 import math
+import time
 from collections import defaultdict
 from dataclasses import dataclass, field
 
@@ -275,15 +276,36 @@ def log_positions(rec: rr.RecordingStream, geo: Geodetic, radars: dict[str, tupl
 class LiveRerun:
     """Rerun during a flight: fed by the flight loop, the same paths as a replay."""
 
-    def __init__(self, mode: str, mission: dict) -> None:
+    def __init__(self, mode: str, mission: dict, batch_s: float = 1.0) -> None:
         self.rec = open_recording(mode)
         self.mission = mission
         self.geo = static_scene(self.rec, mission)
         self.radars = {r["id"]: (r["x"], r["y"]) for r in mission["radars"]}
+        # horizons are sent in batches, once ``batch_s`` wall seconds: one chunk per series
+        # and batch rather than per horizon (a live .rrd as compact as a replayed one, and
+        # the flight loop's time kept for its setpoints)
+        self.batch_s = batch_s
+        self._pending: list[tuple[np.ndarray, np.ndarray, np.ndarray, tuple[str, ...]]] = []
+        self._sent_wall = time.monotonic()
 
     def horizon(self, times: np.ndarray, phantom: np.ndarray, uavs: np.ndarray,
                 ids: tuple[str, ...]) -> None:
-        """Plan samples of one horizon: ``phantom`` (K, 7), ``uavs`` (K, N, 7)."""
+        """Plan samples of one horizon: ``phantom`` (K, 7), ``uavs`` (K, N, 7); sent with
+        the others of its batch."""
+        self._pending.append((times, phantom, uavs, ids))
+        if time.monotonic() - self._sent_wall >= self.batch_s:
+            self.send_horizons()
+
+    def send_horizons(self) -> None:
+        """Every horizon not yet sent, concatenated into one column per series."""
+        self._sent_wall = time.monotonic()
+        if not self._pending:
+            return
+        times = np.concatenate([p[0] for p in self._pending])
+        phantom = np.concatenate([p[1] for p in self._pending])
+        uavs = np.concatenate([p[2] for p in self._pending])
+        ids = self._pending[0][3]
+        self._pending.clear()
         rec = self.rec
         names = ("phantom", *ids)
         cols = (phantom, *(uavs[:, i] for i in range(len(ids))))
@@ -311,5 +333,6 @@ class LiveRerun:
             rec.log("/metrics/coherence_spread", rr.Scalars(spread))
 
     def close(self) -> None:
+        self.send_horizons()
         self.rec.flush()
         self.rec.disconnect()

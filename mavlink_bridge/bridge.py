@@ -19,7 +19,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from mavlink_bridge.clock import Clock
 from mavlink_bridge.errors import BridgeError, CommandRejected, NoHeartbeat
-from mavlink_bridge.session import VehicleSession
+from mavlink_bridge.session import VehicleSession, profile_hint
 from mavlink_bridge.setpoints import ARDUPLANE_MODES, PX4_MODES, Setpoint, px4_custom
 
 GCS_SYSID, GCS_COMPID = 255, 190
@@ -46,6 +46,21 @@ class StreamStats:
 
     lateness: list[float]
     sent: int = 0
+
+
+def silence_hint(s: VehicleSession) -> str:
+    """What the link did hear, as a hint for a vehicle that sent no heartbeat."""
+    c = s.ch.counters
+    if c.bad_signature:
+        return (f"{c.bad_signature} unsigned or wrongly signed messages arrived (is the "
+                "vehicle signing with the same key, or signing at all?)")
+    if c.foreign:
+        return (f"{c.foreign} messages from another system id than {s.target} arrived "
+                "(is it the vehicle for this UAV? see sysid / SYSID_THISMAV)")
+    if c.malformed:
+        return f"{c.malformed} datagrams arrived but none was valid MAVLink 2"
+    return ("nothing arrived; is a vehicle sending to it? (phantom sim MISSION "
+            "--port-base P, phantom sitl MISSION, or SITL with --out to this port)")
 
 
 class Bridge:
@@ -129,7 +144,8 @@ class Bridge:
             left = deadline - time.monotonic()
             if left <= 0:
                 s = missing[0]
-                raise NoHeartbeat(f"no heartbeat within {timeout:g} s", s.id, s.url)
+                raise NoHeartbeat(f"no heartbeat within {timeout:g} s: {silence_hint(s)}",
+                                  s.id, s.url)
             self.poll(min(left, 0.05))
 
     def command_all(self, make: Callable[[VehicleSession], mavlink.MAVLink_message],
@@ -162,12 +178,21 @@ class Bridge:
                     if result == mavlink.MAV_RESULT_ACCEPTED:
                         del pending[vid]
                     elif result is not None and result != mavlink.MAV_RESULT_IN_PROGRESS:
-                        raise CommandRejected(f"{what} refused (MAV_RESULT {result})", s.id,
-                                              s.url)
+                        mismatch = profile_hint(s.encoder.profile, s.autopilot or 0)
+                        raise CommandRejected(f"{what} refused (MAV_RESULT {result})"
+                                              + (f"; {mismatch}" if mismatch else ""),
+                                              s.id, s.url)
             if pending and time.monotonic() >= deadline:
                 s = next(iter(pending.values()))
+                hint = ""
+                mismatch = profile_hint(s.encoder.profile, s.autopilot or 0)
+                if mismatch:
+                    hint = f"; {mismatch}"
+                elif s.signed_seen and s.ch.mav.signing.secret_key is None:
+                    hint = ("; the vehicle signs its messages and ignores unsigned commands: "
+                            "give its signing key")
                 raise CommandRejected(f"{what} not acknowledged within {timeout:g} s "
-                                      f"({sent} tries)", s.id, s.url)
+                                      f"({sent} tries){hint}", s.id, s.url)
 
     def configure(self, reference: Reference) -> None:
         """Message intervals, then mode and arming as the profile requires (an air start:

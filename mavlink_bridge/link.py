@@ -57,6 +57,38 @@ def parse_url(url: str) -> tuple[str, str, int]:
     return scheme, host or "127.0.0.1", port
 
 
+def udp_port_holder(port: int) -> str | None:
+    """Which process holds UDP ``port`` on this machine, as "pid N (command)" (Linux, from
+    /proc; None when it cannot be told, e.g. another user's process)."""
+    import os
+
+    inodes = set()
+    for table in ("/proc/net/udp", "/proc/net/udp6"):
+        try:
+            with open(table) as f:
+                rows = f.read().splitlines()[1:]
+        except OSError:
+            continue
+        for row in rows:
+            cols = row.split()
+            if len(cols) > 9 and int(cols[1].rsplit(":", 1)[1], 16) == port:
+                inodes.add(cols[9])
+    if not inodes:
+        return None
+    targets = {f"socket:[{i}]" for i in inodes}
+    for pid in filter(str.isdigit, os.listdir("/proc")):
+        try:
+            fds = os.listdir(f"/proc/{pid}/fd")
+            if any(os.readlink(f"/proc/{pid}/fd/{fd}") in targets for fd in fds):
+                with open(f"/proc/{pid}/cmdline", "rb") as f:
+                    cmd = " ".join(f.read().replace(b"\0", b" ").decode(errors="replace")
+                                   .split())
+                return f"pid {pid} ({cmd[:80]})"
+        except OSError:
+            continue
+    return None
+
+
 TWO_PEERS_S = 2.0  # wall s: two senders of one system id heard within this are two vehicles
 
 
@@ -80,7 +112,12 @@ class UdpTransport:
                 self._fixed = True
         except OSError as exc:
             self.sock.close()
-            raise BridgeError(f"cannot bind: {exc.strerror}", url=url) from None
+            where = host if scheme == "udpin" else "127.0.0.1"
+            bound = port if scheme == "udpin" else (local_port or 0)
+            holder = udp_port_holder(bound) if exc.errno == errno.EADDRINUSE else None
+            who = f" (held by {holder})" if holder else ""
+            raise BridgeError(f"cannot bind {where}:{bound}: {exc.strerror}{who}",
+                              url=url) from None
         self.sock.setblocking(False)
         self.dropped = 0
         self.conflict: tuple[tuple[str, int], tuple[str, int]] | None = None

@@ -62,8 +62,21 @@ Event = Callable[["VehicleSession", str, str], None]  # (session, level, text)
 MessageTap = Callable[["VehicleSession", str, str, dict], None]
 
 
+def profile_hint(profile: str, autopilot: int) -> str | None:
+    """A warning when the vehicle's HEARTBEAT names another autopilot than the profile
+    was made for."""
+    ardupilot = autopilot == mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
+    if profile == "px4" and ardupilot:
+        return "the vehicle is ArduPilot but the profile is px4: try --profile ardupilot"
+    if profile == "ardupilot" and autopilot == mavlink.MAV_AUTOPILOT_PX4:
+        return "the vehicle is PX4 but the profile is ardupilot: try --profile px4"
+    return None
+
+
 REBOOT_BACK = 1.0  # s: time_boot_ms going back this far is a reboot (not reordering)
 CLOCK_JUMP = 1.0  # s: a clock offset this far below the one believed is a jump
+RATE_WINDOW = 1.5  # mission s of dated messages before the clocks' rates are compared
+RATE_BAND = (0.5, 2.0)  # the vehicle's clock rate / the mission's, outside: a fault
 MAX_RTT = 10.0  # wall s: a longer "round trip" is not one
 SYNC_PENDING = 32  # TIMESYNC requests remembered while unanswered
 
@@ -101,6 +114,9 @@ class VehicleSession:
         self.heard_wall: float | None = None  # wall time of the last valid message
         self.last_boot: float | None = None  # the latest time_boot_ms seen (s)
         self.fault: str | None = None  # a reboot or a jumped clock: the flight fails
+        self.signed_seen = False
+        self._rate_ref: tuple[float, float] | None = None  # (mission t, boot) first seen
+        self._rate_checked = False
         self.speedup = 1.0  # mission seconds per wall second (the bridge sets it)
         self.rtt: float | None = None  # the least command round trip (wall s)
         self._cmd_sent: dict[int, float | None] = {}  # command -> wall time it went out
@@ -187,6 +203,8 @@ class VehicleSession:
         if self.on_message is not None:
             self.on_message(self, "in", name, msg.to_dict())
         self.heard_wall = wall  # any valid message is a sign of life, not only HEARTBEAT
+        if getattr(msg.get_header(), "incompat_flags", 0) & mavlink.MAVLINK_IFLAG_SIGNED:
+            self.signed_seen = True  # the vehicle signs (verified or not, if we have no key)
         boot_ms = getattr(msg, "time_boot_ms", None)
         if boot_ms is not None and msg.get_srcComponent() == 1 \
                 and not self._check_boot(boot_ms * 1e-3, t):
@@ -200,6 +218,9 @@ class VehicleSession:
             armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
             if first:
                 self.event("info", f"connected (autopilot {msg.autopilot}, type {msg.type})")
+                hint = profile_hint(self.encoder.profile, msg.autopilot)
+                if hint:
+                    self.event("warn", hint)
             if was_lost:
                 self.lost = False
                 self.event("warn", "heartbeat regained")
@@ -317,11 +338,29 @@ class VehicleSession:
         elif self.offset is not None and t - boot < self.offset - CLOCK_JUMP:
             self.fault = (f"clock jumped {self.offset - (t - boot):.1f} s ahead "
                           "(time_boot_ms no longer matches the link)")
+        if self.fault is None:
+            self._check_rate(boot, t)
         if self.fault is not None:
             self.event("error", self.fault)
             return False
         self.last_boot = boot if last is None else max(last, boot)
         return True
+
+    def _check_rate(self, boot: float, t: float) -> None:
+        """Once, ``RATE_WINDOW`` mission seconds after the first dated message: the
+        vehicle's clock against the mission's. Outside ``RATE_BAND`` they run at different
+        speed-ups (a simulator started at another --speedup): a fault."""
+        if self._rate_ref is None:
+            self._rate_ref = (t, boot)
+            return
+        t0, b0 = self._rate_ref
+        if self._rate_checked or t - t0 < RATE_WINDOW:
+            return
+        self._rate_checked = True
+        ratio = (boot - b0) / (t - t0)
+        if not RATE_BAND[0] <= ratio <= RATE_BAND[1]:
+            self.fault = (f"clock runs at {ratio:.2f}x the mission's: is it at another "
+                          f"--speedup than this flight ({self.speedup:g})?")
 
     def refusal_summary(self) -> list[str]:
         """One line per kind of refused command: command, result, how often."""
@@ -346,6 +385,8 @@ class VehicleSession:
             self.offset += jump
         if self.uplink is not None:
             self.uplink -= jump
+        if self._rate_ref is not None:
+            self._rate_ref = (self._rate_ref[0] + jump, self._rate_ref[1])
         if self.heartbeat_t is not None:
             self.heartbeat_t += jump
         self.state = None  # positions from before the mission are not part of it

@@ -439,7 +439,7 @@ def _flight(args: argparse.Namespace, m, out: Path, urls: dict[str, str],
         return EXIT_ERROR
     faulty = [(vid, v.fault) for vid, v in report.vehicles.items() if v.fault is not None]
     if faulty:
-        print(f"phantom: error: vehicle {faulty[0][0]} {faulty[0][1]}", file=sys.stderr)
+        print(f"phantom: error: vehicle {faulty[0][0]}: {faulty[0][1]}", file=sys.stderr)
         return EXIT_ERROR
     return EXIT_OK if report.ok else EXIT_NOT_REACHED
 

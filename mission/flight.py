@@ -46,6 +46,7 @@ WINDOW = 4  # horizons kept for interpolation: the live reference never looks fu
 MAX_BREAKS = 10  # limit breaks kept per vehicle
 MAX_UNMEASURED = 1.0  # mission s: a vehicle unmeasured for longer fails the run
 MIN_RATE_KEPT = 0.9  # a run that kept less of the setpoint rate is not a success
+START_TOLERANCE_S = 5.0  # s of flight: how far from its start state an air start may be
 START_LEAD = 1.0  # mission s: an air start's first setpoints go out this early (jitter)
 SPEED_TOLERANCE = 0.02  # relative, on the flown speed band and turn rate (telemetry noise)
 
@@ -441,6 +442,24 @@ class Flight:
             self.out.write(line + "\n")
         self.out.flush()
 
+    def _check_start_states(self, bridge: Bridge) -> None:
+        """An air start flies from where the vehicles are: each must be at its start state
+        (within ``START_TOLERANCE_S`` of flight, or 200 m), or the run would open with a
+        jump (a simulator that already flew, a vehicle elsewhere). Refused in one line."""
+        bridge.wait_for(lambda s: s.state is not None, 5.0, "reporting its position")
+        plan = self.live.plan
+        assert plan is not None
+        for s in bridge.sessions:
+            st = s.state
+            assert st is not None
+            x, y, _, v = plan.uav(0.0, s.index)[:4]
+            off = math.hypot(st.x - float(x), st.y - float(y))
+            if off > max(200.0, START_TOLERANCE_S * float(v)):
+                raise BridgeError(
+                    f"{off / 1000:.1f} km from its start state: an air start needs every "
+                    "vehicle at its start state (restart the simulator, or fly from the "
+                    "ground: launch.start = \"ground\")", s.id, s.url)
+
     def _check_log(self) -> None:
         """Raise the recorder's held write error: the flight stops, its vehicles loiter."""
         if self.rec is not None and self.rec.failed is not None:
@@ -561,7 +580,10 @@ class Flight:
                 for ge in gate_errors:
                     self.say(ge.line())
             else:
-                bridge.configure(self.reference)
+                bridge.request_telemetry()
+                self._check_start_states(bridge)
+                bridge.engage(self.reference)
+                bridge.measure_delay()
                 started = True
                 self._drain()  # the handshake's traffic, before the clock starts
                 # the vehicles wait at their start states for their first setpoint: start

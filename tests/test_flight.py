@@ -157,7 +157,9 @@ def test_signing_rejects_unsigned_commands_and_flies_signed(tmp_path):
         lines = sim.stop()
     # unsigned: the vehicle drops the bridge's commands; wrong key: each side drops the other's
     assert unsigned.returncode == 2 and "not acknowledged" in unsigned.stderr, unsigned.stderr
+    assert "the vehicle signs its messages" in unsigned.stderr  # the diagnosis, not a guess
     assert wrong.returncode == 2 and "no heartbeat" in wrong.stderr, wrong.stderr
+    assert "wrongly signed messages arrived" in wrong.stderr
     for res in (unsigned, wrong):
         assert len(res.stderr.strip().splitlines()) == 1 and "Traceback" not in res.stderr
     assert signed.returncode == 0, signed.stdout + signed.stderr
@@ -277,7 +279,7 @@ def test_a_vehicle_that_reboots_inside_the_loss_window_fails_the_flight(tmp_path
     # silent 2 s (under the 3 s loss window), back disarmed with its clock restarted
     assert res.returncode == 2, res.stdout + res.stderr
     err = res.stderr.strip().splitlines()
-    assert len(err) == 1 and "U2 rebooted" in err[0] and "Traceback" not in res.stderr, err
+    assert len(err) == 1 and "U2: rebooted" in err[0] and "Traceback" not in res.stderr, err
     assert "vehicle fault: U2 rebooted" in res.stdout
     events = [m["message"] for _, m in topics(out)["/log"]]
     assert any(e.startswith("rebooted (time_boot_ms went back") for e in events), events
@@ -327,3 +329,25 @@ def test_a_second_vehicle_with_the_same_system_id_is_refused(tmp_path):
     assert res.returncode == 2, res.stdout + res.stderr
     err = res.stderr.strip().splitlines()
     assert len(err) == 1 and "two vehicles answer as system 1" in err[0], err
+
+
+def test_misconfigurations_are_diagnosed_in_one_line(tmp_path):
+    """What a user gets wrong first, each said in the one error line: nothing running,
+    the wrong profile for the autopilot, another speed-up, a simulator that already flew."""
+    def one_line(res, said: str) -> None:
+        assert res.returncode == 2, res.stdout + res.stderr
+        err = res.stderr.strip().splitlines()
+        assert len(err) == 1 and said in err[0] and "Traceback" not in res.stderr, err
+
+    one_line(fly("--port-base", "34840", "--heartbeat-timeout", "1", "--out",
+                 str(tmp_path / "a.mcap")), "is a vehicle sending to it?")
+    with Sim("--speedup", SPEEDUP, "--port-base", "34940"):
+        one_line(fly("--speedup", SPEEDUP, "--port-base", "34940", "--profile", "px4",
+                     "--out", str(tmp_path / "b.mcap")), "try --profile ardupilot")
+        assert fly("--speedup", SPEEDUP, "--port-base", "34940", "--out",
+                   str(tmp_path / "c.mcap")).returncode == 0
+        one_line(fly("--speedup", SPEEDUP, "--port-base", "34940", "--out",
+                     str(tmp_path / "d.mcap")), "from its start state")
+    with Sim("--speedup", "1", "--port-base", "35040"):
+        one_line(fly("--speedup", SPEEDUP, "--port-base", "35040", "--out",
+                     str(tmp_path / "e.mcap")), "another --speedup")

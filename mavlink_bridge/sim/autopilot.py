@@ -58,6 +58,7 @@ PX4_RTL = px4_custom(PX4_AUTO_MAIN, PX4_RTL_SUB)
 PX4_AUTO_DISARM = 10.0  # s armed on the ground without a take-off (PX4's COM_DISARM_PRFLT)
 GRAVITY = 9.80665
 MIN_INTERVAL, MAX_INTERVAL = 0.01, 3600.0  # s of simulated time: telemetry 100 Hz at most
+GCS_RESTART = 2.0  # s: a sender's clock offset this far above its least is a new clock
 MAX_CATCH_UP = 3.0  # s of flight: the most an air start's gate moves a vehicle on
 WP_RADIUS = 90.0  # m: a go-to point is reached inside this (ArduPlane's WP_RADIUS default)
 
@@ -76,6 +77,15 @@ _ADDRESSED = frozenset(("COMMAND_LONG", "COMMAND_INT", "SET_POSITION_TARGET_GLOB
                         "SET_POSITION_TARGET_LOCAL_NED", "SET_MODE", "PARAM_SET",
                         "PARAM_REQUEST_READ", "PARAM_REQUEST_LIST"))
 ARM_WAITING = "Arm: AHRS: waiting for home"  # what ArduPlane SITL says while it settles
+
+
+def _least(offset: float | None, sample: float) -> float:
+    """The least clock offset seen (the least delay), started afresh when a sample is
+    ``GCS_RESTART`` seconds above it: the sender's clock began again (a new ground station
+    process), and the old least belongs to a clock that is gone."""
+    if offset is None or sample < offset or sample > offset + GCS_RESTART:
+        return sample
+    return offset
 
 
 @dataclass
@@ -185,9 +195,8 @@ class Autopilot:
             self.outbox.append(mavlink.MAVLink_timesync_message(
                 max(1, int((t - self.boot_t) * 1e9)), msg.ts1))  # time_boot_ms's base
             if msg.get_srcSystem() == self.gcs_sysid:
-                sample = t - msg.ts1 * 1e-9  # the least: the ground station's clock
-                if self.sync_offset is None or sample < self.sync_offset:
-                    self.sync_offset = sample
+                # the least: the ground station's clock (a new one: it restarted)
+                self.sync_offset = _least(self.sync_offset, t - msg.ts1 * 1e-9)
 
     def _param(self, m: Message, name: str) -> None:
         names = list(self.params)
@@ -382,9 +391,7 @@ class Autopilot:
         # The setpoint holds at the sender's time_boot_ms; map that onto this clock by the
         # least offset seen (the least latency), so transport delay does not lag the
         # reference (it matters at high speed-ups).
-        sample = t - m.time_boot_ms * 1e-3
-        if self.gcs_offset is None or sample < self.gcs_offset:
-            self.gcs_offset = sample
+        self.gcs_offset = _least(self.gcs_offset, t - m.time_boot_ms * 1e-3)
         if not self.started and s.airborne[self.index]:
             self._catch_up(t, m.time_boot_ms * 1e-3, x, y, s)
         t = min(t, m.time_boot_ms * 1e-3 + self.gcs_offset)
