@@ -10,10 +10,19 @@ Replays send whole time series with ``rr.send_columns`` (about 100x faster than 
 
 from __future__ import annotations
 
+import contextlib
 import math
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
 import time
 from collections import defaultdict
 from dataclasses import dataclass, field
+from pathlib import Path
+from urllib.parse import quote
 
 import numpy as np
 import rerun as rr
@@ -33,7 +42,7 @@ def blueprint() -> rrb.Blueprint:
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Vertical(
-                rrb.Spatial2DView(name="Top-down (ENU m)", origin="/top"),
+                rrb.Spatial2DView(name="Top-down (m; east right, north up)", origin="/top"),
                 rrb.MapView(name="Map", origin="/map"),
             ),
             rrb.Vertical(
@@ -50,18 +59,129 @@ def blueprint() -> rrb.Blueprint:
     )
 
 
-def open_recording(mode: str) -> rr.RecordingStream:
-    """``mode``: a ``.rrd`` path, ``"spawn"`` (a local viewer) or ``"serve"`` (gRPC and
-    the web viewer)."""
+def top(xy: object) -> np.ndarray:
+    """ENU metres (x east, y north) on the top-down view, whose 2-D space puts y down (Rerun
+    ignores view coordinates in 2-D views): north is drawn up."""
+    a = np.array(xy, float)
+    a[..., 1] *= -1.0
+    return a
+
+
+def check_mode(mode: str) -> None:
+    """Refuse, before anything is opened, a live view that cannot work: ``spawn`` with no
+    display to show a viewer on (it would wait for ever), a file not ending in .rrd."""
+    if mode == "spawn":
+        if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY")
+                                                     or os.environ.get("WAYLAND_DISPLAY")):
+            raise LogError("spawn", "no display to open a Rerun viewer on ($DISPLAY and "
+                           "$WAYLAND_DISPLAY are unset): use serve and open its URL in a "
+                           "browser, or write a .rrd")
+    elif mode != "serve" and not mode.endswith(".rrd"):
+        raise LogError(mode, "expected spawn, serve or a file ending in .rrd")
+
+
+class Served:
+    """A Rerun web viewer and gRPC proxy in its own process (the ``rerun`` of this
+    environment), bound to ``bind`` (loopback by default), on free ports near Rerun's own
+    (9876 for gRPC, 9090 for the web viewer). It keeps serving until :meth:`stop`."""
+
+    def __init__(self, bind: str = "127.0.0.1", grpc_port: int = 9876,
+                 web_port: int = 9090, timeout: float = 20.0) -> None:
+        binary = _rerun_binary()
+        self.host = "127.0.0.1" if bind in ("0.0.0.0", "::") else bind
+        self.grpc_port, self.web_port = _free_tcp(bind, grpc_port), _free_tcp(bind, web_port)
+        self.proc = subprocess.Popen(
+            [binary, "--serve-web", "--bind", bind, "--port", str(self.grpc_port),
+             "--web-viewer-port", str(self.web_port), "--server-memory-limit", "2GiB"],
+            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True,
+            preexec_fn=_die_with_parent)
+        deadline = time.monotonic() + timeout
+        while not _listening(self.host, self.grpc_port):
+            if self.proc.poll() is not None or time.monotonic() > deadline:
+                self.stop()
+                raise LogError("serve", f"the Rerun server did not start on {bind}:"
+                               f"{self.grpc_port}")
+            time.sleep(0.1)
+
+    @property
+    def grpc_uri(self) -> str:
+        return f"rerun+http://{self.host}:{self.grpc_port}/proxy"
+
+    @property
+    def url(self) -> str:
+        """The web viewer, connected to this recording's stream."""
+        return f"http://{self.host}:{self.web_port}/?url={quote(self.grpc_uri, safe='')}"
+
+    def stop(self) -> None:
+        """The server and anything it started (its own process group)."""
+        if self.proc.poll() is None:
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(self.proc.pid, signal.SIGTERM)
+            try:
+                self.proc.wait(5)
+            except subprocess.TimeoutExpired:
+                with contextlib.suppress(ProcessLookupError):
+                    os.killpg(self.proc.pid, signal.SIGKILL)
+                self.proc.wait(5)
+
+
+def _rerun_binary() -> str:
+    """The viewer binary itself (the rerun-sdk wheel's ``rerun_cli``), not its Python
+    launcher, so that stopping it stops the server; else ``rerun`` on PATH."""
+    try:
+        import rerun_cli
+
+        exe = Path(rerun_cli.__file__).parent / "rerun"
+        if exe.exists():
+            return str(exe)
+    except ImportError:
+        pass
+    found = shutil.which("rerun")
+    if found is None:
+        raise LogError("serve", "no rerun executable (rerun-sdk's rerun_cli) or on PATH")
+    return found
+
+
+def _die_with_parent() -> None:
+    """In the child: SIGTERM when the flight's process dies, even by SIGKILL (Linux)."""
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        with contextlib.suppress(OSError, AttributeError):
+            ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # SET_PDEATHSIG
+
+
+def _free_tcp(bind: str, preferred: int) -> int:
+    """``preferred`` if it can be bound on ``bind``, else a free port the system picks."""
+    for port in (preferred, 0):
+        with socket.socket(socket.AF_INET6 if ":" in bind else socket.AF_INET) as sock:
+            try:
+                sock.bind((bind, port))
+                return sock.getsockname()[1]
+            except OSError:
+                continue
+    raise LogError("serve", f"no free TCP port on {bind}")
+
+
+def _listening(host: str, port: int) -> bool:
+    try:
+        with socket.create_connection((host, port), timeout=0.2):
+            return True
+    except OSError:
+        return False
+
+
+def open_recording(mode: str, served: Served | None = None) -> rr.RecordingStream:
+    """``mode``: a ``.rrd`` path, ``"spawn"`` (a local viewer) or ``"serve"`` (streamed to
+    ``served``, a :class:`Served` web viewer)."""
+    check_mode(mode)
     rec = rr.RecordingStream(APP)
     if mode == "spawn":
         rec.spawn(default_blueprint=blueprint())
     elif mode == "serve":
-        uri = rec.serve_grpc(default_blueprint=blueprint())
-        rr.serve_web_viewer(connect_to=uri)
+        assert served is not None
+        rec.connect_grpc(served.grpc_uri, default_blueprint=blueprint())
     else:
-        if not mode.endswith(".rrd"):
-            raise LogError(mode, "expected spawn, serve or a file ending in .rrd")
         try:
             rec.save(mode, default_blueprint=blueprint())
         except Exception as exc:  # rerun reports I/O errors as its own exception types
@@ -75,15 +195,11 @@ def static_scene(rec: rr.RecordingStream, mission: dict) -> Geodetic:
     geo = Geodetic(o["lat"], o["lon"], o["alt"])
     radars = mission["radars"]
     pts = [[r["x"], r["y"]] for r in radars]
-    rec.log("/top/radars", rr.Points2D(pts, labels=[r["id"] for r in radars], radii=300.0,
+    rec.log("/top/radars", rr.Points2D(top(pts), labels=[r["id"] for r in radars], radii=300.0,
                                        colors=COLORS["radar"]), static=True)
     rec.log("/map/radars", rr.GeoPoints(lat_lon=[geo.to_geodetic(x, y, 0.0)[:2] for x, y in pts],
                                         radii=rr.Radius.ui_points(8.0), colors=COLORS["radar"]),
             static=True)
-    for kind, names in (("speed", ("min", "max")), ("turn_rate", ("bound",))):
-        for name in names:
-            rec.log(f"/{kind}/limit_{name}", rr.SeriesLines(colors=[200, 60, 60], widths=1.0,
-                                                            names=f"limit {name}"), static=True)
     return geo
 
 
@@ -158,15 +274,38 @@ def _limits(rec: rr.RecordingStream, mission: dict, series: dict[str, _Series]) 
     plan_t = series.get("/speed/phantom")
     if plan_t is None or not plan_t.t:
         return
-    ends = np.array([min(plan_t.t), max(plan_t.t)])
-    lims = [u["limits"] for u in mission["uavs"]] + [mission["phantom"]["limits"]]
-    for name, key in (("min", "speed_min"), ("max", "speed_max")):
-        for lim in {lm[key] for lm in lims}:
-            send_series(rec, f"/speed/limit_{name}/{lim:g}", ends, [lim, lim])
-    for lm in lims:
+    limit_lines(rec, mission, np.array([min(plan_t.t), max(plan_t.t)]))
+
+
+def limit_lines(rec: rr.RecordingStream, mission: dict, ends: np.ndarray) -> None:
+    """Every speed and turn-rate limit as a flat line from ``ends[0]`` to ``ends[1]``."""
+    lims = {u["id"]: u["limits"] for u in mission["uavs"]}
+    lims["phantom"] = mission["phantom"]["limits"]
+
+    def turn_bound(lm: dict) -> float:
         r, w = lm.get("min_turn_radius"), lm.get("turn_rate_max")
-        bound = min(x for x in (w, lm["speed_max"] / r if r else None) if x is not None)
-        send_series(rec, f"/turn_rate/limit_bound/{bound:.4g}", ends, [bound, bound])
+        return min(x for x in (w, lm["speed_max"] / r if r else None) if x is not None)
+
+    # one line per value, named by whose limit it is: "U1-U4 speed max (30 m/s)"
+    for kind, name, unit, value in (("speed", "min", "m/s", lambda lm: lm["speed_min"]),
+                                    ("speed", "max", "m/s", lambda lm: lm["speed_max"]),
+                                    ("turn_rate", "bound", "rad/s", turn_bound)):
+        by_value: dict[float, list[str]] = defaultdict(list)
+        for who, lm in lims.items():
+            by_value[round(float(value(lm)), 9)].append(who)
+        for lim, whos in by_value.items():
+            label = f"{_ids_label(whos)} {kind.replace('_', ' ')} {name} ({lim:.4g} {unit})"
+            path = f"/{kind}/limit_{name}/{whos[0]}"
+            rec.log(path, rr.SeriesLines(colors=[200, 60, 60], widths=1.0, names=label),
+                    static=True)
+            send_series(rec, path, ends, [lim, lim])
+
+
+def _ids_label(whos: list[str]) -> str:
+    """``U1-U4`` for a run of numbered ids, else the ids joined."""
+    if len(whos) > 2 and all(w[:1] == whos[0][:1] and w[1:].isdigit() for w in whos):
+        return f"{whos[0]}-{whos[-1]}"
+    return ", ".join(whos)
 
 
 def _ratios(mission: dict, tracks: dict, series: dict[str, _Series]) -> None:
@@ -201,7 +340,7 @@ def _tracks(rec: rr.RecordingStream, mission: dict, geo: Geodetic, tracks: dict)
         xy = np.array(pts)[:, 1:]
         color = COLORS["phantom"] if who == "phantom" else (
             COLORS["plan"] if kind == "plan" else COLORS["uav"])
-        rec.log(f"/top/{kind}/{who}", rr.LineStrips2D([xy], colors=color, radii=30.0),
+        rec.log(f"/top/{kind}/{who}", rr.LineStrips2D([top(xy)], colors=color, radii=30.0),
                 static=True)
         step = max(1, len(xy) // 2000)
         ll = [geo.to_geodetic(x, y, 0.0)[:2] for x, y in xy[::step]]
@@ -222,7 +361,7 @@ def _tracks(rec: rr.RecordingStream, mission: dict, geo: Geodetic, tracks: dict)
         ph = dict(zip(secs.tolist(), map(tuple, phantom_xy), strict=True))
         keep = [k for k, s in enumerate(t_u.tolist()) if s in ph]
         bx, by = radars[rid]
-        strips = [np.array([[bx, by], ph[t_u[k]]]) for k in keep]
+        strips = [top(np.array([[bx, by], ph[t_u[k]]])) for k in keep]
         if strips:
             rec.send_columns(f"/top/los/{uid}",
                              indexes=[rr.TimeColumn(TIMELINE, duration=t_u[keep])],
@@ -245,7 +384,8 @@ def _position_columns(rec: rr.RecordingStream, geo: Geodetic, who: str, t: np.nd
                       xy: np.ndarray, color: tuple[int, int, int], radius: float,
                       ui_radius: float) -> None:
     index = [rr.TimeColumn(TIMELINE, duration=t)]
-    rec.send_columns(f"/top/{who}", indexes=index, columns=rr.Points2D.columns(positions=xy))
+    rec.send_columns(f"/top/{who}", indexes=index,
+                     columns=rr.Points2D.columns(positions=top(xy)))
     rec.log(f"/top/{who}", rr.Points2D.from_fields(radii=radius, colors=color), static=True)
     ll = np.array([geo.to_geodetic(x, y, 0.0)[:2] for x, y in xy])
     rec.send_columns(f"/map/{who}", indexes=index, columns=rr.GeoPoints.columns(positions=ll))
@@ -258,15 +398,16 @@ def log_positions(rec: rr.RecordingStream, geo: Geodetic, radars: dict[str, tupl
                   ) -> None:
     """Phantom, UAVs (id, radar id, x, y) and lines of sight, at the current time."""
     px, py = phantom_xy
-    rec.log("/top/phantom", rr.Points2D([[px, py]], radii=400.0, colors=COLORS["phantom"]))
+    rec.log("/top/phantom", rr.Points2D(top([[px, py]]), radii=400.0,
+                                        colors=COLORS["phantom"]))
     rec.log("/map/phantom", rr.GeoPoints(lat_lon=[geo.to_geodetic(px, py, 0.0)[:2]],
                                          radii=rr.Radius.ui_points(8.0),
                                          colors=COLORS["phantom"]))
     for uid, rid, x, y in uavs:
         bx, by = radars[rid]
-        rec.log(f"/top/los/{uid}", rr.LineStrips2D([[[bx, by], [px, py]]],
+        rec.log(f"/top/los/{uid}", rr.LineStrips2D([top([[bx, by], [px, py]])],
                                                    colors=COLORS["los"], radii=10.0))
-        rec.log(f"/top/uav/{uid}", rr.Points2D([[x, y]], radii=250.0, labels=[uid],
+        rec.log(f"/top/uav/{uid}", rr.Points2D(top([[x, y]]), radii=250.0, labels=[uid],
                                                colors=COLORS["uav"]))
         rec.log(f"/map/uav/{uid}", rr.GeoPoints(lat_lon=[geo.to_geodetic(x, y, 0.0)[:2]],
                                                 radii=rr.Radius.ui_points(6.0),
@@ -276,11 +417,13 @@ def log_positions(rec: rr.RecordingStream, geo: Geodetic, radars: dict[str, tupl
 class LiveRerun:
     """Rerun during a flight: fed by the flight loop, the same paths as a replay."""
 
-    def __init__(self, mode: str, mission: dict, batch_s: float = 1.0) -> None:
-        self.rec = open_recording(mode)
+    def __init__(self, mode: str, mission: dict, batch_s: float = 1.0,
+                 served: Served | None = None) -> None:
+        self.rec = open_recording(mode, served)
         self.mission = mission
         self.geo = static_scene(self.rec, mission)
         self.radars = {r["id"]: (r["x"], r["y"]) for r in mission["radars"]}
+        limit_lines(self.rec, mission, np.array([0.0, mission["settings"]["max_time"]]))
         # horizons are sent in batches, once ``batch_s`` wall seconds: one chunk per series
         # and batch rather than per horizon (a live .rrd as compact as a replayed one, and
         # the flight loop's time kept for its setpoints)

@@ -130,7 +130,11 @@ def _parser() -> argparse.ArgumentParser:
                        help="a vehicle further than M metres from its reference is not "
                             "tracked: the run fails (default 25)")
         f.add_argument("--rerun", metavar="spawn|serve|FILE.rrd",
-                       help="live Rerun view: a local viewer, a served one, or a file")
+                       help="live Rerun view: a local viewer, a web viewer served at a URL "
+                            "(kept serving after the flight until Ctrl-C), or a file")
+        f.add_argument("--bind", default="127.0.0.1", metavar="IP",
+                       help="address the served Rerun viewer listens on (default 127.0.0.1;"
+                            " 0.0.0.0 for every interface)")
         f.add_argument("--port-base", type=int, default=14540 if name == "fly" else None,
                        metavar="P", help="listen for vehicle i on udpin:127.0.0.1:P+i "
                        "(default 14540" + (", or a free block when that is taken)"
@@ -385,6 +389,9 @@ def _sim(args: argparse.Namespace) -> int:
 
 def _flight(args: argparse.Namespace, m, out: Path, urls: dict[str, str],
             heartbeat_timeout: float) -> int:
+    import dataclasses
+
+    from logs.errors import LogError
     from logs.recorder import Recorder
     from mission.flight import Flight, FlightOptions
 
@@ -395,13 +402,16 @@ def _flight(args: argparse.Namespace, m, out: Path, urls: dict[str, str],
     if out.exists():
         raise CliError(f"{out}: exists; a flight log is never overwritten (choose another "
                        "--out or remove it)")
-    if args.rerun and args.rerun not in ("spawn", "serve"):  # before the log is opened
-        rrd = Path(args.rerun)
-        if rrd.suffix != ".rrd":
-            raise CliError(f"--rerun {args.rerun}: expected spawn, serve or a file ending "
-                           "in .rrd")
-        if not rrd.resolve().parent.is_dir():
-            raise CliError(f"--rerun {args.rerun}: no folder {rrd.parent}")
+    if args.rerun:  # before the log is opened
+        from logs.rerun_view import check_mode
+
+        try:
+            check_mode(args.rerun)
+        except LogError as exc:
+            raise CliError(f"--rerun {args.rerun}: {exc.reason}") from None
+        if args.rerun not in ("spawn", "serve") and not Path(
+                args.rerun).resolve().parent.is_dir():
+            raise CliError(f"--rerun {args.rerun}: no folder {Path(args.rerun).parent}")
     profile = args.profile or m.link.profile
     opts = FlightOptions(profile=profile, speedup=args.speedup,
                          rate_hz=args.rate or m.link.setpoint_rate, urls=urls,
@@ -421,8 +431,20 @@ def _flight(args: argparse.Namespace, m, out: Path, urls: dict[str, str],
         except BadUrl as exc:
             raise CliError(f"--connect {vid}={url}: {exc.reason}") from None
     _make_parent(out)
-    with Recorder(out, hold_errors=True) as rec:
-        report = Flight(m, opts, rec).run()
+    served = None
+    if args.rerun == "serve":
+        from logs.rerun_view import Served
+
+        served = Served(args.bind)
+        opts = dataclasses.replace(opts, served=served)
+        print(f"rerun: open {served.url}", flush=True)
+    try:
+        with Recorder(out, hold_errors=True) as rec:
+            report = Flight(m, opts, rec).run()
+    except BaseException:
+        if served is not None:
+            served.stop()
+        raise
     for line in report.lines():
         print(line)
     if rec.failed is not None:  # the vehicles are loitering and the summary is out
@@ -430,6 +452,8 @@ def _flight(args: argparse.Namespace, m, out: Path, urls: dict[str, str],
               file=sys.stderr)
         return EXIT_ERROR
     print(f"wrote {out}")
+    if served is not None:
+        _serve_on(served)
     if report.reason == "interrupted":
         print("phantom: interrupted; the log is closed", file=sys.stderr)
         return 130
@@ -442,6 +466,19 @@ def _flight(args: argparse.Namespace, m, out: Path, urls: dict[str, str],
         print(f"phantom: error: vehicle {faulty[0][0]}: {faulty[0][1]}", file=sys.stderr)
         return EXIT_ERROR
     return EXIT_OK if report.ok else EXIT_NOT_REACHED
+
+
+def _serve_on(served) -> None:
+    """After the flight, the served viewer stays up (the recording is in its memory) until
+    Ctrl-C or SIGTERM."""
+    print(f"rerun: serving the flight at {served.url} until Ctrl-C", flush=True)
+    try:
+        while served.proc.poll() is None:
+            time.sleep(0.5)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        served.stop()
 
 
 def _make_parent(out: Path) -> None:

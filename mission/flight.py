@@ -21,7 +21,7 @@ from logs import foxglove
 from logs.errors import LogError
 from logs.flight import FlightWriter
 from logs.recorder import Recorder
-from logs.rerun_view import LiveRerun
+from logs.rerun_view import LiveRerun, Served
 from logs.topics import PlanWriter
 from mavlink_bridge.bridge import GCS_COMPID, Bridge
 from mavlink_bridge.channel import Channel, signing_key
@@ -64,6 +64,7 @@ class FlightOptions:
     track_tolerance: float = 25.0  # m: a vehicle further from its reference is not tracked
     base_port: int = BASE_PORT
     end: str | None = None  # loiter or rtl; None: the mission's launch.end
+    served: Served | None = None  # the web viewer for rerun = "serve"
 
 
 @dataclass
@@ -522,7 +523,8 @@ class Flight:
         if self.plan_writer is not None:
             self.plan_writer.mission(self.m.to_dict())
         if self.opts.rerun:
-            self.viewer = LiveRerun(self.opts.rerun, self.m.to_dict())
+            self.viewer = LiveRerun(self.opts.rerun, self.m.to_dict(),
+                                    served=self.opts.served)
         self.live.ahead(0.0)
         if self.live.plan is None:
             raise BridgeError("the planner produced no trajectory: " + (

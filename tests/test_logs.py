@@ -342,3 +342,85 @@ def _split(cmd: list[str], path: Path) -> list[str]:
     """``phantom <command> [<sub>] FILE <options>``."""
     head = cmd[:2] if cmd[0] == "log" else cmd[:1]
     return [*head, str(path), *cmd[len(head):]]
+
+
+def test_spawn_without_a_display_is_one_line_and_leaves_no_log(tmp_path):
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    out = tmp_path / "f.mcap"
+    for cmd in (["fly", "paper", "--rerun", "spawn", "--out", str(out)],
+                ["replay", str(tmp_path / "none.mcap"), "--spawn"]):
+        res = subprocess.run([sys.executable, "-m", "mission.cli", *cmd], cwd=ROOT, env=env,
+                             capture_output=True, text=True, timeout=60)
+        assert res.returncode == 2, res
+        err = res.stderr.strip().splitlines()
+        assert len(err) == 1 and ("no display" in err[0] or "none.mcap" in err[0]), err
+    assert not out.exists()
+
+
+def _listen_address(port: int) -> str | None:
+    """The address a local TCP port listens on, from /proc/net/tcp."""
+    with open("/proc/net/tcp") as f:
+        for row in f.read().splitlines()[1:]:
+            cols = row.split()
+            addr, hexport = cols[1].split(":")
+            if int(hexport, 16) == port and cols[3] == "0A":  # LISTEN
+                return socket.inet_ntoa(bytes.fromhex(addr)[::-1])
+    return None
+
+
+def test_served_viewer_is_on_loopback_prints_its_url_and_serves_on(tmp_path):
+    import re
+    import urllib.request
+
+    base = "40240"
+    with Sim("--speedup", SPEEDUP, "--port-base", base):
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "mission.cli", "fly", "paper", "--quiet", "--speedup",
+             SPEEDUP, "--port-base", base, "--rerun", "serve", "--out",
+             str(tmp_path / "f.mcap")], cwd=ROOT, stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE, text=True)
+        try:
+            lines = []
+            for line in proc.stdout:
+                lines.append(line)
+                if line.startswith("rerun: serving the flight"):
+                    break
+            url = re.search(r"http://\S+", lines[-1])[0]
+            web = int(url.split(":")[2].split("/")[0])
+            grpc = int(re.search(r"127\.0\.0\.1%3A(\d+)", url)[1])
+            assert url.startswith("http://127.0.0.1:")
+            assert _listen_address(web) == "127.0.0.1" == _listen_address(grpc)
+            time.sleep(1.0)
+            assert proc.poll() is None  # the flight is over; the viewer is still served
+            assert urllib.request.urlopen(url.split("?")[0], timeout=5).status == 200
+        finally:
+            proc.send_signal(signal.SIGTERM)
+            proc.wait(15)
+    assert _listen_address(web) is None  # stopped with the flight's process
+
+
+def test_rerun_limit_lines_are_named_by_whose_limit_and_north_is_up():
+    import numpy as np
+
+    from logs.rerun_view import limit_lines, top
+    from mission.loader import load
+
+    class Fake:
+        def __init__(self) -> None:
+            self.names: dict[str, str] = {}
+
+        def log(self, path, archetype, static=False) -> None:
+            names = [b for b in archetype.as_component_batches()
+                     if "name" in str(b.component_descriptor()).lower()]
+            self.names[path] = str(names[0].as_arrow_array()[0]) if names else ""
+
+        def send_columns(self, *a, **k) -> None:
+            pass
+
+    fake = Fake()
+    limit_lines(fake, load("paper").to_dict(), np.array([0.0, 10.0]))
+    assert fake.names["/speed/limit_max/U1"] == "U1-U4 speed max (115 m/s)"
+    assert fake.names["/speed/limit_max/phantom"] == "phantom speed max (440 m/s)"
+    assert any(p.startswith("/turn_rate/limit_bound/") for p in fake.names)
+    # the top-down view draws north up: R2, south of R1, is drawn below it
+    assert top([[0.0, -4000.0]])[0, 1] > top([[0.0, 0.0]])[0, 1]
