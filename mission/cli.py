@@ -123,7 +123,8 @@ def _parser() -> argparse.ArgumentParser:
                        metavar="S", help="mission seconds per wall second")
         f.add_argument("--rate", type=float, metavar="HZ", help="setpoint rate per vehicle, "
                        ">= 2 (default: the mission's link.setpoint_rate, 10)")
-        f.add_argument("--out", metavar="FILE.mcap", help="flight log")
+        f.add_argument("--out", metavar="FILE.mcap", help="flight log (default: "
+                       "runs/<mission>-<timestamp>-flight.mcap; never overwritten)")
         _signing_args(f)
         f.add_argument("--quiet", action="store_true", help="no live status line")
         f.add_argument("--track-tolerance", type=float, default=25.0, metavar="M",
@@ -168,7 +169,8 @@ def _parser() -> argparse.ArgumentParser:
                     help="with --mavlink: X times the recorded pace (default 1)")
     rep = sub.add_parser("report", help="render the paper's figures (PNG) and an index.html")
     rep.add_argument("file", metavar="FILE.mcap")
-    rep.add_argument("--out", required=True, metavar="DIR")
+    rep.add_argument("--out", required=True, metavar="DIR",
+                     help="folder for the figures (PNG) and index.html; created if missing")
     sub.add_parser("scenarios", help="list the built-in scenarios")
     sc = sub.add_parser("scenario", help="built-in scenario tools")
     scs = sc.add_subparsers(dest="action", required=True, metavar="ACTION")
@@ -452,6 +454,8 @@ def _flight(args: argparse.Namespace, m, out: Path, urls: dict[str, str],
               file=sys.stderr)
         return EXIT_ERROR
     print(f"wrote {out}")
+    if args.rerun and args.rerun.endswith(".rrd"):
+        print(f"wrote {args.rerun} (Rerun: rerun {args.rerun})")
     if served is not None:
         _serve_on(served)
     if report.reason == "interrupted":
@@ -529,8 +533,7 @@ def _demo(args: argparse.Namespace) -> int:
     from mission.vehicles import BASE_PORT, listen_offset
 
     m = load(args.mission)
-    out = Path(args.out) if args.out else Path("runs") / (
-        datetime.now().strftime("%Y%m%d-%H%M%S") + ".mcap")
+    out = Path(args.out) if args.out else default_run_path(m.name, "flight")
     if args.port_base is None:  # demo's two sides agree on their ports: take free ones
         n = len(m.uavs)
         offsets = [*range(n), *(listen_offset(n) + i for i in range(n))]
@@ -590,6 +593,7 @@ def _log(args: argparse.Namespace) -> int:
         print("\n".join(describe(log)))
         return EXIT_OK
     start = next((m.get("start_unix", 0.0) for _, _, m in log.messages(["/flight"])), 0.0)
+    _make_parent(Path(args.tlog))  # as plan and fly do
     n = export(log, args.tlog, start)
     print(f"wrote {args.tlog} ({n} packets)")
     return EXIT_OK

@@ -392,6 +392,11 @@ class Autopilot:
         # least offset seen (the least latency), so transport delay does not lag the
         # reference (it matters at high speed-ups).
         self.gcs_offset = _least(self.gcs_offset, t - m.time_boot_ms * 1e-3)
+        if self.sync_offset is not None and 0.0 < self.gcs_offset - self.sync_offset \
+                < GCS_RESTART:
+            # TIMESYNC requests date the same clock, and many came first: their least
+            # delay dates the first setpoints too (the start gate's included)
+            self.gcs_offset = self.sync_offset
         if not self.started and s.airborne[self.index]:
             self._catch_up(t, m.time_boot_ms * 1e-3, x, y, s)
         t = min(t, m.time_boot_ms * 1e-3 + self.gcs_offset)
