@@ -8,6 +8,7 @@ import os
 import signal
 import sys
 import time
+import warnings
 from collections.abc import Sequence
 from datetime import datetime
 from pathlib import Path
@@ -248,6 +249,9 @@ def _terminate(signum: int, frame: object) -> None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = _parser().parse_args(argv)
+    # numpy's floating-point warnings are not for a user (the planner reports what went
+    # wrong, in one line): an error says what, once
+    warnings.filterwarnings("ignore", category=RuntimeWarning, module=r"(numpy|planner)")
     if args.command in ("fly", "demo", "sitl"):
         signal.signal(signal.SIGTERM, _terminate)
     from logs.errors import LogError

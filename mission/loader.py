@@ -37,6 +37,8 @@ from planner.model import Gains, Limits, PhantomStart, Settings
 # A UAV given by position must lie this close (m) to its radar-phantom line.
 LOS_TOLERANCE = 1.0
 MAX_FILE_CHARS = 1_000_000
+MAX_COORDINATE = 1e7  # m: positions and altitudes within this of the origin
+MAX_LIMIT = 1e6  # every limit (m/s, m/s^2, rad/s, m) below this
 ID_PATTERN = re.compile(r"[A-Za-z0-9_.-]{1,32}")
 MAX_OUTPUT_SAMPLES = 2_000_000  # max_time / dt * samples: the plan's size
 _MISSING = object()
@@ -85,6 +87,14 @@ class _Table:
             raise self.fail(name, "must be finite", raw)
         if check is not None and not check(value):
             raise self.fail(name, f"must be {must}", raw)
+        return value
+
+    def coordinate(self, name: str, default: float | None = None) -> float:
+        """A position or altitude (m): finite and within ``MAX_COORDINATE`` of the origin
+        (a mission spans a region, not the solar system)."""
+        value = self.number(name, default, check=lambda v: abs(v) <= MAX_COORDINATE,
+                            must=f"within {MAX_COORDINATE:g} m of the origin")
+        assert value is not None
         return value
 
     def integer(self, name: str, default: int, check: Callable[[int], bool], must: str) -> int:
@@ -143,7 +153,7 @@ def _limits(t: _Table, base: Limits | None = None) -> Limits:
     def num(name: str) -> float | None:
         current = None if base is None else getattr(base, name)
         return t.number(name, current, required=current is None and name in _REQUIRED_LIMITS,
-                        check=_positive, must="> 0")
+                        check=lambda v: 0.0 < v < MAX_LIMIT, must=f"> 0 and < {MAX_LIMIT:g}")
 
     names = ("speed_min", "speed_max", "force_max", "torque_max", "turn_rate_max",
              "min_turn_radius", "force_min")
@@ -206,12 +216,13 @@ def parse(text: str, file: str) -> Mission:
     origin = Origin(
         lat=o.number("lat", check=lambda v: -90.0 <= v <= 90.0, must="in [-90, 90] degrees"),
         lon=o.number("lon", check=lambda v: -180.0 <= v <= 180.0, must="in [-180, 180] degrees"),
-        alt=o.number("alt", 0.0))
+        alt=o.number("alt", 0.0, check=lambda v: -1000.0 <= v <= 1e5,
+                     must="in [-1000, 100000] m"))
     o.done()
 
     radars = []
     for t in top.tables("radars"):
-        radars.append(Radar(t.ident("id"), t.number("x"), t.number("y")))
+        radars.append(Radar(t.ident("id"), t.coordinate("x"), t.coordinate("y")))
         t.done()
     _unique(top, "radars", [r.id for r in radars])
 
@@ -256,12 +267,14 @@ def _phantom(t: _Table) -> Phantom:
     if abs(turn) > limits.turn_bound(speed) + 1e-12:
         raise t.fail("turn_rate", f"exceeds the phantom's turn-rate bound "
                      f"{float(limits.turn_bound(speed)):.4g} rad/s at {speed:g} m/s", turn)
-    start = PhantomStart(t.number("x"), t.number("y"), t.number("heading"), speed, turn)
+    start = PhantomStart(t.coordinate("x"), t.coordinate("y"),
+                         t.number("heading", check=lambda v: abs(v) <= 100.0,
+                                  must="in [-100, 100] rad"), speed, turn)
     waypoints = []
     for w in t.tables("waypoints"):
-        waypoints.append((w.number("x"), w.number("y")))
+        waypoints.append((w.coordinate("x"), w.coordinate("y")))
         w.done()
-    alt = t.number("alt", 0.0)
+    alt = t.coordinate("alt", 0.0)
     t.done()
     return Phantom(start, limits, tuple(waypoints), alt)
 
@@ -296,7 +309,7 @@ def _uav(t: _Table, default_limits: Limits | None, phantom: Phantom,
         raise t.fail(key, f"maps the phantom's speed band to [{lo:.4g}, {hi:.4g}] m/s, "
                      f"outside the UAV's [{limits.speed_min:g}, {limits.speed_max:g}]",
                      t.data[key])
-    alt = t.number("alt")
+    alt = t.coordinate("alt")
     home = _home(t.table("home", required=False), origin)
     t.done()
     return Uav(ident, radar_id, lam, k, alt, limits, home)
@@ -313,14 +326,14 @@ def _home(t: _Table | None, origin: Origin) -> tuple[float, float, float] | None
         return None
     if (t.has("x") or t.has("y")) and (t.has("lat") or t.has("lon")):
         raise t.fail("lat", "give either x and y or lat and lon, not both")
-    alt = t.number("alt", 0.0)
+    alt = t.coordinate("alt", 0.0)
     if t.has("lat") or t.has("lon"):
         lat = t.number("lat", check=lambda v: -90.0 <= v <= 90.0, must="in [-90, 90] degrees")
         lon = t.number("lon", check=lambda v: -180.0 <= v <= 180.0,
                        must="in [-180, 180] degrees")
         x, y, _ = Geodetic(origin.lat, origin.lon, origin.alt).to_enu(lat, lon, origin.alt)
     else:
-        x, y = t.number("x"), t.number("y")
+        x, y = t.coordinate("x"), t.coordinate("y")
     t.done()
     return (float(x), float(y), alt)
 
@@ -351,7 +364,7 @@ def _los_fraction(t: _Table, radar: Radar, phantom: Phantom) -> float:
         raise t.fail("los_fraction", "give either los_fraction or x and y, not both")
     if not (t.has("x") or t.has("y")):
         return t.number("los_fraction", check=lambda v: 0.0 < v < 1.0, must="in (0, 1)")
-    x, y = t.number("x"), t.number("y")
+    x, y = t.coordinate("x"), t.coordinate("y")
     los = np.array([p.x - radar.x, p.y - radar.y])
     rel = np.array([x - radar.x, y - radar.y])
     length = float(np.hypot(*los))
