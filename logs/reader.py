@@ -8,7 +8,7 @@ stops quietly at the torn end, so a crash loses at most the last unflushed chunk
 from __future__ import annotations
 
 import json
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -52,6 +52,8 @@ class LogReader:
         if head != MAGIC:
             raise LogError(self.path, "not an MCAP file (no MCAP magic at its start)")
         self.complete = self._has_summary()
+        # called with the fraction of the file read (0-1) now and then while reading
+        self.progress: Callable[[float], None] | None = None
 
     def _has_summary(self) -> bool:
         try:
@@ -79,9 +81,12 @@ class LogReader:
         if self.complete:
             with open(self.path, "rb") as f:
                 try:
-                    for schema, channel, message in make_reader(f).iter_messages(
-                            topics=list(wanted) if wanted is not None else None,
-                            log_time_order=ordered):
+                    for k, (schema, channel, message) in enumerate(
+                            make_reader(f).iter_messages(
+                                topics=list(wanted) if wanted is not None else None,
+                                log_time_order=ordered)):
+                        if self.progress is not None and k % 4096 == 0:
+                            self.progress(f.tell() / max(self.size, 1))
                         yield channel.topic, message.log_time, message.data, \
                             schema.name if schema else ""
                 except McapError as exc:
@@ -99,7 +104,11 @@ class LogReader:
         schema_of: dict[int, str] = {}
         with open(self.path, "rb") as f:
             records = StreamReader(f, skip_magic=False).records
+            k = 0
             while True:
+                k += 1
+                if self.progress is not None and k % 4096 == 0:
+                    self.progress(f.tell() / max(self.size, 1))
                 try:
                     record = next(records)
                 except StopIteration:

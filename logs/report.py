@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import html
 from collections import defaultdict
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import matplotlib
@@ -41,6 +41,7 @@ class _Data:
     spread: np.ndarray
     stop: dict | None
     horizons: list[dict]
+    verdict: list[dict] = field(default_factory=list)  # the flight's summary (/log)
 
 
 _PLAN_FIELDS = ("t", "x", "y", "heading", "speed", "turn_rate", "force", "torque")
@@ -50,9 +51,10 @@ def _load(log: LogReader) -> _Data:
     names = log.topic_names()
     wanted = None if names is None else [
         t for t in names if t in ("/mission", "/plan/phantom", "/plan/stop", "/plan/horizon",
-                                  "/metrics")
+                                  "/metrics", "/log")
         or t.startswith("/plan/uav/") or (t.startswith("/vehicle/") and t.endswith("/state"))]
     mission, stop = None, None
+    verdict: list[dict] = []  # the flight's own summary lines, from /log
     plan: dict[str, list] = defaultdict(list)
     flown: dict[str, list] = defaultdict(list)
     metrics: list[dict] = []
@@ -72,6 +74,11 @@ def _load(log: LogReader) -> _Data:
             stop = m
         elif topic == "/plan/horizon":
             horizons.append(m)
+        elif topic == "/log" and m.get("name") == "flight" and m.get("message", "").startswith(
+                "flight:"):
+            verdict = [m]  # the flight's summary begins here (a new one replaces it)
+        elif topic == "/log" and m.get("name") == "flight" and verdict:
+            verdict.append(m)
     if mission is None or "phantom" not in plan:
         raise LogError(log.path, "no /mission and /plan/phantom: not a phantom-track log")
 
@@ -86,7 +93,8 @@ def _load(log: LogReader) -> _Data:
                 for v in ids}
     spread = np.array([np.nan if m.get("coherence_spread") is None else m["coherence_spread"]
                        for m in metrics])
-    return _Data(mission, arr(plan), arr(flown), mt, tracking, spread, stop, horizons)
+    return _Data(mission, arr(plan), arr(flown), mt, tracking, spread, stop, horizons,
+                 verdict)
 
 
 def _bounds(lim: dict, v: np.ndarray) -> np.ndarray:
@@ -230,6 +238,32 @@ def render(log: LogReader, out: Path) -> list[Figure]:
     return figures
 
 
+def _verdict(d: _Data, log: LogReader) -> tuple[bool, str]:
+    """Whether the run did what it set out to, and one line saying so: a flight from its
+    own summary (as ``phantom fly`` printed it, with its exit status), a plan from its
+    stop."""
+    if d.verdict:
+        first = d.verdict[0]["message"]
+        ok = all(m.get("level") == 2 for m in d.verdict)
+        lines = " ".join(m["message"] for m in d.verdict)
+        status = 0 if ok else (2 if any(w in lines for w in (
+            "vehicle lost", "vehicle fault", "log write failed")) else 1)
+        what = "tracked, limits respected" if ok else "NOT a success: " + ", ".join(
+            w for w, hit in (("not tracked", "NOT TRACKED" in lines),
+                             ("limits broken", "limits broken" in lines),
+                             ("not measured", "NOT MEASURED" in lines),
+                             ("rate not kept", "NOT KEPT" in lines),
+                             ("stopped early", not first.startswith("flight: reached")))
+            if hit)
+        return ok, f"Flight: {what} (phantom fly exit status {status})"
+    if d.flown:
+        return False, ("Flight: no summary in the log (the flight did not finish: "
+                       + ("killed?" if not log.complete else "an older log?") + ")")
+    if d.stop is None:
+        return False, "Plan: unfinished (no stop recorded)"
+    return d.stop.get("kind") == "reached", f"Plan: {d.stop['message']}"
+
+
 def _index(d: _Data, log: LogReader, out: Path, figures: list[Figure]) -> None:
     modes: dict[str, int] = defaultdict(int)
     for h in d.horizons:
@@ -246,14 +280,20 @@ def _index(d: _Data, log: LogReader, out: Path, figures: list[Figure]) -> None:
                      if np.isfinite(d.spread).any() else "-"))
     table = "\n".join(f"<tr><th>{html.escape(k)}</th><td>{html.escape(str(v))}</td></tr>"
                       for k, v in rows)
+    ok, headline = _verdict(d, log)
+    summary = "\n".join(m["message"] for m in d.verdict)
+    banner = (f'<p class="verdict {"ok" if ok else "fail"}">{html.escape(headline)}</p>'
+              + (f"<pre>{html.escape(summary)}</pre>" if summary else ""))
     imgs = "\n".join(f'<figure><img src="{f.path.name}" alt="{html.escape(f.title)}">'
                      f"<figcaption>{html.escape(f.title)}</figcaption></figure>" for f in figures)
     (out / "index.html").write_text(f"""<!doctype html>
 <html><head><meta charset="utf-8"><title>phantom-track report: {html.escape(
         str(d.mission.get("name", "")))}</title>
 <style>body{{font-family:sans-serif;max-width:1000px;margin:2em auto}}
-th{{text-align:left;padding-right:1em}}img{{max-width:100%}}</style></head>
-<body><h1>phantom-track report</h1><table>{table}</table>
+th{{text-align:left;padding-right:1em}}img{{max-width:100%}}
+.verdict{{font-size:1.3em;font-weight:bold;padding:.4em .6em}}
+.ok{{background:#dfd}}.fail{{background:#fdd}}</style></head>
+<body><h1>phantom-track report</h1>{banner}<table>{table}</table>
 {imgs}
 </body></html>
 """, encoding="utf-8")

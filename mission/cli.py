@@ -489,6 +489,40 @@ def _serve_on(served) -> None:
         served.stop()
 
 
+class Progress:
+    """A progress bar on stderr for long batch work (reading a log), a terminal only:
+    redrawn at most 5 times a second, cleared when done."""
+
+    def __init__(self, label: str, out=sys.stderr) -> None:
+        self.label, self.out = label, out
+        self.tty = bool(getattr(out, "isatty", lambda: False)())
+        self._last = 0.0
+        self._shown = False
+
+    def __call__(self, fraction: float) -> None:
+        now = time.monotonic()
+        if not self.tty or now - self._last < 0.2:
+            return
+        self._last, self._shown = now, True
+        width = 30
+        filled = int(width * min(max(fraction, 0.0), 1.0))
+        self.out.write(f"\r{self.label} [{'#' * filled}{'.' * (width - filled)}] "
+                       f"{100 * fraction:3.0f}%")
+        self.out.flush()
+
+    def done(self) -> None:
+        if self._shown:
+            self.out.write("\r" + " " * (len(self.label) + 40) + "\r")
+            self.out.flush()
+
+
+def _reading(log, what: str) -> Progress:
+    """Hook a progress bar onto a log reader."""
+    bar = Progress(f"{what} {Path(log.path).name}")
+    log.progress = bar
+    return bar
+
+
 def _make_parent(out: Path) -> None:
     """The output's folder, created if missing (as ``plan`` and ``fly`` do); a parent that
     is a file, or a folder that cannot be made, is one line."""
@@ -598,7 +632,11 @@ def _log(args: argparse.Namespace) -> int:
         return EXIT_OK
     start = next((m.get("start_unix", 0.0) for _, _, m in log.messages(["/flight"])), 0.0)
     _make_parent(Path(args.tlog))  # as plan and fly do
-    n = export(log, args.tlog, start)
+    bar = _reading(log, "exporting")
+    try:
+        n = export(log, args.tlog, start)
+    finally:
+        bar.done()
     print(f"wrote {args.tlog} ({n} packets)")
     return EXIT_OK
 
@@ -627,7 +665,11 @@ def _replay(args: argparse.Namespace) -> int:
 
     rec = open_recording(args.rrd if args.rrd else "spawn")
     t0 = time.perf_counter()
-    n = replay_to_rerun(log, rec)
+    bar = _reading(log, "replaying")
+    try:
+        n = replay_to_rerun(log, rec)
+    finally:
+        bar.done()
     rec.flush()
     rec.disconnect()
     where = args.rrd or "a Rerun viewer"
@@ -639,7 +681,12 @@ def _report(args: argparse.Namespace) -> int:
     from logs.reader import LogReader
     from logs.report import render
 
-    figures = render(LogReader(args.file), Path(args.out))
+    log = LogReader(args.file)
+    bar = _reading(log, "reading")
+    try:
+        figures = render(log, Path(args.out))
+    finally:
+        bar.done()
     for f in figures:
         print(f"wrote {f.path}")
     print(f"wrote {Path(args.out) / 'index.html'}")

@@ -86,3 +86,22 @@ def test_bad_rerun_targets_leave_no_log_behind(tmp_path):
         assert res.code == 2 and said in res.err, res
         assert len(res.err.strip().splitlines()) == 1
         assert not out.exists()
+
+
+def test_progress_bar_on_a_terminal_only(tmp_path):
+    import io
+
+    from mission.cli import Progress
+
+    class Tty(io.StringIO):
+        def isatty(self) -> bool:
+            return True
+
+    tty, pipe = Tty(), io.StringIO()
+    for out in (tty, pipe):
+        bar = Progress("replaying f.mcap", out=out)
+        bar(0.5)
+        bar.done()
+    assert "replaying f.mcap [" in tty.getvalue() and " 50%" in tty.getvalue()
+    assert tty.getvalue().endswith("\r")  # cleared
+    assert pipe.getvalue() == ""  # a pipe or a file gets no bar

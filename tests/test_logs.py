@@ -137,6 +137,10 @@ def test_report_figures_have_their_panels(flight_log, tmp_path):
         assert img.shape[0] > 400 and img[..., :3].std() > 0.05  # not blank
     index = (tmp_path / "index.html").read_text()
     assert all(f.path.name in index for f in figures) and "max tracking error" in index
+    # the verdict first: the flight's own summary, with the exit status it had
+    assert index.index('class="verdict ok"') < index.index("<table>")
+    assert "Flight: tracked, limits respected (phantom fly exit status 0)" in index
+    assert "flight: reached the last waypoint" in index
 
 
 def test_replay_resends_the_telemetry_at_pace(flight_log):
