@@ -35,7 +35,8 @@ def _round(v: float) -> float:
 
 
 FLIGHT_SCHEMA = {"title": "phantom.Flight", "type": "object", "properties": {
-    "start_unix": _NUM, "speedup": _NUM, "profile": {"type": "string"}}}
+    "start_unix": _NUM, "speedup": _NUM, "profile": {"type": "string"},
+    "track_tolerance": _NUM}}
 RAW_SCHEMA = {"title": "phantom.MavlinkRaw", "type": "object", "properties": {
     "t": _NUM, "direction": {"type": "string", "enum": ["in", "out"]},
     "data": {"type": "string", "contentEncoding": "base64"}},
@@ -94,10 +95,14 @@ class FlightWriter:
             "t": t, "tracking_error": {k: _round(v) for k, v in tracking.items()},
             "coherence_spread": None if spread is None else _round(spread)})
 
-    def start(self, unix_time: float, speedup: float, profile: str) -> None:
-        """``/flight``, once at t = 0: when the mission clock started (Unix seconds)."""
-        self.rec.write("/flight", "phantom.Flight", FLIGHT_SCHEMA, 0, {
-            "start_unix": unix_time, "speedup": speedup, "profile": profile})
+    def start(self, unix_time: float, speedup: float, profile: str,
+              track_tolerance: float | None = None) -> None:
+        """``/flight``, once at t = 0: when the mission clock started (Unix seconds), and
+        the tracking tolerance the run is judged by (m)."""
+        msg = {"start_unix": unix_time, "speedup": speedup, "profile": profile}
+        if track_tolerance is not None:
+            msg["track_tolerance"] = track_tolerance
+        self.rec.write("/flight", "phantom.Flight", FLIGHT_SCHEMA, 0, msg)
 
     def log(self, t: float, level: str, name: str, message: str) -> None:
         foxglove.log(self.rec, ns(t), level, name, message)

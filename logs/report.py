@@ -42,6 +42,7 @@ class _Data:
     stop: dict | None
     horizons: list[dict]
     verdict: list[dict] = field(default_factory=list)  # the flight's summary (/log)
+    tolerance: float | None = None  # m: the tracking tolerance the flight was judged by
 
 
 _PLAN_FIELDS = ("t", "x", "y", "heading", "speed", "turn_rate", "force", "torque")
@@ -51,10 +52,11 @@ def _load(log: LogReader) -> _Data:
     names = log.topic_names()
     wanted = None if names is None else [
         t for t in names if t in ("/mission", "/plan/phantom", "/plan/stop", "/plan/horizon",
-                                  "/metrics", "/log")
+                                  "/metrics", "/log", "/flight")
         or t.startswith("/plan/uav/") or (t.startswith("/vehicle/") and t.endswith("/state"))]
     mission, stop = None, None
     verdict: list[dict] = []  # the flight's own summary lines, from /log
+    tolerance = None
     plan: dict[str, list] = defaultdict(list)
     flown: dict[str, list] = defaultdict(list)
     metrics: list[dict] = []
@@ -74,6 +76,8 @@ def _load(log: LogReader) -> _Data:
             stop = m
         elif topic == "/plan/horizon":
             horizons.append(m)
+        elif topic == "/flight":
+            tolerance = m.get("track_tolerance")
         elif topic == "/log" and m.get("name") == "flight" and m.get("message", "").startswith(
                 "flight:"):
             verdict = [m]  # the flight's summary begins here (a new one replaces it)
@@ -94,7 +98,7 @@ def _load(log: LogReader) -> _Data:
     spread = np.array([np.nan if m.get("coherence_spread") is None else m["coherence_spread"]
                        for m in metrics])
     return _Data(mission, arr(plan), arr(flown), mt, tracking, spread, stop, horizons,
-                 verdict)
+                 verdict, tolerance)
 
 
 def _bounds(lim: dict, v: np.ndarray) -> np.ndarray:
@@ -191,18 +195,29 @@ def _fig7(d: _Data, out: Path) -> Figure:
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(9, 7), sharex=True)
     ph = d.plan["phantom"]
     radars = {r["id"]: (r["x"], r["y"]) for r in d.mission["radars"]}
+    spans: list[str] = []  # curves that coincide hide each other: their values, in words
     for u in d.mission["uavs"]:
         tr = d.plan.get(u["id"])
         if tr is None:
             continue
         n = min(len(tr), len(ph))
         bx, by = radars[u["radar"]]
-        line, = a1.plot(tr[:n, 0], tr[:n, 4] / ph[:n, 4], label=u["id"])
+        ratio = tr[:n, 4] / ph[:n, 4]
+        line, = a1.plot(tr[:n, 0], ratio, label=u["id"])
+        spans.append(f"{u['id']} {ratio[0]:.6g} (max drift {np.max(np.abs(ratio - ratio[0])):.1e})")
         r = np.hypot(tr[:n, 1] - bx, tr[:n, 2] - by)
         big_r = np.hypot(ph[:n, 1] - bx, ph[:n, 2] - by)
         a2.plot(tr[:n, 0], r / big_r, color=line.get_color(), label=u["id"])
         a2.axhline(u["speed_ratio"], ls=":", lw=0.8, color=line.get_color())
     t1, t2 = "Fig. 7a: speed ratio v_i/v", "Fig. 7b: range ratio r_i/R_i (dotted: v_i/v)"
+    # v_i/v is conserved: no offset notation (it turns round-off into steps), and an axis
+    # at least 2 % of the ratio wide, so that a constant reads as one
+    a1.ticklabel_format(axis="y", useOffset=False)
+    lo, hi = a1.get_ylim()
+    mid, half = 0.5 * (lo + hi), max(0.5 * (hi - lo), 0.01 * abs(0.5 * (lo + hi)), 1e-6)
+    a1.set_ylim(mid - half, mid + half)
+    a1.text(0.01, 0.04, "\n".join(spans[:8]), transform=a1.transAxes, fontsize=7,
+            va="bottom", family="monospace")
     a1.set(title=t1)
     a2.set(title=t2, xlabel="mission time (s)")
     a1.legend(fontsize=7, ncol=5)
@@ -216,6 +231,13 @@ def _fig_flight(d: _Data, out: Path) -> Figure:
         a1.plot(d.metrics_t, err, label=vid)
     a2.plot(d.metrics_t, d.spread, color="k")
     t1 = "Tracking error (m): distance from the reference at the telemetry's time"
+    worst = max((np.nanmax(e) for e in d.tracking.values() if np.isfinite(e).any()),
+                default=0.0)
+    if d.tolerance is not None and worst >= 0.3 * d.tolerance:
+        a1.axhline(d.tolerance, color=(0.8, 0.2, 0.2), ls="--", lw=1.0,
+                   label=f"tolerance {d.tolerance:g} m")
+    elif d.tolerance is not None:  # far below it: a line would flatten the curves
+        t1 += f"; tolerance {d.tolerance:g} m, far above"
     t2 = "Coherence spread (m): largest distance between the phantoms the radars see"
     a1.set(title=t1)
     a2.set(title=t2, xlabel="mission time (s)")

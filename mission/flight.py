@@ -601,7 +601,8 @@ class Flight:
             if self.flight_writer is not None:
                 # the unix time of mission t = 0 (an air start's clock starts a little before)
                 self.flight_writer.start(time.time() - self.clock.now() / self.opts.speedup,
-                                         self.opts.speedup, self.opts.profile)
+                                         self.opts.speedup, self.opts.profile,
+                                         self.opts.track_tolerance)
 
             def done(t: float) -> bool:
                 nonlocal reason
