@@ -23,6 +23,7 @@ from mavlink_bridge.frames import yaw_from_heading
 from planner.geodesy import Geodetic
 
 # POSITION_TARGET_TYPEMASK bits
+IGNORE_POS = 1 | 2 | 4
 IGNORE_VEL = 8 | 16 | 32
 IGNORE_ACC = 64 | 128 | 256
 IGNORE_YAW, IGNORE_YAW_RATE = 1024, 2048

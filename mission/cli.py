@@ -89,8 +89,8 @@ def _parser() -> argparse.ArgumentParser:
     sim.add_argument("--flavour", choices=("ardupilot", "px4"), default="ardupilot",
                      help="heartbeat autopilot and mode numbering (default ardupilot)")
     _signing_args(sim)
-    sim.add_argument("--gcs-sysid", type=int, metavar="N", help="the only system whose "
-                     "commands are obeyed (default: the mission's link.gcs_sysid, 255)")
+    sim.add_argument("--gcs-sysid", type=int, metavar="N", help="obey commands from "
+                     "system N only (as ArduPilot's SYSID_ENFORCE; default: any system)")
     sim.add_argument("--wind", metavar="E,N", help="constant wind, m/s east,north")
     sim.add_argument("--noise", type=float, default=0.0, metavar="M",
                      help="reported-position noise, m (1 sigma)")
@@ -380,8 +380,7 @@ def _sim(args: argparse.Namespace) -> int:
         wind = (east, north)
     if not args.speedup > 0:
         raise CliError(f"--speedup {args.speedup:g}: must be > 0")
-    gcs = args.gcs_sysid if args.gcs_sysid is not None else m.link.gcs_sysid
-    cfg = sim_config(m, args.speedup, only, args.port_base, gcs_sysid=gcs,
+    cfg = sim_config(m, args.speedup, only, args.port_base, gcs_sysid=args.gcs_sysid,
                      signing=_signing(args, m), timeout=args.timeout,
                      flavour=args.flavour,
                      wind=wind, noise=args.noise, seed=args.seed,

@@ -170,7 +170,9 @@ def test_mavutil_sees_sets_mode_arms_and_is_obeyed_only_from_the_gcs():
     from pymavlink import mavutil
 
     base = 30540
-    with Sim("--port-base", str(base), "--vehicles", "U1"):
+    # --gcs-sysid restricts the simulator to one ground station (SYSID_ENFORCE); by
+    # default it obeys any (tests/test_gcs.py)
+    with Sim("--port-base", str(base), "--vehicles", "U1", "--gcs-sysid", "255"):
         stranger = mavutil.mavlink_connection(f"udpin:127.0.0.1:{base}", source_system=42)
         hb = stranger.wait_heartbeat(timeout=5)
         assert hb.type == mavutil.mavlink.MAV_TYPE_FIXED_WING and stranger.flightmode

@@ -25,6 +25,7 @@ and then holds in AUTO.LOITER; OFFBOARD takes setpoints; AUTO.RTL flies home.
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
@@ -33,6 +34,7 @@ from mavlink_bridge.channel import Channel, Message
 from mavlink_bridge.frames import heading_from_yaw, yaw_from_heading
 from mavlink_bridge.setpoints import (
     ARDUPLANE_GUIDED,
+    IGNORE_POS,
     IGNORE_VEL,
     IGNORE_YAW_RATE,
     PX4_AUTO_MAIN,
@@ -57,6 +59,7 @@ PX4_TAKEOFF = px4_custom(PX4_AUTO_MAIN, PX4_TAKEOFF_SUB)
 PX4_RTL = px4_custom(PX4_AUTO_MAIN, PX4_RTL_SUB)
 PX4_AUTO_DISARM = 10.0  # s armed on the ground without a take-off (PX4's COM_DISARM_PRFLT)
 GRAVITY = 9.80665
+FORCE = 21196  # ARM_DISARM param2: force (disarm in flight)
 MIN_INTERVAL, MAX_INTERVAL = 0.01, 3600.0  # s of simulated time: telemetry 100 Hz at most
 GCS_RESTART = 2.0  # s: a sender's clock offset this far above its least is a new clock
 MAX_CATCH_UP = 3.0  # s of flight: the most an air start's gate moves a vehicle on
@@ -71,11 +74,28 @@ DEFAULT_INTERVALS = {  # seconds of simulated time
     mavlink.MAVLINK_MSG_ID_VFR_HUD: 0.5,
     mavlink.MAVLINK_MSG_ID_HOME_POSITION: 5.0,
     mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN: 5.0,
+    mavlink.MAVLINK_MSG_ID_GPS_RAW_INT: 1.0,
+    mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1.0,
+    mavlink.MAVLINK_MSG_ID_SYSTEM_TIME: 5.0,
+    mavlink.MAVLINK_MSG_ID_MISSION_CURRENT: 1.0,
 }
 STREAMABLE = set(DEFAULT_INTERVALS)
+ON_REQUEST = {mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION}  # sent when asked, not streamed
+# what this simulator does, as AUTOPILOT_VERSION's capability bits say it
+CAPABILITIES = (mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+                | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+                | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+                | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+                | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT
+                | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+                | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
+                | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY)
 _ADDRESSED = frozenset(("COMMAND_LONG", "COMMAND_INT", "SET_POSITION_TARGET_GLOBAL_INT",
                         "SET_POSITION_TARGET_LOCAL_NED", "SET_MODE", "PARAM_SET",
-                        "PARAM_REQUEST_READ", "PARAM_REQUEST_LIST"))
+                        "PARAM_REQUEST_READ", "PARAM_REQUEST_LIST", "MISSION_REQUEST_LIST",
+                        "MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_COUNT",
+                        "MISSION_ITEM_INT", "MISSION_ITEM", "MISSION_CLEAR_ALL",
+                        "MISSION_SET_CURRENT"))
 ARM_WAITING = "Arm: AHRS: waiting for home"  # what ArduPlane SITL says while it settles
 
 
@@ -99,7 +119,7 @@ class Autopilot:
     """One vehicle's link behaviour. ``index`` is its slot in the vectorised state."""
 
     def __init__(self, index: int, ident: str, sysid: int, channel: Channel, geo: Geodetic,
-                 gcs_sysid: int, flavour: str, home: tuple[float, float, float],
+                 gcs_sysid: int | None, flavour: str, home: tuple[float, float, float],
                  timeout: float, loiter_radius: float, takeoff_alt: float = 60.0,
                  ready_after: float = 0.0, refuse_arm: str | None = None,
                  airspeeds: tuple[float, float, float] = (0.0, 0.0, math.inf)) -> None:
@@ -126,7 +146,15 @@ class Autopilot:
         self._prev_velocity: tuple[float, float, float] | None = None
         self.goto_speed = 0.0
         self.gcs_offset: float | None = None
-        self.sync_offset: float | None = None  # the GCS's clock, from its TIMESYNC requests
+        # each ground station's clock, from its TIMESYNC requests (sysid -> least offset)
+        self.sync_offsets: dict[int, float] = {}
+        # stored missions, fences and rally points (MAV_MISSION_TYPE -> items), and an
+        # upload in progress (type -> (count, items so far))
+        self.missions: dict[int, list[Message]] = {0: [], 1: [], 2: []}
+        self._upload: dict[int, tuple[int, list[Message]]] = {}
+        self.mission_current = 0
+        self._last_alt: tuple[float, float] | None = None  # (t, alt) for vertical speed
+        self._climb_rate = 0.0
         self.pending_requests: list[int] = []
         self.changed_intervals: list[int] = []
         self.stats = Stats()
@@ -146,7 +174,8 @@ class Autopilot:
         self.custom_mode = 0 if self.flavour == "ardupilot" else PX4_HOLD
         self.intervals = dict(DEFAULT_INTERVALS)
         self.changed_intervals.extend(self.intervals)
-        self.gcs_offset = self.sync_offset = None
+        self.gcs_offset = None
+        self.sync_offsets.clear()
         self._prev_position = self._prev_velocity = None
         self.last_setpoint = None
 
@@ -176,7 +205,8 @@ class Autopilot:
     def handle(self, msg: Message, t: float, s: V.VehicleState, cmd: V.Command) -> None:
         """React to one message at simulated time ``t``; may change ``cmd`` in place."""
         name = msg.get_type()
-        if name in _ADDRESSED and (msg.get_srcSystem() != self.gcs_sysid
+        src = msg.get_srcSystem()
+        if name in _ADDRESSED and ((self.gcs_sysid is not None and src != self.gcs_sysid)
                                    or msg.target_system not in (0, self.sysid)):
             self.stats.ignored_commands += 1  # not the ground station, or not for us
             return
@@ -194,9 +224,73 @@ class Autopilot:
         elif name == "TIMESYNC" and msg.tc1 == 0:  # a request: answer with our time
             self.outbox.append(mavlink.MAVLink_timesync_message(
                 max(1, int((t - self.boot_t) * 1e9)), msg.ts1))  # time_boot_ms's base
-            if msg.get_srcSystem() == self.gcs_sysid:
-                # the least: the ground station's clock (a new one: it restarted)
-                self.sync_offset = _least(self.sync_offset, t - msg.ts1 * 1e-9)
+            # the least per sender: that ground station's clock (a new one: it restarted)
+            self.sync_offsets[src] = _least(self.sync_offsets.get(src), t - msg.ts1 * 1e-9)
+        elif name.startswith("MISSION_"):
+            self._mission(msg, name, src)
+
+    def _mission(self, m: Message, name: str, src: int) -> None:
+        """The mission protocol (missions, fences, rally points: MAV_MISSION_TYPE 0-2):
+        list, download, upload, clear, set current. Items are stored for the run; this
+        simulator has no AUTO mode, so a mission is kept, not flown."""
+        kind = getattr(m, "mission_type", 0)
+        if kind not in self.missions:
+            self.outbox.append(mavlink.MAVLink_mission_ack_message(
+                src, m.get_srcComponent(), mavlink.MAV_MISSION_UNSUPPORTED, kind))
+            return
+        comp = m.get_srcComponent()
+        if name == "MISSION_REQUEST_LIST":
+            self.outbox.append(mavlink.MAVLink_mission_count_message(
+                src, comp, len(self.missions[kind]), kind))
+        elif name in ("MISSION_REQUEST_INT", "MISSION_REQUEST"):
+            items = self.missions[kind]
+            if not 0 <= m.seq < len(items):
+                self.outbox.append(mavlink.MAVLink_mission_ack_message(
+                    src, comp, mavlink.MAV_MISSION_INVALID_SEQUENCE, kind))
+                return
+            it = items[m.seq]
+            self.outbox.append(mavlink.MAVLink_mission_item_int_message(
+                src, comp, m.seq, it.frame, it.command, int(m.seq == self.mission_current),
+                it.autocontinue, it.param1, it.param2, it.param3, it.param4, it.x, it.y, it.z,
+                kind))
+        elif name == "MISSION_COUNT":
+            if m.count == 0:
+                self.missions[kind] = []
+                self.outbox.append(mavlink.MAVLink_mission_ack_message(
+                    src, comp, mavlink.MAV_MISSION_ACCEPTED, kind))
+                return
+            self._upload[kind] = (m.count, [])
+            self.outbox.append(mavlink.MAVLink_mission_request_int_message(src, comp, 0, kind))
+        elif name in ("MISSION_ITEM_INT", "MISSION_ITEM"):
+            if kind not in self._upload:
+                return  # not uploading: a stray item
+            count, got = self._upload[kind]
+            if m.seq != len(got):  # out of order: ask again for the one wanted
+                self.outbox.append(mavlink.MAVLink_mission_request_int_message(
+                    src, comp, len(got), kind))
+                return
+            if name == "MISSION_ITEM":  # float degrees: keep it as MISSION_ITEM_INT does
+                m = mavlink.MAVLink_mission_item_int_message(
+                    m.target_system, m.target_component, m.seq, m.frame, m.command, m.current,
+                    m.autocontinue, m.param1, m.param2, m.param3, m.param4,
+                    round(m.x * 1e7), round(m.y * 1e7), m.z, kind)
+            got.append(m)
+            if len(got) < count:
+                self.outbox.append(mavlink.MAVLink_mission_request_int_message(
+                    src, comp, len(got), kind))
+            else:
+                self.missions[kind] = got
+                del self._upload[kind]
+                self.outbox.append(mavlink.MAVLink_mission_ack_message(
+                    src, comp, mavlink.MAV_MISSION_ACCEPTED, kind))
+        elif name == "MISSION_CLEAR_ALL":
+            self.missions[kind] = []
+            self.outbox.append(mavlink.MAVLink_mission_ack_message(
+                src, comp, mavlink.MAV_MISSION_ACCEPTED, kind))
+        elif name == "MISSION_SET_CURRENT":
+            if 0 <= m.seq < max(len(self.missions[0]), 1):
+                self.mission_current = m.seq
+            self.outbox.append(mavlink.MAVLink_mission_current_message(self.mission_current))
 
     def _param(self, m: Message, name: str) -> None:
         names = list(self.params)
@@ -224,6 +318,9 @@ class Autopilot:
         i = self.index
         if c == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
             arm = m.param1 >= 0.5
+            if not arm and self.armed and s.airborne[i] and round(m.param2) != FORCE:
+                self.text(mavlink.MAV_SEVERITY_CRITICAL, "Disarm: refused, flying")
+                return mavlink.MAV_RESULT_FAILED  # ArduPlane: only forced (21196) in flight
             if arm and not self.armed and (t < self.ready_after or self.refuse_arm):
                 self.text(mavlink.MAV_SEVERITY_CRITICAL, f"Arm: {self.refuse_arm}"
                           if self.refuse_arm else ARM_WAITING)
@@ -272,10 +369,28 @@ class Autopilot:
             return mavlink.MAV_RESULT_ACCEPTED
         if c == mavlink.MAV_CMD_REQUEST_MESSAGE:
             msg_id = int(m.param1)
-            if msg_id not in STREAMABLE:
+            if msg_id not in STREAMABLE and msg_id not in ON_REQUEST:
                 return mavlink.MAV_RESULT_DENIED
             self.pending_requests.append(msg_id)
             return mavlink.MAV_RESULT_ACCEPTED
+        if c == mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+            self.pending_requests.append(mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
+            return mavlink.MAV_RESULT_ACCEPTED
+        if c == mavlink.MAV_CMD_GET_HOME_POSITION:
+            self.pending_requests.append(mavlink.MAVLINK_MSG_ID_HOME_POSITION)
+            return mavlink.MAV_RESULT_ACCEPTED
+        if c == mavlink.MAV_CMD_DO_CHANGE_SPEED:
+            speed = m.param2
+            if speed > 0:
+                if not self.params["AIRSPEED_MIN"] <= speed <= self.params["AIRSPEED_MAX"]:
+                    return mavlink.MAV_RESULT_FAILED
+                self.goto_speed = float(speed)
+                cmd.speed[i] = self.goto_speed
+            return mavlink.MAV_RESULT_ACCEPTED
+        if c == mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+            rtl = ARDUPLANE_RTL if self.flavour == "ardupilot" else PX4_RTL
+            return mavlink.MAV_RESULT_ACCEPTED if self._set_mode(rtl, s, cmd) \
+                else mavlink.MAV_RESULT_DENIED
         if c == mavlink.MAV_CMD_DO_REPOSITION:
             if is_int:
                 lat, lon = m.x * 1e-7, m.y * 1e-7
@@ -383,22 +498,49 @@ class Autopilot:
                   cmd: V.Command) -> None:
         if not (self.guided and self.armed):
             return
-        self.stats.setpoints += 1
+        i = self.index
         if local:
+            if m.coordinate_frame not in (mavlink.MAV_FRAME_LOCAL_NED,
+                                          mavlink.MAV_FRAME_LOCAL_OFFSET_NED):
+                self.stats.unsupported_commands += 1  # body frames: not flown
+                return
             x, y, alt = self.home[0] + m.y, self.home[1] + m.x, self.home[2] - m.z
         else:
-            x, y, alt = self.geo.to_enu(m.lat_int * 1e-7, m.lon_int * 1e-7, m.alt)
+            frame = m.coordinate_frame
+            if frame in (mavlink.MAV_FRAME_GLOBAL, mavlink.MAV_FRAME_GLOBAL_INT):
+                amsl = m.alt
+            elif frame in (mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT,
+                           mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT):
+                amsl = self.geo.alt0 + self.home[2] + m.alt  # above home
+            else:  # terrain frames: this simulator has no terrain
+                self.stats.unsupported_commands += 1
+                return
+            x, y, alt = self.geo.to_enu(m.lat_int * 1e-7, m.lon_int * 1e-7, amsl)
+        self.stats.setpoints += 1
+        if m.type_mask & IGNORE_POS == IGNORE_POS:
+            # velocity only: fly that velocity (its course, at its speed), where it is
+            if m.type_mask & IGNORE_VEL == IGNORE_VEL:
+                return  # nothing to fly
+            ve, vn = m.vy, m.vx
+            if math.hypot(ve, vn) > 0.1:
+                cmd.mode[i], cmd.course[i] = V.COURSE, math.atan2(vn, ve)
+                cmd.speed[i], cmd.accel[i] = math.hypot(ve, vn), GRAVITY
+                cmd.alt_ref[i] = s.alt[i]
+                self.last_setpoint = t
+                if self.armed:
+                    self.started = True
+            return
         # The setpoint holds at the sender's time_boot_ms; map that onto this clock by the
         # least offset seen (the least latency), so transport delay does not lag the
         # reference (it matters at high speed-ups).
         self.gcs_offset = _least(self.gcs_offset, t - m.time_boot_ms * 1e-3)
-        if self.sync_offset is not None and 0.0 < self.gcs_offset - self.sync_offset \
-                < GCS_RESTART:
+        sync = self.sync_offsets.get(m.get_srcSystem())
+        if sync is not None and 0.0 < self.gcs_offset - sync < GCS_RESTART:
             # TIMESYNC requests date the same clock, and many came first: their least
             # delay dates the first setpoints too (the start gate's included)
-            self.gcs_offset = self.sync_offset
+            self.gcs_offset = sync
         if not self.started and s.airborne[self.index]:
-            self._catch_up(t, m.time_boot_ms * 1e-3, x, y, s)
+            self._catch_up(t, m.time_boot_ms * 1e-3, x, y, sync, s)
         t = min(t, m.time_boot_ms * 1e-3 + self.gcs_offset)
         w_ref = 0.0 if m.type_mask & IGNORE_YAW_RATE else -m.yaw_rate
         vx: float | None
@@ -419,12 +561,13 @@ class Autopilot:
             vx = vy = None
         self._prev_position = (x, y, t)
         self.last_setpoint = t
-        if vx is None:
+        if vx is None or (m.type_mask & IGNORE_VEL and math.hypot(vx, vy) < 1.0):
+            # a position alone, or one that stands still: flown to and circled (ArduPlane)
             self._go(V.GOTO, t, cmd, px=x, py=y, alt=alt)
             return
         self._go(V.TRACK, t, cmd, px=x, py=y, alt=alt, vx=vx, vy=vy, w_ref=w_ref)
 
-    def _catch_up(self, now: float, stamp: float, x: float, y: float,
+    def _catch_up(self, now: float, stamp: float, x: float, y: float, sync: float | None,
                   s: V.VehicleState) -> None:
         """An air start's gate. The vehicle waits at its start state (flying it, as far as
         the mission is concerned) for its first setpoint, whose position ``(x, y)`` holds
@@ -437,8 +580,8 @@ class Autopilot:
         vehicle is."""
         i = self.index
         late = 0.0
-        if self.sync_offset is not None:
-            late = min(max(now - (stamp + self.sync_offset), 0.0), MAX_CATCH_UP)
+        if sync is not None:
+            late = min(max(now - (stamp + sync), 0.0), MAX_CATCH_UP)
         c, sn = math.cos(s.th[i]), math.sin(s.th[i])
         along = (x - s.x[i]) * c + (y - s.y[i]) * sn
         if abs(along) > MAX_CATCH_UP * s.v[i]:
@@ -491,6 +634,16 @@ class Autopilot:
             cmd.radius[i], cmd.turn[i] = self.loiter_radius, 1.0
 
     # -- outgoing ----------------------------------------------------------------------
+    def _climb(self, t: float, alt: float) -> float:
+        """Vertical speed (m/s, up) from the altitude's change since the last sample."""
+        last = self._last_alt
+        if last is None or t - last[0] >= 0.05:
+            rate = 0.0 if last is None or t <= last[0] else (alt - last[1]) / (t - last[0])
+            self._last_alt = (t, alt)
+            self._climb_rate = rate
+        return self._climb_rate
+
+
     def telemetry(self, msg_id: int, t: float, boot_ms: int, s: V.VehicleState,
                   errors: int, rng_noise: tuple[float, float],
                   wind: tuple[float, float] = (0.0, 0.0)) -> Message:
@@ -502,6 +655,26 @@ class Autopilot:
         # ground velocity: the air velocity plus the wind, once in the air
         we, wn = wind if s.airborne[i] else (0.0, 0.0)
         ve, vn = v * math.cos(th) + we, v * math.sin(th) + wn
+        climb = self._climb(t, alt)
+        if msg_id == mavlink.MAVLINK_MSG_ID_GPS_RAW_INT:
+            lat, lon, alt_amsl = self.geo.to_int(x, y, alt)
+            cog = round(math.degrees(math.atan2(ve, vn)) % 360 * 100) % 36000
+            return mavlink.MAVLink_gps_raw_int_message(
+                boot_ms * 1000, mavlink.GPS_FIX_TYPE_3D_FIX, lat, lon, round(alt_amsl * 1000),
+                80, 120, round(math.hypot(ve, vn) * 100), cog, 12)
+        if msg_id == mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
+            return mavlink.MAVLink_extended_sys_state_message(
+                mavlink.MAV_VTOL_STATE_UNDEFINED, mavlink.MAV_LANDED_STATE_IN_AIR
+                if s.airborne[i] else mavlink.MAV_LANDED_STATE_ON_GROUND)
+        if msg_id == mavlink.MAVLINK_MSG_ID_SYSTEM_TIME:
+            return mavlink.MAVLink_system_time_message(int(time.time() * 1e6), boot_ms)
+        if msg_id == mavlink.MAVLINK_MSG_ID_MISSION_CURRENT:
+            return mavlink.MAVLink_mission_current_message(self.mission_current)
+        if msg_id == mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
+            ap = self.flavour == "ardupilot"
+            return mavlink.MAVLink_autopilot_version_message(
+                CAPABILITIES, (4 << 24) | (5 << 16) if ap else (1 << 24) | (14 << 16), 0, 0, 0,
+                list(b"phantom\0"), [0] * 8, [0] * 8, 0, 0, self.sysid)
         if msg_id == mavlink.MAVLINK_MSG_ID_HEARTBEAT:
             base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (
                 mavlink.MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0)
@@ -516,20 +689,26 @@ class Autopilot:
             lat, lon, alt_amsl = self.geo.to_int(x, y, alt)
             return mavlink.MAVLink_global_position_int_message(
                 boot_ms, lat, lon, round(alt_amsl * 1000), round((alt - self.home[2]) * 1000),
-                round(vn * 100), round(ve * 100), 0, round(math.degrees(yaw) % 360 * 100) % 36000)
+                round(vn * 100), round(ve * 100), round(-climb * 100),
+                round(math.degrees(yaw) % 360 * 100) % 36000)
         if msg_id == mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
             return mavlink.MAVLink_local_position_ned_message(
-                boot_ms, y - self.home[1], x - self.home[0], self.home[2] - alt, vn, ve, 0.0)
+                boot_ms, y - self.home[1], x - self.home[0], self.home[2] - alt, vn, ve, -climb)
         if msg_id == mavlink.MAVLINK_MSG_ID_ATTITUDE:
             roll = math.atan(v * w / GRAVITY)  # coordinated turn, banked left for w > 0
             return mavlink.MAVLink_attitude_message(boot_ms, -roll, 0.0, yaw, 0.0, 0.0, -w)
         if msg_id == mavlink.MAVLINK_MSG_ID_VFR_HUD:
             return mavlink.MAVLink_vfr_hud_message(
                 v, math.hypot(ve, vn), round(math.degrees(yaw)) % 360,
-                60 if self.armed and (s.airborne[i] or v > 0) else 0, origin_alt + alt, 0.0)
+                60 if self.armed and (s.airborne[i] or v > 0) else 0, origin_alt + alt, climb)
         if msg_id == mavlink.MAVLINK_MSG_ID_SYS_STATUS:
-            sensors = (mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink.MAV_SYS_STATUS_SENSOR_GPS
-                       | mavlink.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE)
+            sensors = (mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO
+                       | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+                       | mavlink.MAV_SYS_STATUS_SENSOR_3D_MAG
+                       | mavlink.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+                       | mavlink.MAV_SYS_STATUS_SENSOR_DIFFERENTIAL_PRESSURE
+                       | mavlink.MAV_SYS_STATUS_SENSOR_GPS | mavlink.MAV_SYS_STATUS_AHRS
+                       | mavlink.MAV_SYS_STATUS_SENSOR_BATTERY)
             prearm = mavlink.MAV_SYS_STATUS_PREARM_CHECK
             health = sensors | (prearm if t >= self.ready_after else 0)
             return mavlink.MAVLink_sys_status_message(

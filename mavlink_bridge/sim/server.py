@@ -60,7 +60,7 @@ class SimConfig:
     vehicles: tuple[SimVehicle, ...]
     origin: tuple[float, float, float]
     speedup: float = 1.0
-    gcs_sysid: int = 255
+    gcs_sysid: int | None = None  # obey only this system (None: any, as ArduPilot does)
     signing: str | None = None
     timeout: float = 1.5  # s of simulated time without setpoints before loitering
     flavour: str = "ardupilot"
