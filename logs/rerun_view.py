@@ -15,11 +15,11 @@ import math
 import os
 import shutil
 import signal
-import socket
 import subprocess
 import sys
 import time
 from collections import defaultdict
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from urllib.parse import quote
@@ -82,21 +82,21 @@ def check_mode(mode: str) -> None:
 
 class Served:
     """A Rerun web viewer and gRPC proxy in its own process (the ``rerun`` of this
-    environment), bound to ``bind`` (loopback by default), on free ports near Rerun's own
-    (9876 for gRPC, 9090 for the web viewer). It keeps serving until :meth:`stop`."""
+    environment), bound to ``bind`` on ``grpc_port`` and ``web_port`` (the caller picks
+    free ones); ``ready()`` tells when it listens. It keeps serving until :meth:`stop`."""
 
-    def __init__(self, bind: str = "127.0.0.1", grpc_port: int = 9876,
-                 web_port: int = 9090, timeout: float = 20.0) -> None:
+    def __init__(self, bind: str, grpc_port: int, web_port: int, ready: Callable[[], bool],
+                 timeout: float = 20.0) -> None:
         binary = _rerun_binary()
         self.host = "127.0.0.1" if bind in ("0.0.0.0", "::") else bind
-        self.grpc_port, self.web_port = _free_tcp(bind, grpc_port), _free_tcp(bind, web_port)
+        self.grpc_port, self.web_port = grpc_port, web_port
         self.proc = subprocess.Popen(
             [binary, "--serve-web", "--bind", bind, "--port", str(self.grpc_port),
              "--web-viewer-port", str(self.web_port), "--server-memory-limit", "2GiB"],
             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True,
             preexec_fn=_die_with_parent)
         deadline = time.monotonic() + timeout
-        while not _listening(self.host, self.grpc_port):
+        while not ready():
             if self.proc.poll() is not None or time.monotonic() > deadline:
                 self.stop()
                 raise LogError("serve", f"the Rerun server did not start on {bind}:"
@@ -149,26 +149,6 @@ def _die_with_parent() -> None:
 
         with contextlib.suppress(OSError, AttributeError):
             ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # SET_PDEATHSIG
-
-
-def _free_tcp(bind: str, preferred: int) -> int:
-    """``preferred`` if it can be bound on ``bind``, else a free port the system picks."""
-    for port in (preferred, 0):
-        with socket.socket(socket.AF_INET6 if ":" in bind else socket.AF_INET) as sock:
-            try:
-                sock.bind((bind, port))
-                return sock.getsockname()[1]
-            except OSError:
-                continue
-    raise LogError("serve", f"no free TCP port on {bind}")
-
-
-def _listening(host: str, port: int) -> bool:
-    try:
-        with socket.create_connection((host, port), timeout=0.2):
-            return True
-    except OSError:
-        return False
 
 
 def open_recording(mode: str, served: Served | None = None) -> rr.RecordingStream:

@@ -89,6 +89,28 @@ def udp_port_holder(port: int) -> str | None:
     return None
 
 
+def free_tcp_port(bind: str, preferred: int) -> int:
+    """``preferred`` if it can be bound on ``bind``, else a free TCP port the system picks
+    (for a server this tool starts, e.g. Rerun's viewer)."""
+    for port in (preferred, 0):
+        with socket.socket(socket.AF_INET6 if ":" in bind else socket.AF_INET) as sock:
+            try:
+                sock.bind((bind, port))
+                return sock.getsockname()[1]
+            except OSError:
+                continue
+    raise BridgeError(f"no free TCP port on {bind}")
+
+
+def tcp_listening(host: str, port: int) -> bool:
+    """Whether something accepts TCP connections on ``host:port``."""
+    try:
+        with socket.create_connection((host, port), timeout=0.2):
+            return True
+    except OSError:
+        return False
+
+
 TWO_PEERS_S = 2.0  # wall s: two senders of one system id heard within this are two vehicles
 
 

@@ -439,8 +439,11 @@ def _flight(args: argparse.Namespace, m, out: Path, urls: dict[str, str],
     served = None
     if args.rerun == "serve":
         from logs.rerun_view import Served
+        from mavlink_bridge.link import free_tcp_port, tcp_listening
 
-        served = Served(args.bind)
+        grpc, web = free_tcp_port(args.bind, 9876), free_tcp_port(args.bind, 9090)
+        probe = "127.0.0.1" if args.bind in ("0.0.0.0", "::") else args.bind
+        served = Served(args.bind, grpc, web, lambda: tcp_listening(probe, grpc))
         opts = dataclasses.replace(opts, served=served)
         print(f"rerun: open {served.url}", flush=True)
     try:
