@@ -436,8 +436,17 @@ class Flight:
         behind = f" SETPOINT RATE {100 * rate:.0f}%" if rate is not None and rate < 0.95 \
             else ""
         line = f"{self.phase}{clock}{behind}  " + " | ".join(parts)
+        width = shutil.get_terminal_size((100, 24)).columns if self._tty else 200
+        if len(line) >= width:  # a large team: the summary of it, worst first
+            errs = {s.id: e for s in self.bridge.sessions
+                    if (e := self._tracking_error(s)) is not None}
+            lost = [s.id for s in self.bridge.sessions if s.lost]
+            worst = max(errs, key=lambda v: errs[v]) if errs else None
+            line = (f"{self.phase}{clock}{behind}  {len(self.bridge.sessions)} vehicles, "
+                    f"{sum(s.armed for s in self.bridge.sessions)} armed, "
+                    f"{len(lost)} lost{' (' + ', '.join(lost[:3]) + ')' if lost else ''}"
+                    + (f", worst {worst} {errs[worst]:.1f}m" if worst else ""))
         if self._tty:
-            width = shutil.get_terminal_size((100, 24)).columns
             self.out.write("\r" + line[:width - 1].ljust(width - 1))
         else:
             self.out.write(line + "\n")

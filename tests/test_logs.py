@@ -254,9 +254,9 @@ def test_sigkill_at_64_vehicles_loses_at_most_a_second_of_the_log(tmp_path):
     base = "50540"
     with Sim("--port-base", base, mission=str(mission), timeout=60.0):
         proc = subprocess.Popen(
-            [sys.executable, "-m", "mission.cli", "fly", str(mission), "--quiet",
+            [sys.executable, "-m", "mission.cli", "fly", str(mission),
              "--port-base", base, "--out", str(out)], cwd=ROOT,
-            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
         deadline = time.monotonic() + 60
         while time.monotonic() < deadline and not (out.exists() and out.stat().st_size
                                                    > 200_000):
@@ -264,7 +264,11 @@ def test_sigkill_at_64_vehicles_loses_at_most_a_second_of_the_log(tmp_path):
         time.sleep(6.0)  # well into the run
         proc.send_signal(signal.SIGKILL)
         killed = time.time()
-        proc.wait(10)
+        status = proc.communicate(timeout=10)[0].splitlines()
+    # not a terminal: a status line every 5 s, and a team this large summarised in it
+    runs = [line for line in status if line.startswith("run t=")]
+    assert runs and all("64 vehicles, " in r and len(r) < 200 for r in runs), status[-5:]
+    assert "64 vehicles, 64 armed, 0 lost, worst U" in runs[-1], runs
     log = LogReader(out)
     start = next(m for _, _, m in log.messages(["/flight"]))
     t_kill = (killed - start["start_unix"]) * start["speedup"]
