@@ -218,6 +218,8 @@ def replay_to_rerun(log: LogReader, rec: rr.RecordingStream) -> int:
     tracks: dict[str, list[tuple[float, float, float]]] = defaultdict(list)
     n = 0
     for topic, _, m in log.messages(topics, ordered=False):  # every series is sorted below
+        if topics is None and not _wanted(topic):
+            continue  # an unfinished log is read whole: count what a finished one gives
         n += 1
         if topic == "/mission":
             mission = m

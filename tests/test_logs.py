@@ -432,3 +432,25 @@ def test_rerun_limit_lines_are_named_by_whose_limit_and_north_is_up():
     assert any(p.startswith("/turn_rate/limit_bound/") for p in fake.names)
     # the top-down view draws north up: R2, south of R1, is drawn below it
     assert top([[0.0, -4000.0]])[0, 1] > top([[0.0, 0.0]])[0, 1]
+
+
+def test_a_recovered_log_replays_as_many_messages_as_its_finished_self(flight_log, tmp_path):
+    """The same flight, finished and with its summary and footer torn off (as a SIGKILL
+    leaves it): `replay --rrd` reads the same messages from both and says so."""
+    import struct
+
+    from mcap.reader import FOOTER_SIZE
+
+    data = flight_log.read_bytes()
+    # the footer (opcode 1 byte, length 8, summary_start 8, ...) ends before 8 bytes of magic
+    summary_start = struct.unpack_from("<Q", data, len(data) - 8 - FOOTER_SIZE + 9)[0]
+    assert 0 < summary_start < len(data) - FOOTER_SIZE
+    torn = tmp_path / "torn.mcap"
+    torn.write_bytes(data[:summary_start])
+    assert not LogReader(torn).complete
+    said = []
+    for path in (flight_log, torn):
+        res = run_cli("replay", str(path), "--rrd", str(tmp_path / f"{path.stem}.rrd"))
+        assert res.code == 0, res.err
+        said.append(int(res.out.split("replayed ")[1].split()[0]))
+    assert said[0] == said[1] > 1000, said
