@@ -119,3 +119,25 @@ def test_disarm_in_flight_needs_force_and_relative_altitude_is_above_home(gcs):
     assert climbed is not None and climbed.vz < 0  # climbing, NED vz up is negative
     assert _command(gcs, M.MAV_CMD_COMPONENT_ARM_DISARM, 0) == M.MAV_RESULT_FAILED
     assert _command(gcs, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 21196) == 0
+
+
+def test_altitudes_agree_and_a_relative_reposition_is_above_home(gcs):
+    """MAVProxy's `guided LAT LON ALT` is DO_REPOSITION in COMMAND_INT, frame 3 (above
+    home): flown at home + ALT, not at ALT above sea level; VFR_HUD's altitude is the GPS's."""
+    pos = gcs.recv_match(type="GLOBAL_POSITION_INT", blocking=True, timeout=3)
+    hud = gcs.recv_match(type="VFR_HUD", blocking=True, timeout=3)
+    assert abs(hud.alt - pos.alt / 1000) < 1.0, (hud.alt, pos.alt / 1000)
+    assert _command(gcs, M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 15) == 0
+    _command(gcs, M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    target = pos.relative_alt / 1000 + 20.0
+    gcs.mav.command_int_send(1, 1, M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_CMD_DO_REPOSITION,
+                             0, 0, -1, 0, 0, 0, pos.lat + 50000, pos.lon, target)
+    ack = gcs.recv_match(type="COMMAND_ACK", blocking=True, timeout=3,
+                         condition=f"COMMAND_ACK.command == {M.MAV_CMD_DO_REPOSITION}")
+    assert ack.result == 0
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline:
+        p = gcs.recv_match(type="GLOBAL_POSITION_INT", blocking=True, timeout=1)
+        if p is not None and p.relative_alt / 1000 > target - 1.0:
+            break
+    assert p.relative_alt / 1000 > target - 1.0 and p.vz <= 0  # up to it, not diving

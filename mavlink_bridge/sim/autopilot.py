@@ -161,6 +161,19 @@ class Autopilot:
         self.boot_t = 0.0  # simulated time of the last (re)boot
         self.silent_until = 0.0  # a rebooting vehicle sends and hears nothing until then
 
+    def _up_here(self, s: V.VehicleState, amsl: float) -> float:
+        """The simulator's altitude (ENU up) of ``amsl`` where the vehicle is."""
+        i = self.index
+        lat, lon, _ = self.geo.to_geodetic(s.x[i], s.y[i], s.alt[i])
+        return self.geo.to_enu(lat, lon, amsl)[2]
+
+    @property
+    def home_amsl(self) -> float:
+        """Home's altitude above mean sea level, by the one geodetic conversion every
+        reported position uses (ENU up drifts from it away from the origin: the earth's
+        curvature, 20 m at 16 km)."""
+        return self.geo.to_geodetic(*self.home)[2]
+
     def boot_ms(self, t: float) -> int:
         """``time_boot_ms`` at simulated time ``t``: from the last (re)boot."""
         return int((t - self.boot_t) * 1000)
@@ -396,7 +409,14 @@ class Autopilot:
                 lat, lon = m.x * 1e-7, m.y * 1e-7
             else:
                 lat, lon = m.param5, m.param6
-            x, y, alt = self.geo.to_enu(lat, lon, m.z if is_int else m.param7)
+            z = m.z if is_int else m.param7
+            if is_int and m.frame in (mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT,
+                                      mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT):
+                z += self.home_amsl  # above home (MAVProxy's guided)
+            elif is_int and m.frame not in (mavlink.MAV_FRAME_GLOBAL,
+                                            mavlink.MAV_FRAME_GLOBAL_INT):
+                return mavlink.MAV_RESULT_DENIED  # terrain frames: no terrain here
+            x, y, alt = self.geo.to_enu(lat, lon, z)
             if int(m.param2) & mavlink.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE:
                 self._set_mode(ARDUPLANE_GUIDED if self.flavour == "ardupilot"
                                else PX4_OFFBOARD_MAIN << 16, s, cmd)
@@ -429,10 +449,10 @@ class Autopilot:
             if z in (0.0, -1.0):
                 return mavlink.MAV_RESULT_DENIED
             if frame in (mavlink.MAV_FRAME_GLOBAL, mavlink.MAV_FRAME_GLOBAL_INT):
-                cmd.alt_ref[i] = z - self.geo.alt0
+                cmd.alt_ref[i] = self._up_here(s, z)
             elif frame in (mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT,
                            mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT):
-                cmd.alt_ref[i] = self.home[2] + z
+                cmd.alt_ref[i] = self._up_here(s, self.home_amsl + z)
             else:
                 return mavlink.MAV_RESULT_DENIED
             return mavlink.MAV_RESULT_ACCEPTED
@@ -511,7 +531,7 @@ class Autopilot:
                 amsl = m.alt
             elif frame in (mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT,
                            mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT):
-                amsl = self.geo.alt0 + self.home[2] + m.alt  # above home
+                amsl = self.home_amsl + m.alt  # above home
             else:  # terrain frames: this simulator has no terrain
                 self.stats.unsupported_commands += 1
                 return
@@ -651,7 +671,6 @@ class Autopilot:
         x, y = s.x[i] + rng_noise[0], s.y[i] + rng_noise[1]
         alt, th, v, w = s.alt[i], s.th[i], s.v[i], s.w[i]
         yaw = yaw_from_heading(th)
-        origin_alt = self.geo.alt0
         # ground velocity: the air velocity plus the wind, once in the air
         we, wn = wind if s.airborne[i] else (0.0, 0.0)
         ve, vn = v * math.cos(th) + we, v * math.sin(th) + wn
@@ -688,7 +707,8 @@ class Autopilot:
         if msg_id == mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
             lat, lon, alt_amsl = self.geo.to_int(x, y, alt)
             return mavlink.MAVLink_global_position_int_message(
-                boot_ms, lat, lon, round(alt_amsl * 1000), round((alt - self.home[2]) * 1000),
+                boot_ms, lat, lon, round(alt_amsl * 1000),
+                round((alt_amsl - self.home_amsl) * 1000),
                 round(vn * 100), round(ve * 100), round(-climb * 100),
                 round(math.degrees(yaw) % 360 * 100) % 36000)
         if msg_id == mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
@@ -700,8 +720,10 @@ class Autopilot:
         if msg_id == mavlink.MAVLINK_MSG_ID_VFR_HUD:
             return mavlink.MAVLink_vfr_hud_message(
                 v, math.hypot(ve, vn), round(math.degrees(yaw)) % 360,
-                60 if self.armed and (s.airborne[i] or v > 0) else 0, origin_alt + alt, climb)
+                60 if self.armed and (s.airborne[i] or v > 0) else 0,
+                self.geo.to_geodetic(x, y, alt)[2], climb)  # the same AMSL as the GPS
         if msg_id == mavlink.MAVLINK_MSG_ID_SYS_STATUS:
+            fence = mavlink.MAV_SYS_STATUS_GEOFENCE  # present, not enabled, not breached
             sensors = (mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO
                        | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
                        | mavlink.MAV_SYS_STATUS_SENSOR_3D_MAG
@@ -712,7 +734,8 @@ class Autopilot:
             prearm = mavlink.MAV_SYS_STATUS_PREARM_CHECK
             health = sensors | (prearm if t >= self.ready_after else 0)
             return mavlink.MAVLink_sys_status_message(
-                sensors | prearm, sensors | prearm, health, 150, 12600, 1000, 95, 0,
+                sensors | prearm | fence, sensors | prearm, health | fence, 150, 12600, 1000,
+                95, 0,
                 min(errors, 65535), 0, 0, 0, 0, 0, 0, 0)
         lat, lon, home_amsl = self.geo.to_int(*self.home)
         if msg_id == mavlink.MAVLINK_MSG_ID_HOME_POSITION:
