@@ -44,7 +44,9 @@ TRAFFIC_MAX = 50_000  # link-traffic records queued for the log at most ...
 TRAFFIC_MAX_AGE = 0.5  # ... and none older than this (wall s): dropped, counted
 WINDOW = 4  # horizons kept for interpolation: the live reference never looks further back
 MAX_BREAKS = 10  # limit breaks kept per vehicle
-MAX_UNMEASURED = 1.0  # mission s: a vehicle unmeasured for longer fails the run
+MAX_UNMEASURED = 1.0  # mission s: a vehicle unmeasured for longer fails the run ...
+MIN_UNMEASURED_WALL = 0.25  # ... and never under this many wall seconds (a process's
+# scheduling hiccup at a high speed-up, the simulator's or ours, is not a silent vehicle)
 MIN_RATE_KEPT = 0.9  # a run that kept less of the setpoint rate is not a success
 START_TOLERANCE_S = 5.0  # s of flight: how far from its start state an air start may be
 START_LEAD = 1.0  # mission s: an air start's first setpoints go out this early (jitter)
@@ -95,6 +97,7 @@ class FlightReport:
     rate_kept: float | None = None  # fraction of the setpoint rate kept over the run
     rate_hz: float = 10.0
     log_dropped: int = 0  # link-traffic records the log writer dropped (it fell behind)
+    max_gap: float = MAX_UNMEASURED  # mission s a vehicle may go without a measurement
 
     @property
     def ok(self) -> bool:
@@ -102,7 +105,7 @@ class FlightReport:
             return False
         return self.completed and all(
             not v.limit_breaks and v.lost_at is None and v.fault is None
-            and v.max_gap <= MAX_UNMEASURED
+            and v.max_gap <= self.max_gap
             and v.max_tracking_error <= self.track_tolerance for v in self.vehicles.values())
 
     def lines(self) -> list[str]:
@@ -117,9 +120,9 @@ class FlightReport:
                 "limits broken: " + "; ".join(v.limit_breaks[:3])
             tracked = "" if v.max_tracking_error <= self.track_tolerance else \
                 f" (NOT TRACKED: over {self.track_tolerance:g} m)"
-            if v.max_gap > MAX_UNMEASURED:
+            if v.max_gap > self.max_gap:
                 tracked += (f" (NOT MEASURED for {v.max_gap:.1f} s: no position over "
-                            f"{MAX_UNMEASURED:g} s)")
+                            f"{self.max_gap:g} s)")
             if v.fault is not None:
                 tail += f", {v.fault}"
             out.append(f"  {vid}: max tracking error {v.max_tracking_error:.2f} m{tracked}, "
@@ -671,7 +674,8 @@ class Flight:
             bad_signature=sum(c.bad_signature for c in counters), gates=gate_errors,
             refusals=[f"{s.id}: {r}" for s in bridge.sessions for r in s.refusal_summary()],
             rate_kept=self._rate_kept(self.clock.now()), rate_hz=bridge.rate_hz,
-            log_dropped=self.traffic_dropped)
+            log_dropped=self.traffic_dropped,
+            max_gap=max(MAX_UNMEASURED, MIN_UNMEASURED_WALL * self.opts.speedup))
         if self.flight_writer is not None:
             for line in report.lines():
                 self.flight_writer.log(report.t_end, "info" if report.ok else "error",

@@ -111,8 +111,10 @@ def test_rrd_passes_rerun_verify(flight_log, tmp_path):
 
 def test_live_rerun_file_passes_verify(tmp_path):
     out = tmp_path / "live.rrd"
-    with Sim("--speedup", SPEEDUP, "--port-base", "39540"):
-        res = fly("--speedup", SPEEDUP, "--port-base", "39540", "--rerun", str(out),
+    # 10x: a live view costs the flight loop time, and at 20x on a busy two-core machine
+    # the run rightly fails for keeping under 90 % of its setpoint rate
+    with Sim("--speedup", "10", "--port-base", "39540"):
+        res = fly("--speedup", "10", "--port-base", "39540", "--rerun", str(out),
                   "--out", str(tmp_path / "live.mcap"))
     assert res.returncode == 0, res.stdout + res.stderr
     rerun = Path(sys.executable).parent / "rerun"
