@@ -141,3 +141,17 @@ def test_altitudes_agree_and_a_relative_reposition_is_above_home(gcs):
         if p is not None and p.relative_alt / 1000 > target - 1.0:
             break
     assert p.relative_alt / 1000 > target - 1.0 and p.vz <= 0  # up to it, not diving
+
+
+def test_ftp_is_answered_not_served(gcs):
+    """MAVProxy asks for its parameters by FTP first: a NAK (file not found) lets it fall
+    back at once to the parameter protocol, instead of timing out."""
+    import struct
+
+    name = b"@PARAM/param.pck"
+    req = struct.pack("<HBBBBBBI", 7, 0, 4, len(name), 0, 0, 0, 0) + name  # OpenFileRO
+    gcs.mav.file_transfer_protocol_send(0, 1, 1, list(req.ljust(251, b"\0")))
+    reply = gcs.recv_match(type="FILE_TRANSFER_PROTOCOL", blocking=True, timeout=3)
+    assert reply is not None
+    seq, _, opcode, _, req_opcode = struct.unpack_from("<HBBBB", bytes(reply.payload))
+    assert (seq, opcode, req_opcode) == (8, 129, 4) and bytes(reply.payload)[12] == 10

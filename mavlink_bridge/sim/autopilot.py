@@ -25,6 +25,7 @@ and then holds in AUTO.LOITER; OFFBOARD takes setpoints; AUTO.RTL flies home.
 from __future__ import annotations
 
 import math
+import struct
 import time
 from dataclasses import dataclass
 
@@ -59,6 +60,10 @@ PX4_TAKEOFF = px4_custom(PX4_AUTO_MAIN, PX4_TAKEOFF_SUB)
 PX4_RTL = px4_custom(PX4_AUTO_MAIN, PX4_RTL_SUB)
 PX4_AUTO_DISARM = 10.0  # s armed on the ground without a take-off (PX4's COM_DISARM_PRFLT)
 GRAVITY = 9.80665
+# MAVLink FTP opcodes and error codes (the file-transfer microservice)
+FTP_TERMINATE_SESSION, FTP_RESET_SESSIONS, FTP_LIST_DIRECTORY, FTP_OPEN_FILE_RO = 1, 2, 3, 4
+FTP_ACK, FTP_NAK = 128, 129
+FTP_UNKNOWN_COMMAND, FTP_FILE_NOT_FOUND = 7, 10
 FORCE = 21196  # ARM_DISARM param2: force (disarm in flight)
 MIN_INTERVAL, MAX_INTERVAL = 0.01, 3600.0  # s of simulated time: telemetry 100 Hz at most
 GCS_RESTART = 2.0  # s: a sender's clock offset this far above its least is a new clock
@@ -241,6 +246,26 @@ class Autopilot:
             self.sync_offsets[src] = _least(self.sync_offsets.get(src), t - msg.ts1 * 1e-9)
         elif name.startswith("MISSION_"):
             self._mission(msg, name, src)
+        elif name == "FILE_TRANSFER_PROTOCOL" and msg.target_system in (0, self.sysid):
+            self._ftp(msg, src)
+
+    def _ftp(self, m: Message, src: int) -> None:
+        """MAVLink FTP, answered but not served: no file system here. Session resets are
+        acknowledged, a file or folder asked for is not found, anything else unknown; so a
+        ground station (MAVProxy's parameter download by FTP) falls back at once instead
+        of timing out."""
+        req = bytes(m.payload)
+        seq, session, opcode = struct.unpack_from("<HBB", req)
+        if opcode in (FTP_TERMINATE_SESSION, FTP_RESET_SESSIONS):
+            reply, data = FTP_ACK, b""
+        else:
+            reply = FTP_NAK
+            data = bytes([FTP_FILE_NOT_FOUND if opcode in (FTP_LIST_DIRECTORY, FTP_OPEN_FILE_RO)
+                          else FTP_UNKNOWN_COMMAND])
+        payload = struct.pack("<HBBBBBBI", (seq + 1) & 0xFFFF, session, reply, len(data),
+                              opcode, 0, 0, 0) + data
+        self.outbox.append(mavlink.MAVLink_file_transfer_protocol_message(
+            0, src, m.get_srcComponent(), list(payload.ljust(251, b"\0"))))
 
     def _mission(self, m: Message, name: str, src: int) -> None:
         """The mission protocol (missions, fences, rally points: MAV_MISSION_TYPE 0-2):
