@@ -95,6 +95,16 @@ def mutate(text: str, rng: random.Random) -> tuple[str, str]:
     return "\n".join(lines) + "\n", "; ".join(what)
 
 
+def _kind(exc: Exception) -> str:
+    return f"{type(exc).__name__}: {str(exc)[:80]}"
+
+
+def _show(crashes: dict[str, str]) -> None:
+    """The first kinds of crash, each with the mutation that made it."""
+    for exc, what in list(crashes.items())[:15]:
+        print(f"  {exc}  <- {what}")
+
+
 def main() -> int:
     n = int(sys.argv[1]) if len(sys.argv) > 1 else 12000
     rng = random.Random(int(sys.argv[2]) if len(sys.argv) > 2 else 1)
@@ -118,13 +128,12 @@ def main() -> int:
                 crashes.setdefault("multi-line error", what)
         except Exception as exc:
             counts["crashed"] += 1
-            crashes.setdefault(f"{type(exc).__name__}: {str(exc)[:80]}", what)
+            crashes.setdefault(_kind(exc), what)
     dt = time.perf_counter() - t0
     print(f"files={n} accepted={counts['accepted']} rejected={counts['rejected']} "
           f"crashed={counts['crashed']} multi_line={counts['multi-line']} "
           f"ms_per_file={1000 * dt / n:.2f}")
-    for exc, what in list(crashes.items())[:15]:
-        print(f"  {exc}  <- {what}")
+    _show(crashes)
     plan_crashes: dict[str, str] = {}
     t0 = time.perf_counter()
     for m, what in accepted:
@@ -135,13 +144,12 @@ def main() -> int:
             counts["plan_refused"] += 1
         except Exception as exc:
             counts["plan_crashed"] += 1
-            plan_crashes.setdefault(f"{type(exc).__name__}: {str(exc)[:80]}", what)
+            plan_crashes.setdefault(_kind(exc), what)
     dt = time.perf_counter() - t0
     print(f"plans={len(accepted)} planned={counts['planned']} "
           f"refused={counts['plan_refused']} crashed={counts['plan_crashed']} "
           f"s_per_plan={dt / max(len(accepted), 1):.2f}")
-    for exc, what in list(plan_crashes.items())[:15]:
-        print(f"  {exc}  <- {what}")
+    _show(plan_crashes)
     return 1 if counts["crashed"] or counts["multi-line"] or counts["plan_crashed"] else 0
 
 

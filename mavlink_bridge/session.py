@@ -241,8 +241,8 @@ class VehicleSession:
             vx, vy = msg.vy * 0.01, msg.vx * 0.01  # NED cm/s to ENU m/s
             heading = (heading_from_yaw(math.radians(msg.hdg * 0.01)) if msg.hdg != 65535
                        else math.atan2(vy, vx))
-            # the least offset still holds the least downlink delay: take off the one-way
-            # delay (half the least command round trip) to date the position when it was
+            # the least offset still holds the least downlink delay: take off the link's
+            # one-way delay (:attr:`one_way`) to date the position when it was
             self.state = VehicleState(boot + self.offset - self.one_way, x, y, up, heading,
                                       math.hypot(vx, vy), vx, vy)
             self.rel_alt = msg.relative_alt * 1e-3

@@ -40,7 +40,7 @@ def _signing_args(p: argparse.ArgumentParser) -> None:
 def _signing(args: argparse.Namespace, m: Mission) -> str | None:
     """The signing key: --signing-key-file, --signing-key, $PHANTOM_SIGNING_KEY, then the
     mission's link.signing_key; None for an unsigned link."""
-    if getattr(args, "signing_key_file", None):
+    if args.signing_key_file:
         path = Path(args.signing_key_file)
         try:
             with path.open("rb") as f:
@@ -55,8 +55,7 @@ def _signing(args: argparse.Namespace, m: Mission) -> str | None:
         if len(raw) > MAX_KEY_FILE or not key:
             raise CliError(f"--signing-key-file {path}: expected one line with the key")
         return key
-    return (getattr(args, "signing_key", None) or os.environ.get(SIGNING_ENV)
-            or m.link.signing_key)
+    return args.signing_key or os.environ.get(SIGNING_ENV) or m.link.signing_key
 
 def _version() -> str:
     from importlib.metadata import PackageNotFoundError, version

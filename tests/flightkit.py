@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+import heapq
 import json
 import os
+import random
+import selectors
 import signal
+import socket
 import subprocess
 import sys
 import threading
@@ -93,12 +97,7 @@ class LossyLink:
 
     def __init__(self, n: int, sim_base: int, bridge_base: int, loss: float = 0.0,
                  delay: float = 0.0, jitter: float = 0.0, seed: int = 0) -> None:
-        import heapq
-        import random
-        import selectors
-        import socket
-
-        self._heapq, self.rng = heapq, random.Random(seed)
+        self.rng = random.Random(seed)
         self.loss, self.delay, self.jitter = loss, delay, jitter
         self.sel = selectors.DefaultSelector()
         self.pairs = []
@@ -123,7 +122,7 @@ class LossyLink:
         while not self._stop:
             now = time.monotonic()
             while self.queue and self.queue[0][0] <= now:
-                _, _, sock, data, addr = self._heapq.heappop(self.queue)
+                _, _, sock, data, addr = heapq.heappop(self.queue)
                 try:
                     sock.sendto(data, addr)
                     self.delivered += 1
@@ -148,7 +147,7 @@ class LossyLink:
                     continue
                 at = now + max(0.0, self.delay + self.rng.uniform(-self.jitter, self.jitter))
                 self._k += 1
-                self._heapq.heappush(self.queue, (at, self._k, sock, data, dest))
+                heapq.heappush(self.queue, (at, self._k, sock, data, dest))
 
     def close(self) -> None:
         self._stop = True

@@ -369,8 +369,7 @@ class Autopilot:
             if not self.armed:
                 cmd.mode[i] = V.HOLD
                 self.started = False
-            elif self.custom_mode == (ARDUPLANE_TAKEOFF if self.flavour == "ardupilot"
-                                      else PX4_TAKEOFF):
+            elif self.custom_mode == self._modes[0]:
                 self._takeoff(s, cmd)
             return mavlink.MAV_RESULT_ACCEPTED
         if c == mavlink.MAV_CMD_NAV_TAKEOFF and self.flavour == "px4":
@@ -418,16 +417,11 @@ class Autopilot:
             self.pending_requests.append(mavlink.MAVLINK_MSG_ID_HOME_POSITION)
             return mavlink.MAV_RESULT_ACCEPTED
         if c == mavlink.MAV_CMD_DO_CHANGE_SPEED:
-            speed = m.param2
-            if speed > 0:
-                if not self.params["AIRSPEED_MIN"] <= speed <= self.params["AIRSPEED_MAX"]:
-                    return mavlink.MAV_RESULT_FAILED
-                self.goto_speed = float(speed)
-                cmd.speed[i] = self.goto_speed
-            return mavlink.MAV_RESULT_ACCEPTED
+            # speed -1 or 0: unchanged
+            return self._set_airspeed(m.param2, cmd) if m.param2 > 0 \
+                else mavlink.MAV_RESULT_ACCEPTED
         if c == mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH:
-            rtl = ARDUPLANE_RTL if self.flavour == "ardupilot" else PX4_RTL
-            return mavlink.MAV_RESULT_ACCEPTED if self._set_mode(rtl, s, cmd) \
+            return mavlink.MAV_RESULT_ACCEPTED if self._set_mode(self._modes[1], s, cmd) \
                 else mavlink.MAV_RESULT_DENIED
         if c == mavlink.MAV_CMD_DO_REPOSITION:
             if is_int:
@@ -463,11 +457,7 @@ class Autopilot:
         if c == mavlink.MAV_CMD_GUIDED_CHANGE_SPEED:
             if int(m.param1) != SPEED_TYPE_AIRSPEED:
                 return mavlink.MAV_RESULT_DENIED
-            if not self.params["AIRSPEED_MIN"] <= m.param2 <= self.params["AIRSPEED_MAX"]:
-                return mavlink.MAV_RESULT_FAILED
-            self.goto_speed = float(m.param2)
-            cmd.speed[i] = self.goto_speed
-            return mavlink.MAV_RESULT_ACCEPTED
+            return self._set_airspeed(m.param2, cmd)
         if c == mavlink.MAV_CMD_GUIDED_CHANGE_ALTITUDE:
             z = m.z if is_int else m.param7
             frame = m.frame if is_int else mavlink.MAV_FRAME_GLOBAL
@@ -518,21 +508,34 @@ class Autopilot:
         if not self._mode_ok(custom):
             return False
         self.custom_mode = custom
-        if self.flavour == "ardupilot" and self.armed:
-            if custom == ARDUPLANE_TAKEOFF:
-                self._takeoff(s, cmd)
-            elif custom == ARDUPLANE_RTL:
-                self._rtl(s, cmd)
-            elif self.started and s.airborne[self.index]:
-                self.loiter_here(s, cmd)  # GUIDED, LOITER, CIRCLE: circle where it is
-        elif self.flavour == "px4" and self.armed:
-            if custom == PX4_TAKEOFF:
-                self._takeoff(s, cmd)
-            elif custom == PX4_RTL:
-                self._rtl(s, cmd)
-            elif not self.guided and self.started and s.airborne[self.index]:
-                self.loiter_here(s, cmd)
+        takeoff, rtl = self._modes
+        if not self.armed:
+            return True
+        if custom == takeoff:
+            self._takeoff(s, cmd)
+        elif custom == rtl:
+            self._rtl(s, cmd)
+        elif (self.flavour == "ardupilot" or not self.guided) and self.started \
+                and s.airborne[self.index]:
+            # ArduPlane's GUIDED, LOITER, CIRCLE circle where it is; PX4's OFFBOARD waits
+            # for its setpoints
+            self.loiter_here(s, cmd)
         return True
+
+    @property
+    def _modes(self) -> tuple[int, int]:
+        """This flavour's custom modes of take-off and return to launch."""
+        if self.flavour == "ardupilot":
+            return ARDUPLANE_TAKEOFF, ARDUPLANE_RTL
+        return PX4_TAKEOFF, PX4_RTL
+
+    def _set_airspeed(self, speed: float, cmd: V.Command) -> int:
+        """Fly at ``speed`` (m/s of airspeed) from now on, if inside the airspeed band."""
+        if not self.params["AIRSPEED_MIN"] <= speed <= self.params["AIRSPEED_MAX"]:
+            return mavlink.MAV_RESULT_FAILED
+        self.goto_speed = float(speed)
+        cmd.speed[self.index] = self.goto_speed
+        return mavlink.MAV_RESULT_ACCEPTED
 
     def _rtl(self, s: V.VehicleState, cmd: V.Command) -> None:
         i = self.index
