@@ -1,7 +1,8 @@
 """``phantom report``: the paper's figures from a plan or flight log, and an index.html.
 
 Fig. 4 tracks (radars, lines of sight at a few instants, phantom and UAV paths); Fig. 5
-speed and turn rate with their bounds; Fig. 6 torque and force; Fig. 7 ``v_i/v`` and
+speed and turn rate with their bounds, and the same per UAV (small multiples, planned
+against flown); Fig. 6 torque and force; Fig. 7 ``v_i/v`` and
 ``r_i/R_i``; for flights, tracking error and coherence spread.
 """
 
@@ -22,6 +23,7 @@ from logs.errors import LogError
 from logs.reader import LogReader
 
 PHANTOM_COLOR = "black"
+PANELS_MAX = 12  # per-UAV small multiples: the first this many UAVs (a note names the rest)
 
 
 @dataclass(frozen=True)
@@ -101,6 +103,25 @@ def _load(log: LogReader) -> _Data:
                  verdict, tolerance)
 
 
+def _colors(d: _Data) -> dict[str, object]:
+    """One colour per vehicle, the same in every figure, for its plan (dashed) and its
+    flight (solid); the phantom black."""
+    uids = sorted(k for k in d.plan if k != "phantom")
+    cmap = plt.get_cmap("tab10" if len(uids) <= 10 else "tab20")
+    return {"phantom": PHANTOM_COLOR} | {u: cmap(k % cmap.N) for k, u in enumerate(uids)}
+
+
+def _flown_turn_rate(fl: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Turn rate from the telemetry's heading: unwrapped, resampled at 10 Hz (telemetry
+    arrives unevenly and sometimes twice with one time), differentiated."""
+    t, k = np.unique(fl[:, 0], return_index=True)
+    if len(t) < 3:
+        return t, np.zeros_like(t)
+    grid = np.arange(t[0], t[-1], 0.1)
+    heading = np.interp(grid, t, np.unwrap(fl[k, 4]))
+    return grid, np.gradient(heading, grid)
+
+
 def _bounds(lim: dict, v: np.ndarray) -> np.ndarray:
     bound = np.full_like(v, np.inf if lim.get("turn_rate_max") is None
                          else lim["turn_rate_max"])
@@ -127,13 +148,15 @@ def _fig4(d: _Data, out: Path) -> Figure:
             ax.plot([x / 1e3, ph[k, 1] / 1e3], [y / 1e3, ph[k, 2] / 1e3], color="0.75",
                     lw=0.7, zorder=0)
     ax.plot(ph[:, 1] / 1e3, ph[:, 2] / 1e3, color=PHANTOM_COLOR, lw=2, label="phantom")
+    colors = _colors(d)
     for uid, tr in sorted(d.plan.items()):
         if uid == "phantom":
             continue
-        ax.plot(tr[:, 1] / 1e3, tr[:, 2] / 1e3, "--", lw=1.2, label=f"{uid} plan")
+        ax.plot(tr[:, 1] / 1e3, tr[:, 2] / 1e3, "--", lw=1.2, color=colors[uid],
+                label=f"{uid} plan" + (" (dashed) / flown" if uid in d.flown else ""))
         if uid in d.flown:
             fl = d.flown[uid]
-            ax.plot(fl[:, 1] / 1e3, fl[:, 2] / 1e3, lw=0.8, label=f"{uid} flown")
+            ax.plot(fl[:, 1] / 1e3, fl[:, 2] / 1e3, lw=0.8, color=colors[uid])
     for wp in d.mission["phantom"]["waypoints"]:
         ax.plot(wp[0] / 1e3, wp[1] / 1e3, "x", color=PHANTOM_COLOR, ms=10)
     title = "Fig. 4: tracks of the phantom and the UAVs"
@@ -152,9 +175,9 @@ def _per_vehicle(d: _Data):
 
 def _fig5(d: _Data, out: Path) -> Figure:
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(9, 7), sharex=True)
+    colors = _colors(d)
     for who, tr, lim in _per_vehicle(d):
-        color = PHANTOM_COLOR if who == "phantom" else None
-        line, = a1.plot(tr[:, 0], tr[:, 4], label=who, color=color)
+        line, = a1.plot(tr[:, 0], tr[:, 4], label=who, color=colors[who])
         for b in (lim["speed_min"], lim["speed_max"]):
             a1.axhline(b, ls=":", lw=0.8, color=line.get_color())
         a2.plot(tr[:, 0], tr[:, 5], color=line.get_color(), label=who)
@@ -174,9 +197,9 @@ def _fig5(d: _Data, out: Path) -> Figure:
 
 def _fig6(d: _Data, out: Path) -> Figure:
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(9, 7), sharex=True)
+    colors = _colors(d)
     for who, tr, _lim in _per_vehicle(d):
-        color = PHANTOM_COLOR if who == "phantom" else None
-        line, = a1.plot(tr[:, 0], tr[:, 7], label=who, color=color)
+        line, = a1.plot(tr[:, 0], tr[:, 7], label=who, color=colors[who])
         a2.plot(tr[:, 0], tr[:, 6], label=who, color=line.get_color())
     tau = d.mission["phantom"]["limits"]["torque_max"]
     f = d.mission["phantom"]["limits"]["force_max"]
@@ -203,7 +226,7 @@ def _fig7(d: _Data, out: Path) -> Figure:
         n = min(len(tr), len(ph))
         bx, by = radars[u["radar"]]
         ratio = tr[:n, 4] / ph[:n, 4]
-        line, = a1.plot(tr[:n, 0], ratio, label=u["id"])
+        line, = a1.plot(tr[:n, 0], ratio, label=u["id"], color=_colors(d)[u["id"]])
         spans.append(f"{u['id']} {ratio[0]:.6g} (max drift {np.max(np.abs(ratio - ratio[0])):.1e})")
         r = np.hypot(tr[:n, 1] - bx, tr[:n, 2] - by)
         big_r = np.hypot(ph[:n, 1] - bx, ph[:n, 2] - by)
@@ -225,10 +248,53 @@ def _fig7(d: _Data, out: Path) -> Figure:
     return Figure(out / "fig7_ratios.png", "Fig. 7: v_i/v and r_i/R_i", (t1, t2))
 
 
+def _fig_uavs(d: _Data, out: Path) -> Figure:
+    """Small multiples, one row per UAV: speed and turn rate as planned (dashed) and, for
+    a flight, as flown (solid, from telemetry), with the UAV's bounds (dotted). Curves
+    that coincide in Fig. 5 stand apart here."""
+    colors = _colors(d)
+    rows = [(w, tr, lim) for w, tr, lim in _per_vehicle(d) if w != "phantom"]
+    shown = rows[:PANELS_MAX]
+    fig, axes = plt.subplots(len(shown), 2, figsize=(10, 1.0 + 1.6 * len(shown)),
+                             sharex=True, squeeze=False)
+    for (who, tr, lim), (a1, a2) in zip(shown, axes, strict=True):
+        c = colors[who]
+        a1.plot(tr[:, 0], tr[:, 4], "--", color=c, lw=1.2, label="planned")
+        a2.plot(tr[:, 0], tr[:, 5], "--", color=c, lw=1.2, label="planned")
+        for b in (lim["speed_min"], lim["speed_max"]):
+            a1.axhline(b, ls=":", lw=0.8, color="0.4")
+        bound = _bounds(lim, tr[:, 4])
+        a2.plot(tr[:, 0], bound, ":", lw=0.8, color="0.4")
+        a2.plot(tr[:, 0], -bound, ":", lw=0.8, color="0.4")
+        if who in d.flown:
+            fl = d.flown[who]
+            a1.plot(fl[:, 0], fl[:, 5], color=c, lw=0.8, label="flown")
+            a2.plot(*_flown_turn_rate(fl), color=c, lw=0.8, label="flown")
+        a1.set_ylabel(f"{who}\nm/s")
+        a2.set_ylabel("rad/s")
+    flight = any(w in d.flown for w, _, _ in shown)
+    t1 = ("Per UAV: speed, planned (dashed)" + (" and flown (solid)" if flight else "")
+          + "; dotted: bounds")
+    t2 = "Per UAV: turn rate" + (" (flown: from telemetry heading)" if flight else "")
+    axes[0, 0].set_title(t1, fontsize=9)
+    axes[0, 1].set_title(t2, fontsize=9)
+    axes[0, 0].legend(fontsize=7, loc="best")
+    for a in axes[-1]:
+        a.set_xlabel("mission time (s)")
+    if len(rows) > len(shown):
+        fig.text(0.5, 0.002, f"the first {len(shown)} of {len(rows)} UAVs", ha="center",
+                 fontsize=8)
+    _save(fig, out / "per_uav_speed_turn_rate.png")
+    return Figure(out / "per_uav_speed_turn_rate.png",
+                  "Per UAV: speed and turn rate" + (", planned and flown" if flight else ""),
+                  (t1, t2))
+
+
 def _fig_flight(d: _Data, out: Path) -> Figure:
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+    colors = _colors(d)
     for vid, err in d.tracking.items():
-        a1.plot(d.metrics_t, err, label=vid)
+        a1.plot(d.metrics_t, err, label=vid, color=colors.get(vid))
     a2.plot(d.metrics_t, d.spread, color="k")
     t1 = "Tracking error (m): distance from the reference at the telemetry's time"
     worst = max((np.nanmax(e) for e in d.tracking.values() if np.isfinite(e).any()),
@@ -253,7 +319,7 @@ def render(log: LogReader, out: Path) -> list[Figure]:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise LogError(str(out), f"cannot create: {exc.strerror or exc}") from None
-    figures = [_fig4(d, out), _fig5(d, out), _fig6(d, out), _fig7(d, out)]
+    figures = [_fig4(d, out), _fig5(d, out), _fig_uavs(d, out), _fig6(d, out), _fig7(d, out)]
     if d.flown and len(d.metrics_t):
         figures.append(_fig_flight(d, out))
     _index(d, log, out, figures)

@@ -11,6 +11,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from logs.reader import LogReader
@@ -131,7 +132,8 @@ def test_report_figures_have_their_panels(flight_log, tmp_path):
 
     figures = render(LogReader(flight_log), tmp_path)
     titles = [p for f in figures for p in f.panels]
-    for expected in ("Fig. 4", "Fig. 5a", "Fig. 5b", "Fig. 6a", "Fig. 6b", "Fig. 7a",
+    for expected in ("Fig. 4", "Fig. 5a", "Fig. 5b", "Per UAV: speed, planned (dashed) and "
+                     "flown", "Per UAV: turn rate (flown", "Fig. 6a", "Fig. 6b", "Fig. 7a",
                      "Fig. 7b", "Tracking error", "Coherence spread"):
         assert any(t.startswith(expected) for t in titles), expected
     for f in figures:
@@ -241,8 +243,10 @@ def test_plan_log_renders_without_flight_panels(tmp_path):
     path = tmp_path / "p.mcap"
     assert run_cli("plan", "paper", "--out", str(path)).code == 0
     figures = render(LogReader(path), tmp_path / "rep")
-    assert [f.path.name for f in figures] == ["fig4_tracks.png", "fig5_speed_turn_rate.png",
-                                              "fig6_torque_force.png", "fig7_ratios.png"]
+    assert [f.path.name for f in figures] == [
+        "fig4_tracks.png", "fig5_speed_turn_rate.png", "per_uav_speed_turn_rate.png",
+        "fig6_torque_force.png", "fig7_ratios.png"]
+    assert "flown" not in " ".join(p for f in figures for p in f.panels)
 
 
 def test_sigkill_at_64_vehicles_loses_at_most_a_second_of_the_log(tmp_path):
@@ -456,3 +460,17 @@ def test_a_recovered_log_replays_as_many_messages_as_its_finished_self(flight_lo
         assert res.code == 0, res.err
         said.append(int(res.out.split("replayed ")[1].split()[0]))
     assert said[0] == said[1] > 1000, said
+
+
+def test_report_flown_turn_rate_follows_the_plan(flight_log):
+    """The report's flown turn rate (differentiated telemetry heading) agrees with the
+    planned one: a sign, unit or unwrap error would show as a gross disagreement."""
+    from logs.report import _flown_turn_rate, _load
+
+    d = _load(LogReader(flight_log))
+    for uid, fl in d.flown.items():
+        t, w = _flown_turn_rate(fl)
+        plan = d.plan[uid]
+        settled = t > 5.0  # after the join-up transient
+        planned = np.interp(t[settled], plan[:, 0], plan[:, 5])
+        assert np.sqrt(np.mean((w[settled] - planned) ** 2)) < 2e-3, uid
