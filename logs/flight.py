@@ -3,6 +3,7 @@
 ``/vehicle/<id>/state``     t, x, y, alt, heading, speed: decoded from the vehicle's telemetry
 ``/vehicle/<id>/setpoint``  t, x, y, alt, vx, vy, heading: what the bridge sent
 ``/metrics``                t, tracking_error (id -> m), coherence_spread (m)
+``/wind``                   t, mission and planned wind, each vehicle's estimate and its source
 ``/log``                    link events as ``foxglove.Log``
 ``/vehicle/<id>/fix``       ``foxglove.LocationFix`` from telemetry
 ``/mavlink/<id>/raw``       every datagram, both directions, base64 (a .tlog rebuilds from it)
@@ -28,6 +29,15 @@ SETPOINT_SCHEMA = {"title": "phantom.Setpoint", "type": "object", "properties": 
 METRICS_SCHEMA = {"title": "phantom.Metrics", "type": "object", "properties": {
     "t": _NUM, "tracking_error": {"type": "object", "additionalProperties": _NUM},
     "coherence_spread": {"type": ["number", "null"]}}, "required": ["t", "tracking_error"]}
+
+_PAIR = {"type": "array", "items": _NUM, "minItems": 2, "maxItems": 2}
+WIND_SCHEMA = {"title": "phantom.Wind", "type": "object", "description":
+               "Wind, m/s (east, north), the way the air moves", "properties": {
+                   "t": _NUM, "mission": _PAIR, "planned": _PAIR,
+                   "vehicles": {"type": "object", "additionalProperties": _PAIR},
+                   "source": {"type": "object", "additionalProperties": {
+                       "type": "string", "enum": ["autopilot", "estimated"]}}},
+               "required": ["t", "mission", "planned", "vehicles"]}
 
 
 def _round(v: float) -> float:
@@ -94,6 +104,14 @@ class FlightWriter:
         self.rec.write("/metrics", "phantom.Metrics", METRICS_SCHEMA, ns(t), {
             "t": t, "tracking_error": {k: _round(v) for k, v in tracking.items()},
             "coherence_spread": None if spread is None else _round(spread)})
+
+    def wind(self, t: float, mission: tuple[float, float], planned: tuple[float, float],
+             vehicles: dict[str, tuple[float, float]], source: dict[str, str]) -> None:
+        """``/wind``: the mission's, the one the planner used, and each vehicle's."""
+        self.rec.write("/wind", "phantom.Wind", WIND_SCHEMA, ns(t), {
+            "t": t, "mission": list(mission), "planned": list(planned),
+            "vehicles": {k: [_round(v[0]), _round(v[1])] for k, v in vehicles.items()},
+            "source": source})
 
     def start(self, unix_time: float, speedup: float, profile: str,
               track_tolerance: float | None = None) -> None:

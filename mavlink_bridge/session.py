@@ -110,6 +110,8 @@ class VehicleSession:
         self.params: dict[str, float] = {}  # PARAM_VALUE answers
         self.refusals: dict[tuple[int, int], int] = {}  # (command, result) -> count
         self.wind: tuple[float, float] | None = None  # estimated wind (m/s east, north)
+        # "autopilot" once it reports its own (WIND, WIND_COV), else "estimated" by us
+        self.wind_source = "estimated"
         self.guidance = GuidanceSettings()
         self.heard_wall: float | None = None  # wall time of the last valid message
         self.last_boot: float | None = None  # the latest time_boot_ms seen (s)
@@ -251,7 +253,16 @@ class VehicleSession:
                 self.on_state(self, self.state)
         elif name == "VFR_HUD":
             self.airspeed = msg.airspeed
-            self._estimate_wind()
+            if self.wind_source != "autopilot":
+                self._estimate_wind()
+        elif name == "WIND":  # ArduPilot's estimate: speed, and where it blows from (deg)
+            away = math.radians(msg.direction) + math.pi
+            self.wind = (msg.speed * math.sin(away), msg.speed * math.cos(away))
+            self.wind_source = "autopilot"
+        elif name == "WIND_COV":  # PX4's: the air's velocity, NED m/s
+            if math.isfinite(msg.wind_x) and math.isfinite(msg.wind_y):
+                self.wind = (float(msg.wind_y), float(msg.wind_x))
+                self.wind_source = "autopilot"
         elif name == "SYS_STATUS":
             bit = mavlink.MAV_SYS_STATUS_PREARM_CHECK
             if msg.onboard_control_sensors_present & bit:

@@ -57,6 +57,26 @@ def _signing(args: argparse.Namespace, m: Mission) -> str | None:
         return key
     return args.signing_key or os.environ.get(SIGNING_ENV) or m.link.signing_key
 
+def _wind_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--wind", metavar="E,N", help="wind, m/s east,north, the way the air "
+                   "moves (20,0 blows from the west; default: the mission's [wind], none)")
+
+
+def _mission(args: argparse.Namespace) -> Mission:
+    """The mission file or scenario, in the wind ``--wind`` gives (else its own)."""
+    from mission.loader import with_wind
+
+    m = load(args.mission)
+    raw = getattr(args, "wind", None)
+    if raw:
+        try:
+            east, north = (float(v) for v in raw.split(","))
+        except ValueError:
+            raise CliError(f"--wind {raw!r}: expected E,N in m/s") from None
+        m = with_wind(m, (east, north))
+    return m
+
+
 def _version() -> str:
     from importlib.metadata import PackageNotFoundError, version
 
@@ -74,12 +94,14 @@ def _parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
     c = sub.add_parser("check", help="validate a mission file and say what it holds")
     c.add_argument("mission", metavar="MISSION")
+    _wind_arg(c)
     pl = sub.add_parser("plan", help="plan a mission and write the plan as MCAP")
     pl.add_argument("mission", metavar="MISSION")
     pl.add_argument("--out", metavar="FILE.mcap",
                     help="output file (default: runs/<mission>-<timestamp>-plan.mcap)")
     pl.add_argument("--vote", choices=("binary", "graded"),
                     help="override the mission's vote policy")
+    _wind_arg(pl)
     sim = sub.add_parser("sim", help="run one simulated autopilot endpoint per UAV")
     sim.add_argument("mission", metavar="MISSION")
     sim.add_argument("--speedup", type=float, default=1.0, metavar="S",
@@ -90,7 +112,7 @@ def _parser() -> argparse.ArgumentParser:
     _signing_args(sim)
     sim.add_argument("--gcs-sysid", type=int, metavar="N", help="obey commands from "
                      "system N only (as ArduPilot's SYSID_ENFORCE; default: any system)")
-    sim.add_argument("--wind", metavar="E,N", help="constant wind, m/s east,north")
+    _wind_arg(sim)
     sim.add_argument("--noise", type=float, default=0.0, metavar="M",
                      help="reported-position noise, m (1 sigma)")
     sim.add_argument("--seed", type=int, default=0)
@@ -126,6 +148,7 @@ def _parser() -> argparse.ArgumentParser:
         f.add_argument("--out", metavar="FILE.mcap", help="flight log (default: "
                        "runs/<mission>-<timestamp>-flight.mcap; never overwritten)")
         _signing_args(f)
+        _wind_arg(f)
         f.add_argument("--quiet", action="store_true", help="no live status line")
         f.add_argument("--track-tolerance", type=float, default=25.0, metavar="M",
                        help="a vehicle further than M metres from its reference is not "
@@ -205,7 +228,9 @@ def _sitl_options(args: argparse.Namespace, m, workdir: Path):
             raise CliError(f"--defaults: {missing[0]}: no such file")
     else:
         defaults = default_parm(binary)
-    speed = direction = 0.0
+    # the mission's wind (m/s east, north) as SITL gives it: speed and where it comes from
+    speed = math.hypot(*m.wind)
+    direction = math.degrees(math.atan2(-m.wind[0], -m.wind[1])) % 360.0 if speed else 0.0
     if args.sitl_wind:
         try:
             speed, direction = (float(v) for v in args.sitl_wind.split(","))
@@ -221,7 +246,7 @@ def _sitl_options(args: argparse.Namespace, m, workdir: Path):
 def _sitl(args: argparse.Namespace) -> int:
     from mission.sitl import Sitl
 
-    m = load(args.mission)
+    m = _mission(args)
     stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
     opts = _sitl_options(args, m, Path("runs") / f"sitl-{m.name}-{stamp}")
     with Sitl(m, opts) as sitl:
@@ -269,10 +294,11 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def _check(args: argparse.Namespace) -> int:
-    m = load(args.mission)
+    m = _mission(args)
     print(f"{m.source}: ok: mission {m.name!r}, {len(m.radars)} radars, {len(m.uavs)} UAVs, "
           f"{len(m.phantom.waypoints)} waypoint(s), vote {m.settings.vote}, "
-          f"dt {m.settings.dt:g} s")
+          f"dt {m.settings.dt:g} s" + (f", wind ({m.wind[0]:g}, {m.wind[1]:g}) m/s"
+                                       if m.wind != (0.0, 0.0) else ""))
     return EXIT_OK
 
 
@@ -306,7 +332,7 @@ def _plan(args: argparse.Namespace) -> int:
     from planner import kernel
     from planner.geodesy import Geodetic
 
-    m = load(args.mission)
+    m = _mission(args)
     if args.vote:
         m = dataclasses.replace(m, settings=dataclasses.replace(m.settings, vote=args.vote))
     out = Path(args.out) if args.out else default_run_path(m.name, "plan")
@@ -363,26 +389,19 @@ def _sim(args: argparse.Namespace) -> int:
     from mavlink_bridge.sim.server import serve
     from mission.vehicles import sim_config
 
-    m = load(args.mission)
+    m = _mission(args)
     only = None
     if args.vehicles:
         only = tuple(v.strip() for v in args.vehicles.split(",") if v.strip())
         unknown = set(only) - {u.id for u in m.uavs}
         if unknown:
             raise CliError(f"--vehicles: no UAV {sorted(unknown)[0]!r} in {m.source}")
-    wind = (0.0, 0.0)
-    if args.wind:
-        try:
-            east, north = (float(v) for v in args.wind.split(","))
-        except ValueError:
-            raise CliError(f"--wind {args.wind!r}: expected E,N in m/s") from None
-        wind = (east, north)
     if not args.speedup > 0:
         raise CliError(f"--speedup {args.speedup:g}: must be > 0")
     cfg = sim_config(m, args.speedup, only, args.port_base, gcs_sysid=args.gcs_sysid,
                      signing=_signing(args, m), timeout=args.timeout,
                      flavour=args.flavour,
-                     wind=wind, noise=args.noise, seed=args.seed,
+                     wind=m.wind, noise=args.noise, seed=args.seed,
                      duration=args.duration or float("inf"), ready_after=args.ready_after,
                      refuse_arm=args.refuse_arm, reboots=_reboots(args.reboot, m))
     try:
@@ -560,7 +579,7 @@ def _parse_connect(items: list[str]) -> dict[str, str]:
 
 
 def _fly(args: argparse.Namespace) -> int:
-    m = load(args.mission)
+    m = _mission(args)
     out = Path(args.out) if args.out else default_run_path(m.name, "flight")
     return _flight(args, m, out, _parse_connect(args.connect), args.heartbeat_timeout)
 
@@ -571,7 +590,7 @@ def _demo(args: argparse.Namespace) -> int:
     from mavlink_bridge.link import free_port_base
     from mission.vehicles import BASE_PORT, listen_offset
 
-    m = load(args.mission)
+    m = _mission(args)
     out = Path(args.out) if args.out else default_run_path(m.name, "flight")
     if args.port_base is None:  # demo's two sides agree on their ports: take free ones
         n = len(m.uavs)
@@ -582,7 +601,7 @@ def _demo(args: argparse.Namespace) -> int:
     cmd = [sys.executable, "-m", "mission.cli", "sim", args.mission, "--speedup",
            str(args.speedup),
            "--flavour", "px4" if (args.profile or m.link.profile) == "px4" else "ardupilot",
-           "--port-base", str(args.port_base)]
+           "--port-base", str(args.port_base), "--wind", f"{m.wind[0]!r},{m.wind[1]!r}"]
     env = dict(os.environ)
     key = _signing(args, m)
     if key:  # to the child by its environment, not its command line (visible in ps)

@@ -51,6 +51,9 @@ MIN_RATE_KEPT = 0.9  # a run that kept less of the setpoint rate is not a succes
 START_TOLERANCE_S = 5.0  # s of flight: how far from its start state an air start may be
 START_LEAD = 1.0  # mission s: an air start's first setpoints go out this early (jitter)
 SPEED_TOLERANCE = 0.02  # relative, on the flown speed band and turn rate (telemetry noise)
+WIND_EVERY = 1.0  # mission s between wind estimates taken into the plan (and /wind)
+WIND_DEPARTS = 2.0  # m/s: an estimate this far from the mission's wind is on the status line
+WIND_MIN_AGL = 5.0  # m: a vehicle's wind estimate counts once it flies this high
 
 
 @dataclass(frozen=True)
@@ -98,6 +101,7 @@ class FlightReport:
     rate_hz: float = 10.0
     log_dropped: int = 0  # link-traffic records the log writer dropped (it fell behind)
     max_gap: float = MAX_UNMEASURED  # mission s a vehicle may go without a measurement
+    wind: str | None = None  # the wind the run was planned in, when estimated
 
     @property
     def ok(self) -> bool:
@@ -128,6 +132,8 @@ class FlightReport:
             out.append(f"  {vid}: max tracking error {v.max_tracking_error:.2f} m{tracked}, "
                        f"{limits}{tail}")
         out.append(f"  max coherence spread {self.max_coherence_spread:.2f} m")
+        if self.wind:
+            out.append("  " + self.wind)
         out.append(f"  setpoints sent {self.setpoints_sent}; commands sent "
                    f"{self.commands_sent}, acknowledged {self.commands_acked}; "
                    f"malformed {self.malformed}, bad signature {self.bad_signature}")
@@ -199,6 +205,8 @@ class Flight:
         self.traffic_dropped = 0
         self._run_start: tuple[float, int] | None = None  # (t, setpoints sent) at the run
         self._next_scene = self._next_tf = 0.0
+        self._next_wind = -math.inf
+        self.wind_estimates: dict[str, tuple[float, float]] = {}
         self.bridge: Bridge | None = None
         self.viewer: LiveRerun | None = None
         self._next_view = 0.0
@@ -355,6 +363,38 @@ class Flight:
         return float(np.max(np.hypot(p[:, None, 0] - p[None, :, 0],
                                      p[:, None, 1] - p[None, :, 1])))
 
+    def _wind(self, t: float) -> None:
+        """Once a mission second: the team's wind estimate (the mean of its airborne
+        vehicles', each the autopilot's own or ours) becomes the wind the next horizons
+        are planned in, and ``/wind`` records it."""
+        if t < self._next_wind or self.bridge is None:
+            return
+        self._next_wind = t + WIND_EVERY
+        est = {s.id: s.wind for s in self.bridge.sessions if s.wind is not None
+               and not s.lost and (s.rel_alt or 0.0) >= WIND_MIN_AGL}
+        if est:
+            self.wind_estimates = est
+            self.live.planner.wind = (float(np.mean([w[0] for w in est.values()])),
+                                      float(np.mean([w[1] for w in est.values()])))
+        if self.flight_writer is not None and t >= 0.0:
+            self.flight_writer.wind(t, self.m.wind, self.live.planner.wind, est,
+                                    {s.id: s.wind_source for s in self.bridge.sessions
+                                     if s.id in est})
+
+    def wind_departs(self) -> bool:
+        w, m = self.live.planner.wind, self.m.wind
+        return math.hypot(w[0] - m[0], w[1] - m[1]) > WIND_DEPARTS
+
+    def _wind_line(self) -> str | None:
+        if not self.wind_estimates:
+            return None
+        w, m = self.live.planner.wind, self.m.wind
+        sources = {s.wind_source for s in self.bridge.sessions if s.id in self.wind_estimates}
+        return (f"wind: planned in ({w[0]:.1f}, {w[1]:.1f}) m/s estimated by "
+                + " and ".join(sorted("the autopilots" if x == "autopilot" else "the bridge"
+                                      for x in sources))
+                + f"; the mission's ({m[0]:g}, {m[1]:g})")
+
     def _check_limits(self, s: VehicleSession) -> None:
         rep = self.reports[s.id]
         if len(rep.limit_breaks) >= MAX_BREAKS:
@@ -438,6 +478,9 @@ class Flight:
         rate = self._rate_kept(t)
         behind = f" SETPOINT RATE {100 * rate:.0f}%" if rate is not None and rate < 0.95 \
             else ""
+        if self.wind_departs():
+            w = self.live.planner.wind
+            behind += f" WIND EST ({w[0]:.0f},{w[1]:.0f})"
         line = f"{self.phase}{clock}{behind}  " + " | ".join(parts)
         width = shutil.get_terminal_size((100, 24)).columns if self._tty else 200
         if len(line) >= width:  # a large team: the summary of it, worst first
@@ -550,6 +593,7 @@ class Flight:
 
         def tick(t: float) -> None:
             self._check_log()
+            self._wind(t)
             self.live.ahead(max(t, 0.0))
             self._measure(t)
             self._status(t)
@@ -675,7 +719,8 @@ class Flight:
             refusals=[f"{s.id}: {r}" for s in bridge.sessions for r in s.refusal_summary()],
             rate_kept=self._rate_kept(self.clock.now()), rate_hz=bridge.rate_hz,
             log_dropped=self.traffic_dropped,
-            max_gap=max(MAX_UNMEASURED, MIN_UNMEASURED_WALL * self.opts.speedup))
+            max_gap=max(MAX_UNMEASURED, MIN_UNMEASURED_WALL * self.opts.speedup),
+            wind=self._wind_line())
         if self.flight_writer is not None:
             for line in report.lines():
                 self.flight_writer.log(report.t_end, "info" if report.ok else "error",

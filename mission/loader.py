@@ -5,6 +5,7 @@ Every rejection is a :class:`MissionError` naming the file, the key path and the
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import re
 import tomllib
@@ -32,6 +33,7 @@ from planner.errors import NoInitialHeading
 from planner.geodesy import Geodetic
 from planner.guidance import TrackingGains
 from planner.initial import heading_root_argument, initial_state
+from planner.limits import LimitFailure, quantities
 from planner.model import Gains, Limits, PhantomStart, Settings
 
 # A UAV given by position must lie this close (m) to its radar-phantom line.
@@ -242,11 +244,55 @@ def parse(text: str, file: str) -> Mission:
     settings = _settings(top.table("planner", required=False))
     link = _link(top.table("link", required=False))
     launch = _launch(top.table("launch", required=False))
+    wind = _wind(top.table("wind", required=False))
     top.done()
     mission = Mission(name, file, origin, tuple(radars), phantom, tuple(uavs), settings, link,
-                      launch)
+                      launch, wind)
     _initial_feasibility(mission, uav_tables)
+    _initial_airspeeds(mission, "wind")
     return mission
+
+
+MAX_WIND = 100.0  # m/s, either component
+
+
+def _wind(t: _Table | None) -> tuple[float, float]:
+    """``[wind]``: ``east``, ``north`` (m/s, the way the air moves; 20, 0 is a westerly)."""
+    if t is None:
+        return (0.0, 0.0)
+    def comp(name: str) -> float:
+        return t.number(name, 0.0, check=lambda v: abs(v) <= MAX_WIND,
+                        must=f"within +-{MAX_WIND:g} m/s")
+    wind = (comp("east"), comp("north"))
+    t.done()
+    return wind
+
+
+def with_wind(m: Mission, wind: tuple[float, float], where: str = "--wind") -> Mission:
+    """``m`` in another wind (a command line's ``--wind``), checked as the file's would be."""
+    if not all(math.isfinite(w) and abs(w) <= MAX_WIND for w in wind):
+        raise MissionError(m.source, where, f"each component within +-{MAX_WIND:g} m/s",
+                           wind, True)
+    m = dataclasses.replace(m, wind=(float(wind[0]), float(wind[1])))
+    _initial_airspeeds(m, where)
+    return m
+
+
+def _initial_airspeeds(m: Mission, where: str) -> None:
+    """Reject a UAV whose start airspeed in the mission's wind is outside its band: the
+    first limit the planner would report, at t = 0, named here already."""
+    if m.wind == (0.0, 0.0):
+        return
+    problem = m.problem()
+    state = initial_state(problem)
+    ys = state[None]
+    q = quantities(ys, np.zeros_like(ys), m.wind)
+    for i, u in enumerate(m.uavs):
+        a = float(q[0, 0, 1, i])
+        lo, hi = u.limits.speed_min, u.limits.speed_max
+        if not lo <= a <= hi:
+            fail = LimitFailure(u.id, "speed", 0.0, a, 0.0, lo if a < lo else hi, m.wind)
+            raise MissionError(m.source, where, fail.describe(), m.wind, True)
 
 
 def _unique(top: _Table, key: str, ids: list[str]) -> None:

@@ -105,6 +105,7 @@ class Mission:
     settings: Settings
     link: Link = field(default_factory=Link)
     launch: Launch = field(default_factory=Launch)
+    wind: tuple[float, float] = (0.0, 0.0)  # m/s east, north: the way the air moves
 
     def radar(self, radar_id: str) -> Radar:
         return next(r for r in self.radars if r.id == radar_id)
@@ -123,6 +124,7 @@ class Mission:
             uav_limits=tuple(u.limits for u in self.uavs),
             waypoints=np.array(self.phantom.waypoints, float),
             settings=self.settings,
+            wind=self.wind,
         )
 
     def to_dict(self) -> dict:

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 
 from mavlink_bridge.sim.server import SimConfig, SimVehicle
 from mission.model import Mission
+from planner.guidance import air_relative
 from planner.initial import initial_state
 
 BASE_PORT = 14540  # PX4 SITL: instance i sends to 14540 + i ...
@@ -86,8 +87,11 @@ def sim_config(m: Mission, speedup: float = 1.0, only: tuple[str, ...] | None = 
     offset = listen_offset(len(m.uavs))
     vehicles = []
     ground = m.launch.start == "ground"
+    wind = options.get("wind", m.wind)
+    # an air start: the start state is ground-relative, the vehicle's is air-relative
     starts = [(h.x, h.y, h.heading, 0.0, 0.0, h.alt) for h in homes(m)] if ground else \
-        [(g.x, g.y, g.heading, g.speed, g.turn_rate, g.alt) for g in gates(m)]
+        [(g.x, g.y, *(float(v) for v in air_relative(g.heading, g.speed, g.turn_rate, wind)),
+          g.alt) for g in gates(m)]
     for i, (u, (x, y, heading, speed, turn_rate, alt)) in enumerate(
             zip(m.uavs, starts, strict=True)):
         if only is not None and u.id not in only:

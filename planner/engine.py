@@ -90,6 +90,7 @@ class Planner:
                               lim.force_max, lim.decel_max, lim.torque_max,
                               s.heading_threshold])
         self._h = s.dt / s.samples
+        self.wind = problem.wind  # the live planner may replace it with an estimate
 
     def _evaluate(self, alpha: float) -> _Candidate:
         n, steps = self.problem.n, self.problem.settings.samples
@@ -98,8 +99,12 @@ class Planner:
         kernel.integrate(self.state, self._radar, np.full(n, alpha),
                          self.problem.waypoints[self.waypoint], self._par, self._h, steps,
                          ys, dys)
-        marg = margins(ys, dys, self._limits)
+        marg = margins(ys, dys, self._limits, self.wind, self._h)
         return _Candidate(ys, dys, marg, feasible(marg))
+
+    def _failure(self, cand: _Candidate, times: np.ndarray, lane: int) -> LimitFailure | None:
+        return first_failure(cand.marg, cand.ys, cand.dys, times, lane,
+                             self.problem.uav_ids[lane], self._limits, self.wind, self._h)
 
     def step(self) -> Horizon:
         """Plan the next horizon ``[t, t + dt]`` and advance to its end."""
@@ -126,12 +131,11 @@ class Planner:
             votes = {u: (self.ladder[r] if r >= 0 else None) for u, r in zip(ids, rep, strict=True)}
             level = vote.graded(ok)
         best = cands[0]
-        failures = {u: first_failure(best.marg, best.ys, best.dys, times, i, u)
-                    for i, u in enumerate(ids)}
+        failures = {u: self._failure(best, times, i) for i, u in enumerate(ids)}
         if level is None:
             worst = cands[last]
             i = int(np.flatnonzero(~worst.ok)[0])
-            fail = first_failure(worst.marg, worst.ys, worst.dys, times, i, ids[i])
+            fail = self._failure(worst, times, i)
             assert fail is not None
             self.stop = Stop("infeasible", t0, "no feasible choice: even the feasibility "
                              "controls break a limit: " + fail.describe(), fail)

@@ -16,6 +16,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numpy as np
+
 GRAVITY = 9.80665
 
 
@@ -78,6 +80,19 @@ def airspeed_for(ground_speed: float, course: float, wind: tuple[float, float]) 
     along = we * math.cos(course) + wn * math.sin(course)
     cross = -we * math.sin(course) + wn * math.cos(course)
     return math.hypot(ground_speed - along, cross)
+
+
+def air_relative(heading, speed, turn_rate, wind: tuple[float, float]):
+    """The air-relative heading, airspeed and turn rate of a ground-relative motion (heading,
+    speed, turn rate at constant speed) in a constant ``wind``: the air velocity is
+    ``v_g - W``; its heading turns at ``w (|v_g|^2 - W . v_g) / |v_g - W|^2``. Scalars or
+    numpy arrays."""
+    we, wn = wind
+    gx, gy = speed * np.cos(heading), speed * np.sin(heading)
+    ax, ay = gx - we, gy - wn
+    air2 = ax * ax + ay * ay
+    return (np.arctan2(ay, ax), np.sqrt(air2),
+            turn_rate * (speed * speed - (we * gx + wn * gy)) / np.maximum(air2, 1.0))
 
 
 def bank_for(turn_rate: float, airspeed: float) -> float:

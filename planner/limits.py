@@ -5,6 +5,14 @@ speed ``min(v - v_min, v_max - v) / half band``; turn rate ``1 - |w| / w_bound(v
 force ``1 - f / f_max`` (or ``1 - |f| / decel_max`` when braking); torque
 ``1 - |tau| / tau_max``. Negative is a violation. A non-finite state (a geometric
 singularity) counts as a violation of every limit.
+
+In wind the UAVs' limits are an airframe's: they bound the air-relative motion. The plan is
+ground-relative (the radar sees the ground track), so each UAV's quantities are converted
+with the wind ``W`` before they are checked: airspeed ``a = |v_g - W|``, air heading
+``psi = atan2(v_g - W)``, and their rates ``a' = (v_a . A) / a`` (force) and
+``psi' = (v_a x A) / a^2`` (turn rate), ``A`` the ground acceleration; the torque ``psi''``
+is differentiated over the horizon's samples. The phantom stays ground-relative. Without
+wind the conversion is the identity and is skipped.
 """
 
 from __future__ import annotations
@@ -17,6 +25,7 @@ from planner.dynamics import V, W
 from planner.model import Limits
 
 LIMITS = ("speed", "turn_rate", "force", "torque")
+UNITS = ("m/s", "rad/s", "m/s^2", "rad/s^2")
 VEHICLES = ("phantom", "uav")
 # Saturated controls sit exactly on their bound and v' = f - h*lam carries the
 # multiplier's integration error (~1e-7 relative at worst): allow that, nothing more.
@@ -63,10 +72,34 @@ class LimitTable:
         return np.minimum(self.w_max, by_radius)
 
 
-def margins(ys: np.ndarray, dys: np.ndarray, table: LimitTable) -> np.ndarray:
-    """Normalised margins (K, 4, 2, M) for samples ``ys``, ``dys`` (K, 5, 2, M)."""
-    v, w = ys[:, V], ys[:, W]
-    f, tau = dys[:, V], dys[:, W]
+def quantities(ys: np.ndarray, dys: np.ndarray, wind: tuple[float, float] = (0.0, 0.0),
+               h: float = 0.0) -> np.ndarray:
+    """The limited quantities (4, K, 2, M): speed, turn rate, force, torque of each vehicle
+    at samples ``ys``, ``dys`` (K, 5, 2, M), ``h`` s apart; the UAVs' air-relative in
+    ``wind`` (m/s east, north)."""
+    q = np.stack([ys[:, V], ys[:, W], dys[:, V], dys[:, W]])
+    we, wn = wind
+    if we == 0.0 and wn == 0.0:
+        return q
+    v, th, w, f = ys[:, V, 1], ys[:, 2, 1], ys[:, W, 1], dys[:, V, 1]
+    c, s = np.cos(th), np.sin(th)
+    ax, ay = v * c - we, v * s - wn  # air velocity
+    gx, gy = f * c - v * w * s, f * s + v * w * c  # ground acceleration (= air, W constant)
+    a2 = ax * ax + ay * ay
+    with np.errstate(divide="ignore", invalid="ignore"):
+        q[0, :, 1] = np.sqrt(a2)
+        q[1, :, 1] = (ax * gy - ay * gx) / a2
+        q[2, :, 1] = (ax * gx + ay * gy) / q[0, :, 1]
+    if ys.shape[0] > 1 and h > 0.0:
+        q[3, :, 1] = np.gradient(q[1, :, 1], h, axis=0)
+    return q
+
+
+def margins(ys: np.ndarray, dys: np.ndarray, table: LimitTable,
+            wind: tuple[float, float] = (0.0, 0.0), h: float = 0.0) -> np.ndarray:
+    """Normalised margins (K, 4, 2, M) for samples ``ys``, ``dys`` (K, 5, 2, M), ``h`` s
+    apart, the UAVs' air-relative in ``wind``."""
+    v, w, f, tau = quantities(ys, dys, wind, h)
     out = np.empty((ys.shape[0], 4, *ys.shape[2:]))
     half_band = 0.5 * (table.v_max - table.v_min)
     out[:, 0] = np.minimum(v - table.v_min, table.v_max - v) / half_band
@@ -85,10 +118,31 @@ class LimitFailure:
     t: float
     value: float
     margin: float
+    bound: float = float("nan")  # the bound it crossed, signed as the value
+    wind: tuple[float, float] | None = None  # set when the value is air-relative
 
     def describe(self) -> str:
-        return (f"{self.vehicle} broke its {self.limit} limit at t={self.t:.2f} s "
-                f"(value {self.value:.6g}, margin {self.margin:.3g})")
+        """``U2 airspeed 78.4 m/s below its minimum 85 at t=41.20 s in wind (20, 0)``."""
+        k = LIMITS.index(self.limit)
+        what = self.limit.replace("_", " ")
+        if self.wind is not None:
+            what = "airspeed" if k == 0 else f"air-relative {what}"
+        if not np.isfinite(self.value):
+            return (f"{self.vehicle} {what} not finite at t={self.t:.2f} s (a singular "
+                    "geometry: the UAV at its radar or on the phantom)" + self._in_wind())
+        side = "below its minimum" if abs(self.value) < abs(self.bound) else "above its maximum"
+        if k in (1, 3):
+            side = "beyond its bound"
+        elif k == 2 and self.value < 0:
+            side = "beyond its deceleration bound"
+        digits = 4  # enough to tell the value from the bound it crossed
+        while digits < 10 and f"{abs(self.value):.{digits}g}" == f"{abs(self.bound):.{digits}g}":
+            digits += 1
+        return (f"{self.vehicle} {what} {self.value:.{digits}g} {UNITS[k]} {side} "
+                f"{abs(self.bound):.4g} at t={self.t:.2f} s" + self._in_wind())
+
+    def _in_wind(self) -> str:
+        return "" if self.wind is None else f" in wind ({self.wind[0]:g}, {self.wind[1]:g})"
 
 
 def feasible(marg: np.ndarray) -> np.ndarray:
@@ -97,14 +151,34 @@ def feasible(marg: np.ndarray) -> np.ndarray:
 
 
 def first_failure(marg: np.ndarray, ys: np.ndarray, dys: np.ndarray, times: np.ndarray,
-                  lane: int, uav_id: str) -> LimitFailure | None:
-    """The earliest violation in ``lane``, with the limit that was worst at that sample."""
+                  lane: int, uav_id: str, table: LimitTable | None = None,
+                  wind: tuple[float, float] = (0.0, 0.0), h: float = 0.0
+                  ) -> LimitFailure | None:
+    """The earliest violation in ``lane``, with the limit that was worst at that sample
+    (its value as checked: air-relative for a UAV in wind)."""
     bad = (marg[:, :, :, lane] < -TOLERANCE).any(axis=(1, 2))
     if not bad.any():
         return None
     k = int(np.argmax(bad))
     limit, vehicle = np.unravel_index(np.argmin(marg[k, :, :, lane]), (4, 2))
-    field = (ys[k, V], ys[k, W], dys[k, V], dys[k, W])[limit][vehicle, lane]
+    q = quantities(ys, dys, wind, h)
+    value = float(q[limit, k, vehicle, lane])
+    bound = float("nan")
+    if table is not None:
+        col = (vehicle, lane)
+        if limit == 0:
+            lo, hi = table.v_min[col], table.v_max[col]
+            bound = lo if value < 0.5 * (lo + hi) else hi
+        elif limit == 1:
+            inv_r = table.inv_radius[col]
+            speed = q[0, k, vehicle, lane]
+            bound = min(table.w_max[col], speed * inv_r if inv_r > 0.0 else np.inf)
+        elif limit == 2:
+            bound = table.f_max[col] if value >= 0 else -table.decel_max[col]
+        else:
+            bound = table.tau_max[col]
+    air = vehicle == 1 and (wind[0] != 0.0 or wind[1] != 0.0)
     return LimitFailure(
         vehicle="phantom" if vehicle == 0 else uav_id, limit=LIMITS[limit],
-        t=float(times[k]), value=float(field), margin=float(marg[k, limit, vehicle, lane]))
+        t=float(times[k]), value=value, margin=float(marg[k, limit, vehicle, lane]),
+        bound=float(bound), wind=(float(wind[0]), float(wind[1])) if air else None)

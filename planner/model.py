@@ -98,7 +98,8 @@ class Problem:
 
     ``radars``: (N, 2) ENU positions of the radar each UAV engages, in UAV order;
     ``los_fraction``: (N,) initial ``r_i/R_i``; ``speed_ratio``: (N,) ``v_i/v``;
-    ``waypoints``: (W, 2).
+    ``waypoints``: (W, 2); ``wind``: (east, north) m/s, the way the air moves, constant:
+    the UAVs' limits bound their air-relative motion in it (:mod:`planner.limits`).
     """
 
     uav_ids: tuple[str, ...]
@@ -111,6 +112,7 @@ class Problem:
     uav_limits: tuple[Limits, ...]
     waypoints: np.ndarray
     settings: Settings = field(default_factory=Settings)
+    wind: tuple[float, float] = (0.0, 0.0)
 
     @property
     def n(self) -> int:

@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import planner
 from mavlink_bridge.sim import vehicle as V
-from mission.loader import load
+from mission.loader import load, with_wind
 from mission.vehicles import sim_config
 
 
@@ -57,9 +58,19 @@ def test_hold_does_not_move():
     np.testing.assert_array_equal(new.th, s.th)
 
 
-def test_tracks_the_paper_plan_within_a_metre_or_two():
-    plan = planner.plan(load("paper").problem())
+@pytest.mark.parametrize("wind", [(0.0, 0.0), (7.07, -7.07), (-10.0, 0.0), (0.0, 12.0)])
+def test_tracks_the_paper_plan_within_a_metre_or_two(wind):
+    """In calm and in wind (10 m/s from the north-west tracked 31 m off before the tracker
+    flew in the air mass): the ground track is the plan's."""
+    m = with_wind(load("paper"), wind)
+    plan = planner.plan(m.problem())
+    assert plan.stop.kind == "reached"
+    cfg = sim_config(m)
     s, lim = fleet()
+    s.th[:] = [v.heading for v in cfg.vehicles]  # the air-relative start: crabbed
+    s.v[:] = [v.speed for v in cfg.vehicles]
+    s.w[:] = [v.turn_rate for v in cfg.vehicles]
+    air = V.Wind(*wind)
     cmd = V.Command.idle(4, s.alt)
     cmd.mode[:] = V.TRACK
     dt, t, worst = 0.02, 0.0, 0.0
@@ -69,22 +80,26 @@ def test_tracks_the_paper_plan_within_a_metre_or_two():
             cmd.px[:], cmd.py[:] = u[:, 0], u[:, 1]
             cmd.vx[:], cmd.vy[:] = u[:, 3] * np.cos(u[:, 2]), u[:, 3] * np.sin(u[:, 2])
             cmd.w_ref[:], cmd.t_ref[:] = u[:, 4], t
-        s = V.step(s, cmd, lim, t, dt)
+        s = V.step(s, cmd, lim, t, dt, air)
         t += dt
         ref = plan.at(t).uavs
         worst = max(worst, float(np.hypot(s.x - ref[:, 0], s.y - ref[:, 1]).max()))
     assert worst < 2.0
 
 
-def test_loiter_settles_on_its_circle():
+@pytest.mark.parametrize("wind", [None, V.Wind(10.0, 5.0)])
+def test_loiter_settles_on_its_circle(wind):
+    """On its circle over the ground, in wind too (it crabs, not drifts downwind)."""
     s, lim = fleet(1)
     cmd = V.Command.idle(1, s.alt)
     cmd.mode[:] = V.LOITER
     cmd.cx[:], cmd.cy[:], cmd.radius[:], cmd.turn[:] = s.x + 2500, s.y, 1800.0, 1.0
-    for k in range(int(300 / 0.05)):
-        s = V.step(s, cmd, lim, k * 0.05, 0.05)
-    dist = np.hypot(s.x - cmd.cx, s.y - cmd.cy)
-    assert abs(dist[0] - 1800.0) < 30.0
+    dist = []
+    for k in range(int(400 / 0.05)):
+        s = V.step(s, cmd, lim, k * 0.05, 0.05, wind)
+        dist.append(float(np.hypot(s.x - cmd.cx, s.y - cmd.cy)[0]))
+    last_lap = np.array(dist[-int(120 / 0.05):])  # a lap is about 115 s
+    assert np.abs(last_lap - 1800.0).max() < 30.0
 
 
 def test_wind_drifts_the_ground_track_and_noise_is_seeded():

@@ -84,7 +84,14 @@ DEFAULT_INTERVALS = {  # seconds of simulated time
     mavlink.MAVLINK_MSG_ID_SYSTEM_TIME: 5.0,
     mavlink.MAVLINK_MSG_ID_MISSION_CURRENT: 1.0,
 }
-STREAMABLE = set(DEFAULT_INTERVALS)
+# the wind estimate, as each autopilot publishes it: ArduPilot's WIND, PX4's WIND_COV
+WIND_MESSAGE = {"ardupilot": mavlink.MAVLINK_MSG_ID_WIND, "px4": mavlink.MAVLINK_MSG_ID_WIND_COV}
+WIND_INTERVAL = 1.0
+STREAMABLE = set(DEFAULT_INTERVALS) | set(WIND_MESSAGE.values())
+
+
+def default_intervals(flavour: str) -> dict[int, float]:
+    return DEFAULT_INTERVALS | {WIND_MESSAGE[flavour]: WIND_INTERVAL}
 ON_REQUEST = {mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION}  # sent when asked, not streamed
 # what this simulator does, as AUTOPILOT_VERSION's capability bits say it
 CAPABILITIES = (mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
@@ -144,7 +151,7 @@ class Autopilot:
         self.outbox: list[Message] = []  # sent by the server after the current message
         self.armed = False
         self.custom_mode = 0 if flavour == "ardupilot" else PX4_HOLD
-        self.intervals = dict(DEFAULT_INTERVALS)
+        self.intervals = default_intervals(self.flavour)
         self.started = False
         self.last_setpoint: float | None = None
         self._prev_position: tuple[float, float, float] | None = None
@@ -190,7 +197,7 @@ class Autopilot:
         self.boot_t, self.silent_until = t, t + silent
         self.armed = self.started = False
         self.custom_mode = 0 if self.flavour == "ardupilot" else PX4_HOLD
-        self.intervals = dict(DEFAULT_INTERVALS)
+        self.intervals = default_intervals(self.flavour)
         self.changed_intervals.extend(self.intervals)
         self.gcs_offset = None
         self.sync_offsets.clear()
@@ -394,7 +401,7 @@ class Autopilot:
             if msg_id not in STREAMABLE:
                 return mavlink.MAV_RESULT_DENIED
             if interval == 0:
-                self.intervals[msg_id] = DEFAULT_INTERVALS[msg_id]
+                self.intervals[msg_id] = default_intervals(self.flavour).get(msg_id, math.inf)
             elif interval < 0:
                 self.intervals[msg_id] = math.inf
             elif not math.isfinite(interval):
@@ -709,6 +716,15 @@ class Autopilot:
             return mavlink.MAVLink_gps_raw_int_message(
                 boot_ms * 1000, mavlink.GPS_FIX_TYPE_3D_FIX, lat, lon, round(alt_amsl * 1000),
                 80, 120, round(math.hypot(ve, vn) * 100), cog, 12)
+        if msg_id == mavlink.MAVLINK_MSG_ID_WIND:  # ArduPilot: where it blows from, deg
+            speed = math.hypot(*wind)
+            return mavlink.MAVLink_wind_message(
+                math.degrees(math.atan2(-wind[0], -wind[1])) % 360.0 if speed else 0.0,
+                speed, 0.0)
+        if msg_id == mavlink.MAVLINK_MSG_ID_WIND_COV:  # PX4: the air's velocity, NED
+            return mavlink.MAVLink_wind_cov_message(
+                int(boot_ms * 1000), wind[1], wind[0], 0.0, 0.1, 0.1,
+                self.geo.to_geodetic(x, y, alt)[2], 0.3, 0.3)
         if msg_id == mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
             return mavlink.MAVLink_extended_sys_state_message(
                 mavlink.MAV_VTOL_STATE_UNDEFINED, mavlink.MAV_LANDED_STATE_IN_AIR

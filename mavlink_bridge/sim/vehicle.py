@@ -17,6 +17,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from planner.guidance import air_relative
+
 HOLD, STRAIGHT, TRACK, GOTO, LOITER, TAKEOFF, COURSE = range(7)
 CLIMB_RATE = 5.0  # m/s, up and down
 
@@ -118,6 +120,13 @@ def _wrap(a: np.ndarray) -> np.ndarray:
     return np.arctan2(np.sin(a), np.cos(a))
 
 
+def _air_heading(course: np.ndarray, v: np.ndarray, we: float, wn: float) -> np.ndarray:
+    """The air heading that makes good the ground ``course`` at airspeed ``v`` in the wind
+    (the course less the crab angle)."""
+    cross = -we * np.sin(course) + wn * np.cos(course)
+    return course - np.arcsin(np.clip(cross / np.maximum(v, 1e-6), -1.0, 1.0))
+
+
 def reference_at(cmd: Command, t: float) -> tuple[np.ndarray, ...]:
     """The TRACK reference extrapolated to ``t``: position, heading and speed (N,)."""
     tau = t - cmd.t_ref
@@ -133,17 +142,22 @@ def step(s: VehicleState, cmd: Command, lim: VehicleLimits, t: float, dt: float,
     """Advance every vehicle by ``dt`` from time ``t``; HOLD vehicles do not move."""
     c, sn = np.cos(s.th), np.sin(s.th)
     mode = cmd.mode
-    # TRACK: unicycle tracking law with feed-forward of the reference's speed and turn rate
+    we, wn = (wind.east, wind.north) if wind is not None else (0.0, 0.0)
+    # TRACK: unicycle tracking law with feed-forward of the reference's speed and turn rate,
+    # in the air mass: a constant wind is a Galilean change of frame, which leaves the
+    # position error as it is and makes the reference's velocity ``v_ref - W``, its heading
+    # that velocity's and its turn rate ``w_ref (|v_ref|^2 - W . v_ref) / |v_ref - W|^2``
     rx, ry, rth, rv = reference_at(cmd, t)
+    rth_air, rv_air, rw_air = air_relative(rth, rv, cmd.w_ref, (we, wn))
     dx, dy = rx - s.x, ry - s.y
     ex, ey = c * dx + sn * dy, -sn * dx + c * dy
-    eth = _wrap(rth - s.th)
-    v_cmd = rv * np.cos(eth) + K_X * ex
-    w_cmd = cmd.w_ref + rv * (K_Y * ey + K_TH * np.sin(eth))
+    eth = _wrap(rth_air - s.th)
+    v_cmd = rv_air * np.cos(eth) + K_X * ex
+    w_cmd = rw_air + rv_air * (K_Y * ey + K_TH * np.sin(eth))
     # GOTO: pursue the point at the commanded speed
     goto = mode == GOTO
     if goto.any():
-        bearing = np.arctan2(cmd.py - s.y, cmd.px - s.x)
+        bearing = _air_heading(np.arctan2(cmd.py - s.y, cmd.px - s.x), s.v, we, wn)
         v_cmd = np.where(goto, np.where(cmd.speed > 0, cmd.speed, s.v), v_cmd)
         w_cmd = np.where(goto, K_HEADING * _wrap(bearing - s.th), w_cmd)
     # LOITER: a vector field onto the circle
@@ -152,17 +166,19 @@ def step(s: VehicleState, cmd: Command, lim: VehicleLimits, t: float, dt: float,
         rel_x, rel_y = s.x - cmd.cx, s.y - cmd.cy
         dist = np.hypot(rel_x, rel_y)
         tangent = np.arctan2(rel_y, rel_x) + cmd.turn * np.pi / 2
-        desired = tangent + cmd.turn * np.arctan(2.0 * (dist - cmd.radius) / cmd.radius)
-        w_loiter = cmd.turn * s.v / cmd.radius + K_HEADING * _wrap(desired - s.th)
+        course = tangent + cmd.turn * np.arctan(2.0 * (dist - cmd.radius) / cmd.radius)
+        # the circle is over the ground: its course turns at v_g / R, which the air heading
+        # follows at the air-relative rate; the heading held is the course's, crabbed
+        along = we * np.cos(tangent) + wn * np.sin(tangent)
+        cross = -we * np.sin(tangent) + wn * np.cos(tangent)
+        v_g = along + np.sqrt(np.maximum(s.v * s.v - cross * cross, 0.0))
+        _, _, w_ff = air_relative(tangent, v_g, cmd.turn * v_g / cmd.radius, (we, wn))
+        w_loiter = w_ff + K_HEADING * _wrap(_air_heading(course, s.v, we, wn) - s.th)
         v_cmd = np.where(loiter, s.v, v_cmd)
         w_cmd = np.where(loiter, w_loiter, w_cmd)
-    we, wn = (wind.east, wind.north) if wind is not None else (0.0, 0.0)
     course = mode == COURSE
     if course.any():
-        # the air heading that makes good the commanded ground course (the crab angle)
-        cross = -we * np.sin(cmd.course) + wn * np.cos(cmd.course)
-        crab = np.arcsin(np.clip(cross / np.maximum(s.v, 1e-6), -1.0, 1.0))
-        heading = cmd.course - crab
+        heading = _air_heading(cmd.course, s.v, we, wn)
         v_cmd = np.where(course, np.where(cmd.speed > 0, cmd.speed, s.v), v_cmd)
         # ArduPlane's GUIDED heading hold: bank in proportion to the course error, within
         # the commanded lateral acceleration; a coordinated turn at that bank

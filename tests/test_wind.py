@@ -1,0 +1,119 @@
+"""Wind: the UAVs' limits bound their air-relative motion (planner), the command line's
+--wind, and the mission's [wind]."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+import planner
+from mission.errors import MissionError
+from mission.loader import load, parse, with_wind
+from planner.limits import quantities
+from tests.conftest import run_cli
+
+
+def _ground_samples(wind, airspeed=90.0, air_turn=0.03, h=0.05, k=4200):
+    """A UAV flying a steady circle through the air mass, as the ground sees it: its
+    ground speed, course, turn rate and acceleration vary; its air motion does not."""
+    t = h * np.arange(k)
+    psi = 0.3 + air_turn * t
+    gx, gy = airspeed * np.cos(psi) + wind[0], airspeed * np.sin(psi) + wind[1]
+    ax, ay = -airspeed * air_turn * np.sin(psi), airspeed * air_turn * np.cos(psi)
+    v = np.hypot(gx, gy)
+    ys = np.zeros((k, 5, 2, 1))
+    dys = np.zeros_like(ys)
+    ys[:, 2, 1, 0] = np.arctan2(gy, gx)
+    ys[:, 3, 1, 0] = v
+    ys[:, 4, 1, 0] = (gx * ay - gy * ax) / v**2
+    dys[:, 3, 1, 0] = (gx * ax + gy * ay) / v
+    ys[:, 3, 0, 0] = 400.0  # the phantom: ground-relative, untouched
+    return ys, dys, h
+
+
+@pytest.mark.parametrize("wind", [(15.0, 0.0), (-7.0, 12.0), (0.0, -25.0)])
+def test_a_steady_circle_in_the_air_mass_is_steady_air_relative(wind):
+    ys, dys, h = _ground_samples(wind)
+    speed, turn, force, torque = quantities(ys, dys, wind, h)[:, :, 1, 0]
+    assert np.ptp(ys[:, 3, 1, 0]) > 1.9 * math.hypot(*wind)  # it swings by twice the wind
+    np.testing.assert_allclose(speed, 90.0, atol=1e-9)
+    np.testing.assert_allclose(turn, 0.03, atol=1e-12)
+    np.testing.assert_allclose(force, 0.0, atol=1e-9)
+    np.testing.assert_allclose(torque[1:-1], 0.0, atol=1e-9)  # central differences inside
+    q = quantities(ys, dys, wind, h)
+    np.testing.assert_array_equal(q[:, :, 0], quantities(ys, dys)[:, :, 0])  # phantom
+
+
+def test_calm_is_the_identity():
+    ys, dys, h = _ground_samples((0.0, 0.0))
+    q = quantities(ys, dys, (0.0, 0.0), h)
+    np.testing.assert_array_equal(q[0], ys[:, 3])
+    np.testing.assert_array_equal(q[3], dys[:, 4])
+
+
+def test_a_crosswind_plan_keeps_every_uav_inside_its_airspeed_band():
+    m = load("windy")
+    result = planner.plan(m.problem())
+    assert result.stop.kind == "reached"
+    states = np.concatenate([h.states for h in result.horizons])
+    th, v = states[:, 2, 1], states[:, 3, 1]
+    air = np.hypot(v * np.cos(th) - m.wind[0], v * np.sin(th) - m.wind[1])
+    for i, u in enumerate(m.uavs):
+        assert u.limits.speed_min - 1e-6 <= air[:, i].min()
+        assert air[:, i].max() <= u.limits.speed_max + 1e-6
+    # and the same plan in calm would have put them elsewhere in the band
+    calm = planner.plan(dataclasses.replace(m.problem(), wind=(0.0, 0.0)))
+    assert calm.stop.kind == "reached"
+
+
+def test_paper_in_25_m_s_from_the_west_names_the_uav_limit_time_and_value(tmp_path):
+    out = tmp_path / "p.mcap"
+    res = run_cli("plan", "paper", "--wind", "25,0", "--out", str(out))
+    assert res.code == 2 and "Traceback" not in res.err
+    line, = res.err.strip().splitlines()
+    assert "U1 airspeed 75.54 m/s below its minimum 85 at t=0.00 s in wind (25, 0)" in line
+    assert not out.exists()
+
+
+def test_a_wind_that_breaks_a_limit_in_flight_stops_the_plan_with_the_culprit():
+    m = with_wind(load("paper"), (0.0, -20.0))
+    result = planner.plan(m.problem())
+    assert result.stop.kind == "infeasible"
+    f = result.stop.failure
+    assert (f.vehicle, f.limit, f.wind) == ("U3", "speed", (0.0, -20.0))
+    assert f.value > 115.0 and 40.0 < f.t < 50.0
+    assert "U3 airspeed 115.0" in result.stop.message and "above its maximum 115" in \
+        result.stop.message
+
+
+def test_wind_keys_are_checked():
+    text = load("windy").source  # a scenario name; take the file text instead
+    from mission import scenarios
+
+    base = scenarios.text("windy")
+    assert text == "<scenario windy>"
+    with pytest.raises(MissionError, match=r"wind.eats.*unknown key"):
+        parse(base.replace("north = 0.0", "north = 0.0\neats = 1"), "w.toml")
+    with pytest.raises(MissionError, match=r"wind.east = 500.0: must be within"):
+        parse(base.replace("east = 15.0 ", "east = 500.0 "), "w.toml")
+    res = run_cli("check", "windy")
+    assert res.code == 0 and "wind (15, 0) m/s" in res.out
+    res = run_cli("check", "windy", "--wind", "nan,0")
+    assert res.code == 2 and "--wind" in res.err
+
+
+def test_the_simulator_starts_crabbed_in_the_mission_wind():
+    from mission.vehicles import sim_config
+
+    m = load("windy")
+    cfg = sim_config(m)
+    start = planner.plan(m.problem()).horizons[0].states[0]
+    for i, v in enumerate(cfg.vehicles):
+        ground = (v.speed * math.cos(v.heading) + m.wind[0],
+                  v.speed * math.sin(v.heading) + m.wind[1])
+        th, speed = start[2, 1, i], start[3, 1, i]
+        np.testing.assert_allclose(ground, (speed * math.cos(th), speed * math.sin(th)),
+                                   atol=1e-9)
