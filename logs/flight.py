@@ -2,7 +2,8 @@
 
 ``/vehicle/<id>/state``     t, x, y, alt, heading, speed: decoded from the vehicle's telemetry
 ``/vehicle/<id>/setpoint``  t, x, y, alt, vx, vy, heading: what the bridge sent
-``/metrics``                t, tracking_error (id -> m), coherence_spread (m)
+``/metrics``                t, tracking_error (id -> m), coherence_spread (m, planar),
+                            coherence_spread_3d (m), radars (id -> echo errors), in_cell
 ``/wind``                   t, mission and planned wind, each vehicle's estimate and its source
 ``/log``                    link events as ``foxglove.Log``
 ``/vehicle/<id>/fix``       ``foxglove.LocationFix`` from telemetry
@@ -28,7 +29,16 @@ SETPOINT_SCHEMA = {"title": "phantom.Setpoint", "type": "object", "properties": 
     "required": ["t", "x", "y", "alt", "vx", "vy", "heading"]}
 METRICS_SCHEMA = {"title": "phantom.Metrics", "type": "object", "properties": {
     "t": _NUM, "tracking_error": {"type": "object", "additionalProperties": _NUM},
-    "coherence_spread": {"type": ["number", "null"]}}, "required": ["t", "tracking_error"]}
+    "coherence_spread": {"type": ["number", "null"]},
+    "coherence_spread_3d": {"type": ["number", "null"],
+                            "description": "largest distance between two radars' echoes, m"},
+    "radars": {"type": "object", "description": "per radar: its echo against the planned "
+               "phantom: azimuth_error and elevation_error mrad, cross_range m",
+               "additionalProperties": {"type": "object", "properties": {
+                   k: _NUM for k in ("azimuth_error", "elevation_error", "cross_range")}}},
+    "in_cell": {"type": "object", "additionalProperties": {"type": "boolean"},
+                "description": "per radar that states its resolution: every echo in one cell"}},
+    "required": ["t", "tracking_error"]}
 
 _PAIR = {"type": "array", "items": _NUM, "minItems": 2, "maxItems": 2}
 WIND_SCHEMA = {"title": "phantom.Wind", "type": "object", "description":
@@ -100,10 +110,17 @@ class FlightWriter:
                        ns(t), {"t": t, "x": x, "y": y, "alt": alt, "vx": vx, "vy": vy,
                                "heading": heading})
 
-    def metrics(self, t: float, tracking: dict[str, float], spread: float | None) -> None:
-        self.rec.write("/metrics", "phantom.Metrics", METRICS_SCHEMA, ns(t), {
-            "t": t, "tracking_error": {k: _round(v) for k, v in tracking.items()},
-            "coherence_spread": None if spread is None else _round(spread)})
+    def metrics(self, t: float, tracking: dict[str, float], spread: float | None,
+                view: dict | None = None) -> None:
+        msg = {"t": t, "tracking_error": {k: _round(v) for k, v in tracking.items()},
+               "coherence_spread": None if spread is None else _round(spread)}
+        if view is not None:
+            msg["coherence_spread_3d"] = _round(view["spread"])
+            msg["radars"] = {r: {k: _round(v) for k, v in d.items()}
+                             for r, d in view["radars"].items()}
+            if "in_cell" in view:
+                msg["in_cell"] = view["in_cell"]
+        self.rec.write("/metrics", "phantom.Metrics", METRICS_SCHEMA, ns(t), msg)
 
     def wind(self, t: float, mission: tuple[float, float], planned: tuple[float, float],
              vehicles: dict[str, tuple[float, float]], source: dict[str, str]) -> None:

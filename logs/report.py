@@ -45,6 +45,8 @@ class _Data:
     horizons: list[dict]
     verdict: list[dict] = field(default_factory=list)  # the flight's summary (/log)
     tolerance: float | None = None  # m: the tracking tolerance the flight was judged by
+    spread_3d: np.ndarray = field(default_factory=lambda: np.empty(0))
+    echo: dict[str, np.ndarray] = field(default_factory=dict)  # radar -> (S, 2) az, el mrad
 
 
 _PLAN_FIELDS = ("t", "x", "y", "heading", "speed", "turn_rate", "force", "torque")
@@ -99,8 +101,14 @@ def _load(log: LogReader) -> _Data:
                 for v in ids}
     spread = np.array([np.nan if m.get("coherence_spread") is None else m["coherence_spread"]
                        for m in metrics])
+    spread_3d = np.array([np.nan if m.get("coherence_spread_3d") is None
+                          else m["coherence_spread_3d"] for m in metrics])
+    rids = sorted({r for m in metrics for r in m.get("radars", {})})
+    echo = {r: np.array([[m["radars"][r]["azimuth_error"], m["radars"][r]["elevation_error"]]
+                         if r in m.get("radars", {}) else [np.nan, np.nan] for m in metrics])
+            for r in rids}
     return _Data(mission, arr(plan), arr(flown), mt, tracking, spread, stop, horizons,
-                 verdict, tolerance)
+                 verdict, tolerance, spread_3d, echo)
 
 
 def _colors(d: _Data) -> dict[str, object]:
@@ -305,11 +313,33 @@ def _fig_flight(d: _Data, out: Path) -> Figure:
     elif d.tolerance is not None:  # far below it: a line would flatten the curves
         t1 += f"; tolerance {d.tolerance:g} m, far above"
     t2 = "Coherence spread (m): largest distance between the phantoms the radars see"
+    if np.isfinite(d.spread_3d).any():
+        a2.plot(d.metrics_t, d.spread_3d, color="tab:purple", label="3-D (echoes)")
+        a2.plot([], [], color="k", label="in the plane")
+        a2.legend(fontsize=7)
     a1.set(title=t1)
     a2.set(title=t2, xlabel="mission time (s)")
     a1.legend(fontsize=7, ncol=5)
     _save(fig, out / "flight_metrics.png")
     return Figure(out / "flight_metrics.png", "Flight: tracking error and coherence", (t1, t2))
+
+
+def _fig_radars(d: _Data, out: Path) -> Figure:
+    """Each radar's echo against the planned phantom: azimuth and elevation error (mrad)."""
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+    colors = _colors(d)
+    by_radar = {u["radar"]: u["id"] for u in d.mission["uavs"]}
+    for rid, e in d.echo.items():
+        c = colors.get(by_radar.get(rid, ""))
+        a1.plot(d.metrics_t, e[:, 0], color=c, label=f"{rid} ({by_radar.get(rid, '?')})")
+        a2.plot(d.metrics_t, e[:, 1], color=c)
+    t1 = "As the radars see it: azimuth error of each echo (mrad)"
+    t2 = "Elevation error of each echo (mrad)"
+    a1.set(title=t1)
+    a2.set(title=t2, xlabel="mission time (s)")
+    a1.legend(fontsize=7, ncol=4)
+    _save(fig, out / "radar_view.png")
+    return Figure(out / "radar_view.png", "As the radars see it: echo angle errors", (t1, t2))
 
 
 def render(log: LogReader, out: Path) -> list[Figure]:
@@ -322,6 +352,8 @@ def render(log: LogReader, out: Path) -> list[Figure]:
     figures = [_fig4(d, out), _fig5(d, out), _fig_uavs(d, out), _fig6(d, out), _fig7(d, out)]
     if d.flown and len(d.metrics_t):
         figures.append(_fig_flight(d, out))
+        if d.echo:
+            figures.append(_fig_radars(d, out))
     _index(d, log, out, figures)
     return figures
 

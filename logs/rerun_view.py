@@ -240,6 +240,12 @@ def replay_to_rerun(log: LogReader, rec: rr.RecordingStream) -> int:
                 series[f"/metrics/tracking_error/{vid}"].add(m["t"], err)
             if m.get("coherence_spread") is not None:
                 series["/metrics/coherence_spread"].add(m["t"], m["coherence_spread"])
+            if m.get("coherence_spread_3d") is not None:
+                series["/metrics/coherence_spread_3d"].add(m["t"], m["coherence_spread_3d"])
+            for rid, e in m.get("radars", {}).items():
+                series[f"/metrics/echo/{rid}/azimuth_error"].add(m["t"], e["azimuth_error"])
+                series[f"/metrics/echo/{rid}/elevation_error"].add(m["t"],
+                                                                   e["elevation_error"])
     if mission is None:
         raise LogError(log.path, "no /mission message: not a phantom-track log")
     geo = static_scene(rec, mission)
@@ -448,7 +454,10 @@ class LiveRerun:
 
     def positions(self, t: float, phantom_xy: tuple[float, float],
                   uavs: list[tuple[str, str, float, float]],
-                  tracking: dict[str, float], spread: float | None) -> None:
+                  tracking: dict[str, float], spread: float | None,
+                  view: dict | None = None) -> None:
+        """``view``: the radars' view of the echoes (``/metrics``'s ``coherence_spread_3d``
+        and per-radar angle errors), when every vehicle reported."""
         rec = self.rec
         set_time(rec, t)
         log_positions(rec, self.geo, self.radars, phantom_xy, uavs)
@@ -456,6 +465,12 @@ class LiveRerun:
             rec.log(f"/metrics/tracking_error/{uid}", rr.Scalars(err))
         if spread is not None:
             rec.log("/metrics/coherence_spread", rr.Scalars(spread))
+        if view is not None:
+            rec.log("/metrics/coherence_spread_3d", rr.Scalars(view["spread"]))
+            for rid, e in view["radars"].items():
+                rec.log(f"/metrics/echo/{rid}/azimuth_error", rr.Scalars(e["azimuth_error"]))
+                rec.log(f"/metrics/echo/{rid}/elevation_error",
+                        rr.Scalars(e["elevation_error"]))
 
     def close(self) -> None:
         self.send_horizons()

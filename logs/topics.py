@@ -1,7 +1,8 @@
 """The plan's topics: JSON Schemas and messages (SI units, ENU metres, mission seconds).
 
 ``/mission``        the validated mission, once, at t = 0
-``/plan/phantom``   t, x, y, heading, speed, turn_rate, force, torque (UAV 0's copy)
+``/plan/phantom``   t, x, y, heading, speed, turn_rate, force, torque, alt, climb_rate
+                    (UAV 0's copy)
 ``/plan/uav/<id>``  the same fields plus ``radar``
 ``/plan/horizon``   t, dt, mode, alpha, votes, failures, margins, copy_spread, waypoint
 ``/plan/stop``      t, kind, message, failure: why planning ended
@@ -28,7 +29,8 @@ _FAILURE = {"type": ["object", "null"], "properties": {
 SAMPLE_SCHEMA = {
     "title": "phantom.PlanSample",
     "description": "Reference sample: SI units, ENU metres, heading rad CCW from east, "
-                   "force m/s^2 and torque rad/s^2 per unit mass and inertia.",
+                   "force m/s^2 and torque rad/s^2 per unit mass and inertia, alt m above "
+                   "the mission origin, climb_rate m/s up.",
     "type": "object",
     "properties": {**{f: _NUM for f in FIELDS}, "radar": {"type": "string"}},
     "required": list(FIELDS),
@@ -91,9 +93,9 @@ def stop_message(stop: Stop) -> dict:
 
 
 def sample_message(t: float, row: np.ndarray) -> dict:
-    x, y, th, v, w, f, tau = (float(a) for a in row)
+    x, y, th, v, w, f, tau, alt, climb = (float(a) for a in row)
     return {"t": t, "x": x, "y": y, "heading": wrap(th), "speed": v, "turn_rate": w,
-            "force": f, "torque": tau}
+            "force": f, "torque": tau, "alt": alt, "climb_rate": climb}
 
 
 class PlanWriter:
@@ -104,22 +106,22 @@ class PlanWriter:
     """
 
     def __init__(self, rec: Recorder, uav_ids: tuple[str, ...], radar_ids: tuple[str, ...],
-                 geo: Geodetic | None = None, phantom_alt: float = 0.0) -> None:
+                 geo: Geodetic | None = None) -> None:
         self.rec, self.ids, self.radars = rec, uav_ids, radar_ids
-        self.geo, self.phantom_alt = geo, phantom_alt
+        self.geo = geo
         self._last: tuple[float, np.ndarray] | None = None  # the final sample, held back
 
     def mission(self, mission: dict) -> None:
         self.rec.write("/mission", "phantom.Mission", MISSION_SCHEMA, 0, mission)
 
     def _samples(self, t: float, row: np.ndarray) -> None:
-        """One sample time: ``row`` (2, N, 7) as :func:`planner.plan.columns` gives it."""
+        """One sample time: ``row`` (2, N, 9) as :func:`planner.plan.columns` gives it."""
         tn = ns(t)
         ph = row[0, 0]
         self.rec.write("/plan/phantom", "phantom.PlanSample", SAMPLE_SCHEMA, tn,
                        sample_message(t, ph))
         if self.geo is not None:
-            lat, lon, alt = self.geo.to_geodetic(float(ph[0]), float(ph[1]), self.phantom_alt)
+            lat, lon, alt = self.geo.to_geodetic(float(ph[0]), float(ph[1]), float(ph[7]))
             foxglove.location_fix(self.rec, "/phantom/fix", tn, lat, lon, alt, "phantom")
         for i, uid in enumerate(self.ids):
             msg = sample_message(t, row[1, i])
@@ -131,7 +133,7 @@ class PlanWriter:
                        horizon_message(h, self.ids))
         if not h.times.size:
             return
-        cols = columns(h.states, h.rates)  # (K+1, 2, N, 7)
+        cols = columns(h.states, h.rates, h.alts, h.climbs)  # (K+1, 2, N, 9)
         for k, t in enumerate(h.times[:-1].tolist()):
             self._samples(t, cols[k])
         self._last = (float(h.times[-1]), cols[-1])
@@ -144,10 +146,9 @@ class PlanWriter:
                            stop_message(stop))
 
 
-def write_plan(rec: Recorder, mission: dict, plan: Plan, geo: Geodetic | None = None,
-               phantom_alt: float = 0.0) -> None:
+def write_plan(rec: Recorder, mission: dict, plan: Plan, geo: Geodetic | None = None) -> None:
     """Write the mission, every sample of the plan, its horizons and its stop."""
-    w = PlanWriter(rec, plan.problem.uav_ids, plan.problem.radar_ids, geo, phantom_alt)
+    w = PlanWriter(rec, plan.problem.uav_ids, plan.problem.radar_ids, geo)
     w.mission(mission)
     for h in plan.decisions:
         w.horizon(h)

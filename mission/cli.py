@@ -348,8 +348,7 @@ def _plan(args: argparse.Namespace) -> int:
     o = m.origin
     try:
         with Recorder(partial) as rec:
-            write_plan(rec, m.to_dict(), result, Geodetic(o.lat, o.lon, o.alt),
-                       m.phantom.alt)
+            write_plan(rec, m.to_dict(), result, Geodetic(o.lat, o.lon, o.alt))
         os.replace(partial, out)
     except (LogError, OSError) as exc:
         partial.unlink(missing_ok=True)  # a plan is whole or not there
@@ -601,7 +600,7 @@ def _demo(args: argparse.Namespace) -> int:
     cmd = [sys.executable, "-m", "mission.cli", "sim", args.mission, "--speedup",
            str(args.speedup),
            "--flavour", "px4" if (args.profile or m.link.profile) == "px4" else "ardupilot",
-           "--port-base", str(args.port_base), "--wind", f"{m.wind[0]!r},{m.wind[1]!r}"]
+           "--port-base", str(args.port_base), f"--wind={m.wind[0]!r},{m.wind[1]!r}"]
     env = dict(os.environ)
     key = _signing(args, m)
     if key:  # to the child by its environment, not its command line (visible in ps)

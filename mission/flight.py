@@ -33,7 +33,7 @@ from mavlink_bridge.setpoints import Encoder, Setpoint
 from mission.model import Mission
 from mission.phases import GroundStart
 from mission.vehicles import BASE_PORT, sysid, vehicle_url
-from planner import Planner
+from planner import Planner, echo
 from planner.engine import Horizon, Stop
 from planner.geodesy import Geodetic
 from planner.plan import Plan
@@ -83,6 +83,32 @@ class VehicleReport:
 
 
 @dataclass
+class RadarView:
+    """The run's worst figures as the radars see it (mrad, m) and, for radars that state
+    their resolution, how many measurements had an echo outside the cell."""
+
+    spread: float = 0.0
+    azimuth: dict[str, float] = field(default_factory=dict)
+    elevation: dict[str, float] = field(default_factory=dict)
+    samples: dict[str, int] = field(default_factory=dict)
+    outside: dict[str, int] = field(default_factory=dict)
+
+    def lines(self) -> list[str]:
+        if not self.azimuth:
+            return []
+        out = [f"max 3-D coherence spread {self.spread:.2f} m (the radars' echoes)",
+               "worst echo angle errors, azimuth/elevation mrad: " + ", ".join(
+                   f"{r} {self.azimuth[r]:.2f}/{self.elevation[r]:.2f}" for r in self.azimuth)]
+        if self.samples:
+            bad = {r: n for r, n in self.outside.items() if n}
+            out.append("one resolution cell for every radar: " + (
+                "yes, throughout" if not bad else "NO: " + ", ".join(
+                    f"{r} {n} of {self.samples[r]} measurements outside" for r, n in
+                    bad.items())))
+        return out
+
+
+@dataclass
 class FlightReport:
     completed: bool
     track_tolerance: float
@@ -102,6 +128,7 @@ class FlightReport:
     log_dropped: int = 0  # link-traffic records the log writer dropped (it fell behind)
     max_gap: float = MAX_UNMEASURED  # mission s a vehicle may go without a measurement
     wind: str | None = None  # the wind the run was planned in, when estimated
+    radar_view: RadarView = field(default_factory=RadarView)
 
     @property
     def ok(self) -> bool:
@@ -132,6 +159,7 @@ class FlightReport:
             out.append(f"  {vid}: max tracking error {v.max_tracking_error:.2f} m{tracked}, "
                        f"{limits}{tail}")
         out.append(f"  max coherence spread {self.max_coherence_spread:.2f} m")
+        out += ["  " + line for line in self.radar_view.lines()]
         if self.wind:
             out.append("  " + self.wind)
         out.append(f"  setpoints sent {self.setpoints_sent}; commands sent "
@@ -191,12 +219,14 @@ class Flight:
         self.clock = Clock(opts.speedup)
         self.geo = Geodetic(mission.origin.lat, mission.origin.lon, mission.origin.alt)
         self.rec = recorder
-        self.plan_writer = PlanWriter(recorder, *self._ids(), geo=self.geo,
-                                      phantom_alt=mission.phantom.alt) if recorder else None
+        self.plan_writer = PlanWriter(recorder, *self._ids(), geo=self.geo) \
+            if recorder else None
         self.flight_writer = FlightWriter(recorder) if recorder else None
         self.live = LivePlan(mission, self.plan_writer)
         self.reports = {u.id: VehicleReport() for u in mission.uavs}
         self.max_spread = 0.0
+        self.radar_view = RadarView()
+        self.latest_view: dict | None = None  # the radars' view at the last measurement
         self.bridge_streaming = False  # positions count once the mission clock runs
         self._status_wall = 0.0
         self._flush_wall = time.monotonic()
@@ -314,14 +344,14 @@ class Flight:
     def reference(self, i: int, t: float) -> Setpoint:
         if t < 0.0 and self.ground is not None and self.ground.paths:
             x, y, th, v, w = self.ground.reference(i, t)
-            return Setpoint(t, x, y, self.m.uavs[i].alt, v * math.cos(th), v * math.sin(th),
+            return Setpoint(t, x, y, self.m.start_alt(i), v * math.cos(th), v * math.sin(th),
                             th, w)
         plan = self.live.plan
         assert plan is not None
-        x, y, th, v, w = plan.uav(min(max(t, 0.0), self.live.t_end), i)[:5]
+        x, y, th, v, w, _, _, alt, _ = plan.uav(min(max(t, 0.0), self.live.t_end), i)
         if t < 0.0:  # an air start's lead: the start state, flown straight back
             x, y = x + v * math.cos(th) * t, y + v * math.sin(th) * t
-        return Setpoint(t, float(x), float(y), self.m.uavs[i].alt, float(v * math.cos(th)),
+        return Setpoint(t, float(x), float(y), float(alt), float(v * math.cos(th)),
                         float(v * math.sin(th)), float(th), float(w))
 
     # -- metrics --------------------------------------------------------------------------
@@ -341,20 +371,60 @@ class Flight:
                 tracking[s.id] = err
             # dead-reckon every vehicle to the common time t for the coherence figure
             dt = t - st.t
-            positions.append((s.index, st.x + st.vx * dt, st.y + st.vy * dt))
-        spread = None
+            positions.append((s.index, st.x + st.vx * dt, st.y + st.vy * dt, st.alt))
+        spread = view = None
         if len(positions) == len(sessions) and len(positions) > 1 and t <= self.live.t_end:
             spread = self._spread(plan, t, positions)
             self.max_spread = max(self.max_spread, spread)
+            view = self._radar_view(plan, t, positions)
         if self.flight_writer is not None and tracking:
-            self.flight_writer.metrics(t, tracking, spread)
+            self.flight_writer.metrics(t, tracking, spread, view)
 
-    def _spread(self, plan: Plan, t: float, positions: list[tuple[int, float, float]]) -> float:
-        """Largest distance between the phantoms the radars see from the actual UAVs."""
+    def _radar_view(self, plan: Plan, t: float,
+                    positions: list[tuple[int, float, float, float]]) -> dict:
+        """Coherence as the radars see it (:mod:`planner.echo`): each radar's echo against
+        the planned phantom in azimuth and elevation (mrad) and cross-range (m), the
+        echoes' 3-D spread, and for radars that state their resolution whether every echo
+        stayed in one cell."""
+        ph = plan.at(t).phantom
+        idx = [p[0] for p in positions]
+        radars = np.array([[r.x, r.y, r.alt] for r in
+                           (self.m.radar(self.m.uavs[i].radar) for i in idx)])
+        e = echo.echoes(radars, np.array([ph[0], ph[1], ph[7]]),
+                        np.array([p[1:] for p in positions]))
+        rids = [self.m.uavs[i].radar for i in idx]
+        view: dict = {"spread": e.spread, "radars": {
+            rid: {"azimuth_error": 1e3 * float(e.azimuth_error[k]),
+                  "elevation_error": 1e3 * float(e.elevation_error[k]),
+                  "cross_range": float(e.cross_range[k])} for k, rid in enumerate(rids)}}
+        self.latest_view = view
+        rv = self.radar_view
+        rv.spread = max(rv.spread, e.spread)
+        for k, rid in enumerate(rids):
+            rv.azimuth[rid] = max(rv.azimuth.get(rid, 0.0), abs(1e3 * e.azimuth_error[k]))
+            rv.elevation[rid] = max(rv.elevation.get(rid, 0.0),
+                                    abs(1e3 * e.elevation_error[k]))
+        stated = [self.m.radar(r) for r in rids]
+        if any(r.range_cell or r.beam_width for r in stated):
+            cells = echo.in_cell(
+                radars, np.array([ph[0], ph[1], ph[7]]), e.points,
+                np.array([r.range_cell or np.nan for r in stated]),
+                np.radians([r.beam_width or np.nan for r in stated]))
+            in_cell = {rid: bool(c) for rid, c in zip(rids, cells, strict=True)}
+            view["in_cell"] = in_cell
+            for rid, c in in_cell.items():
+                rv.samples[rid] = rv.samples.get(rid, 0) + 1
+                rv.outside[rid] = rv.outside.get(rid, 0) + (not c)
+        return view
+
+    def _spread(self, plan: Plan, t: float,
+                positions: list[tuple[int, float, float, float]]) -> float:
+        """Largest distance between the phantoms the radars see from the actual UAVs, in
+        the plane (the paper's figure)."""
         ph = plan.at(t).phantom
         radars = self.live.problem.radars
         pts = []
-        for i, x, y in positions:
+        for i, x, y, _ in positions:
             bx, by = radars[i]
             rng = math.hypot(ph[0] - bx, ph[1] - by)  # the planned phantom range
             d = math.hypot(x - bx, y - by)
@@ -386,7 +456,7 @@ class Flight:
         return math.hypot(w[0] - m[0], w[1] - m[1]) > WIND_DEPARTS
 
     def _wind_line(self) -> str | None:
-        if not self.wind_estimates:
+        if not self.wind_estimates or (self.m.wind == (0.0, 0.0) and not self.wind_departs()):
             return None
         w, m = self.live.planner.wind, self.m.wind
         sources = {s.wind_source for s in self.bridge.sessions if s.id in self.wind_estimates}
@@ -423,8 +493,7 @@ class Flight:
         radars = [(r.id, r.x, r.y) for r in self.m.radars]
         uavs = [(s.id, self.m.uavs[s.index].radar, s.state.x, s.state.y, s.state.alt)
                 for s in self.bridge.sessions if s.state is not None]
-        foxglove.scene(self.rec, tn, radars, (float(ph[0]), float(ph[1]), self.m.phantom.alt),
-                       uavs)
+        foxglove.scene(self.rec, tn, radars, (float(ph[0]), float(ph[1]), float(ph[7])), uavs)
 
     def _view(self, t: float) -> None:
         """The live Rerun view: each new horizon, and positions twice a mission second."""
@@ -442,7 +511,8 @@ class Flight:
                 for s in self.bridge.sessions if s.state is not None]
         tracking = {s.id: e for s in self.bridge.sessions
                     if (e := self._tracking_error(s)) is not None}
-        self.viewer.positions(t, (float(ph[0]), float(ph[1])), uavs, tracking, None)
+        self.viewer.positions(t, (float(ph[0]), float(ph[1])), uavs, tracking, None,
+                              self.latest_view)
 
     def _flush(self) -> None:
         """Close the open chunk once a wall second: a crash loses at most that."""
@@ -481,6 +551,8 @@ class Flight:
         if self.wind_departs():
             w = self.live.planner.wind
             behind += f" WIND EST ({w[0]:.0f},{w[1]:.0f})"
+        if self.latest_view is not None and self.phase == "run":
+            behind += f" echoes {self.latest_view['spread']:.0f}m"
         line = f"{self.phase}{clock}{behind}  " + " | ".join(parts)
         width = shutil.get_terminal_size((100, 24)).columns if self._tty else 200
         if len(line) >= width:  # a large team: the summary of it, worst first
@@ -720,7 +792,7 @@ class Flight:
             rate_kept=self._rate_kept(self.clock.now()), rate_hz=bridge.rate_hz,
             log_dropped=self.traffic_dropped,
             max_gap=max(MAX_UNMEASURED, MIN_UNMEASURED_WALL * self.opts.speedup),
-            wind=self._wind_line())
+            wind=self._wind_line(), radar_view=self.radar_view)
         if self.flight_writer is not None:
             for line in report.lines():
                 self.flight_writer.log(report.t_end, "info" if report.ok else "error",

@@ -158,7 +158,7 @@ def _limits(t: _Table, base: Limits | None = None) -> Limits:
                         check=lambda v: 0.0 < v < MAX_LIMIT, must=f"> 0 and < {MAX_LIMIT:g}")
 
     names = ("speed_min", "speed_max", "force_max", "torque_max", "turn_rate_max",
-             "min_turn_radius", "force_min")
+             "min_turn_radius", "force_min", "climb_rate_max")
     lim = Limits(**{name: num(name) for name in names})
     t.done()
     if lim.speed_min >= lim.speed_max:
@@ -224,7 +224,12 @@ def parse(text: str, file: str) -> Mission:
 
     radars = []
     for t in top.tables("radars"):
-        radars.append(Radar(t.ident("id"), t.coordinate("x"), t.coordinate("y")))
+        radars.append(Radar(
+            t.ident("id"), t.coordinate("x"), t.coordinate("y"), t.coordinate("alt", 0.0),
+            t.number("range_cell", required=False, check=lambda v: 0.0 < v <= 1e5,
+                     must="in (0, 100000] m"),
+            t.number("beam_width", required=False, check=lambda v: 0.0 < v <= 90.0,
+                     must="in (0, 90] degrees")))
         t.done()
     _unique(top, "radars", [r.id for r in radars])
 
@@ -316,13 +321,15 @@ def _phantom(t: _Table) -> Phantom:
     start = PhantomStart(t.coordinate("x"), t.coordinate("y"),
                          t.number("heading", check=lambda v: abs(v) <= 100.0,
                                   must="in [-100, 100] rad"), speed, turn)
-    waypoints = []
+    alt = t.coordinate("alt", 0.0)
+    waypoints: list[tuple[float, float]] = []
+    alts: list[float] = []
     for w in t.tables("waypoints"):
         waypoints.append((w.coordinate("x"), w.coordinate("y")))
+        alts.append(w.coordinate("alt", alts[-1] if alts else alt))  # default: level
         w.done()
-    alt = t.coordinate("alt", 0.0)
     t.done()
-    return Phantom(start, limits, tuple(waypoints), alt)
+    return Phantom(start, limits, tuple(waypoints), alt, tuple(alts))
 
 
 def _uav(t: _Table, default_limits: Limits | None, phantom: Phantom,
@@ -355,7 +362,7 @@ def _uav(t: _Table, default_limits: Limits | None, phantom: Phantom,
         raise t.fail(key, f"maps the phantom's speed band to [{lo:.4g}, {hi:.4g}] m/s, "
                      f"outside the UAV's [{limits.speed_min:g}, {limits.speed_max:g}]",
                      t.data[key])
-    alt = t.coordinate("alt")
+    alt = t.coordinate("alt") if t.has("alt") else None  # None: on the 3-D line of sight
     home = _home(t.table("home", required=False), origin)
     t.done()
     return Uav(ident, radar_id, lam, k, alt, limits, home)

@@ -24,27 +24,36 @@ class Radar:
     id: str
     x: float
     y: float
+    alt: float = 0.0  # m above the origin
+    range_cell: float | None = None  # m: its range resolution, if the mission states it
+    beam_width: float | None = None  # degrees: its angular resolution (azimuth, elevation)
 
 
 @dataclass(frozen=True)
 class Phantom:
+    """``alt``: m above the origin at the start; ``waypoint_alts``: each waypoint's (the
+    phantom climbs or descends to it on a straight 3-D line, within its climb rate)."""
+
     start: PhantomStart
     limits: Limits
     waypoints: tuple[tuple[float, float], ...]
     alt: float
+    waypoint_alts: tuple[float, ...] = ()
 
 
 @dataclass(frozen=True)
 class Uav:
     """One UAV: ``los_fraction`` = ``r/R`` at t = 0, ``speed_ratio`` = ``v_i/v``;
     ``home``: where it stands on the ground before a ground start (ENU m, m above the
-    origin), ``None`` for the default (see :attr:`Launch.home_distance`)."""
+    origin), ``None`` for the default (see :attr:`Launch.home_distance`); ``alt``: a
+    constant altitude (m above the origin, the paper's planar model), ``None`` to fly on
+    the 3-D line of sight from its radar to the phantom."""
 
     id: str
     radar: str
     los_fraction: float
     speed_ratio: float
-    alt: float
+    alt: float | None
     limits: Limits
     home: tuple[float, float, float] | None = None
 
@@ -110,6 +119,14 @@ class Mission:
     def radar(self, radar_id: str) -> Radar:
         return next(r for r in self.radars if r.id == radar_id)
 
+    def start_alt(self, i: int) -> float:
+        """UAV ``i``'s altitude at t = 0: its own, or on its 3-D line of sight."""
+        u = self.uavs[i]
+        if u.alt is not None:
+            return u.alt
+        b = self.radar(u.radar)
+        return b.alt + u.los_fraction * (self.phantom.alt - b.alt)
+
     def problem(self) -> Problem:
         """The planner's view: one subsystem per UAV, in file order."""
         return Problem(
@@ -125,6 +142,11 @@ class Mission:
             waypoints=np.array(self.phantom.waypoints, float),
             settings=self.settings,
             wind=self.wind,
+            radar_alt=np.array([self.radar(u.radar).alt for u in self.uavs], float),
+            phantom_alt=self.phantom.alt,
+            waypoint_alt=np.array(self.phantom.waypoint_alts or
+                                  [self.phantom.alt] * len(self.phantom.waypoints), float),
+            uav_alt=np.array([np.nan if u.alt is None else u.alt for u in self.uavs], float),
         )
 
     def to_dict(self) -> dict:

@@ -59,8 +59,8 @@ def gates(m: Mission) -> list[Gate]:
     """Every UAV's start state (the plan's state at t = 0)."""
     state = initial_state(m.problem())
     return [Gate(float(state[0, 1, i]), float(state[1, 1, i]), float(state[2, 1, i]),
-                 float(state[3, 1, i]), float(state[4, 1, i]), u.alt)
-            for i, u in enumerate(m.uavs)]
+                 float(state[3, 1, i]), float(state[4, 1, i]), m.start_alt(i))
+            for i in range(len(m.uavs))]
 
 
 def homes(m: Mission) -> list[Home]:

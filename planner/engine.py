@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from planner import kernel, vote
+from planner import kernel, vertical, vote
 from planner.initial import initial_state
 from planner.limits import LimitFailure, LimitTable, feasible, first_failure, margins
 from planner.model import Problem
@@ -34,9 +34,11 @@ class Horizon:
     ``alpha``: applied scale (1 team goal, 0 feasibility); ``votes``: per UAV id,
     ``"goal"``/``"feasible"`` (binary) or the reported alpha (graded, ``None`` if nothing
     was feasible); ``failures``: per UAV id, the first limit its subsystem broke under the
-    best candidate (alpha = 1), or ``None``; ``margins``: (4, 2, N) least normalised margin
+    best candidate (alpha = 1), or ``None``; ``margins``: (5, 2, N) least normalised margin
     per limit over the applied trajectory; ``times`` (K+1,); ``states``/``rates``
-    (K+1, 5, 2, N) as in :mod:`planner.dynamics`; ``copy_spread``: largest distance (m)
+    (K+1, 5, 2, N) as in :mod:`planner.dynamics`; ``alts``/``climbs`` (K+1, 2, N): altitude
+    (m above the origin) and climb rate of each phantom copy and UAV
+    (:mod:`planner.vertical`); ``copy_spread``: largest distance (m)
     between two phantom copies; ``waypoint``: index flown to; ``stop``: set on the last
     horizon (an ``infeasible`` stop carries no applied trajectory: ``times`` is empty).
     """
@@ -50,6 +52,8 @@ class Horizon:
     times: np.ndarray
     states: np.ndarray
     rates: np.ndarray
+    alts: np.ndarray
+    climbs: np.ndarray
     copy_spread: float
     waypoint: int
     stop: Stop | None = None
@@ -68,6 +72,8 @@ class Horizon:
 class _Candidate:
     ys: np.ndarray
     dys: np.ndarray
+    alts: np.ndarray
+    climbs: np.ndarray
     marg: np.ndarray
     ok: np.ndarray
 
@@ -91,20 +97,32 @@ class Planner:
                               s.heading_threshold])
         self._h = s.dt / s.samples
         self.wind = problem.wind  # the live planner may replace it with an estimate
+        self._radar_alt = problem.radar_alts()
+        self._waypoint_alt = problem.waypoint_alts()
+        self._fixed_alt = problem.fixed_alts()
+        self._climb_max = (np.inf if lim.climb_rate_max is None else lim.climb_rate_max)
+        self.zp = np.full(problem.n, float(problem.phantom_alt))  # the copies' altitude
 
     def _evaluate(self, alpha: float) -> _Candidate:
         n, steps = self.problem.n, self.problem.settings.samples
         ys = np.empty((steps + 1, 5, 2, n))
         dys = np.empty_like(ys)
-        kernel.integrate(self.state, self._radar, np.full(n, alpha),
-                         self.problem.waypoints[self.waypoint], self._par, self._h, steps,
-                         ys, dys)
-        marg = margins(ys, dys, self._limits, self.wind, self._h)
-        return _Candidate(ys, dys, marg, feasible(marg))
+        wp = self.problem.waypoints[self.waypoint]
+        kernel.integrate(self.state, self._radar, np.full(n, alpha), wp, self._par, self._h,
+                         steps, ys, dys)
+        zp, zp_rate = vertical.phantom_altitude(
+            self.zp, ys, wp, self._waypoint_alt[self.waypoint], self._h, self._climb_max,
+            self.problem.settings.goal_radius)
+        zu, zu_rate = vertical.uav_altitude(ys, self._radar, self._radar_alt, zp, zp_rate,
+                                            self._fixed_alt)
+        alts, climbs = np.stack([zp, zu], axis=1), np.stack([zp_rate, zu_rate], axis=1)
+        marg = margins(ys, dys, self._limits, self.wind, self._h, climbs)
+        return _Candidate(ys, dys, alts, climbs, marg, feasible(marg))
 
     def _failure(self, cand: _Candidate, times: np.ndarray, lane: int) -> LimitFailure | None:
         return first_failure(cand.marg, cand.ys, cand.dys, times, lane,
-                             self.problem.uav_ids[lane], self._limits, self.wind, self._h)
+                             self.problem.uav_ids[lane], self._limits, self.wind, self._h,
+                             cand.climbs)
 
     def step(self) -> Horizon:
         """Plan the next horizon ``[t, t + dt]`` and advance to its end."""
@@ -140,19 +158,22 @@ class Planner:
             self.stop = Stop("infeasible", t0, "no feasible choice: even the feasibility "
                              "controls break a limit: " + fail.describe(), fail)
             empty = np.empty((0, 5, 2, self.problem.n))
+            flat = np.empty((0, 2, self.problem.n))
             return Horizon(t0, s.dt, 0.0, votes, failures, worst.marg.min(axis=0),
-                           times[:0], empty, empty, 0.0, self.waypoint, self.stop)
+                           times[:0], empty, empty, flat, flat, 0.0, self.waypoint, self.stop)
         cand = cands[level]
         phantom_xy = cand.ys[:, :2, 0, :]
         spread = float(np.ptp(phantom_xy, axis=-1).max()) if self.problem.n > 1 else 0.0
         horizon_wp = self.waypoint
         self._advance(cand, times)
         return Horizon(t0, s.dt, self.ladder[level], votes, failures, cand.marg.min(axis=0),
-                       times, cand.ys, cand.dys, spread, horizon_wp, self.stop)
+                       times, cand.ys, cand.dys, cand.alts, cand.climbs, spread, horizon_wp,
+                       self.stop)
 
     def _advance(self, cand: _Candidate, times: np.ndarray) -> None:
         s = self.problem.settings
         self.state = cand.ys[-1].copy()
+        self.zp = cand.alts[-1, 0].copy()
         self.t = float(times[-1])
         wp = self.problem.waypoints[self.waypoint]
         dist = np.hypot(cand.ys[:, 0, 0, 0] - wp[0], cand.ys[:, 1, 0, 0] - wp[1])

@@ -3,8 +3,8 @@
 Margins are normalised so that 1 is the most comfortable value and 0 the bound itself:
 speed ``min(v - v_min, v_max - v) / half band``; turn rate ``1 - |w| / w_bound(v)``;
 force ``1 - f / f_max`` (or ``1 - |f| / decel_max`` when braking); torque
-``1 - |tau| / tau_max``. Negative is a violation. A non-finite state (a geometric
-singularity) counts as a violation of every limit.
+``1 - |tau| / tau_max``; climb rate ``1 - |z'| / climb_max``. Negative is a violation. A
+non-finite state (a geometric singularity) counts as a violation of every limit.
 
 In wind the UAVs' limits are an airframe's: they bound the air-relative motion. The plan is
 ground-relative (the radar sees the ground track), so each UAV's quantities are converted
@@ -24,8 +24,8 @@ import numpy as np
 from planner.dynamics import V, W
 from planner.model import Limits
 
-LIMITS = ("speed", "turn_rate", "force", "torque")
-UNITS = ("m/s", "rad/s", "m/s^2", "rad/s^2")
+LIMITS = ("speed", "turn_rate", "force", "torque", "climb_rate")
+UNITS = ("m/s", "rad/s", "m/s^2", "rad/s^2", "m/s")
 VEHICLES = ("phantom", "uav")
 # Saturated controls sit exactly on their bound and v' = f - h*lam carries the
 # multiplier's integration error (~1e-7 relative at worst): allow that, nothing more.
@@ -43,6 +43,7 @@ class LimitTable:
     f_max: np.ndarray
     decel_max: np.ndarray
     tau_max: np.ndarray
+    climb_max: np.ndarray
 
     @classmethod
     def build(cls, phantom: Limits, uavs: tuple[Limits, ...] | list[Limits]) -> LimitTable:
@@ -58,13 +59,15 @@ class LimitTable:
             f_max=pair(lambda lim: lim.force_max),
             decel_max=pair(lambda lim: lim.decel_max),
             tau_max=pair(lambda lim: lim.torque_max),
+            climb_max=pair(lambda lim: np.inf if lim.climb_rate_max is None
+                           else lim.climb_rate_max),
         )
 
     def take(self, lanes: np.ndarray) -> LimitTable:
         """The table for a subset (or repetition) of lanes."""
         return LimitTable(*(a[:, lanes] for a in (
             self.v_min, self.v_max, self.w_max, self.inv_radius, self.f_max,
-            self.decel_max, self.tau_max)))
+            self.decel_max, self.tau_max, self.climb_max)))
 
     def turn_bound(self, v: np.ndarray) -> np.ndarray:
         with np.errstate(invalid="ignore"):
@@ -73,11 +76,12 @@ class LimitTable:
 
 
 def quantities(ys: np.ndarray, dys: np.ndarray, wind: tuple[float, float] = (0.0, 0.0),
-               h: float = 0.0) -> np.ndarray:
-    """The limited quantities (4, K, 2, M): speed, turn rate, force, torque of each vehicle
-    at samples ``ys``, ``dys`` (K, 5, 2, M), ``h`` s apart; the UAVs' air-relative in
-    ``wind`` (m/s east, north)."""
-    q = np.stack([ys[:, V], ys[:, W], dys[:, V], dys[:, W]])
+               h: float = 0.0, climbs: np.ndarray | None = None) -> np.ndarray:
+    """The limited quantities (5, K, 2, M): speed, turn rate, force, torque, climb rate of
+    each vehicle at samples ``ys``, ``dys`` (K, 5, 2, M), ``h`` s apart; the UAVs'
+    air-relative in ``wind`` (m/s east, north); ``climbs`` (K, 2, M), zero if not given."""
+    q = np.stack([ys[:, V], ys[:, W], dys[:, V], dys[:, W],
+                  np.zeros_like(ys[:, V]) if climbs is None else climbs])
     we, wn = wind
     if we == 0.0 and wn == 0.0:
         return q
@@ -96,16 +100,18 @@ def quantities(ys: np.ndarray, dys: np.ndarray, wind: tuple[float, float] = (0.0
 
 
 def margins(ys: np.ndarray, dys: np.ndarray, table: LimitTable,
-            wind: tuple[float, float] = (0.0, 0.0), h: float = 0.0) -> np.ndarray:
-    """Normalised margins (K, 4, 2, M) for samples ``ys``, ``dys`` (K, 5, 2, M), ``h`` s
-    apart, the UAVs' air-relative in ``wind``."""
-    v, w, f, tau = quantities(ys, dys, wind, h)
-    out = np.empty((ys.shape[0], 4, *ys.shape[2:]))
+            wind: tuple[float, float] = (0.0, 0.0), h: float = 0.0,
+            climbs: np.ndarray | None = None) -> np.ndarray:
+    """Normalised margins (K, 5, 2, M) for samples ``ys``, ``dys`` (K, 5, 2, M), ``h`` s
+    apart, the UAVs' air-relative in ``wind``, with climb rates ``climbs`` (K, 2, M)."""
+    v, w, f, tau, climb = quantities(ys, dys, wind, h, climbs)
+    out = np.empty((ys.shape[0], len(LIMITS), *ys.shape[2:]))
     half_band = 0.5 * (table.v_max - table.v_min)
     out[:, 0] = np.minimum(v - table.v_min, table.v_max - v) / half_band
     out[:, 1] = 1.0 - np.abs(w) / table.turn_bound(v)
     out[:, 2] = 1.0 - np.maximum(f / table.f_max, -f / table.decel_max)
     out[:, 3] = 1.0 - np.abs(tau) / table.tau_max
+    out[:, 4] = 1.0 - np.abs(climb) / table.climb_max
     return np.nan_to_num(out, nan=-np.inf)
 
 
@@ -131,7 +137,7 @@ class LimitFailure:
             return (f"{self.vehicle} {what} not finite at t={self.t:.2f} s (a singular "
                     "geometry: the UAV at its radar or on the phantom)" + self._in_wind())
         side = "below its minimum" if abs(self.value) < abs(self.bound) else "above its maximum"
-        if k in (1, 3):
+        if k in (1, 3, 4):
             side = "beyond its bound"
         elif k == 2 and self.value < 0:
             side = "beyond its deceleration bound"
@@ -152,16 +158,16 @@ def feasible(marg: np.ndarray) -> np.ndarray:
 
 def first_failure(marg: np.ndarray, ys: np.ndarray, dys: np.ndarray, times: np.ndarray,
                   lane: int, uav_id: str, table: LimitTable | None = None,
-                  wind: tuple[float, float] = (0.0, 0.0), h: float = 0.0
-                  ) -> LimitFailure | None:
+                  wind: tuple[float, float] = (0.0, 0.0), h: float = 0.0,
+                  climbs: np.ndarray | None = None) -> LimitFailure | None:
     """The earliest violation in ``lane``, with the limit that was worst at that sample
     (its value as checked: air-relative for a UAV in wind)."""
     bad = (marg[:, :, :, lane] < -TOLERANCE).any(axis=(1, 2))
     if not bad.any():
         return None
     k = int(np.argmax(bad))
-    limit, vehicle = np.unravel_index(np.argmin(marg[k, :, :, lane]), (4, 2))
-    q = quantities(ys, dys, wind, h)
+    limit, vehicle = np.unravel_index(np.argmin(marg[k, :, :, lane]), (len(LIMITS), 2))
+    q = quantities(ys, dys, wind, h, climbs)
     value = float(q[limit, k, vehicle, lane])
     bound = float("nan")
     if table is not None:
@@ -175,9 +181,11 @@ def first_failure(marg: np.ndarray, ys: np.ndarray, dys: np.ndarray, times: np.n
             bound = min(table.w_max[col], speed * inv_r if inv_r > 0.0 else np.inf)
         elif limit == 2:
             bound = table.f_max[col] if value >= 0 else -table.decel_max[col]
-        else:
+        elif limit == 3:
             bound = table.tau_max[col]
-    air = vehicle == 1 and (wind[0] != 0.0 or wind[1] != 0.0)
+        else:
+            bound = table.climb_max[col]
+    air = vehicle == 1 and limit < 4 and (wind[0] != 0.0 or wind[1] != 0.0)
     return LimitFailure(
         vehicle="phantom" if vehicle == 0 else uav_id, limit=LIMITS[limit],
         t=float(times[k]), value=value, margin=float(marg[k, limit, vehicle, lane]),

@@ -26,6 +26,7 @@ class Limits:
     turn_rate_max: float | None = None
     min_turn_radius: float | None = None
     force_min: float | None = None
+    climb_rate_max: float | None = None  # m/s up or down; None: unbounded
 
     @property
     def decel_max(self) -> float:
@@ -100,6 +101,10 @@ class Problem:
     ``los_fraction``: (N,) initial ``r_i/R_i``; ``speed_ratio``: (N,) ``v_i/v``;
     ``waypoints``: (W, 2); ``wind``: (east, north) m/s, the way the air moves, constant:
     the UAVs' limits bound their air-relative motion in it (:mod:`planner.limits`).
+    Altitudes (m above the origin, :mod:`planner.vertical`): ``radar_alt`` (N,) of each
+    UAV's radar, ``phantom_alt`` at the start, ``waypoint_alt`` (W,), ``uav_alt`` (N,) a
+    UAV's own constant altitude or NaN for one on its 3-D line of sight; defaults: radars
+    at 0, waypoints at the start altitude, every UAV on its line of sight.
     """
 
     uav_ids: tuple[str, ...]
@@ -113,7 +118,22 @@ class Problem:
     waypoints: np.ndarray
     settings: Settings = field(default_factory=Settings)
     wind: tuple[float, float] = (0.0, 0.0)
+    radar_alt: np.ndarray | None = None
+    phantom_alt: float = 0.0
+    waypoint_alt: np.ndarray | None = None
+    uav_alt: np.ndarray | None = None
 
     @property
     def n(self) -> int:
         return len(self.uav_ids)
+
+    def radar_alts(self) -> np.ndarray:
+        return np.zeros(self.n) if self.radar_alt is None else np.asarray(self.radar_alt, float)
+
+    def waypoint_alts(self) -> np.ndarray:
+        return (np.full(len(self.waypoints), self.phantom_alt) if self.waypoint_alt is None
+                else np.asarray(self.waypoint_alt, float))
+
+    def fixed_alts(self) -> np.ndarray:
+        return np.full(self.n, np.nan) if self.uav_alt is None else np.asarray(self.uav_alt,
+                                                                               float)

@@ -17,16 +17,22 @@ from planner.engine import Horizon, Stop
 from planner.limits import LIMITS
 from planner.model import Problem
 
-# Columns of a vehicle's reference sample, SI units, heading CCW from east.
-FIELDS = ("t", "x", "y", "heading", "speed", "turn_rate", "force", "torque")
+# Columns of a vehicle's reference sample, SI units, heading CCW from east, altitude m
+# above the origin, climb rate m/s up.
+FIELDS = ("t", "x", "y", "heading", "speed", "turn_rate", "force", "torque", "alt",
+          "climb_rate")
+COLUMNS = len(FIELDS) - 1
+ALT = FIELDS.index("alt") - 1  # column of the altitude in a sample row
 
 
-def columns(states: np.ndarray, rates: np.ndarray) -> np.ndarray:
-    """States and rates (..., 5, 2, N) to sample rows (..., 2, N, 7) in :data:`FIELDS`
-    order without ``t``: x, y, heading, speed, turn rate, force, torque."""
+def columns(states: np.ndarray, rates: np.ndarray, alts: np.ndarray,
+            climbs: np.ndarray) -> np.ndarray:
+    """States and rates (..., 5, 2, N), altitudes and climb rates (..., 2, N) to sample
+    rows (..., 2, N, 9) in :data:`FIELDS` order without ``t``: x, y, heading, speed, turn
+    rate, force, torque, altitude, climb rate."""
     return np.stack([states[..., X, :, :], states[..., Y, :, :], states[..., TH, :, :],
                      states[..., V, :, :], states[..., W, :, :], rates[..., V, :, :],
-                     rates[..., W, :, :]], axis=-1)
+                     rates[..., W, :, :], alts, climbs], axis=-1)
 
 
 @dataclass(frozen=True)
@@ -34,8 +40,8 @@ class Reference:
     """Reference state at one time: phantom scalars and per-UAV arrays (N,)."""
 
     t: float
-    phantom: np.ndarray  # (7,): x, y, heading, speed, turn_rate, force, torque
-    uavs: np.ndarray  # (N, 7)
+    phantom: np.ndarray  # (9,): x, y, heading, speed, turn_rate, force, torque, alt, climb
+    uavs: np.ndarray  # (N, 9)
 
 
 @dataclass(frozen=True)
@@ -54,26 +60,25 @@ class Plan:
         return cls(problem, flown, stop, tuple(horizons))
 
     @cached_property
-    def _stacked(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _stacked(self) -> tuple[np.ndarray, ...]:
         if not self.horizons:
             raise ValueError("the plan has no horizon yet")
-        return (np.stack([h.times for h in self.horizons]),
-                np.stack([h.states for h in self.horizons]),
-                np.stack([h.rates for h in self.horizons]))
+        return tuple(np.stack([getattr(h, k) for h in self.horizons])
+                     for k in ("times", "states", "rates", "alts", "climbs"))
 
     @property
     def t_end(self) -> float:
         return float(self.horizons[-1].times[-1]) if self.horizons else 0.0
 
     def samples(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Distinct samples: ``times`` (S,), phantom (S, 7) from UAV 0's copy, UAVs (S, N, 7).
+        """Distinct samples: ``times`` (S,), phantom (S, 9) from UAV 0's copy, UAVs (S, N, 9).
 
         Columns follow :data:`FIELDS` without ``t``.
         """
-        times, states, rates = self._stacked
+        times, states, rates, alts, climbs = self._stacked
         keep = np.ones(times.shape, bool)
         keep[:-1, -1] = False  # a boundary sample is the next horizon's first
-        cols = columns(states[keep], rates[keep])  # (S, 2, N, 7)
+        cols = columns(states[keep], rates[keep], alts[keep], climbs[keep])  # (S, 2, N, 9)
         return times[keep], cols[:, 0, 0], cols[:, 1]
 
     def at(self, t: float) -> Reference:
@@ -82,12 +87,12 @@ class Plan:
         return Reference(t, cols[0, 0], cols[1])
 
     def uav(self, t: float, i: int) -> np.ndarray:
-        """UAV ``i``'s reference at ``t`` (7,), as :meth:`at` but for one lane only: the
+        """UAV ``i``'s reference at ``t`` (9,), as :meth:`at` but for one lane only: the
         bridge asks once per setpoint, so the cost must not grow with the team."""
         return self._interpolate(t, slice(i, i + 1))[1][1, 0]
 
     def _interpolate(self, t: float, lanes: slice) -> tuple[float, np.ndarray]:
-        times, states, rates = self._stacked
+        times, states, rates, alts, climbs = self._stacked
         t = float(np.clip(t, times[0, 0], times[-1, -1]))
         hz = int(np.clip(np.searchsorted(times[:, 0], t, side="right") - 1, 0, len(times) - 1))
         ts = times[hz]
@@ -100,17 +105,37 @@ class Plan:
         d0, d1 = rates[hz, k, ..., lanes], rates[hz, k + 1, ..., lanes]
         s = h00 * s0 + h10 * dt * d0 + h01 * s1 + h11 * dt * d1
         d = (1 - u) * d0 + u * d1  # force and torque: linear between samples
-        return t, columns(s, d)  # (2, n, 7)
+        z0, z1 = alts[hz, k, :, lanes], alts[hz, k + 1, :, lanes]
+        c0, c1 = climbs[hz, k, :, lanes], climbs[hz, k + 1, :, lanes]
+        z = h00 * z0 + h10 * dt * c0 + h01 * z1 + h11 * dt * c1
+        return t, columns(s, d, z, (1 - u) * c0 + u * c1)  # (2, n, 9)
 
     # -- figures of merit ----------------------------------------------------------------
     def los_deviation(self) -> float:
         """Largest distance (m) of any UAV from its line of sight over every sample."""
-        _, states, _ = self._stacked
+        states = self._stacked[1]
         return float(los_residual(states, self._radar).max())
+
+    def los_deviation_3d(self) -> float:
+        """Largest distance (m) of any UAV from its 3-D line of sight (the ray from its
+        radar through the phantom) over every sample; UAVs at a fixed altitude count by
+        their planar distance only."""
+        states, alts = self._stacked[1], self._stacked[3]
+        bx, by = self._radar
+        bz = self.problem.radar_alts()
+        p = np.stack([states[..., X, 0, :] - bx, states[..., Y, 0, :] - by,
+                      alts[..., 0, :] - bz], axis=-1)
+        u = np.stack([states[..., X, 1, :] - bx, states[..., Y, 1, :] - by,
+                      alts[..., 1, :] - bz], axis=-1)
+        on_los = np.isnan(self.problem.fixed_alts())
+        if not on_los.any():
+            return self.los_deviation()
+        d = np.linalg.norm(np.cross(u, p), axis=-1) / np.linalg.norm(p, axis=-1)
+        return float(max(d[..., on_los].max(), self.los_deviation()))
 
     def velocity_residual(self) -> float:
         """Largest ``|v_i h_i - v h|`` (m^2/s) over every sample."""
-        _, states, _ = self._stacked
+        states = self._stacked[1]
         return float(np.abs(velocity_residual(states, self._radar)).max())
 
     @property
@@ -119,7 +144,7 @@ class Plan:
 
     def tightest(self) -> dict[str, tuple[str, float]]:
         """Per vehicle, its least normalised margin over the plan and the limit it belongs to."""
-        marg = np.stack([h.margins for h in self.horizons]).min(axis=0)  # (4, 2, N)
+        marg = np.stack([h.margins for h in self.horizons]).min(axis=0)  # (5, 2, N)
         out = {}
         ph = marg[:, 0].min(axis=1)
         out["phantom"] = (LIMITS[int(np.argmin(ph))], float(ph.min()))

@@ -9,7 +9,8 @@ from mcap.reader import make_reader
 
 from tests.conftest import run_cli
 
-SAMPLE_FIELDS = {"t", "x", "y", "heading", "speed", "turn_rate", "force", "torque"}
+SAMPLE_FIELDS = {"t", "x", "y", "heading", "speed", "turn_rate", "force", "torque", "alt",
+                 "climb_rate"}
 
 
 def read(path):
@@ -65,8 +66,9 @@ def test_stalled_plan_exits_1_and_reports_failures(tmp_path):
 def test_infeasible_mission_is_one_error_line_and_the_log_is_kept(tmp_path):
     text = (tmp_path / "weak.toml")
     src = run_cli("scenario", "show", "paper").out
-    text.write_text(src.replace("alt = 1200.0\n", "alt = 1200.0\n[uavs.limits]\n"
-                                "torque_max = 0.0001\n"))
+    text.write_text(src.replace("speed_ratio = 0.25     # v_i/v, constant in flight\n",
+                                "speed_ratio = 0.25\n[uavs.limits]\ntorque_max = 0.0001\n",
+                                1))
     out = tmp_path / "weak.mcap"
     res = run_cli("plan", str(text), "--out", str(out))
     assert res.code == 2

@@ -134,7 +134,8 @@ def test_report_figures_have_their_panels(flight_log, tmp_path):
     titles = [p for f in figures for p in f.panels]
     for expected in ("Fig. 4", "Fig. 5a", "Fig. 5b", "Per UAV: speed, planned (dashed) and "
                      "flown", "Per UAV: turn rate (flown", "Fig. 6a", "Fig. 6b", "Fig. 7a",
-                     "Fig. 7b", "Tracking error", "Coherence spread"):
+                     "Fig. 7b", "Tracking error", "Coherence spread", "As the radars see it",
+                     "Elevation error"):
         assert any(t.startswith(expected) for t in titles), expected
     for f in figures:
         img = imread(f.path)
@@ -474,3 +475,19 @@ def test_report_flown_turn_rate_follows_the_plan(flight_log):
         settled = t > 5.0  # after the join-up transient
         planned = np.interp(t[settled], plan[:, 0], plan[:, 5])
         assert np.sqrt(np.mean((w[settled] - planned) ** 2)) < 2e-3, uid
+
+
+def test_a_calm_flight_keeps_every_echo_within_a_milliradian(flight_log):
+    """3-D: the radars see their echoes within 1 mrad of the planned phantom in azimuth and
+    elevation, and the flown altitudes follow the 3-D lines of sight."""
+    log = LogReader(flight_log)
+    view = [m for _, _, m in log.messages(["/metrics"]) if "radars" in m]
+    assert len(view) > 100
+    for m in view:
+        for r in m["radars"].values():
+            assert abs(r["azimuth_error"]) <= 1.0 and abs(r["elevation_error"]) <= 1.0
+    states = [m for _, _, m in log.messages(["/vehicle/U4/state"])]
+    plan = sorted((m["t"], m["alt"]) for _, _, m in log.messages(["/plan/uav/U4"]))
+    pt, pz = np.array(plan).T
+    err = [abs(s["alt"] - np.interp(s["t"], pt, pz)) for s in states if s["t"] > 2.0]
+    assert np.ptp(pz) > 100.0 and max(err) < 5.0  # m: the climb of the line of sight, flown

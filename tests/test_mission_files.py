@@ -124,7 +124,8 @@ def test_uav_by_position_on_the_line_is_accepted():
 
 
 def test_uav_limits_override_the_shared_ones():
-    text = edit("alt = 1200.0\n", "alt = 1200.0\n[uavs.limits]\ntorque_max = 0.05\n")
+    text = edit("speed_ratio = 0.25     # v_i/v, constant in flight\n",
+                "speed_ratio = 0.25\n[uavs.limits]\ntorque_max = 0.05\n")
     m = parse(text, "m.toml")
     assert m.uavs[0].limits.torque_max == 0.05 and m.uavs[0].limits.speed_min == 85.0
     assert m.uavs[1].limits.torque_max == 0.04

@@ -37,7 +37,7 @@ def _ground_samples(wind, airspeed=90.0, air_turn=0.03, h=0.05, k=4200):
 @pytest.mark.parametrize("wind", [(15.0, 0.0), (-7.0, 12.0), (0.0, -25.0)])
 def test_a_steady_circle_in_the_air_mass_is_steady_air_relative(wind):
     ys, dys, h = _ground_samples(wind)
-    speed, turn, force, torque = quantities(ys, dys, wind, h)[:, :, 1, 0]
+    speed, turn, force, torque, _ = quantities(ys, dys, wind, h)[:, :, 1, 0]
     assert np.ptp(ys[:, 3, 1, 0]) > 1.9 * math.hypot(*wind)  # it swings by twice the wind
     np.testing.assert_allclose(speed, 90.0, atol=1e-9)
     np.testing.assert_allclose(turn, 0.03, atol=1e-12)
@@ -117,3 +117,33 @@ def test_the_simulator_starts_crabbed_in_the_mission_wind():
         th, speed = start[2, 1, i], start[3, 1, i]
         np.testing.assert_allclose(ground, (speed * math.cos(th), speed * math.sin(th)),
                                    atol=1e-9)
+
+
+@pytest.mark.integration
+def test_windy_flies_in_a_crosswind_tracked_coherent_and_in_one_cell(tmp_path):
+    """15 m/s from the north, flown against the simulator (which flies in that air): the
+    targets of the windy scenario, the wind on /wind, the radars' view on /metrics."""
+    from tests.flightkit import Sim, fly, topics
+
+    out = tmp_path / "windy.mcap"
+    base = "52540"
+    with Sim("--speedup", "10", "--port-base", base, "--wind=0,-15", mission="windy"):
+        res = fly("--speedup", "10", "--port-base", base, "--wind=0,-15", "--out", str(out),
+                  mission="windy")
+    assert res.returncode == 0, res.stdout + res.stderr
+    tracking = [float(x.split("max tracking error ")[1].split(" m")[0])
+                for x in res.stdout.splitlines() if "max tracking error" in x]
+    assert len(tracking) == 4 and max(tracking) <= 10.0
+    spread = float(res.stdout.split("max 3-D coherence spread ")[1].split(" m")[0])
+    assert spread <= 25.0
+    assert "one resolution cell for every radar: yes, throughout" in res.stdout
+    t = topics(out)
+    winds = [m for _, m in t["/wind"]]
+    assert winds and all(w["mission"] == [0.0, -15.0] for w in winds)
+    for w in winds[3:]:  # the autopilots' own estimates (WIND), taken into the plan
+        assert set(w["source"].values()) == {"autopilot"}
+        assert math.hypot(w["planned"][0] - 0.0, w["planned"][1] + 15.0) < 0.5
+    view = [m for _, m in t["/metrics"] if "radars" in m]
+    assert len(view) > 100
+    assert max(abs(r["elevation_error"]) for m in view for r in m["radars"].values()) <= 1.0
+    assert all(all(m["in_cell"].values()) for m in view)

@@ -148,6 +148,7 @@ class Autopilot:
         if flavour == "px4":
             self.params["MIS_TAKEOFF_ALT"] = takeoff_alt
         self.armed_at: float | None = None
+        self.wind = (0.0, 0.0)  # m/s east, north: the air the vehicle flies in (the server's)
         self.outbox: list[Message] = []  # sent by the server after the current message
         self.armed = False
         self.custom_mode = 0 if flavour == "ardupilot" else PX4_HOLD
@@ -637,11 +638,17 @@ class Autopilot:
         late = 0.0
         if sync is not None:
             late = min(max(now - (stamp + sync), 0.0), MAX_CATCH_UP)
-        c, sn = math.cos(s.th[i]), math.sin(s.th[i])
-        along = (x - s.x[i]) * c + (y - s.y[i]) * sn
-        if abs(along) > MAX_CATCH_UP * s.v[i]:
+        # along its ground track: the air velocity plus the wind
+        gx = s.v[i] * math.cos(s.th[i]) + self.wind[0]
+        gy = s.v[i] * math.sin(s.th[i]) + self.wind[1]
+        speed = math.hypot(gx, gy)
+        if speed < 1.0:
             return
-        along += s.v[i] * late
+        c, sn = gx / speed, gy / speed
+        along = (x - s.x[i]) * c + (y - s.y[i]) * sn
+        if abs(along) > MAX_CATCH_UP * speed:
+            return
+        along += speed * late
         s.x[i] += along * c
         s.y[i] += along * sn
 

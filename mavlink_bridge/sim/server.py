@@ -102,6 +102,7 @@ class Simulator:
                 c.timeout, 1.2 * v.r_min, takeoff_alt=c.takeoff_alt, ready_after=c.ready_after,
                 refuse_arm=c.refuse_arm,
                 airspeeds=(v.v_min, 0.5 * (v.v_min + v.v_max), v.v_max)))
+            self.autopilots[-1].wind = (self.wind.east, self.wind.north)
         self._reboots = sorted((t, vid) for vid, t in c.reboots)
         self.t_state = 0.0
         self._due: list[tuple[float, int, int, int]] = []
