@@ -36,6 +36,10 @@ TELEMETRY_HZ = {  # requested from every vehicle (mission time)
     mavlink.MAVLINK_MSG_ID_VFR_HUD: 2.0,
     mavlink.MAVLINK_MSG_ID_SYS_STATUS: 1.0,
 }
+WIND_HZ = {  # the autopilot's own wind estimate, as each profile's autopilot publishes it
+    "ardupilot": (mavlink.MAVLINK_MSG_ID_WIND, 1.0),
+    "px4": (mavlink.MAVLINK_MSG_ID_WIND_COV, 1.0),
+}
 
 Reference = Callable[[int, float], Setpoint]
 
@@ -215,7 +219,11 @@ class Bridge:
 
     def request_telemetry(self) -> None:
         """The message intervals the bridge needs, from every vehicle."""
-        for msg_id, hz in TELEMETRY_HZ.items():
+        wanted = dict(TELEMETRY_HZ)
+        if self.profile in WIND_HZ:
+            msg_id, hz = WIND_HZ[self.profile]
+            wanted[msg_id] = hz
+        for msg_id, hz in wanted.items():
             def interval(s: VehicleSession, m: int = msg_id, h: float = hz
                          ) -> mavlink.MAVLink_message:
                 return mavlink.MAVLink_command_long_message(

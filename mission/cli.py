@@ -102,6 +102,9 @@ def _parser() -> argparse.ArgumentParser:
     pl.add_argument("--vote", choices=("binary", "graded"),
                     help="override the mission's vote policy")
     _wind_arg(pl)
+    pl.add_argument("--verify", action="store_true",
+                    help="integrate the plan's closed loop again with scipy's DOP853 (events "
+                         "at every switch) and report the largest difference")
     sim = sub.add_parser("sim", help="run one simulated autopilot endpoint per UAV")
     sim.add_argument("mission", metavar="MISSION")
     sim.add_argument("--speedup", type=float, default=1.0, metavar="S",
@@ -356,6 +359,10 @@ def _plan(args: argparse.Namespace) -> int:
             raise
         raise CliError(f"{out}: cannot write: {exc.strerror or exc}") from None
     _summary(m, result, wall, out, rec.count)
+    if args.verify and result.horizons:
+        from planner.verify import verify
+
+        print(verify(result).line())
     stop = result.stop
     if stop is not None and stop.kind == "infeasible":
         print(f"phantom: error: {m.source}: {stop.message}", file=sys.stderr)

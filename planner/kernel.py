@@ -51,9 +51,14 @@ def _clip(a: float, lo: float, hi: float) -> float:
     return lo if a < lo else (hi if a > hi else a)
 
 
+AUTO, FAR, NEAR = 0, 1, 2  # the phantom's speed target: by its heading error, or held
+
+
 @numba.njit(cache=True)
-def _deriv(s, xb, yb, alpha, wx, wy, par, out):
-    """Closed-loop derivative of one lane; ``s`` = (x, y, th, v, w, xi, yi, thi, vi, wi)."""
+def _deriv(s, xb, yb, alpha, wx, wy, par, out, mode=AUTO):
+    """Closed-loop derivative of one lane; ``s`` = (x, y, th, v, w, xi, yi, thi, vi, wi).
+    ``mode`` holds the phantom's speed target on one side of its heading threshold (a
+    step split at the switch integrates each side with its own law)."""
     x, y, th, v, w = s[0], s[1], s[2], s[3], s[4]
     xi, yi, thi, vi, wi = s[5], s[6], s[7], s[8], s[9]
     k_w, k_beta, k_v, k_wi = par[0], par[1], par[2], par[3]
@@ -71,7 +76,8 @@ def _deriv(s, xb, yb, alpha, wx, wy, par, out):
     n, m = ey * c - ex * sn, ex * c + ey * sn
     err = math.atan2(n, m)
     beta_dot = v * n / d2
-    v_d = par[4] if abs(err) > par[9] else par[5]
+    far = abs(err) > par[9] if mode == AUTO else mode == FAR
+    v_d = par[4] if far else par[5]
     f = alpha * _clip(k_v * (v_d - v), -par[7], par[6])
     w_d = k_beta * err + beta_dot
     beta_ddot = (f * n + v * m * (2.0 * beta_dot - w)) / d2
@@ -105,28 +111,61 @@ def _deriv(s, xb, yb, alpha, wx, wy, par, out):
 
 
 @numba.njit(cache=True)
+def _heading_gap(s, wx, wy, threshold):
+    """|beta - theta| - threshold of the lane's phantom copy: its zero is the switch of
+    the speed target (from speed_max to speed_min), a jump in the phantom's force."""
+    c, sn = math.cos(s[2]), math.sin(s[2])
+    ex, ey = wx - s[0], wy - s[1]
+    return abs(math.atan2(ey * c - ex * sn, ex * c + ey * sn)) - threshold
+
+
+@numba.njit(cache=True)
+def _rk4(y, h, xb, yb, a, wx, wy, par, mode, out, k1, k2, k3, k4, tmp):
+    """One classical RK4 step of ``h`` from ``y`` into ``out``, the speed target held by
+    ``mode``; ``k1`` must hold the derivative at ``y`` under that mode already."""
+    half, sixth = 0.5 * h, h / 6.0
+    for j in range(10):
+        tmp[j] = y[j] + half * k1[j]
+    _deriv(tmp, xb, yb, a, wx, wy, par, k2, mode)
+    for j in range(10):
+        tmp[j] = y[j] + half * k2[j]
+    _deriv(tmp, xb, yb, a, wx, wy, par, k3, mode)
+    for j in range(10):
+        tmp[j] = y[j] + h * k3[j]
+    _deriv(tmp, xb, yb, a, wx, wy, par, k4, mode)
+    for j in range(10):
+        out[j] = y[j] + sixth * (k1[j] + 2.0 * (k2[j] + k3[j]) + k4[j])
+
+
+@numba.njit(cache=True)
 def integrate(state0, radar, alpha, waypoint, par, h, steps, ys, dys):
     """RK4 over ``steps`` steps of ``h`` for every lane, writing samples in place.
+
+    A step across the phantom's heading threshold (where its speed target, hence its
+    force, jumps) is split at the switch, located by bisection to ~1e-12 s: each part is
+    integrated with its own side's law, so no RK4 step straddles the discontinuity (which
+    would cost an error of order ``h`` in the speed).
 
     ``state0`` (5, 2, M); ``radar`` (2, M); ``alpha`` (M,); ``waypoint`` (2,);
     ``ys``, ``dys`` (steps + 1, 5, 2, M): states and derivatives at every step.
     """
     lanes = state0.shape[2]
-    wx, wy = waypoint[0], waypoint[1]
+    wx, wy, thr = waypoint[0], waypoint[1], par[9]
     y = np.empty(10)
+    y1 = np.empty(10)
+    ya = np.empty(10)
     tmp = np.empty(10)
     k1 = np.empty(10)
     k2 = np.empty(10)
     k3 = np.empty(10)
     k4 = np.empty(10)
-    half, sixth = 0.5 * h, h / 6.0
     for lane in range(lanes):
         xb, yb, a = radar[0, lane], radar[1, lane], alpha[lane]
         for q in range(5):
             y[q] = state0[q, 0, lane]
             y[q + 5] = state0[q, 1, lane]
         for k in range(steps + 1):
-            _deriv(y, xb, yb, a, wx, wy, par, k1)
+            _deriv(y, xb, yb, a, wx, wy, par, k1, AUTO)
             for q in range(5):
                 ys[k, q, 0, lane] = y[q]
                 ys[k, q, 1, lane] = y[q + 5]
@@ -134,17 +173,24 @@ def integrate(state0, radar, alpha, waypoint, par, h, steps, ys, dys):
                 dys[k, q, 1, lane] = k1[q + 5]
             if k == steps:
                 break
+            g0 = _heading_gap(y, wx, wy, thr)
+            side = FAR if g0 > 0.0 else NEAR
+            _rk4(y, h, xb, yb, a, wx, wy, par, side, y1, k1, k2, k3, k4, tmp)
+            if (_heading_gap(y1, wx, wy, thr) > 0.0) != (g0 > 0.0) and a != 0.0:
+                lo, hi = 0.0, h  # the switch lies in (lo, hi]: bisect on the step length
+                for _ in range(40):
+                    mid = 0.5 * (lo + hi)
+                    _rk4(y, mid, xb, yb, a, wx, wy, par, side, ya, k1, k2, k3, k4, tmp)
+                    if (_heading_gap(ya, wx, wy, thr) > 0.0) == (g0 > 0.0):
+                        lo = mid
+                    else:
+                        hi = mid
+                _rk4(y, hi, xb, yb, a, wx, wy, par, side, ya, k1, k2, k3, k4, tmp)
+                other = NEAR if side == FAR else FAR
+                _deriv(ya, xb, yb, a, wx, wy, par, k1, other)
+                _rk4(ya, h - hi, xb, yb, a, wx, wy, par, other, y1, k1, k2, k3, k4, tmp)
             for j in range(10):
-                tmp[j] = y[j] + half * k1[j]
-            _deriv(tmp, xb, yb, a, wx, wy, par, k2)
-            for j in range(10):
-                tmp[j] = y[j] + half * k2[j]
-            _deriv(tmp, xb, yb, a, wx, wy, par, k3)
-            for j in range(10):
-                tmp[j] = y[j] + h * k3[j]
-            _deriv(tmp, xb, yb, a, wx, wy, par, k4)
-            for j in range(10):
-                y[j] += sixth * (k1[j] + 2.0 * (k2[j] + k3[j]) + k4[j])
+                y[j] = y1[j]
 
 
 def warm() -> None:

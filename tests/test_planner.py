@@ -175,3 +175,25 @@ def test_generated_teams_hold_the_invariants(n):
     assert result.stop.kind == "reached"
     assert result.los_deviation() < 1e-3
     assert min(m for _, m in result.tightest().values()) >= -TOLERANCE
+
+
+def test_the_plan_agrees_with_an_independent_dop853_integration(paper_plan):
+    """The fixed-step kernel (split at the heading switch) against scipy's DOP853 with
+    events at every switch, over the whole run: within a tenth of a metre (2.75 m before
+    the step was split at the switch)."""
+    from planner.verify import verify
+
+    v = verify(paper_plan)
+    assert v.switches >= 1  # the run does cross a switch
+    assert v.max_error <= 0.1, v.line()
+
+
+def test_the_verification_sees_an_error_of_a_metre(paper_plan):
+    from planner.verify import verify
+
+    h = paper_plan.horizons[40]
+    bad = dataclasses.replace(h, states=h.states.copy())
+    bad.states[5, 0, 1, 2] += 1.0  # U3 one metre east at one sample
+    plan = dataclasses.replace(paper_plan, horizons=(*paper_plan.horizons[:40], bad,
+                                                     *paper_plan.horizons[41:]))
+    assert abs(verify(plan).max_error - 1.0) < 0.01
