@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from planner import kernel, vertical, vote
+from planner import kernel, vote
 from planner.initial import initial_state
 from planner.limits import LimitFailure, LimitTable, feasible, first_failure, margins
 from planner.model import Problem
@@ -110,12 +110,11 @@ class Planner:
         wp = self.problem.waypoints[self.waypoint]
         kernel.integrate(self.state, self._radar, np.full(n, alpha), wp, self._par, self._h,
                          steps, ys, dys)
-        zp, zp_rate = vertical.phantom_altitude(
-            self.zp, ys, wp, self._waypoint_alt[self.waypoint], self._h, self._climb_max,
-            self.problem.settings.goal_radius)
-        zu, zu_rate = vertical.uav_altitude(ys, self._radar, self._radar_alt, zp, zp_rate,
-                                            self._fixed_alt)
-        alts, climbs = np.stack([zp, zu], axis=1), np.stack([zp_rate, zu_rate], axis=1)
+        alts = np.empty((steps + 1, 2, n))
+        climbs = np.empty_like(alts)
+        kernel.altitudes(ys, self._radar, self._radar_alt, self._fixed_alt, self.zp, wp,
+                         self._waypoint_alt[self.waypoint], self._h, self._climb_max,
+                         self.problem.settings.goal_radius, alts, climbs)
         marg = margins(ys, dys, self._limits, self.wind, self._h, climbs)
         return _Candidate(ys, dys, alts, climbs, marg, feasible(marg))
 

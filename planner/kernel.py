@@ -193,9 +193,45 @@ def integrate(state0, radar, alpha, waypoint, par, h, steps, ys, dys):
                 y[j] = y1[j]
 
 
+@numba.njit(cache=True)
+def altitudes(ys, radar, radar_alt, fixed, zp0, waypoint, z_waypoint, h, climb_max,
+              goal_radius, alts, climbs):
+    """The third dimension of a horizon, in place: :mod:`planner.vertical`'s phantom
+    altitude profile and each UAV's altitude on its 3-D line of sight (the readable
+    reference, which the tests hold this to). ``ys`` (K, 5, 2, M); ``alts``, ``climbs``
+    (K, 2, M)."""
+    steps, lanes = ys.shape[0], ys.shape[3]
+    wx, wy = waypoint[0], waypoint[1]
+    for lane in range(lanes):
+        bx, by, bz = radar[0, lane], radar[1, lane], radar_alt[lane]
+        z = zp0[lane]
+        for k in range(steps):
+            x, y, th, v = ys[k, 0, 0, lane], ys[k, 1, 0, lane], ys[k, 2, 0, lane], ys[k, 3, 0, lane]
+            dist = max(math.hypot(wx - x, wy - y), goal_radius)
+            rate = _clip((z_waypoint - z) * v / dist, -climb_max, climb_max)
+            alts[k, 0, lane], climbs[k, 0, lane] = z, rate
+            if math.isnan(fixed[lane]):
+                px, py = x - bx, y - by
+                ux, uy = ys[k, 0, 1, lane] - bx, ys[k, 1, 1, lane] - by
+                thi, vi = ys[k, 2, 1, lane], ys[k, 3, 1, lane]
+                big_r, r = math.hypot(px, py), math.hypot(ux, uy)
+                big_r_dot = (px * math.cos(th) + py * math.sin(th)) * v / big_r
+                r_dot = (ux * math.cos(thi) + uy * math.sin(thi)) * vi / r
+                rho = r / big_r
+                rho_dot = (r_dot - rho * big_r_dot) / big_r
+                alts[k, 1, lane] = bz + rho * (z - bz)
+                climbs[k, 1, lane] = rho_dot * (z - bz) + rho * rate
+            else:
+                alts[k, 1, lane], climbs[k, 1, lane] = fixed[lane], 0.0
+            z += h * rate
+
+
 def warm() -> None:
     """Load (or compile, on a new machine) the kernel, so a timed run times planning only."""
     one = np.zeros((2, 5, 2, 1))
     state = np.ones((5, 2, 1))
     integrate(state, np.zeros((2, 1)), np.ones(1), np.full(2, 10.0), np.ones(len(PARAMS)),
               0.1, 1, one, one.copy())
+    flat = np.zeros((2, 2, 1))
+    altitudes(one, np.zeros((2, 1)), np.zeros(1), np.full(1, np.nan), np.zeros(1),
+              np.full(2, 10.0), 0.0, 0.1, np.inf, 1.0, flat, flat.copy())

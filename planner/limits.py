@@ -104,7 +104,11 @@ def margins(ys: np.ndarray, dys: np.ndarray, table: LimitTable,
             climbs: np.ndarray | None = None) -> np.ndarray:
     """Normalised margins (K, 5, 2, M) for samples ``ys``, ``dys`` (K, 5, 2, M), ``h`` s
     apart, the UAVs' air-relative in ``wind``, with climb rates ``climbs`` (K, 2, M)."""
-    v, w, f, tau, climb = quantities(ys, dys, wind, h, climbs)
+    if wind[0] == 0.0 and wind[1] == 0.0:  # as quantities() gives them, without a copy
+        v, w, f, tau = ys[:, V], ys[:, W], dys[:, V], dys[:, W]
+        climb = np.zeros_like(v) if climbs is None else climbs
+    else:
+        v, w, f, tau, climb = quantities(ys, dys, wind, h, climbs)
     out = np.empty((ys.shape[0], len(LIMITS), *ys.shape[2:]))
     half_band = 0.5 * (table.v_max - table.v_min)
     out[:, 0] = np.minimum(v - table.v_min, table.v_max - v) / half_band

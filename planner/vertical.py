@@ -31,8 +31,17 @@ def phantom_altitude(z0: np.ndarray, ys: np.ndarray, waypoint: np.ndarray, z_way
                      ) -> tuple[np.ndarray, np.ndarray]:
     """The phantom copies' altitude and climb rate (K, M) over a horizon from ``z0`` (M,)."""
     x, y, v = ys[:, X, 0], ys[:, Y, 0], ys[:, V, 0]
+    if np.all(z0 == z_waypoint):  # level flight (the common case): nothing to step
+        return np.broadcast_to(z0, x.shape).copy(), np.zeros_like(x)
     dist = np.maximum(np.hypot(waypoint[0] - x, waypoint[1] - y), goal_radius)
-    z = np.empty_like(x)
+    gain = v / dist
+    # unclipped, the steps are a product: z_k - z_w = (z_0 - z_w) prod_{j<k} (1 - h gain_j)
+    factor = np.cumprod(np.concatenate([np.ones_like(z0)[None], 1.0 - h * gain[:-1]]), axis=0)
+    z = z_waypoint + (z0 - z_waypoint) * factor
+    rate = (z_waypoint - z) * gain
+    if np.all(np.abs(rate) <= climb_max):
+        return z, rate
+    z = np.empty_like(x)  # the climb rate saturates somewhere: step it
     rate = np.empty_like(x)
     z[0] = z0
     for k in range(len(x)):

@@ -89,3 +89,26 @@ def test_the_reference_carries_the_altitude_to_the_setpoints(paper_plan):
     m = load("paper")
     ref = paper_plan.uav(0.0, 0)
     assert ref[7] == pytest.approx(m.start_alt(0))
+
+
+@pytest.mark.parametrize("z_waypoint, climb_max", [(6000.0, np.inf), (6400.0, np.inf),
+                                                   (5000.0, 3.0)])
+def test_the_compiled_altitudes_equal_the_readable_reference(paper_plan, z_waypoint, climb_max):
+    from planner import kernel, vertical
+
+    h = paper_plan.horizons[30]
+    prob = paper_plan.problem
+    ys = np.ascontiguousarray(h.states)
+    zp0 = h.alts[0, 0] + 1.0
+    step = h.times[1] - h.times[0]
+    fixed = np.array([np.nan, 1234.0, np.nan, np.nan])
+    bz = np.array([0.0, 10.0, 20.0, 30.0])
+    zp, zp_rate = vertical.phantom_altitude(zp0, ys, prob.waypoints[0], z_waypoint, step,
+                                            climb_max, 1000.0)
+    zu, zu_rate = vertical.uav_altitude(ys, prob.radars.T, bz, zp, zp_rate, fixed)
+    alts, climbs = np.empty((len(ys), 2, prob.n)), np.empty((len(ys), 2, prob.n))
+    kernel.altitudes(ys, np.ascontiguousarray(prob.radars.T), bz, fixed, zp0,
+                     prob.waypoints[0], z_waypoint, step, climb_max, 1000.0, alts, climbs)
+    np.testing.assert_allclose(alts, np.stack([zp, zu], axis=1), rtol=1e-12, atol=1e-9)
+    np.testing.assert_allclose(climbs, np.stack([zp_rate, zu_rate], axis=1), rtol=1e-9,
+                               atol=1e-9)
