@@ -193,7 +193,9 @@ class VehicleSession:
         target = course + math.degrees(bank) * 100.0 / p
         compass = math.degrees(yaw_from_heading(target)) % 360.0
         _, _, alt_amsl = self.geo.to_geodetic(sp.x, sp.y, sp.alt)
-        return Steer(compass, air, alt_amsl,
+        # asked for as the autopilot flies it: equivalent airspeed at its altitude
+        eas = air / float(guidance.eas2tas(self.amsl if self.amsl is not None else alt_amsl))
+        return Steer(compass, eas, alt_amsl,
                      guidance.GRAVITY * math.tan(g.bank_max))
 
     def handle(self, msg: Message, t: float, wall: float) -> None:
@@ -252,7 +254,9 @@ class VehicleSession:
             if self.on_state is not None:
                 self.on_state(self, self.state)
         elif name == "VFR_HUD":
-            self.airspeed = msg.airspeed
+            # the autopilot's airspeed is equivalent airspeed: true airspeed here, as the
+            # planner's limits and the wind are (an ISA atmosphere at the vehicle's AMSL)
+            self.airspeed = msg.airspeed * float(guidance.eas2tas(self.amsl or 0.0))
             if self.wind_source != "autopilot":
                 self._estimate_wind()
         elif name == "WIND":  # ArduPilot's estimate: speed, and where it blows from (deg)

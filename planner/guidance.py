@@ -95,6 +95,15 @@ def air_relative(heading, speed, turn_rate, wind: tuple[float, float]):
             turn_rate * (speed * speed - (we * gx + wn * gy)) / np.maximum(air2, 1.0))
 
 
+def eas2tas(amsl):
+    """True over equivalent airspeed at ``amsl`` m in the ISA troposphere,
+    ``sqrt(rho_0 / rho)``: autopilots command and report equivalent airspeed (ArduPlane's
+    VFR_HUD and DO_CHANGE_SPEED, PX4's too), the planner plans true airspeed. Scalars or
+    numpy arrays."""
+    ratio = np.maximum(1.0 - 2.25577e-5 * np.minimum(amsl, 11000.0), 0.1) ** 4.2559
+    return 1.0 / np.sqrt(ratio)
+
+
 def bank_for(turn_rate: float, airspeed: float) -> float:
     """The bank angle (rad, positive to the left) of a coordinated turn at ``turn_rate``."""
     return math.atan(airspeed * turn_rate / GRAVITY)

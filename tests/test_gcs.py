@@ -155,3 +155,24 @@ def test_ftp_is_answered_not_served(gcs):
     assert reply is not None
     seq, _, opcode, _, req_opcode = struct.unpack_from("<HBBBB", bytes(reply.payload))
     assert (seq, opcode, req_opcode) == (8, 129, 4) and bytes(reply.payload)[12] == 10
+
+
+def test_airspeed_is_equivalent_airspeed_as_arduplane_reports_it(gcs):
+    """VFR_HUD's airspeed is EAS (ArduPlane's): at the paper's 1,800 m above a 488 m origin
+    it reads the true airspeed over eas2tas (about 1.13); in calm the true airspeed is the
+    ground speed."""
+    from planner.guidance import eas2tas
+
+    for _ in range(3):
+        hud = gcs.recv_match(type="VFR_HUD", blocking=True, timeout=3)
+        ratio = float(eas2tas(hud.alt))
+        assert 1.1 < ratio < 1.2
+        assert abs(hud.airspeed * ratio - hud.groundspeed) < 0.05 * hud.groundspeed
+
+
+def test_isa_density_ratio():
+    from planner.guidance import eas2tas
+
+    # ISA: sigma = 0.9075 at 1 km, 0.6012 at 5 km, 1 at sea level
+    for h, sigma in ((0.0, 1.0), (1000.0, 0.90748), (5000.0, 0.60117)):
+        assert abs(float(eas2tas(h)) - sigma ** -0.5) < 5e-4

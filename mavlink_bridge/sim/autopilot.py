@@ -47,6 +47,7 @@ from mavlink_bridge.setpoints import (
 )
 from mavlink_bridge.sim import vehicle as V
 from planner.geodesy import Geodetic
+from planner.guidance import eas2tas
 
 # ArduPlane mode numbers this simulator flies; PX4 main modes are in bits 16-23.
 ARDUPLANE_MANUAL, ARDUPLANE_CIRCLE, ARDUPLANE_RTL, ARDUPLANE_LOITER = 0, 1, 11, 12
@@ -538,7 +539,8 @@ class Autopilot:
         return PX4_TAKEOFF, PX4_RTL
 
     def _set_airspeed(self, speed: float, cmd: V.Command) -> int:
-        """Fly at ``speed`` (m/s of airspeed) from now on, if inside the airspeed band."""
+        """Fly at ``speed`` (m/s of equivalent airspeed, as ArduPlane's DO_CHANGE_SPEED) from
+        now on, if inside the airspeed band."""
         if not self.params["AIRSPEED_MIN"] <= speed <= self.params["AIRSPEED_MAX"]:
             return mavlink.MAV_RESULT_FAILED
         self.goto_speed = float(speed)
@@ -580,7 +582,10 @@ class Autopilot:
             ve, vn = m.vy, m.vx
             if math.hypot(ve, vn) > 0.1:
                 cmd.mode[i], cmd.course[i] = V.COURSE, math.atan2(vn, ve)
-                cmd.speed[i], cmd.accel[i] = math.hypot(ve, vn), GRAVITY
+                # a speed over the ground, not an airspeed: as the equivalent airspeed
+                # that flies it here (cmd.speed is EAS)
+                cmd.speed[i] = math.hypot(ve, vn) / float(eas2tas(self.geo.alt0 + s.alt[i]))
+                cmd.accel[i] = GRAVITY
                 cmd.alt_ref[i] = s.alt[i]
                 self.last_setpoint = t
                 if self.armed:
@@ -769,10 +774,11 @@ class Autopilot:
             roll = math.atan(v * w / GRAVITY)  # coordinated turn, banked left for w > 0
             return mavlink.MAVLink_attitude_message(boot_ms, -roll, 0.0, yaw, 0.0, 0.0, -w)
         if msg_id == mavlink.MAVLINK_MSG_ID_VFR_HUD:
+            amsl = self.geo.to_geodetic(x, y, alt)[2]  # the same AMSL as the GPS
             return mavlink.MAVLink_vfr_hud_message(
-                v, math.hypot(ve, vn), round(math.degrees(yaw)) % 360,
-                60 if self.armed and (s.airborne[i] or v > 0) else 0,
-                self.geo.to_geodetic(x, y, alt)[2], climb)  # the same AMSL as the GPS
+                v / float(eas2tas(amsl)),  # equivalent airspeed, as ArduPlane's
+                math.hypot(ve, vn), round(math.degrees(yaw)) % 360,
+                60 if self.armed and (s.airborne[i] or v > 0) else 0, amsl, climb)
         if msg_id == mavlink.MAVLINK_MSG_ID_SYS_STATUS:
             fence = mavlink.MAV_SYS_STATUS_GEOFENCE  # present, not enabled, not breached
             sensors = (mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO

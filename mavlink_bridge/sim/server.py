@@ -126,7 +126,7 @@ class Simulator:
             for ap in self.autopilots:
                 ap.supervise(self.t_state, self.state, self.cmd)
             self.state = V.step(self.state, self.cmd, self.limits, self.t_state, tick,
-                                self.wind)
+                                self.wind, self.geo.alt0)
             self.t_state += tick
 
     def send_due(self) -> None:

@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from planner.guidance import air_relative
+from planner.guidance import air_relative, eas2tas
 
 HOLD, STRAIGHT, TRACK, GOTO, LOITER, TAKEOFF, COURSE = range(7)
 CLIMB_RATE = 5.0  # m/s, up and down
@@ -138,9 +138,12 @@ def reference_at(cmd: Command, t: float) -> tuple[np.ndarray, ...]:
 
 
 def step(s: VehicleState, cmd: Command, lim: VehicleLimits, t: float, dt: float,
-         wind: Wind | None = None) -> VehicleState:
-    """Advance every vehicle by ``dt`` from time ``t``; HOLD vehicles do not move."""
+         wind: Wind | None = None, origin_amsl: float = 0.0) -> VehicleState:
+    """Advance every vehicle by ``dt`` from time ``t``; HOLD vehicles do not move.
+    Commanded speeds (``cmd.speed``) are equivalent airspeeds, as an autopilot takes them:
+    flown as true airspeed at the vehicle's altitude (``origin_amsl`` + ``alt``)."""
     c, sn = np.cos(s.th), np.sin(s.th)
+    speed = cmd.speed * eas2tas(origin_amsl + s.alt)
     mode = cmd.mode
     we, wn = (wind.east, wind.north) if wind is not None else (0.0, 0.0)
     # TRACK: unicycle tracking law with feed-forward of the reference's speed and turn rate,
@@ -158,7 +161,7 @@ def step(s: VehicleState, cmd: Command, lim: VehicleLimits, t: float, dt: float,
     goto = mode == GOTO
     if goto.any():
         bearing = _air_heading(np.arctan2(cmd.py - s.y, cmd.px - s.x), s.v, we, wn)
-        v_cmd = np.where(goto, np.where(cmd.speed > 0, cmd.speed, s.v), v_cmd)
+        v_cmd = np.where(goto, np.where(cmd.speed > 0, speed, s.v), v_cmd)
         w_cmd = np.where(goto, K_HEADING * _wrap(bearing - s.th), w_cmd)
     # LOITER: a vector field onto the circle
     loiter = mode == LOITER
@@ -179,7 +182,7 @@ def step(s: VehicleState, cmd: Command, lim: VehicleLimits, t: float, dt: float,
     course = mode == COURSE
     if course.any():
         heading = _air_heading(cmd.course, s.v, we, wn)
-        v_cmd = np.where(course, np.where(cmd.speed > 0, cmd.speed, s.v), v_cmd)
+        v_cmd = np.where(course, np.where(cmd.speed > 0, speed, s.v), v_cmd)
         # ArduPlane's GUIDED heading hold: bank in proportion to the course error, within
         # the commanded lateral acceleration; a coordinated turn at that bank
         limit = np.arctan(cmd.accel / GRAVITY)
@@ -187,7 +190,7 @@ def step(s: VehicleState, cmd: Command, lim: VehicleLimits, t: float, dt: float,
         w_course = GRAVITY * np.tan(bank) / np.maximum(s.v, 1.0)
         w_cmd = np.where(course, w_course, w_cmd)
     straight = (mode == STRAIGHT) | (mode == TAKEOFF)
-    v_cmd = np.where(straight, np.where((mode == TAKEOFF) & (cmd.speed > 0), cmd.speed, s.v),
+    v_cmd = np.where(straight, np.where((mode == TAKEOFF) & (cmd.speed > 0), speed, s.v),
                      v_cmd)
     w_cmd = np.where(straight, 0.0, w_cmd)
 
