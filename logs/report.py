@@ -21,6 +21,7 @@ import numpy as np
 
 from logs.errors import LogError
 from logs.reader import LogReader
+from planner.model import Limits
 
 PHANTOM_COLOR = "black"
 PANELS_MAX = 12  # per-UAV small multiples: the first this many UAVs (a note names the rest)
@@ -131,11 +132,8 @@ def _flown_turn_rate(fl: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _bounds(lim: dict, v: np.ndarray) -> np.ndarray:
-    bound = np.full_like(v, np.inf if lim.get("turn_rate_max") is None
-                         else lim["turn_rate_max"])
-    if lim.get("min_turn_radius"):
-        bound = np.minimum(bound, v / lim["min_turn_radius"])
-    return bound
+    """The turn-rate bound at speeds ``v``, by the planner's own rule."""
+    return np.broadcast_to(Limits.from_dict(lim).turn_bound(v), v.shape)
 
 
 def _save(fig, path: Path) -> None:

@@ -31,6 +31,7 @@ import rerun.blueprint as rrb
 from logs.errors import LogError
 from logs.reader import LogReader
 from planner.geodesy import Geodetic
+from planner.model import Limits
 
 TIMELINE = "mission_time"
 APP = "phantom_track"
@@ -270,9 +271,8 @@ def limit_lines(rec: rr.RecordingStream, mission: dict, ends: np.ndarray) -> Non
     lims = {u["id"]: u["limits"] for u in mission["uavs"]}
     lims["phantom"] = mission["phantom"]["limits"]
 
-    def turn_bound(lm: dict) -> float:
-        r, w = lm.get("min_turn_radius"), lm.get("turn_rate_max")
-        return min(x for x in (w, lm["speed_max"] / r if r else None) if x is not None)
+    def turn_bound(lm: dict) -> float:  # at the top speed, by the planner's own rule
+        return float(Limits.from_dict(lm).turn_bound(lm["speed_max"]))
 
     # one line per value, named by whose limit it is: "U1-U4 speed max (30 m/s)"
     for kind, name, unit, value in (("speed", "min", "m/s", lambda lm: lm["speed_min"]),

@@ -159,12 +159,17 @@ def _limits(t: _Table, base: Limits | None = None) -> Limits:
 
     names = ("speed_min", "speed_max", "force_max", "torque_max", "turn_rate_max",
              "min_turn_radius", "force_min", "climb_rate_max")
-    lim = Limits(**{name: num(name) for name in names})
+    values = {name: num(name) for name in names}
+    current = None if base is None or base.bank_max is None else math.degrees(base.bank_max)
+    bank = t.number("bank_max", current, required=False, check=lambda v: 0.0 < v < 90.0,
+                    must="in (0, 90) degrees")
+    lim = Limits(**values, bank_max=None if bank is None else math.radians(bank))
     t.done()
     if lim.speed_min >= lim.speed_max:
         raise t.fail("speed_max", f"must exceed speed_min ({lim.speed_min:g})", lim.speed_max)
-    if lim.turn_rate_max is None and lim.min_turn_radius is None:
-        raise t.fail("min_turn_radius", "missing (give min_turn_radius or turn_rate_max)")
+    if lim.turn_rate_max is None and lim.min_turn_radius is None and lim.bank_max is None:
+        raise t.fail("min_turn_radius", "missing (give min_turn_radius, turn_rate_max or "
+                     "bank_max)")
     return lim
 
 

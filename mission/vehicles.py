@@ -9,6 +9,7 @@ from mavlink_bridge.sim.server import SimConfig, SimVehicle
 from mission.model import Mission
 from planner.guidance import air_relative
 from planner.initial import initial_state
+from planner.model import GRAVITY
 
 BASE_PORT = 14540  # PX4 SITL: instance i sends to 14540 + i ...
 LISTEN_OFFSET = 40  # ... and listens on 14580 + i (up to 40 vehicles)
@@ -104,7 +105,8 @@ def sim_config(m: Mission, speedup: float = 1.0, only: tuple[str, ...] | None = 
             v_min=lim.speed_min, v_max=lim.speed_max,
             w_max=math.inf if lim.turn_rate_max is None else lim.turn_rate_max,
             r_min=math.inf if lim.min_turn_radius is None else lim.min_turn_radius,
-            f_max=lim.force_max, decel=lim.decel_max, tau_max=lim.torque_max))
+            f_max=lim.force_max, decel=lim.decel_max, tau_max=lim.torque_max,
+            g_tan_bank=math.inf if lim.bank_max is None else GRAVITY * math.tan(lim.bank_max)))
     o = m.origin
     options.setdefault("takeoff_alt", m.launch.takeoff_alt)
     return SimConfig(tuple(vehicles), (o.lat, o.lon, o.alt), speedup=speedup, **options)

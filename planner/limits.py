@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from planner.dynamics import V, W
-from planner.model import Limits
+from planner.model import GRAVITY, Limits
 
 LIMITS = ("speed", "turn_rate", "force", "torque", "climb_rate")
 UNITS = ("m/s", "rad/s", "m/s^2", "rad/s^2", "m/s")
@@ -44,6 +44,7 @@ class LimitTable:
     decel_max: np.ndarray
     tau_max: np.ndarray
     climb_max: np.ndarray
+    g_tan_bank: np.ndarray  # g tan(bank_max), m/s^2 (inf: no bank limit)
 
     @classmethod
     def build(cls, phantom: Limits, uavs: tuple[Limits, ...] | list[Limits]) -> LimitTable:
@@ -61,18 +62,21 @@ class LimitTable:
             tau_max=pair(lambda lim: lim.torque_max),
             climb_max=pair(lambda lim: np.inf if lim.climb_rate_max is None
                            else lim.climb_rate_max),
+            g_tan_bank=pair(lambda lim: np.inf if lim.bank_max is None
+                            else GRAVITY * np.tan(lim.bank_max)),
         )
 
     def take(self, lanes: np.ndarray) -> LimitTable:
         """The table for a subset (or repetition) of lanes."""
         return LimitTable(*(a[:, lanes] for a in (
             self.v_min, self.v_max, self.w_max, self.inv_radius, self.f_max,
-            self.decel_max, self.tau_max, self.climb_max)))
+            self.decel_max, self.tau_max, self.climb_max, self.g_tan_bank)))
 
     def turn_bound(self, v: np.ndarray) -> np.ndarray:
-        with np.errstate(invalid="ignore"):
+        with np.errstate(invalid="ignore", divide="ignore"):
             by_radius = np.where(self.inv_radius > 0.0, v * self.inv_radius, np.inf)
-        return np.minimum(self.w_max, by_radius)
+            by_bank = self.g_tan_bank / v
+        return np.minimum(np.minimum(self.w_max, by_radius), by_bank)
 
 
 def quantities(ys: np.ndarray, dys: np.ndarray, wind: tuple[float, float] = (0.0, 0.0),
@@ -182,7 +186,8 @@ def first_failure(marg: np.ndarray, ys: np.ndarray, dys: np.ndarray, times: np.n
         elif limit == 1:
             inv_r = table.inv_radius[col]
             speed = q[0, k, vehicle, lane]
-            bound = min(table.w_max[col], speed * inv_r if inv_r > 0.0 else np.inf)
+            bound = min(table.w_max[col], speed * inv_r if inv_r > 0.0 else np.inf,
+                        table.g_tan_bank[col] / speed if speed > 0.0 else np.inf)
         elif limit == 2:
             bound = table.f_max[col] if value >= 0 else -table.decel_max[col]
         elif limit == 3:

@@ -10,13 +10,16 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+GRAVITY = 9.80665  # m/s^2
+
 
 @dataclass(frozen=True)
 class Limits:
     """Operating and actuator limits of one vehicle (paper eq. 2).
 
-    The turn-rate bound is ``min(turn_rate_max, v / min_turn_radius)``; either may be
-    ``None`` (but not both). ``force_min`` is the largest deceleration (a magnitude).
+    The turn-rate bound is ``min(turn_rate_max, v / min_turn_radius, g tan(bank_max) / v)``
+    (the last a coordinated turn's at the bank limit, rad); any may be ``None`` (but not
+    all). ``force_min`` is the largest deceleration (a magnitude).
     """
 
     speed_min: float
@@ -27,6 +30,13 @@ class Limits:
     min_turn_radius: float | None = None
     force_min: float | None = None
     climb_rate_max: float | None = None  # m/s up or down; None: unbounded
+    bank_max: float | None = None  # rad: the coordinated turn's bank limit
+
+    @classmethod
+    def from_dict(cls, d: dict) -> Limits:
+        """From a mission's plain data (``/mission`` in a log): its known keys (a log written
+        before a limit existed has not got it: the default)."""
+        return cls(**{k: v for k, v in d.items() if k in cls.__dataclass_fields__})
 
     @property
     def decel_max(self) -> float:
@@ -38,6 +48,9 @@ class Limits:
             else self.turn_rate_max
         if self.min_turn_radius is not None:
             bound = np.minimum(bound, np.asarray(v) / self.min_turn_radius)
+        if self.bank_max is not None:
+            bound = np.minimum(bound, GRAVITY * np.tan(self.bank_max)
+                               / np.maximum(np.asarray(v, float), 1e-9))
         return bound
 
 

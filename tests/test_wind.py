@@ -147,3 +147,28 @@ def test_windy_flies_in_a_crosswind_tracked_coherent_and_in_one_cell(tmp_path):
     assert len(view) > 100
     assert max(abs(r["elevation_error"]) for m in view for r in m["radars"].values()) <= 1.0
     assert all(all(m["in_cell"].values()) for m in view)
+
+
+def test_a_bank_limit_bounds_the_turn_rate_as_a_coordinated_turn():
+    from mission import scenarios
+    from planner.model import GRAVITY
+
+    text = scenarios.text("windy").replace("min_turn_radius = 1500.0\nbank_max = 30.0",
+                                           "bank_max = 30.0", 1)
+    m = parse(text, "bank.toml")
+    lim = m.uavs[0].limits
+    assert lim.min_turn_radius is None and lim.bank_max == pytest.approx(math.radians(30))
+    assert lim.turn_bound(100.0) == pytest.approx(GRAVITY * math.tan(math.radians(30)) / 100)
+    assert planner.plan(m.problem()).stop.kind == "reached"
+    steep = planner.plan(parse(text.replace("bank_max = 30.0", "bank_max = 5.0"),
+                               "b.toml").problem())
+    assert steep.stop.kind != "reached"  # the team goal breaks the bank limit: voted down
+    fails = [f for h in steep.decisions for f in h.failures.values() if f is not None]
+    assert fails and all(f.wind == m.wind for f in fails)
+    first = next(f for f in fails if f.limit == "turn_rate")
+    assert "air-relative turn rate" in first.describe()
+    # the bound crossed is the bank's, g tan(5 deg) / airspeed, at an airspeed in the band
+    airspeed = GRAVITY * math.tan(math.radians(5.0)) / first.bound
+    assert 70.0 <= airspeed <= 130.0 and abs(first.value) > first.bound
+    with pytest.raises(MissionError, match=r"bank_max = 95\.0: must be in"):
+        parse(text.replace("bank_max = 30.0", "bank_max = 95.0"), "b.toml")

@@ -50,6 +50,7 @@ class SimVehicle:
     decel: float
     tau_max: float
     on_ground: bool = False
+    g_tan_bank: float = math.inf  # g tan(bank limit), m/s^2
 
 
 REBOOT_S = 2.0  # s of simulated time a rebooting vehicle is silent
@@ -90,7 +91,8 @@ class Simulator:
         self.state = V.VehicleState(arr("x"), arr("y"), arr("heading"), arr("speed"),
                                     arr("turn_rate"), arr("alt"), ~arr("on_ground").astype(bool))
         self.limits = V.VehicleLimits(arr("v_min"), arr("v_max"), arr("w_max"), arr("r_min"),
-                                      arr("f_max"), arr("decel"), arr("tau_max"))
+                                      arr("f_max"), arr("decel"), arr("tau_max"),
+                                      arr("g_tan_bank"))
         self.cmd = V.Command.idle(len(vs), self.state.alt)
         self.wind = V.Wind(*c.wind, noise=c.noise, rng=np.random.default_rng(c.seed))
         key = signing_key(c.signing) if c.signing else None

@@ -56,7 +56,8 @@ class VehicleState:
 
 @dataclass
 class VehicleLimits:
-    """Per-vehicle bounds (N,): the turn-rate bound is ``min(w_max, v / r_min)``."""
+    """Per-vehicle bounds (N,): the turn-rate bound is ``min(w_max, v / r_min,
+    g_tan_bank / v)`` (the last a coordinated turn's at the bank limit)."""
 
     v_min: np.ndarray
     v_max: np.ndarray
@@ -65,9 +66,11 @@ class VehicleLimits:
     f_max: np.ndarray
     decel: np.ndarray
     tau_max: np.ndarray
+    g_tan_bank: np.ndarray | float = np.inf
 
     def turn_bound(self, v: np.ndarray) -> np.ndarray:
-        return np.minimum(self.w_max, v / self.r_min)
+        return np.minimum(np.minimum(self.w_max, v / self.r_min),
+                          self.g_tan_bank / np.maximum(v, 1e-9))
 
 
 @dataclass
