@@ -311,9 +311,9 @@ class VehicleSession:
 
     def _estimate_wind(self) -> None:
         """Wind from the ground velocity and the air velocity (airspeed along the heading),
-        low-pass filtered; only in flight, where the airspeed means something."""
+        low-pass filtered; only at a flying airspeed, where the pitot means something."""
         st, v_air = self.state, self.airspeed
-        if st is None or v_air is None or v_air < 5.0 or (self.rel_alt or 0.0) < 5.0:
+        if st is None or v_air is None or v_air < 5.0:
             return
         we = st.vx - v_air * math.cos(st.heading)
         wn = st.vy - v_air * math.sin(st.heading)

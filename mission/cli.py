@@ -221,6 +221,8 @@ def _sitl_args(p: argparse.ArgumentParser, demo: bool = False) -> None:
 
 
 def _sitl_options(args: argparse.Namespace, m, workdir: Path):
+    import numpy as np
+
     from mission.sitl import SitlOptions, default_parm, find_binary
 
     binary = find_binary(args.arduplane)
@@ -232,8 +234,10 @@ def _sitl_options(args: argparse.Namespace, m, workdir: Path):
     else:
         defaults = default_parm(binary)
     # the mission's wind (m/s east, north) as SITL gives it: speed and where it comes from
-    speed = math.hypot(*m.wind)
-    direction = math.degrees(math.atan2(-m.wind[0], -m.wind[1])) % 360.0 if speed else 0.0
+    # (SITL's is one wind: with layers, the one at the team's mean start altitude)
+    e, n = m.problem().wind_at(float(np.mean([m.start_alt(i) for i in range(len(m.uavs))])))
+    speed = math.hypot(e, n)
+    direction = math.degrees(math.atan2(-e, -n)) % 360.0 if speed else 0.0
     if args.sitl_wind:
         try:
             speed, direction = (float(v) for v in args.sitl_wind.split(","))
@@ -407,7 +411,8 @@ def _sim(args: argparse.Namespace) -> int:
     cfg = sim_config(m, args.speedup, only, args.port_base, gcs_sysid=args.gcs_sysid,
                      signing=_signing(args, m), timeout=args.timeout,
                      flavour=args.flavour,
-                     wind=m.wind, noise=args.noise, seed=args.seed,
+                     wind=m.wind, wind_layers=m.wind_layers, noise=args.noise,
+                     seed=args.seed,
                      duration=args.duration or float("inf"), ready_after=args.ready_after,
                      refuse_arm=args.refuse_arm, reboots=_reboots(args.reboot, m))
     try:
@@ -607,7 +612,9 @@ def _demo(args: argparse.Namespace) -> int:
     cmd = [sys.executable, "-m", "mission.cli", "sim", args.mission, "--speedup",
            str(args.speedup),
            "--flavour", "px4" if (args.profile or m.link.profile) == "px4" else "ardupilot",
-           "--port-base", str(args.port_base), f"--wind={m.wind[0]!r},{m.wind[1]!r}"]
+           "--port-base", str(args.port_base)]
+    if args.wind:  # else the simulator takes the mission's own (with its layers)
+        cmd.append(f"--wind={args.wind}")
     env = dict(os.environ)
     key = _signing(args, m)
     if key:  # to the child by its environment, not its command line (visible in ps)

@@ -53,7 +53,7 @@ START_LEAD = 1.0  # mission s: an air start's first setpoints go out this early 
 SPEED_TOLERANCE = 0.02  # relative, on the flown speed band and turn rate (telemetry noise)
 WIND_EVERY = 1.0  # mission s between wind estimates taken into the plan (and /wind)
 WIND_DEPARTS = 2.0  # m/s: an estimate this far from the mission's wind is on the status line
-WIND_MIN_AGL = 5.0  # m: a vehicle's wind estimate counts once it flies this high
+WIND_MIN_AGL = 5.0  # m: a ground start's wind estimates count once it flies this high
 
 
 @dataclass(frozen=True)
@@ -433,32 +433,50 @@ class Flight:
         return float(np.max(np.hypot(p[:, None, 0] - p[None, :, 0],
                                      p[:, None, 1] - p[None, :, 1])))
 
+    def _mission_wind(self, s: VehicleSession) -> tuple[float, float]:
+        """The mission's wind where ``s`` flies (its layer, with layers)."""
+        alt = s.state.alt if s.state is not None else self.m.start_alt(s.index)
+        e, n = self.live.problem.wind_at(alt)
+        return float(e), float(n)
+
     def _wind(self, t: float) -> None:
-        """Once a mission second: the team's wind estimate (the mean of its airborne
-        vehicles', each the autopilot's own or ours) becomes the wind the next horizons
-        are planned in, and ``/wind`` records it."""
+        """Once a mission second: each airborne vehicle's wind estimate (the autopilot's
+        own, or ours) becomes the wind its lane's next horizons are planned in (a vehicle
+        without one keeps the mission's where it flies), and ``/wind`` records them."""
         if t < self._next_wind or self.bridge is None:
             return
         self._next_wind = t + WIND_EVERY
+        air_start = self.m.launch.start == "air"  # in the air from the start
         est = {s.id: s.wind for s in self.bridge.sessions if s.wind is not None
-               and not s.lost and (s.rel_alt or 0.0) >= WIND_MIN_AGL}
+               and not s.lost and (air_start or (s.rel_alt or 0.0) >= WIND_MIN_AGL)}
         if est:
             self.wind_estimates = est
-            self.live.planner.wind = (float(np.mean([w[0] for w in est.values()])),
-                                      float(np.mean([w[1] for w in est.values()])))
+            lanes = [est.get(s.id) or self._mission_wind(s) for s in self.bridge.sessions]
+            self.live.planner.set_wind(np.array([w[0] for w in lanes]),
+                                       np.array([w[1] for w in lanes]))
         if self.flight_writer is not None and t >= 0.0:
-            self.flight_writer.wind(t, self.m.wind, self.live.planner.wind, est,
+            self.flight_writer.wind(t, self.m.wind, self.planned_wind(), est,
                                     {s.id: s.wind_source for s in self.bridge.sessions
                                      if s.id in est})
 
+    def planned_wind(self) -> tuple[float, float]:
+        """The team's mean of the winds its lanes are planned in."""
+        w = self.live.planner.wind
+        return float(np.mean(w[0])), float(np.mean(w[1]))
+
     def wind_departs(self) -> bool:
-        w, m = self.live.planner.wind, self.m.wind
-        return math.hypot(w[0] - m[0], w[1] - m[1]) > WIND_DEPARTS
+        """Whether some vehicle's estimate is off the mission's wind where it flies."""
+        if not self.wind_estimates or self.bridge is None:
+            return False
+        return any(math.hypot(w[0] - m[0], w[1] - m[1]) > WIND_DEPARTS
+                   for s in self.bridge.sessions if (w := self.wind_estimates.get(s.id))
+                   for m in (self._mission_wind(s),))
 
     def _wind_line(self) -> str | None:
-        if not self.wind_estimates or (self.m.wind == (0.0, 0.0) and not self.wind_departs()):
+        calm = self.m.wind == (0.0, 0.0) and not self.m.wind_layers
+        if not self.wind_estimates or (calm and not self.wind_departs()):
             return None
-        w, m = self.live.planner.wind, self.m.wind
+        w, m = self.planned_wind(), self.m.wind
         sources = {s.wind_source for s in self.bridge.sessions if s.id in self.wind_estimates}
         return (f"wind: planned in ({w[0]:.1f}, {w[1]:.1f}) m/s estimated by "
                 + " and ".join(sorted("the autopilots" if x == "autopilot" else "the bridge"
@@ -549,7 +567,7 @@ class Flight:
         behind = f" SETPOINT RATE {100 * rate:.0f}%" if rate is not None and rate < 0.95 \
             else ""
         if self.wind_departs():
-            w = self.live.planner.wind
+            w = self.planned_wind()
             behind += f" WIND EST ({w[0]:.0f},{w[1]:.0f})"
         if self.latest_view is not None and self.phase == "run":
             behind += f" echoes {self.latest_view['spread']:.0f}m"

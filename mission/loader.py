@@ -254,10 +254,10 @@ def parse(text: str, file: str) -> Mission:
     settings = _settings(top.table("planner", required=False))
     link = _link(top.table("link", required=False))
     launch = _launch(top.table("launch", required=False))
-    wind = _wind(top.table("wind", required=False))
+    wind, layers = _wind(top.table("wind", required=False))
     top.done()
     mission = Mission(name, file, origin, tuple(radars), phantom, tuple(uavs), settings, link,
-                      launch, wind)
+                      launch, wind, layers)
     _initial_feasibility(mission, uav_tables)
     _initial_airspeeds(mission, "wind")
     return mission
@@ -266,16 +266,31 @@ def parse(text: str, file: str) -> Mission:
 MAX_WIND = 100.0  # m/s, either component
 
 
-def _wind(t: _Table | None) -> tuple[float, float]:
-    """``[wind]``: ``east``, ``north`` (m/s, the way the air moves; 20, 0 is a westerly)."""
+def _wind(t: _Table | None) -> tuple[tuple[float, float], tuple]:
+    """``[wind]``: ``east``, ``north`` (m/s, the way the air moves; 20, 0 is a westerly),
+    and optionally ``[[wind.layers]]``, each ``above`` (m over the origin: from there up to
+    the next layer), ``east``, ``north``, in ascending order."""
     if t is None:
-        return (0.0, 0.0)
-    def comp(name: str) -> float:
-        return t.number(name, 0.0, check=lambda v: abs(v) <= MAX_WIND,
-                        must=f"within +-{MAX_WIND:g} m/s")
-    wind = (comp("east"), comp("north"))
+        return (0.0, 0.0), ()
+
+    def comp(tab: _Table, name: str) -> float:
+        value = tab.number(name, 0.0, check=lambda v: abs(v) <= MAX_WIND,
+                           must=f"within +-{MAX_WIND:g} m/s")
+        assert value is not None
+        return value
+
+    wind = (comp(t, "east"), comp(t, "north"))
+    layers: list[tuple[float, float, float]] = []
+    if t.has("layers"):
+        for lt in t.tables("layers"):
+            above = lt.coordinate("above")
+            if layers and above <= layers[-1][0]:
+                raise lt.fail("above", f"must be above the layer before ({layers[-1][0]:g} m)",
+                              above)
+            layers.append((above, comp(lt, "east"), comp(lt, "north")))
+            lt.done()
     t.done()
-    return wind
+    return wind, tuple(layers)
 
 
 def with_wind(m: Mission, wind: tuple[float, float], where: str = "--wind") -> Mission:
@@ -283,7 +298,7 @@ def with_wind(m: Mission, wind: tuple[float, float], where: str = "--wind") -> M
     if not all(math.isfinite(w) and abs(w) <= MAX_WIND for w in wind):
         raise MissionError(m.source, where, f"each component within +-{MAX_WIND:g} m/s",
                            wind, True)
-    m = dataclasses.replace(m, wind=(float(wind[0]), float(wind[1])))
+    m = dataclasses.replace(m, wind=(float(wind[0]), float(wind[1])), wind_layers=())
     _initial_airspeeds(m, where)
     return m
 
@@ -291,18 +306,21 @@ def with_wind(m: Mission, wind: tuple[float, float], where: str = "--wind") -> M
 def _initial_airspeeds(m: Mission, where: str) -> None:
     """Reject a UAV whose start airspeed in the mission's wind is outside its band: the
     first limit the planner would report, at t = 0, named here already."""
-    if m.wind == (0.0, 0.0):
+    if m.wind == (0.0, 0.0) and not m.wind_layers:
         return
     problem = m.problem()
     state = initial_state(problem)
     ys = state[None]
-    q = quantities(ys, np.zeros_like(ys), m.wind)
+    east, north = problem.wind_at(np.array([m.start_alt(i) for i in range(len(m.uavs))]))
+    east, north = np.broadcast_to(east, (len(m.uavs),)), np.broadcast_to(north, (len(m.uavs),))
+    q = quantities(ys, np.zeros_like(ys), (east, north))
     for i, u in enumerate(m.uavs):
         a = float(q[0, 0, 1, i])
         lo, hi = u.limits.speed_min, u.limits.speed_max
+        here = (float(east[i]), float(north[i]))
         if not lo <= a <= hi:
-            fail = LimitFailure(u.id, "speed", 0.0, a, 0.0, lo if a < lo else hi, m.wind)
-            raise MissionError(m.source, where, fail.describe(), m.wind, True)
+            fail = LimitFailure(u.id, "speed", 0.0, a, 0.0, lo if a < lo else hi, here)
+            raise MissionError(m.source, where, fail.describe(), here, True)
 
 
 def _unique(top: _Table, key: str, ids: list[str]) -> None:

@@ -115,6 +115,8 @@ class Mission:
     link: Link = field(default_factory=Link)
     launch: Launch = field(default_factory=Launch)
     wind: tuple[float, float] = (0.0, 0.0)  # m/s east, north: the way the air moves
+    # (above, east, north): from ``above`` m over the origin up, ascending; ``wind`` below
+    wind_layers: tuple[tuple[float, float, float], ...] = ()
 
     def radar(self, radar_id: str) -> Radar:
         return next(r for r in self.radars if r.id == radar_id)
@@ -142,6 +144,7 @@ class Mission:
             waypoints=np.array(self.phantom.waypoints, float),
             settings=self.settings,
             wind=self.wind,
+            wind_layers=np.array(self.wind_layers, float) if self.wind_layers else None,
             radar_alt=np.array([self.radar(u.radar).alt for u in self.uavs], float),
             phantom_alt=self.phantom.alt,
             waypoint_alt=np.array(self.phantom.waypoint_alts or

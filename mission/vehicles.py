@@ -5,11 +5,13 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numpy as np
+
 from mavlink_bridge.sim.server import SimConfig, SimVehicle
 from mission.model import Mission
 from planner.guidance import air_relative
 from planner.initial import initial_state
-from planner.model import GRAVITY
+from planner.model import GRAVITY, wind_at
 
 BASE_PORT = 14540  # PX4 SITL: instance i sends to 14540 + i ...
 LISTEN_OFFSET = 40  # ... and listens on 14580 + i (up to 40 vehicles)
@@ -88,11 +90,18 @@ def sim_config(m: Mission, speedup: float = 1.0, only: tuple[str, ...] | None = 
     offset = listen_offset(len(m.uavs))
     vehicles = []
     ground = m.launch.start == "ground"
-    wind = options.get("wind", m.wind)
-    # an air start: the start state is ground-relative, the vehicle's is air-relative
+    wind: tuple[float, float] = options.setdefault("wind", m.wind)
+    layers = np.array(options.setdefault("wind_layers", m.wind_layers), float).reshape(-1, 3)
+
+    def air(g: Gate) -> tuple[float, float, float]:
+        """An air start: the start state is ground-relative, the vehicle's air-relative
+        (in the wind at its altitude)."""
+        e, n = wind_at(wind, layers if len(layers) else None, g.alt)
+        th, v, w = air_relative(g.heading, g.speed, g.turn_rate, (float(e), float(n)))
+        return float(th), float(v), float(w)
+
     starts = [(h.x, h.y, h.heading, 0.0, 0.0, h.alt) for h in homes(m)] if ground else \
-        [(g.x, g.y, *(float(v) for v in air_relative(g.heading, g.speed, g.turn_rate, wind)),
-          g.alt) for g in gates(m)]
+        [(g.x, g.y, *air(g), g.alt) for g in gates(m)]
     for i, (u, (x, y, heading, speed, turn_rate, alt)) in enumerate(
             zip(m.uavs, starts, strict=True)):
         if only is not None and u.id not in only:

@@ -76,6 +76,7 @@ class _Candidate:
     climbs: np.ndarray
     marg: np.ndarray
     ok: np.ndarray
+    wind: tuple
 
 
 class Planner:
@@ -96,7 +97,10 @@ class Planner:
                               lim.force_max, lim.decel_max, lim.torque_max,
                               s.heading_threshold])
         self._h = s.dt / s.samples
-        self.wind = problem.wind  # the live planner may replace it with an estimate
+        # the wind the horizons are planned in: the mission's (by altitude, with layers),
+        # or an estimate a live planner sets (:meth:`set_wind`)
+        self.wind: tuple = problem.wind
+        self.estimated = False
         self._radar_alt = problem.radar_alts()
         self._waypoint_alt = problem.waypoint_alts()
         self._fixed_alt = problem.fixed_alts()
@@ -115,13 +119,25 @@ class Planner:
         kernel.altitudes(ys, self._radar, self._radar_alt, self._fixed_alt, self.zp, wp,
                          self._waypoint_alt[self.waypoint], self._h, self._climb_max,
                          self.problem.settings.goal_radius, alts, climbs)
-        marg = margins(ys, dys, self._limits, self.wind, self._h, climbs)
-        return _Candidate(ys, dys, alts, climbs, marg, feasible(marg))
+        wind = self._wind(alts)
+        marg = margins(ys, dys, self._limits, wind, self._h, climbs)
+        return _Candidate(ys, dys, alts, climbs, marg, feasible(marg), wind)
 
     def _failure(self, cand: _Candidate, times: np.ndarray, lane: int) -> LimitFailure | None:
         return first_failure(cand.marg, cand.ys, cand.dys, times, lane,
-                             self.problem.uav_ids[lane], self._limits, self.wind, self._h,
+                             self.problem.uav_ids[lane], self._limits, cand.wind, self._h,
                              cand.climbs)
+
+    def _wind(self, alts: np.ndarray) -> tuple:
+        """Each UAV's wind over a horizon: an estimate as given, else the mission's at the
+        UAV's altitude at each sample (K, M), or its constant wind."""
+        if self.estimated or self.problem.wind_layers is None:
+            return self.wind
+        return self.problem.wind_at(alts[:, 1])
+
+    def set_wind(self, east, north) -> None:
+        """Plan the next horizons in an estimated wind: floats, or (M,) per UAV."""
+        self.wind, self.estimated = (east, north), True
 
     def step(self) -> Horizon:
         """Plan the next horizon ``[t, t + dt]`` and advance to its end."""

@@ -8,7 +8,8 @@ non-finite state (a geometric singularity) counts as a violation of every limit.
 
 In wind the UAVs' limits are an airframe's: they bound the air-relative motion. The plan is
 ground-relative (the radar sees the ground track), so each UAV's quantities are converted
-with the wind ``W`` before they are checked: airspeed ``a = |v_g - W|``, air heading
+with the wind ``W`` (constant, or per sample and lane where it varies with altitude) before
+they are checked: airspeed ``a = |v_g - W|``, air heading
 ``psi = atan2(v_g - W)``, and their rates ``a' = (v_a . A) / a`` (force) and
 ``psi' = (v_a x A) / a^2`` (turn rate), ``A`` the ground acceleration; the torque ``psi''``
 is differentiated over the horizon's samples. The phantom stays ground-relative. Without
@@ -79,16 +80,23 @@ class LimitTable:
         return np.minimum(np.minimum(self.w_max, by_radius), by_bank)
 
 
-def quantities(ys: np.ndarray, dys: np.ndarray, wind: tuple[float, float] = (0.0, 0.0),
+Wind = tuple  # (east, north): two floats, or arrays broadcasting to (K, M)
+
+
+def calm(wind: Wind) -> bool:
+    return not (np.any(wind[0]) or np.any(wind[1]))
+
+
+def quantities(ys: np.ndarray, dys: np.ndarray, wind: Wind = (0.0, 0.0),
                h: float = 0.0, climbs: np.ndarray | None = None) -> np.ndarray:
     """The limited quantities (5, K, 2, M): speed, turn rate, force, torque, climb rate of
     each vehicle at samples ``ys``, ``dys`` (K, 5, 2, M), ``h`` s apart; the UAVs'
     air-relative in ``wind`` (m/s east, north); ``climbs`` (K, 2, M), zero if not given."""
     q = np.stack([ys[:, V], ys[:, W], dys[:, V], dys[:, W],
                   np.zeros_like(ys[:, V]) if climbs is None else climbs])
-    we, wn = wind
-    if we == 0.0 and wn == 0.0:
+    if calm(wind):
         return q
+    we, wn = wind
     v, th, w, f = ys[:, V, 1], ys[:, 2, 1], ys[:, W, 1], dys[:, V, 1]
     c, s = np.cos(th), np.sin(th)
     ax, ay = v * c - we, v * s - wn  # air velocity
@@ -104,11 +112,11 @@ def quantities(ys: np.ndarray, dys: np.ndarray, wind: tuple[float, float] = (0.0
 
 
 def margins(ys: np.ndarray, dys: np.ndarray, table: LimitTable,
-            wind: tuple[float, float] = (0.0, 0.0), h: float = 0.0,
+            wind: Wind = (0.0, 0.0), h: float = 0.0,
             climbs: np.ndarray | None = None) -> np.ndarray:
     """Normalised margins (K, 5, 2, M) for samples ``ys``, ``dys`` (K, 5, 2, M), ``h`` s
     apart, the UAVs' air-relative in ``wind``, with climb rates ``climbs`` (K, 2, M)."""
-    if wind[0] == 0.0 and wind[1] == 0.0:  # as quantities() gives them, without a copy
+    if calm(wind):  # as quantities() gives them, without a copy
         v, w, f, tau = ys[:, V], ys[:, W], dys[:, V], dys[:, W]
         climb = np.zeros_like(v) if climbs is None else climbs
     else:
@@ -166,7 +174,7 @@ def feasible(marg: np.ndarray) -> np.ndarray:
 
 def first_failure(marg: np.ndarray, ys: np.ndarray, dys: np.ndarray, times: np.ndarray,
                   lane: int, uav_id: str, table: LimitTable | None = None,
-                  wind: tuple[float, float] = (0.0, 0.0), h: float = 0.0,
+                  wind: Wind = (0.0, 0.0), h: float = 0.0,
                   climbs: np.ndarray | None = None) -> LimitFailure | None:
     """The earliest violation in ``lane``, with the limit that was worst at that sample
     (its value as checked: air-relative for a UAV in wind)."""
@@ -194,8 +202,10 @@ def first_failure(marg: np.ndarray, ys: np.ndarray, dys: np.ndarray, times: np.n
             bound = table.tau_max[col]
         else:
             bound = table.climb_max[col]
-    air = vehicle == 1 and limit < 4 and (wind[0] != 0.0 or wind[1] != 0.0)
+    here = tuple(float(np.broadcast_to(c, (marg.shape[0], marg.shape[3]))[k, lane])
+                 for c in wind)  # the wind at that sample, for that lane
+    air = vehicle == 1 and limit < 4 and not calm(wind)
     return LimitFailure(
         vehicle="phantom" if vehicle == 0 else uav_id, limit=LIMITS[limit],
         t=float(times[k]), value=value, margin=float(marg[k, limit, vehicle, lane]),
-        bound=float(bound), wind=(float(wind[0]), float(wind[1])) if air else None)
+        bound=float(bound), wind=(here[0], here[1]) if air else None)

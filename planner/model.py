@@ -106,6 +106,18 @@ class PhantomStart:
     turn_rate: float = 0.0
 
 
+def wind_at(base: tuple[float, float], layers: np.ndarray | None, alt):
+    """Wind (east, north) at altitudes ``alt``: the highest of ``layers`` (rows ``above,
+    east, north``, ascending) at or below each altitude, ``base`` below them all; ``base``
+    itself (two floats) without layers."""
+    if layers is None or not len(layers):
+        return base
+    k = np.searchsorted(layers[:, 0], np.asarray(alt, float), side="right")
+    east = np.concatenate([[base[0]], layers[:, 1]])[k]
+    north = np.concatenate([[base[1]], layers[:, 2]])[k]
+    return east, north
+
+
 @dataclass(frozen=True)
 class Problem:
     """One planning problem: N radar-UAV subsystems sharing one phantom.
@@ -131,6 +143,7 @@ class Problem:
     waypoints: np.ndarray
     settings: Settings = field(default_factory=Settings)
     wind: tuple[float, float] = (0.0, 0.0)
+    wind_layers: np.ndarray | None = None  # (L, 3): above (m), east, north, ascending
     radar_alt: np.ndarray | None = None
     phantom_alt: float = 0.0
     waypoint_alt: np.ndarray | None = None
@@ -139,6 +152,10 @@ class Problem:
     @property
     def n(self) -> int:
         return len(self.uav_ids)
+
+    def wind_at(self, alt):
+        """The wind at altitudes ``alt`` (m above the origin), see :func:`wind_at`."""
+        return wind_at(self.wind, self.wind_layers, alt)
 
     def radar_alts(self) -> np.ndarray:
         return np.zeros(self.n) if self.radar_alt is None else np.asarray(self.radar_alt, float)

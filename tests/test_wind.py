@@ -172,3 +172,69 @@ def test_a_bank_limit_bounds_the_turn_rate_as_a_coordinated_turn():
     assert 70.0 <= airspeed <= 130.0 and abs(first.value) > first.bound
     with pytest.raises(MissionError, match=r"bank_max = 95\.0: must be in"):
         parse(text.replace("bank_max = 30.0", "bank_max = 95.0"), "b.toml")
+
+
+def _layered(above: float, east: float, north: float) -> str:
+    from mission import scenarios
+
+    return scenarios.text("paper").replace(
+        "[planner]", f"[wind]\n[[wind.layers]]\nabove = {above}\neast = {east}\n"
+                     f"north = {north}\n\n[planner]", 1)
+
+
+def test_wind_layers_apply_by_altitude():
+    from planner.model import wind_at
+
+    layers = np.array([[1000.0, 5.0, 0.0], [2000.0, 10.0, -3.0]])
+    east, north = wind_at((1.0, 2.0), layers, np.array([0.0, 999.9, 1000.0, 1999.0, 2500.0]))
+    np.testing.assert_array_equal(east, [1.0, 1.0, 5.0, 5.0, 10.0])
+    np.testing.assert_array_equal(north, [2.0, 2.0, 0.0, 0.0, -3.0])
+    assert wind_at((1.0, 2.0), None, 500.0) == (1.0, 2.0)
+    with pytest.raises(MissionError, match=r"wind.layers\[1\].above = 900.0: must be above"):
+        parse(_layered(1000.0, 0.0, 0.0).replace(
+            "[planner]", "[[wind.layers]]\nabove = 900.0\n\n[planner]", 1), "l.toml")
+
+
+def test_a_uav_flies_in_the_wind_of_its_own_layer(tmp_path):
+    """20 m/s from the north above 1,500 m: U3 (1,590-1,680 m) is in it and breaks its
+    airspeed band at t = 44 s, as in a uniform wind; above 1,700 m only U1 (descending from
+    1,800 m) meets it, early, and the mission is flown."""
+    low = planner.plan(parse(_layered(1500.0, 0.0, -20.0), "l.toml").problem())
+    assert low.stop.kind == "infeasible" and low.stop.failure.vehicle == "U3"
+    assert low.stop.failure.wind == (0.0, -20.0) and 43.0 < low.stop.failure.t < 45.0
+    high = parse(_layered(1700.0, 0.0, -20.0), "l.toml")
+    result = planner.plan(high.problem())
+    assert result.stop.kind == "reached"
+    # U1 starts in the layer (1,800 m): its first horizons checked in (0, -20), U2 in calm
+    assert high.problem().wind_at(high.start_alt(0)) == (0.0, -20.0)
+    assert high.problem().wind_at(high.start_alt(1)) == (0.0, 0.0)
+    res = run_cli("plan", "paper", "--wind", "0,-20", "--out", str(tmp_path / "u.mcap"))
+    assert res.code == 2 and "U3 airspeed" in res.err  # the same wind everywhere: as low
+
+
+@pytest.mark.integration
+def test_a_layered_wind_is_flown_and_estimated_per_vehicle(tmp_path):
+    """windy with 15 m/s from the north above 1,500 m and from the west below: the
+    simulator flies each vehicle in its layer's air and reports that wind; the bridge plans
+    each lane in its own vehicle's estimate."""
+    from mission import scenarios
+    from tests.flightkit import Sim, fly, topics
+
+    path = tmp_path / "layered.toml"
+    path.write_text(scenarios.text("windy").replace(
+        "north = 0.0\n\n[planner]",
+        "north = 0.0\n\n[[wind.layers]]\nabove = 1500.0\neast = 0.0\nnorth = -15.0\n\n"
+        "[planner]", 1))
+    out = tmp_path / "layered.mcap"
+    base = "52740"
+    with Sim("--speedup", "10", "--port-base", base, mission=str(path)):
+        res = fly("--speedup", "10", "--port-base", base, "--out", str(out),
+                  mission=str(path))
+    assert res.returncode == 0, res.stdout + res.stderr
+    winds = [m for _, m in topics(out)["/wind"]][3:]
+    assert winds
+    for w in winds:  # U1 and U3 fly above 1,500 m, U2 and U4 below
+        for vid, expected in (("U1", (0.0, -15.0)), ("U2", (15.0, 0.0)),
+                              ("U3", (0.0, -15.0)), ("U4", (15.0, 0.0))):
+            e, n = w["vehicles"][vid]
+            assert math.hypot(e - expected[0], n - expected[1]) < 0.5, (vid, w)

@@ -66,6 +66,7 @@ class SimConfig:
     timeout: float = 1.5  # s of simulated time without setpoints before loitering
     flavour: str = "ardupilot"
     wind: tuple[float, float] = (0.0, 0.0)
+    wind_layers: tuple[tuple[float, float, float], ...] = ()  # above, east, north
     noise: float = 0.0
     seed: int = 0
     tick: float = 0.02  # s of simulated time per dynamics step
@@ -94,7 +95,8 @@ class Simulator:
                                       arr("f_max"), arr("decel"), arr("tau_max"),
                                       arr("g_tan_bank"))
         self.cmd = V.Command.idle(len(vs), self.state.alt)
-        self.wind = V.Wind(*c.wind, noise=c.noise, rng=np.random.default_rng(c.seed))
+        self.wind = V.Wind(*c.wind, noise=c.noise, rng=np.random.default_rng(c.seed),
+                           layers=np.array(c.wind_layers, float) if c.wind_layers else None)
         key = signing_key(c.signing) if c.signing else None
         self.autopilots: list[Autopilot] = []
         for i, v in enumerate(vs):
@@ -104,7 +106,7 @@ class Simulator:
                 c.timeout, 1.2 * v.r_min, takeoff_alt=c.takeoff_alt, ready_after=c.ready_after,
                 refuse_arm=c.refuse_arm,
                 airspeeds=(v.v_min, 0.5 * (v.v_min + v.v_max), v.v_max)))
-            self.autopilots[-1].wind = (self.wind.east, self.wind.north)
+            self.autopilots[-1].wind = self._wind_here(i)
         self._reboots = sorted((t, vid) for vid, t in c.reboots)
         self.t_state = 0.0
         self._due: list[tuple[float, int, int, int]] = []
@@ -130,6 +132,9 @@ class Simulator:
             self.state = V.step(self.state, self.cmd, self.limits, self.t_state, tick,
                                 self.wind, self.geo.alt0)
             self.t_state += tick
+            if self.wind.layers is not None:  # the air each vehicle is in now
+                for i, ap in enumerate(self.autopilots):
+                    ap.wind = self._wind_here(i)
 
     def send_due(self) -> None:
         """Send every message whose interval has come, at the state's time."""
@@ -157,13 +162,17 @@ class Simulator:
         self._version[key] = self._version.get(key, 0) + 1
         heapq.heappush(self._due, (self.t_state, i, msg_id, self._version[key]))
 
+    def _wind_here(self, i: int) -> tuple[float, float]:
+        e, n = self.wind.at(self.state.alt[i])
+        return float(e), float(n)
+
     def _send(self, ap: Autopilot, msg_id: int, t: float, boot_ms: int) -> None:
         noise = (0.0, 0.0)
         if self.wind.noise > 0:
             noise = tuple(self.wind.rng.normal(0.0, self.wind.noise, 2))
         c = ap.ch.counters
         msg = ap.telemetry(msg_id, t, boot_ms, self.state, c.malformed + c.bad_signature, noise,
-                           (self.wind.east, self.wind.north))
+                           self._wind_here(ap.index))
         ap.ch.send(msg)
         while ap.outbox:
             ap.ch.send(ap.outbox.pop(0))

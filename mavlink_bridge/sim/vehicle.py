@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from planner.guidance import air_relative, eas2tas
+from planner.model import wind_at
 
 HOLD, STRAIGHT, TRACK, GOTO, LOITER, TAKEOFF, COURSE = range(7)
 CLIMB_RATE = 5.0  # m/s, up and down
@@ -111,12 +112,19 @@ class Command:
 
 @dataclass
 class Wind:
-    """Constant wind (m/s, ENU) and reported-position noise (m, 1 sigma)."""
+    """Wind (m/s, ENU): ``east``, ``north`` below every layer, and ``layers`` (L, 3) of
+    ``above`` (m over the origin), east, north, ascending; reported-position noise (m,
+    1 sigma)."""
 
     east: float = 0.0
     north: float = 0.0
     noise: float = 0.0
     rng: np.random.Generator = field(default_factory=lambda: np.random.default_rng(0))
+    layers: np.ndarray | None = None
+
+    def at(self, alt: np.ndarray) -> tuple:
+        """The wind at altitudes ``alt`` (m over the origin): floats, or arrays."""
+        return wind_at((self.east, self.north), self.layers, alt)
 
 
 def _wrap(a: np.ndarray) -> np.ndarray:
@@ -148,7 +156,7 @@ def step(s: VehicleState, cmd: Command, lim: VehicleLimits, t: float, dt: float,
     c, sn = np.cos(s.th), np.sin(s.th)
     speed = cmd.speed * eas2tas(origin_amsl + s.alt)
     mode = cmd.mode
-    we, wn = (wind.east, wind.north) if wind is not None else (0.0, 0.0)
+    we, wn = wind.at(s.alt) if wind is not None else (0.0, 0.0)
     # TRACK: unicycle tracking law with feed-forward of the reference's speed and turn rate,
     # in the air mass: a constant wind is a Galilean change of frame, which leaves the
     # position error as it is and makes the reference's velocity ``v_ref - W``, its heading
