@@ -3,6 +3,7 @@ QGroundControl holds with a vehicle, played with pymavlink over loopback UDP."""
 
 from __future__ import annotations
 
+import math
 import time
 
 import pytest
@@ -176,3 +177,181 @@ def test_isa_density_ratio():
     # ISA: sigma = 0.9075 at 1 km, 0.6012 at 5 km, 1 at sea level
     for h, sigma in ((0.0, 1.0), (1000.0, 0.90748), (5000.0, 0.60117)):
         assert abs(float(eas2tas(h)) - sigma ** -0.5) < 5e-4
+
+
+def _connect(base: int) -> mavutil.mavfile:
+    conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{base}", source_system=245)
+    conn.wait_heartbeat(timeout=5)
+    return conn
+
+
+def _until(conn, what: str, condition, timeout: float):
+    """The first ``what`` message for which ``condition(msg)`` holds, within ``timeout``."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        m = conn.recv_match(type=what, blocking=True, timeout=0.5)
+        if m is not None and condition(m):
+            return m
+    return None
+
+
+def _latest(conn, what: str, wait: float):
+    """The last ``what`` message heard in the next ``wait`` seconds (not one queued from
+    before)."""
+    last, deadline = None, time.monotonic() + wait
+    while time.monotonic() < deadline:
+        m = conn.recv_match(type=what, blocking=True, timeout=0.1)
+        last = m or last
+    return last
+
+
+def _upload(conn, items: list[tuple[int, int, float, float, float, float]]) -> None:
+    """Upload (command, frame, param1, lat, lon, alt) items the way MAVProxy's wp load does."""
+    conn.mav.mission_count_send(1, 1, len(items), M.MAV_MISSION_TYPE_MISSION)
+    for _ in items:
+        req = conn.recv_match(type="MISSION_REQUEST_INT", blocking=True, timeout=3)
+        command, frame, p1, lat, lon, alt = items[req.seq]
+        conn.mav.mission_item_int_send(1, 1, req.seq, frame, command, 0, 1, p1, 0, 0, 0,
+                                       round(lat * 1e7), round(lon * 1e7), alt,
+                                       M.MAV_MISSION_TYPE_MISSION)
+    ack = conn.recv_match(type="MISSION_ACK", blocking=True, timeout=3)
+    assert ack is not None and ack.type == M.MAV_MISSION_ACCEPTED
+
+
+def test_auto_flies_the_uploaded_mission_and_reports_each_item_reached():
+    """ArduPlane: item 0 is home; AUTO flies a DO_CHANGE_SPEED, a waypoint 1.5 km ahead
+    (MISSION_ITEM_REACHED 2, MISSION_CURRENT on), then circles in LOITER_UNLIM."""
+    base = 53940
+    with Sim("--port-base", str(base), "--vehicles", "U1", "--speedup", "10"):
+        conn = _connect(base)
+        pos = conn.recv_match(type="GLOBAL_POSITION_INT", blocking=True, timeout=3)
+        lat, lon = pos.lat * 1e-7, pos.lon * 1e-7
+        rel = M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
+        _upload(conn, [(M.MAV_CMD_NAV_WAYPOINT, 0, 0, lat, lon, 0),  # home
+                       (M.MAV_CMD_DO_CHANGE_SPEED, rel, 0, 0, 0, 0),
+                       (M.MAV_CMD_NAV_WAYPOINT, rel, 0, lat, lon + 0.02, pos.relative_alt / 1e3),
+                       (M.MAV_CMD_NAV_LOITER_UNLIM, rel, 0, lat, lon + 0.02, 0)])
+        assert _command(conn, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == 0
+        assert _command(conn, M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                        10) == 0  # AUTO
+        reached = _until(conn, "MISSION_ITEM_REACHED", lambda m: True, 20)
+        assert reached is not None and reached.seq == 2
+        assert _until(conn, "MISSION_CURRENT", lambda m: m.seq == 3, 5) is not None
+        hb = _until(conn, "HEARTBEAT", lambda m: m.get_srcSystem() == 1, 3)
+        assert hb.custom_mode == 10
+        conn.close()
+
+
+def test_a_bank_limit_parameter_bounds_the_turns():
+    """ROLL_LIMIT_DEG 10: loitering, the vehicle banks no more than 10 degrees."""
+    base = 54040
+    with Sim("--port-base", str(base), "--vehicles", "U1", "--speedup", "10"):
+        conn = _connect(base)
+        conn.mav.param_set_send(1, 1, b"ROLL_LIMIT_DEG", 10.0, M.MAV_PARAM_TYPE_REAL32)
+        assert _until(conn, "PARAM_VALUE", lambda m: m.param_id == "ROLL_LIMIT_DEG", 3)
+        assert _command(conn, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == 0
+        pos = conn.recv_match(type="GLOBAL_POSITION_INT", blocking=True, timeout=3)
+        conn.mav.command_int_send(1, 1, M.MAV_FRAME_GLOBAL, M.MAV_CMD_DO_REPOSITION, 0, 0,
+                                  -1, 0, 0, 0, pos.lat + 20000, pos.lon - 40000, pos.alt / 1e3)
+        rolls = []
+        deadline = time.monotonic() + 4
+        while time.monotonic() < deadline:
+            a = conn.recv_match(type="ATTITUDE", blocking=True, timeout=1)
+            if a is not None:
+                rolls.append(abs(math.degrees(a.roll)))
+        assert rolls and max(rolls) <= 10.0 + 0.5 and max(rolls) > 9.0  # turning, at the limit
+        conn.close()
+
+
+def test_px4_names_its_parameters_and_takes_off_orbits_and_lands():
+    """The px4 flavour from the ground (plane: 150 m lines of sight): PX4's parameter
+    names; NAV_TAKEOFF, DO_ORBIT (clockwise for a positive radius), NAV_LAND to a touchdown
+    and the disarm after it."""
+    base = 54140
+    with Sim("--port-base", str(base), "--vehicles", "U1", "--speedup", "10", "--flavour",
+             "px4", mission="plane"):
+        conn = _connect(base)
+        conn.mav.param_request_list_send(1, 1)
+        names = set()
+        deadline = time.monotonic() + 3
+        while time.monotonic() < deadline:
+            p = conn.recv_match(type="PARAM_VALUE", blocking=True, timeout=0.5)
+            if p is not None:
+                names.add(p.param_id)
+        assert {"MIS_TAKEOFF_ALT", "NAV_LOITER_RAD", "FW_AIRSPD_TRIM", "FW_R_LIM",
+                "MAV_SYS_ID"} <= names and "TKOFF_ALT" not in names
+        assert _command(conn, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == 0
+        nan = math.nan
+        assert _command(conn, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, nan, nan, nan, nan) == 0
+        assert _until(conn, "STATUSTEXT", lambda m: "Takeoff complete" in m.text, 20)
+        assert _command(conn, M.MAV_CMD_DO_ORBIT, 200.0, nan, 0, nan, nan, nan, nan) == 0
+        rates = [a.yawspeed for a in (conn.recv_match(type="ATTITUDE", blocking=True,
+                                                      timeout=1) for _ in range(20)) if a]
+        assert rates and sum(r > 0 for r in rates) > 0.8 * len(rates)  # clockwise
+        assert _command(conn, M.MAV_CMD_NAV_LAND, 0, 0, 0, nan, nan, nan, nan) == 0
+        hb = _until(conn, "HEARTBEAT", lambda m: m.get_srcSystem() == 1, 3)
+        assert hb.custom_mode == (4 << 16) | (6 << 24)  # AUTO.LAND
+        assert _until(conn, "STATUSTEXT", lambda m: "Landing detected" in m.text, 20)
+        landed = _until(conn, "HEARTBEAT", lambda m: m.get_srcSystem() == 1 and not (
+            m.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED), 5)
+        assert landed is not None  # disarmed after the landing
+        state = _until(conn, "EXTENDED_SYS_STATE", lambda m: True, 3)
+        assert state.landed_state == M.MAV_LANDED_STATE_ON_GROUND
+        conn.close()
+
+
+def test_arduplane_modes_without_a_pilot_fly_straight():
+    """FBWA (5) and CRUISE (7) are accepted and fly wings level; a mode it has not got is
+    refused, with ArduPilot's text."""
+    base = 54240
+    with Sim("--port-base", str(base), "--vehicles", "U1", "--speedup", "10"):
+        conn = _connect(base)
+        assert _command(conn, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == 0
+        pos = conn.recv_match(type="GLOBAL_POSITION_INT", blocking=True, timeout=3)
+        conn.mav.command_int_send(1, 1, M.MAV_FRAME_GLOBAL, M.MAV_CMD_DO_REPOSITION, 0, 0,
+                                  -1, 0, 0, 0, pos.lat + 20000, pos.lon - 40000, pos.alt / 1e3)
+        time.sleep(0.5)
+        for mode in (5, 7):
+            assert _command(conn, M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                            mode) == 0
+            a = _latest(conn, "ATTITUDE", 0.6)  # 6 s of flight: the turn's rate decays
+            assert abs(a.yawspeed) < 0.01 and abs(a.roll) < 0.05
+        assert _command(conn, M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                        99) == M.MAV_RESULT_DENIED
+        assert _until(conn, "STATUSTEXT", lambda m: "mode change failed" in m.text, 3)
+        conn.close()
+
+
+def test_request_data_stream_sets_arduPilots_stream_rates(gcs):
+    """MAVProxy and Mission Planner set rates with REQUEST_DATA_STREAM: POSITION at 20 Hz
+    brings GLOBAL_POSITION_INT at 20 Hz; stopping EXTRA1 stops ATTITUDE."""
+    gcs.mav.request_data_stream_send(1, 1, M.MAV_DATA_STREAM_POSITION, 20, 1)
+    gcs.mav.request_data_stream_send(1, 1, M.MAV_DATA_STREAM_EXTRA1, 0, 0)
+    _latest(gcs, "HEARTBEAT", 0.5)  # the change takes effect; what was queued goes
+    counts: dict[str, int] = {}
+    deadline = time.monotonic() + 2.0
+    while time.monotonic() < deadline:
+        m = gcs.recv_match(blocking=True, timeout=0.1)
+        if m is not None:
+            counts[m.get_type()] = counts.get(m.get_type(), 0) + 1
+    assert 30 <= counts.get("GLOBAL_POSITION_INT", 0) <= 50, counts
+    assert counts.get("ATTITUDE", 0) == 0, counts
+    gcs.mav.request_data_stream_send(1, 1, M.MAV_DATA_STREAM_EXTRA1, 4, 1)  # as before
+
+
+def test_the_battery_drains_while_flying():
+    base = 54340
+    with Sim("--port-base", str(base), "--vehicles", "U1", "--speedup", "10"):
+        conn = _connect(base)
+        first = _until(conn, "BATTERY_STATUS", lambda m: True, 3)
+        assert _command(conn, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == 0
+        pos = conn.recv_match(type="GLOBAL_POSITION_INT", blocking=True, timeout=3)
+        conn.mav.command_int_send(1, 1, M.MAV_FRAME_GLOBAL, M.MAV_CMD_DO_REPOSITION, 0, 0,
+                                  -1, 0, 0, 0, pos.lat + 20000, pos.lon, pos.alt / 1e3)
+        later = _latest(conn, "BATTERY_STATUS", 4.0)  # some 40 s of flight at 10 A
+        assert later.current_consumed > first.current_consumed + 80
+        assert later.battery_remaining < first.battery_remaining
+        assert later.voltages[0] < first.voltages[0] and later.current_battery == 1000
+        status = _latest(conn, "SYS_STATUS", 1.5)
+        assert 0 <= later.battery_remaining - status.battery_remaining <= 1  # 15 s on
+        conn.close()

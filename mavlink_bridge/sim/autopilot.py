@@ -13,13 +13,24 @@ in GUIDED on the ground it holds the throttle at zero; TAKEOFF (mode 13) rolls, 
 and climbs on the runway heading to ``TKOFF_ALT`` above home, then circles there; GUIDED in
 the air circles the current position until told otherwise, and takes
 GUIDED_CHANGE_HEADING / _SPEED (airspeed only) / _ALTITUDE; LOITER circles where it is; RTL
-flies home and circles over it.
+flies home and circles over it; MANUAL, STABILIZE, FBWA, FBWB and CRUISE (no pilot on the
+sticks) fly straight and level; AUTO flies the uploaded mission (NAV_WAYPOINT, LOITER_UNLIM
+/ _TURNS / _TIME, NAV_TAKEOFF, RTL, LAND, DO_CHANGE_SPEED; MISSION_ITEM_REACHED and
+MISSION_CURRENT as it goes). Home is where it stands, or for an air start the ground below
+where it booted.
 
 The px4 flavour has PX4's lifecycle instead: it boots in AUTO.LOITER (Hold); arming is
 allowed in any mode, and an armed vehicle still on the ground disarms itself after
 ``PX4_AUTO_DISARM`` seconds (COM_DISARM_PRFLT); MAV_CMD_NAV_TAKEOFF (param7 AMSL, or
 MIS_TAKEOFF_ALT above home when NaN) switches to AUTO.TAKEOFF, climbs on the current heading
-and then holds in AUTO.LOITER; OFFBOARD takes setpoints; AUTO.RTL flies home.
+and then holds in AUTO.LOITER; OFFBOARD takes setpoints; AUTO.RTL flies home; AUTO.MISSION
+flies the mission; NAV_LAND (AUTO.LAND) glides straight ahead to the ground, touches down
+and disarms 2 s later; DO_ORBIT circles a point in Hold; DO_REPOSITION flies to a point in
+Hold; the manual modes fly straight and level.
+
+Parameters under the flavour's own names (:data:`PARAM_NAMES`), each one the simulator
+flies by: take-off altitude, loiter radius, airspeed band and cruise, bank limit (it bounds
+the turn rate), system id.
 """
 
 from __future__ import annotations
@@ -39,7 +50,10 @@ from mavlink_bridge.setpoints import (
     IGNORE_VEL,
     IGNORE_YAW_RATE,
     PX4_AUTO_MAIN,
+    PX4_LAND_SUB,
     PX4_LOITER_SUB,
+    PX4_MANUAL_MAINS,
+    PX4_MISSION_SUB,
     PX4_OFFBOARD_MAIN,
     PX4_RTL_SUB,
     PX4_TAKEOFF_SUB,
@@ -51,16 +65,38 @@ from planner.guidance import eas2tas
 
 # ArduPlane mode numbers this simulator flies; PX4 main modes are in bits 16-23.
 ARDUPLANE_MANUAL, ARDUPLANE_CIRCLE, ARDUPLANE_RTL, ARDUPLANE_LOITER = 0, 1, 11, 12
-ARDUPLANE_TAKEOFF = 13
-ARDUPLANE_MODES = (ARDUPLANE_MANUAL, ARDUPLANE_CIRCLE, ARDUPLANE_RTL, ARDUPLANE_LOITER,
-                   ARDUPLANE_TAKEOFF, ARDUPLANE_GUIDED)
+ARDUPLANE_TAKEOFF, ARDUPLANE_AUTO = 13, 10
+# with no pilot on the sticks, these fly straight and level on the current heading
+ARDUPLANE_STRAIGHT = (ARDUPLANE_MANUAL, 2, 5, 6, 7)  # MANUAL, STABILIZE, FBWA, FBWB, CRUISE
+ARDUPLANE_MODES = (*ARDUPLANE_STRAIGHT, ARDUPLANE_CIRCLE, ARDUPLANE_AUTO, ARDUPLANE_RTL,
+                   ARDUPLANE_LOITER, ARDUPLANE_TAKEOFF, ARDUPLANE_GUIDED)
 HEADING_TYPE_COG, HEADING_TYPE_HEADING = 0, 1
 SPEED_TYPE_AIRSPEED = 0
 PX4_HOLD = px4_custom(PX4_AUTO_MAIN, PX4_LOITER_SUB)
 PX4_TAKEOFF = px4_custom(PX4_AUTO_MAIN, PX4_TAKEOFF_SUB)
 PX4_RTL = px4_custom(PX4_AUTO_MAIN, PX4_RTL_SUB)
+PX4_MISSION = px4_custom(PX4_AUTO_MAIN, PX4_MISSION_SUB)
+PX4_LAND = px4_custom(PX4_AUTO_MAIN, PX4_LAND_SUB)
+LANDED_DISARM = 2.0  # s on the ground after a landing before disarming (COM_DISARM_LAND)
+# The battery: a 3S LiPo of 5 Ah, 12.6 V full to 10.5 V empty; amperes drawn flying, armed on
+# the ground, and disarmed; the level below which it warns (as BATT_LOW_MAH / BATT_LOW_VOLT)
+BATTERY_MAH, CELLS, CELL_FULL, CELL_EMPTY = 5000.0, 3, 4.2, 3.5
+BATTERY_AMPS = (10.0, 3.0, 0.5)
+BATTERY_LOW = 0.2
 PX4_AUTO_DISARM = 10.0  # s armed on the ground without a take-off (PX4's COM_DISARM_PRFLT)
 GRAVITY = 9.80665
+# The parameters the simulator flies by, by what they do: (ArduPlane name, PX4 name)
+PARAM_NAMES: dict[str, tuple[str | None, str | None]] = {
+    "takeoff_alt": ("TKOFF_ALT", "MIS_TAKEOFF_ALT"),  # m above home
+    "loiter_radius": ("WP_LOITER_RAD", "NAV_LOITER_RAD"),  # m
+    "airspeed_min": ("AIRSPEED_MIN", "FW_AIRSPD_MIN"),  # m/s, equivalent airspeed
+    "airspeed_cruise": ("AIRSPEED_CRUISE", "FW_AIRSPD_TRIM"),
+    "airspeed_max": ("AIRSPEED_MAX", "FW_AIRSPD_MAX"),
+    "bank_max": ("ROLL_LIMIT_DEG", "FW_R_LIM"),  # degrees: bounds the turn rate
+    "sysid": ("SYSID_THISMAV", "MAV_SYS_ID"),
+    "heading_p": ("GUIDED_P", None),  # ArduPlane GUIDED heading hold, centideg per rad
+    "disarm_preflight": (None, "COM_DISARM_PRFLT"),  # s armed on the ground, then disarm
+}
 # MAVLink FTP opcodes and error codes (the file-transfer microservice)
 FTP_TERMINATE_SESSION, FTP_RESET_SESSIONS, FTP_LIST_DIRECTORY, FTP_OPEN_FILE_RO = 1, 2, 3, 4
 FTP_ACK, FTP_NAK = 128, 129
@@ -84,6 +120,7 @@ DEFAULT_INTERVALS = {  # seconds of simulated time
     mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1.0,
     mavlink.MAVLINK_MSG_ID_SYSTEM_TIME: 5.0,
     mavlink.MAVLINK_MSG_ID_MISSION_CURRENT: 1.0,
+    mavlink.MAVLINK_MSG_ID_BATTERY_STATUS: 1.0,
 }
 # the wind estimate, as each autopilot publishes it: ArduPilot's WIND, PX4's WIND_COV
 WIND_MESSAGE = {"ardupilot": mavlink.MAVLINK_MSG_ID_WIND, "px4": mavlink.MAVLINK_MSG_ID_WIND_COV}
@@ -103,7 +140,22 @@ CAPABILITIES = (mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
                 | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
                 | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
                 | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY)
-_ADDRESSED = frozenset(("COMMAND_LONG", "COMMAND_INT", "SET_POSITION_TARGET_GLOBAL_INT",
+# ArduPilot's streams (REQUEST_DATA_STREAM ids), with the messages of each this simulator
+# sends; MAV_DATA_STREAM_ALL (0) is all of them
+DATA_STREAMS = {
+    mavlink.MAV_DATA_STREAM_EXTENDED_STATUS: (
+        mavlink.MAVLINK_MSG_ID_SYS_STATUS, mavlink.MAVLINK_MSG_ID_MISSION_CURRENT,
+        mavlink.MAVLINK_MSG_ID_GPS_RAW_INT),
+    mavlink.MAV_DATA_STREAM_POSITION: (
+        mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED),
+    mavlink.MAV_DATA_STREAM_EXTRA1: (mavlink.MAVLINK_MSG_ID_ATTITUDE,),
+    mavlink.MAV_DATA_STREAM_EXTRA2: (mavlink.MAVLINK_MSG_ID_VFR_HUD,),
+    mavlink.MAV_DATA_STREAM_EXTRA3: (
+        mavlink.MAVLINK_MSG_ID_SYSTEM_TIME, mavlink.MAVLINK_MSG_ID_WIND,
+        mavlink.MAVLINK_MSG_ID_BATTERY_STATUS, mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE),
+}
+_ADDRESSED = frozenset(("REQUEST_DATA_STREAM", "COMMAND_LONG", "COMMAND_INT",
+                        "SET_POSITION_TARGET_GLOBAL_INT",
                         "SET_POSITION_TARGET_LOCAL_NED", "SET_MODE", "PARAM_SET",
                         "PARAM_REQUEST_READ", "PARAM_REQUEST_LIST", "MISSION_REQUEST_LIST",
                         "MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_COUNT",
@@ -135,19 +187,23 @@ class Autopilot:
                  gcs_sysid: int | None, flavour: str, home: tuple[float, float, float],
                  timeout: float, loiter_radius: float, takeoff_alt: float = 60.0,
                  ready_after: float = 0.0, refuse_arm: str | None = None,
-                 airspeeds: tuple[float, float, float] = (0.0, 0.0, math.inf)) -> None:
+                 airspeeds: tuple[float, float, float] = (0.0, 0.0, math.inf),
+                 bank_max: float = 45.0) -> None:
         self.index, self.id, self.sysid, self.ch, self.geo = index, ident, sysid, channel, geo
         self.gcs_sysid, self.flavour, self.timeout = gcs_sysid, flavour, timeout
         self.home = home  # ENU (x, y, alt above origin) of the local NED origin
         self.ready_after, self.refuse_arm = ready_after, refuse_arm
-        # the parameters this simulator flies by, under ArduPlane's names
+        # the parameters this simulator flies by, under the flavour's own names
+        values = {"takeoff_alt": takeoff_alt, "loiter_radius": loiter_radius,
+                  "airspeed_min": airspeeds[0], "airspeed_cruise": airspeeds[1],
+                  "airspeed_max": airspeeds[2], "bank_max": bank_max,
+                  "sysid": float(sysid), "heading_p": 100.0 * V.GUIDED_P,
+                  "disarm_preflight": PX4_AUTO_DISARM}
+        column = 0 if flavour == "ardupilot" else 1
         self.params: dict[str, float] = {
-            "TKOFF_ALT": takeoff_alt, "WP_LOITER_RAD": loiter_radius,
-            "AIRSPEED_MIN": airspeeds[0], "AIRSPEED_CRUISE": airspeeds[1],
-            "AIRSPEED_MAX": airspeeds[2], "SYSID_THISMAV": float(sysid),
-            "GUIDED_P": 100.0 * V.GUIDED_P}
-        if flavour == "px4":
-            self.params["MIS_TAKEOFF_ALT"] = takeoff_alt
+            names[column]: values[role] for role, names in PARAM_NAMES.items()
+            if names[column] is not None}
+        self.params_changed = True  # the server applies what changes how it flies
         self.armed_at: float | None = None
         self.wind = (0.0, 0.0)  # m/s east, north: the air the vehicle flies in (the server's)
         self.outbox: list[Message] = []  # sent by the server after the current message
@@ -167,6 +223,13 @@ class Autopilot:
         self.missions: dict[int, list[Message]] = {0: [], 1: [], 2: []}
         self._upload: dict[int, tuple[int, list[Message]]] = {}
         self.mission_current = 0
+        # AUTO: what the current mission item waits for: ("goto"|"takeoff"|"hold", until)
+        self.auto: tuple[str, float] | None = None
+        self.landed_at: float | None = None  # touchdown time of a landing
+        self.landing = False
+        self.consumed_mah = 0.0  # drawn from the battery so far
+        self._battery_t: float | None = None
+        self._battery_warned = False
         self._last_alt: tuple[float, float] | None = None  # (t, alt) for vertical speed
         self._climb_rate = 0.0
         self.pending_requests: list[int] = []
@@ -206,9 +269,18 @@ class Autopilot:
         self._prev_position = self._prev_velocity = None
         self.last_setpoint = None
 
+    def _param_name(self, role: str) -> str:
+        name = PARAM_NAMES[role][0 if self.flavour == "ardupilot" else 1]
+        assert name is not None
+        return name
+
+    def param(self, role: str) -> float:
+        """A parameter by what it does (:data:`PARAM_NAMES`), under this flavour's name."""
+        return self.params[self._param_name(role)]
+
     @property
     def loiter_radius(self) -> float:
-        return self.params["WP_LOITER_RAD"]
+        return self.param("loiter_radius")
 
     def text(self, severity: int, text: str) -> None:
         self.outbox.append(mavlink.MAVLink_statustext_message(severity, text.encode()[:50]))
@@ -224,9 +296,18 @@ class Autopilot:
         if self.flavour == "ardupilot":
             return custom in ARDUPLANE_MODES
         main = (custom >> 16) & 0xFF
-        return main == PX4_OFFBOARD_MAIN or (main == PX4_AUTO_MAIN and (custom >> 24) & 0xFF
-                                             in (0, PX4_LOITER_SUB, PX4_RTL_SUB,
-                                                 PX4_TAKEOFF_SUB))
+        return main == PX4_OFFBOARD_MAIN or main in PX4_MANUAL_MAINS or (
+            main == PX4_AUTO_MAIN and (custom >> 24) & 0xFF in (
+                0, PX4_LOITER_SUB, PX4_RTL_SUB, PX4_TAKEOFF_SUB, PX4_MISSION_SUB, PX4_LAND_SUB))
+
+    def _kind(self, custom: int) -> str:
+        """What a custom mode flies: straight, auto (the mission), land, or other."""
+        if self.flavour == "ardupilot":
+            return ("straight" if custom in ARDUPLANE_STRAIGHT else
+                    "auto" if custom == ARDUPLANE_AUTO else "other")
+        if (custom >> 16) & 0xFF in PX4_MANUAL_MAINS:
+            return "straight"
+        return {PX4_MISSION: "auto", PX4_LAND: "land"}.get(custom, "other")
 
     # -- incoming ----------------------------------------------------------------------
     def handle(self, msg: Message, t: float, s: V.VehicleState, cmd: V.Command) -> None:
@@ -255,6 +336,8 @@ class Autopilot:
             self.sync_offsets[src] = _least(self.sync_offsets.get(src), t - msg.ts1 * 1e-9)
         elif name.startswith("MISSION_"):
             self._mission(msg, name, src)
+        elif name == "REQUEST_DATA_STREAM" and self.flavour == "ardupilot":
+            self._data_stream(msg)
         elif name == "FILE_TRANSFER_PROTOCOL" and msg.target_system in (0, self.sysid):
             self._ftp(msg, src)
 
@@ -278,8 +361,8 @@ class Autopilot:
 
     def _mission(self, m: Message, name: str, src: int) -> None:
         """The mission protocol (missions, fences, rally points: MAV_MISSION_TYPE 0-2):
-        list, download, upload, clear, set current. Items are stored for the run; this
-        simulator has no AUTO mode, so a mission is kept, not flown."""
+        list, download, upload, clear, set current. Items are kept for the run; AUTO flies
+        the mission, fences and rally points are kept, not enforced."""
         kind = getattr(m, "mission_type", 0)
         if kind not in self.missions:
             self.outbox.append(mavlink.MAVLink_mission_ack_message(
@@ -339,6 +422,18 @@ class Autopilot:
                 self.mission_current = m.seq
             self.outbox.append(mavlink.MAVLink_mission_current_message(self.mission_current))
 
+    def _data_stream(self, m: Message) -> None:
+        """ArduPilot's REQUEST_DATA_STREAM (MAVProxy and Mission Planner set their rates
+        with it): a stream's messages at ``req_message_rate`` Hz, or stopped."""
+        ids = [i for k, v in DATA_STREAMS.items() if m.req_stream_id in (0, k) for i in v]
+        for msg_id in ids:
+            if m.start_stop and m.req_message_rate > 0:
+                self.intervals[msg_id] = min(max(1.0 / m.req_message_rate, MIN_INTERVAL),
+                                             MAX_INTERVAL)
+            else:
+                self.intervals[msg_id] = math.inf
+            self.changed_intervals.append(msg_id)
+
     def _param(self, m: Message, name: str) -> None:
         names = list(self.params)
         if name == "PARAM_REQUEST_LIST":
@@ -352,6 +447,7 @@ class Autopilot:
                 wanted = [pid]
                 if name == "PARAM_SET":
                     self.params[pid] = float(m.param_value)
+                    self.params_changed = True
             else:
                 return  # unknown parameter: ArduPilot stays silent
         for pid in wanted:
@@ -387,7 +483,7 @@ class Autopilot:
                 return mavlink.MAV_RESULT_TEMPORARILY_REJECTED
             alt = m.z if is_int else m.param7
             if math.isfinite(alt):
-                self.params["MIS_TAKEOFF_ALT"] = alt - self.geo.alt0 - self.home[2]
+                self.params["MIS_TAKEOFF_ALT"] = alt - self.home_amsl
             self.custom_mode = PX4_TAKEOFF
             self._takeoff(s, cmd)
             return mavlink.MAV_RESULT_ACCEPTED
@@ -429,6 +525,19 @@ class Autopilot:
             # speed -1 or 0: unchanged
             return self._set_airspeed(m.param2, cmd) if m.param2 > 0 \
                 else mavlink.MAV_RESULT_ACCEPTED
+        if c == mavlink.MAV_CMD_NAV_LAND and self.flavour == "px4":
+            # PX4's AUTO.LAND (ArduPlane lands only from a mission: UNSUPPORTED, below)
+            return mavlink.MAV_RESULT_ACCEPTED if self._set_mode(PX4_LAND, s, cmd) \
+                else mavlink.MAV_RESULT_DENIED
+        if c == mavlink.MAV_CMD_DO_ORBIT and self.flavour == "px4":
+            return self._orbit(m, is_int, s, cmd)
+        if c == mavlink.MAV_CMD_MISSION_START:
+            if not self.missions[0]:
+                return mavlink.MAV_RESULT_DENIED
+            self.mission_current = int(m.param1) if m.param1 > 0 else self.mission_current
+            auto = ARDUPLANE_AUTO if self.flavour == "ardupilot" else PX4_MISSION
+            return mavlink.MAV_RESULT_ACCEPTED if self._set_mode(auto, s, cmd) \
+                else mavlink.MAV_RESULT_DENIED
         if c == mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH:
             return mavlink.MAV_RESULT_ACCEPTED if self._set_mode(self._modes[1], s, cmd) \
                 else mavlink.MAV_RESULT_DENIED
@@ -446,8 +555,9 @@ class Autopilot:
                 return mavlink.MAV_RESULT_DENIED  # terrain frames: no terrain here
             x, y, alt = self.geo.to_enu(lat, lon, z)
             if int(m.param2) & mavlink.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE:
+                # ArduPlane: GUIDED to the point; PX4: Hold (AUTO.LOITER) at the point
                 self._set_mode(ARDUPLANE_GUIDED if self.flavour == "ardupilot"
-                               else PX4_OFFBOARD_MAIN << 16, s, cmd)
+                               else PX4_HOLD, s, cmd)
             if m.param1 > 0:
                 self.goto_speed = float(m.param1)
             self._go(V.GOTO, t, cmd, px=x, py=y, alt=alt)
@@ -493,7 +603,7 @@ class Autopilot:
 
     @property
     def takeoff_alt(self) -> float:
-        return self.params["TKOFF_ALT" if self.flavour == "ardupilot" else "MIS_TAKEOFF_ALT"]
+        return self.param("takeoff_alt")
 
     def _takeoff(self, s: V.VehicleState, cmd: V.Command) -> None:
         """Roll and climb on the runway heading to the take-off altitude above home."""
@@ -503,7 +613,7 @@ class Autopilot:
             return
         cmd.mode[i] = V.TAKEOFF
         cmd.alt_ref[i] = self.home[2] + self.takeoff_alt
-        cmd.speed[i] = self.params["AIRSPEED_CRUISE"]
+        cmd.speed[i] = self.param("airspeed_cruise")
         self.started = True
         self.text(mavlink.MAV_SEVERITY_INFO, f"Takeoff to {self.takeoff_alt:.0f}m")
 
@@ -515,12 +625,22 @@ class Autopilot:
 
     def _set_mode(self, custom: int, s: V.VehicleState, cmd: V.Command) -> bool:
         if not self._mode_ok(custom):
+            self.text(mavlink.MAV_SEVERITY_WARNING, "Flight mode change failed")
             return False
         self.custom_mode = custom
+        self.auto = None
         takeoff, rtl = self._modes
         if not self.armed:
             return True
-        if custom == takeoff:
+        kind = self._kind(custom)
+        if kind == "straight" and self.started and s.airborne[self.index]:
+            i = self.index
+            cmd.mode[i], cmd.alt_ref[i] = V.STRAIGHT, s.alt[i]
+        elif kind == "auto":
+            self._auto_start(s, cmd)
+        elif kind == "land":
+            self._land(s, cmd)
+        elif custom == takeoff:
             self._takeoff(s, cmd)
         elif custom == rtl:
             self._rtl(s, cmd)
@@ -530,6 +650,118 @@ class Autopilot:
             # for its setpoints
             self.loiter_here(s, cmd)
         return True
+
+    # -- AUTO: flying the uploaded mission --------------------------------------------
+    def _item_target(self, it: Message, s: V.VehicleState) -> tuple[float, float, float]:
+        """A mission item's position (ENU x, y, alt above the origin): lat/lon 0/0 is where
+        the vehicle is; altitude by the item's frame (AMSL, or above home; terrain frames
+        as above home: there is no terrain here); 0 keeps the current altitude."""
+        i = self.index
+        if it.x == 0 and it.y == 0:
+            x, y = float(s.x[i]), float(s.y[i])
+        else:
+            x, y, _ = self.geo.to_enu(it.x * 1e-7, it.y * 1e-7, self.home_amsl)
+        if it.z == 0 and it.command != mavlink.MAV_CMD_NAV_LAND:
+            return x, y, float(s.alt[i])
+        amsl = it.z if it.frame in (mavlink.MAV_FRAME_GLOBAL, mavlink.MAV_FRAME_GLOBAL_INT) \
+            else self.home_amsl + it.z
+        return x, y, self._up_here(s, amsl)
+
+    def _auto_start(self, s: V.VehicleState, cmd: V.Command) -> None:
+        """Enter AUTO: fly the mission from its current item (ArduPilot's item 0 is home)."""
+        if self.flavour == "ardupilot" and self.mission_current == 0:
+            self.mission_current = 1
+        self._auto_item(s, cmd, 0.0)
+
+    def _auto_item(self, s: V.VehicleState, cmd: V.Command, t: float) -> None:
+        """Start the current item; DO_ items act and move on at once."""
+        items, i = self.missions[0], self.index
+        while self.mission_current < len(items):
+            it = items[self.mission_current]
+            c = it.command
+            if c == mavlink.MAV_CMD_DO_CHANGE_SPEED:
+                if it.param2 > 0:
+                    self._set_airspeed(it.param2, cmd)
+                self._auto_next(s, cmd, t, reached=False)
+                return
+            x, y, alt = self._item_target(it, s)
+            if c == mavlink.MAV_CMD_NAV_WAYPOINT:
+                self._go(V.GOTO, t, cmd, px=x, py=y, alt=alt)
+                self.auto = ("goto", math.inf)
+            elif c in (mavlink.MAV_CMD_NAV_LOITER_UNLIM, mavlink.MAV_CMD_NAV_LOITER_TURNS,
+                       mavlink.MAV_CMD_NAV_LOITER_TIME):
+                radius = abs(it.param3) or self.loiter_radius
+                cmd.mode[i], cmd.cx[i], cmd.cy[i], cmd.alt_ref[i] = V.LOITER, x, y, alt
+                cmd.radius[i], cmd.turn[i] = radius, -1.0 if it.param3 < 0 else 1.0
+                speed = max(float(s.v[i]), 1.0)
+                lap = 2.0 * math.pi * radius / speed
+                until = (math.inf if c == mavlink.MAV_CMD_NAV_LOITER_UNLIM else
+                         t + it.param1 * lap if c == mavlink.MAV_CMD_NAV_LOITER_TURNS
+                         else t + it.param1)
+                self.auto = ("hold", until)
+            elif c == mavlink.MAV_CMD_NAV_TAKEOFF:
+                if s.airborne[i] and s.alt[i] >= alt - 1.0:
+                    self._auto_next(s, cmd, t)
+                    return
+                self.params[self._param_name("takeoff_alt")] = max(alt - self.home[2], 5.0)
+                self._takeoff(s, cmd)
+                self.auto = ("takeoff", math.inf)
+            elif c == mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+                self._rtl(s, cmd)
+                self.auto = None
+            elif c == mavlink.MAV_CMD_NAV_LAND:
+                self._land(s, cmd)
+                self.auto = None
+            else:  # not flown by this simulator: skipped
+                self.mission_current += 1
+                continue
+            return
+        self.auto = None
+        self.text(mavlink.MAV_SEVERITY_INFO, "Mission complete")
+        self.loiter_here(s, cmd)
+
+    def _auto_next(self, s: V.VehicleState, cmd: V.Command, t: float,
+                   reached: bool = True) -> None:
+        if reached:
+            self.outbox.append(mavlink.MAVLink_mission_item_reached_message(
+                self.mission_current))
+            self.text(mavlink.MAV_SEVERITY_INFO, f"Reached waypoint #{self.mission_current}")
+        self.mission_current += 1
+        self.outbox.append(mavlink.MAVLink_mission_current_message(self.mission_current))
+        self._auto_item(s, cmd, t)
+
+    def _land(self, s: V.VehicleState, cmd: V.Command) -> None:
+        """Land straight ahead: the course held, the approach airspeed (the band's low end
+        plus a tenth), down to home's altitude at the vehicle's climb rate."""
+        i = self.index
+        if not s.airborne[i]:
+            return
+        cmd.mode[i], cmd.course[i] = V.COURSE, math.atan2(
+            s.v[i] * math.sin(s.th[i]) + self.wind[1], s.v[i] * math.cos(s.th[i]) + self.wind[0])
+        cmd.speed[i] = 1.1 * self.param("airspeed_min")
+        cmd.accel[i], cmd.alt_ref[i] = GRAVITY, self.home[2]
+        self.landing, self.started = True, True
+        self.text(mavlink.MAV_SEVERITY_INFO, "Landing")
+
+    def _orbit(self, m: Message, is_int: bool, s: V.VehicleState, cmd: V.Command) -> int:
+        """PX4's DO_ORBIT: circle a point (param1 radius, positive clockwise; the centre
+        where the vehicle is when not given), in Hold."""
+        i = self.index
+        lat, lon = (m.x * 1e-7, m.y * 1e-7) if is_int else (m.param5, m.param6)
+        if (is_int and m.x == 0 and m.y == 0) or not (math.isfinite(lat) and math.isfinite(lon)):
+            x, y = float(s.x[i]), float(s.y[i])
+        else:
+            x, y, _ = self.geo.to_enu(lat, lon, self.home_amsl)
+        z = m.z if is_int else m.param7
+        alt = self._up_here(s, z) if math.isfinite(z) and z != 0 else float(s.alt[i])
+        radius = m.param1 if math.isfinite(m.param1) and m.param1 != 0 else self.loiter_radius
+        if not self.armed or not s.airborne[i]:
+            return mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+        self.custom_mode, self.auto = PX4_HOLD, None
+        cmd.mode[i], cmd.cx[i], cmd.cy[i], cmd.alt_ref[i] = V.LOITER, x, y, alt
+        cmd.radius[i], cmd.turn[i] = abs(radius), -1.0 if radius > 0 else 1.0
+        self.started = True
+        return mavlink.MAV_RESULT_ACCEPTED
 
     @property
     def _modes(self) -> tuple[int, int]:
@@ -541,7 +773,7 @@ class Autopilot:
     def _set_airspeed(self, speed: float, cmd: V.Command) -> int:
         """Fly at ``speed`` (m/s of equivalent airspeed, as ArduPlane's DO_CHANGE_SPEED) from
         now on, if inside the airspeed band."""
-        if not self.params["AIRSPEED_MIN"] <= speed <= self.params["AIRSPEED_MAX"]:
+        if not self.param("airspeed_min") <= speed <= self.param("airspeed_max"):
             return mavlink.MAV_RESULT_FAILED
         self.goto_speed = float(speed)
         cmd.speed[self.index] = self.goto_speed
@@ -550,7 +782,7 @@ class Autopilot:
     def _rtl(self, s: V.VehicleState, cmd: V.Command) -> None:
         i = self.index
         self._go(V.GOTO, 0.0, cmd, px=self.home[0], py=self.home[1], alt=s.alt[i])
-        cmd.speed[i] = self.params["AIRSPEED_CRUISE"]
+        cmd.speed[i] = self.param("airspeed_cruise")
 
     def _setpoint(self, m: Message, local: bool, t: float, s: V.VehicleState,
                   cmd: V.Command) -> None:
@@ -676,21 +908,60 @@ class Autopilot:
         cmd.radius[i], cmd.turn[i] = r, 1.0
         cmd.alt_ref[i] = s.alt[i]
 
+    def _battery(self, t: float, s: V.VehicleState) -> None:
+        """Drain the battery by what the vehicle draws (flying, armed, idle)."""
+        last, self._battery_t = self._battery_t, t
+        if last is None or t <= last:
+            return
+        self.consumed_mah = min(self.consumed_mah + self._amps(s) * (t - last) / 3.6,
+                                BATTERY_MAH)
+        if not self._battery_warned and self.remaining < BATTERY_LOW:
+            self._battery_warned = True
+            self.text(mavlink.MAV_SEVERITY_WARNING, f"Battery 1 is low {self.volts:.2f}V used "
+                      f"{self.consumed_mah:.0f} mAh")
+
+    @property
+    def remaining(self) -> float:
+        return 1.0 - self.consumed_mah / BATTERY_MAH
+
+    @property
+    def volts(self) -> float:
+        return CELLS * (CELL_EMPTY + (CELL_FULL - CELL_EMPTY) * self.remaining)
+
+    def _amps(self, s: V.VehicleState) -> float:
+        return BATTERY_AMPS[0 if self.armed and s.airborne[self.index] else
+                            1 if self.armed else 2]
+
     def supervise(self, t: float, s: V.VehicleState, cmd: V.Command) -> None:
-        """Timeouts and arrival: called once per simulation tick."""
+        """Timeouts, arrival and the battery: called once per simulation tick."""
         i = self.index
+        self._battery(t, s)
         if self.flavour == "px4" and self.armed and not s.airborne[i] \
                 and cmd.mode[i] != V.TAKEOFF and self.armed_at is not None \
-                and t - self.armed_at > PX4_AUTO_DISARM:
+                and t - self.armed_at > self.param("disarm_preflight"):
             self.armed = self.started = False
             self.text(mavlink.MAV_SEVERITY_INFO, "Disarmed by auto preflight disarming")
         if not self.armed or not self.started:
             cmd.mode[i] = V.HOLD
             return
         mode = cmd.mode[i]
-        if mode == V.TAKEOFF and s.airborne[i] and s.alt[i] >= cmd.alt_ref[i] - 1.0:
+        if self.landing and s.airborne[i] and s.alt[i] <= self.home[2] + 0.5:
+            # touchdown: on the wheels, rolled out, disarmed a moment later
+            s.airborne[i], s.alt[i], s.v[i], s.w[i] = False, self.home[2], 0.0, 0.0
+            cmd.mode[i], self.landing, self.landed_at = V.HOLD, False, t
+            self.text(mavlink.MAV_SEVERITY_INFO, "Landing detected")
+        elif self.landed_at is not None and t - self.landed_at >= LANDED_DISARM:
+            self.armed = self.started = False
+            self.landed_at = None
+            self.text(mavlink.MAV_SEVERITY_INFO, "Disarmed by landing")
+        elif mode == V.TAKEOFF and s.airborne[i] and s.alt[i] >= cmd.alt_ref[i] - 1.0:
             self.text(mavlink.MAV_SEVERITY_INFO, "Takeoff complete")
-            self._hold(s, cmd)
+            if self.auto is not None and self.auto[0] == "takeoff":
+                self._auto_next(s, cmd, t)
+            else:
+                self._hold(s, cmd)
+        elif self._item_done(t, s, cmd):
+            self._auto_next(s, cmd, t)
         elif mode == V.TRACK and self.last_setpoint is not None \
                 and t - self.last_setpoint > self.timeout:
             self.loiter_here(s, cmd)
@@ -699,6 +970,16 @@ class Autopilot:
             # arrived: circle the target point, as ArduPlane does
             cmd.mode[i], cmd.cx[i], cmd.cy[i] = V.LOITER, cmd.px[i], cmd.py[i]
             cmd.radius[i], cmd.turn[i] = self.loiter_radius, 1.0
+
+    def _item_done(self, t: float, s: V.VehicleState, cmd: V.Command) -> bool:
+        """Whether the current AUTO item is done: its waypoint reached, its loiter over."""
+        if self.auto is None:
+            return False
+        i = self.index
+        if self.auto[0] == "goto":
+            return cmd.mode[i] == V.GOTO and math.hypot(cmd.px[i] - s.x[i],
+                                                        cmd.py[i] - s.y[i]) < WP_RADIUS
+        return self.auto[0] == "hold" and t >= self.auto[1]
 
     # -- outgoing ----------------------------------------------------------------------
     def _climb(self, t: float, alt: float) -> float:
@@ -791,9 +1072,20 @@ class Autopilot:
             prearm = mavlink.MAV_SYS_STATUS_PREARM_CHECK
             health = sensors | (prearm if t >= self.ready_after else 0)
             return mavlink.MAVLink_sys_status_message(
-                sensors | prearm | fence, sensors | prearm, health | fence, 150, 12600, 1000,
-                95, 0,
-                min(errors, 65535), 0, 0, 0, 0, 0, 0, 0)
+                sensors | prearm | fence, sensors | prearm, health | fence, 150,
+                round(self.volts * 1000), round(self._amps(s) * 100),
+                round(100 * self.remaining), 0, min(errors, 65535), 0, 0, 0, 0, 0, 0, 0)
+        if msg_id == mavlink.MAVLINK_MSG_ID_BATTERY_STATUS:
+            cell = round(self.volts / CELLS * 1000)
+            amps = self._amps(s)
+            left = self.remaining
+            return mavlink.MAVLink_battery_status_message(
+                0, mavlink.MAV_BATTERY_FUNCTION_ALL, mavlink.MAV_BATTERY_TYPE_LIPO, 32767,
+                [cell] * CELLS + [65535] * (10 - CELLS), round(amps * 100),
+                round(self.consumed_mah), -1, round(100 * left),
+                round(left * BATTERY_MAH * 3.6 / amps),
+                mavlink.MAV_BATTERY_CHARGE_STATE_OK if left >= BATTERY_LOW
+                else mavlink.MAV_BATTERY_CHARGE_STATE_LOW, [0] * 4, 0, 0)
         lat, lon, home_amsl = self.geo.to_int(*self.home)
         if msg_id == mavlink.MAVLINK_MSG_ID_HOME_POSITION:
             return mavlink.MAVLink_home_position_message(

@@ -101,12 +101,20 @@ class Simulator:
         self.autopilots: list[Autopilot] = []
         for i, v in enumerate(vs):
             ch = Channel(UdpTransport(v.url, v.local_port), v.sysid, AUTOPILOT_COMPID, key)
+            # home: where it stands (a ground start), or the ground below where it booted
+            # in the air (flat ground at the origin's altitude)
+            home = (v.x, v.y, v.alt if v.on_ground else 0.0)
+            # the autopilot's bank limit: the airframe's, else the flavour's default
+            bank = (math.degrees(math.atan(v.g_tan_bank / V.GRAVITY)) if math.isfinite(
+                v.g_tan_bank) else 45.0 if c.flavour == "ardupilot" else 50.0)
             self.autopilots.append(Autopilot(
-                i, v.id, v.sysid, ch, self.geo, c.gcs_sysid, c.flavour, (v.x, v.y, v.alt),
+                i, v.id, v.sysid, ch, self.geo, c.gcs_sysid, c.flavour, home,
                 c.timeout, 1.2 * v.r_min, takeoff_alt=c.takeoff_alt, ready_after=c.ready_after,
                 refuse_arm=c.refuse_arm,
-                airspeeds=(v.v_min, 0.5 * (v.v_min + v.v_max), v.v_max)))
+                airspeeds=(v.v_min, 0.5 * (v.v_min + v.v_max), v.v_max), bank_max=bank))
             self.autopilots[-1].wind = self._wind_here(i)
+        for i in range(len(self.autopilots)):
+            self._apply_params(i)
         self._reboots = sorted((t, vid) for vid, t in c.reboots)
         self.t_state = 0.0
         self._due: list[tuple[float, int, int, int]] = []
@@ -187,6 +195,19 @@ class Simulator:
             ap.ch.send(ap.outbox.pop(0))
         while ap.changed_intervals:
             self._reschedule(i, ap.changed_intervals.pop())
+        if ap.params_changed:
+            self._apply_params(i)
+
+    def _apply_params(self, i: int) -> None:
+        """What a parameter changes in how vehicle ``i`` flies: its bank limit (ArduPlane's
+        ROLL_LIMIT_DEG, PX4's FW_R_LIM) bounds its turn rate, never past the airframe's."""
+        ap = self.autopilots[i]
+        ap.params_changed = False
+        bank = min(max(ap.param("bank_max"), 1.0), 89.0)
+        airframe = self.config.vehicles[i].g_tan_bank
+        self.limits.g_tan_bank = np.asarray(self.limits.g_tan_bank, float) * np.ones(
+            len(self.autopilots))
+        self.limits.g_tan_bank[i] = min(airframe, V.GRAVITY * math.tan(math.radians(bank)))
 
     # -- the loop ----------------------------------------------------------------------
     def run(self, on_ready=None) -> None:
