@@ -112,13 +112,16 @@ async def main():
     await off.set_position_ned(PositionNedYaw(pv.position.north_m - 500.0,
                                               pv.position.east_m, pv.position.down_m, 180.0))
     await step("offboard start", off.start())
-    mode = await until(lambda: tel.subscribe_flight_mode(), lambda m: "OFFBOARD" in str(m), 5)
+    await asyncio.sleep(1.0)
+    mode = await asyncio.wait_for(first(tel.subscribe_flight_mode()), 5)
     start = pv.position.north_m
     moved = await until(lambda: tel.subscribe_position_velocity_ned(),
                         lambda q: q.position.north_m < start - 200.0, 40)
-    report("offboard position", mode is not None and moved is not None,
-           f"{mode}: flew {start - moved.position.north_m:.0f} m south" if moved
-           else f"{mode}: did not move south")
+    offboard = "OFFBOARD" in str(mode) or mode == 7  # MAVSDK's FlightMode.OFFBOARD is 7
+    report("offboard position", offboard and moved is not None,
+           f"mode {'OFFBOARD' if offboard else mode}: flew "
+           f"{start - moved.position.north_m:.0f} m south" if moved
+           else f"mode {mode}: did not move south")
     await off.set_velocity_ned(VelocityNedYaw(0.0, 22.0, 0.0, 90.0))
     east = await until(lambda: tel.subscribe_position_velocity_ned(),
                        lambda q: q.velocity.east_m_s > 15.0 and abs(q.velocity.north_m_s) < 5,
@@ -185,8 +188,7 @@ def mavproxy(python: str, port_base: int) -> bool:
                 mp.stdin.write(command + "\n")
                 mp.stdin.flush()
                 time.sleep(wait)
-            mp.stdin.write("exit\n")
-            mp.stdin.flush()
+            mp.stdin.close()  # end of input: MAVProxy stops
             try:
                 mp.wait(10)
             except subprocess.TimeoutExpired:
