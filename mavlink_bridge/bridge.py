@@ -144,6 +144,12 @@ class Bridge:
             self.heartbeat()
             missing = [s for s in self.sessions if s.heartbeat_t is None]
             if not missing:
+                # a profile speaks its autopilot's mode numbers: PX4's OFFBOARD (6) is
+                # ArduPlane's FBWB, so another autopilot is refused before it is commanded
+                for s in self.sessions:
+                    mismatch = profile_hint(s.encoder.profile, s.autopilot or 0)
+                    if mismatch:
+                        raise BridgeError(mismatch, s.id, s.url)
                 return
             left = deadline - time.monotonic()
             if left <= 0:

@@ -964,6 +964,7 @@ class Autopilot:
             self._auto_next(s, cmd, t)
         elif mode == V.TRACK and self.last_setpoint is not None \
                 and t - self.last_setpoint > self.timeout:
+            self.text(mavlink.MAV_SEVERITY_WARNING, "Setpoints stopped: loitering")
             self.loiter_here(s, cmd)
         elif mode == V.GOTO and math.hypot(cmd.px[i] - s.x[i], cmd.py[i] - s.y[i]) \
                 < WP_RADIUS:
