@@ -197,6 +197,28 @@ def _parser() -> argparse.ArgumentParser:
     rep.add_argument("file", metavar="FILE.mcap")
     rep.add_argument("--out", required=True, metavar="DIR",
                      help="folder for the figures (PNG) and index.html; created if missing")
+    sw = sub.add_parser("sweep", help="plan many variants of a mission in parallel (Dask) "
+                        "and write one Parquet row per case")
+    sw.add_argument("mission", metavar="MISSION")
+    sw.add_argument("--vary", action="append", required=True, metavar="KEY=SPEC",
+                    help="a mission key path (phantom.heading, uavs[1].los_fraction, "
+                         "wind.east) and its values: start:stop:step, a,b,c, uniform(a,b) "
+                         "or normal(m,s); repeatable (grids combine, random keys are drawn "
+                         "together)")
+    sw.add_argument("--samples", type=int, default=64, metavar="N",
+                    help="points of the random design (default 64)")
+    sw.add_argument("--design", choices=("lhs", "sobol"), default="lhs",
+                    help="random design: Latin hypercube or scrambled Sobol (default lhs)")
+    sw.add_argument("--seed", type=int, default=0)
+    how = sw.add_mutually_exclusive_group()
+    how.add_argument("--workers", type=int, metavar="N",
+                     help="a local Dask cluster of N processes (default: one per core)")
+    how.add_argument("--scheduler", metavar="ADDRESS",
+                     help="an existing Dask cluster, e.g. tcp://127.0.0.1:8786")
+    sw.add_argument("--out", required=True, metavar="DIR",
+                    help="folder for part-*.parquet (created if missing)")
+    sw.add_argument("--resume", action="store_true",
+                    help="skip the cases DIR already holds (a killed sweep goes on)")
     sub.add_parser("scenarios", help="list the built-in scenarios")
     sc = sub.add_parser("scenario", help="built-in scenario tools")
     scs = sc.add_subparsers(dest="action", required=True, metavar="ACTION")
@@ -726,7 +748,72 @@ def _report(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-_COMMANDS = {"check": _check, "log": _log, "replay": _replay, "report": _report,
+def _sweep(args: argparse.Namespace) -> int:
+    from mission import sweep
+    from mission.loader import read_source
+
+    variations = []
+    try:
+        variations = [sweep.variation(v) for v in args.vary]
+    except sweep.SweepError as exc:
+        raise CliError(str(exc)) from None
+    if not 1 <= args.samples <= 1_000_000:
+        raise CliError(f"--samples {args.samples}: must be in 1..1000000")
+    if args.workers is not None and not 1 <= args.workers <= 1024:
+        raise CliError(f"--workers {args.workers}: must be in 1..1024")
+    text, file = read_source(args.mission)
+    load(args.mission)  # the base mission itself must be valid
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise CliError(f"{out}: not a folder")
+    existing = list(out.glob("part-*.parquet")) if out.is_dir() else []
+    if existing and not args.resume:
+        raise CliError(f"{out}: holds a sweep already (--resume to go on with it)")
+    out.mkdir(parents=True, exist_ok=True)
+    cases = list(enumerate(sweep.design(variations, args.samples, args.design, args.seed)))
+    done = sweep.done_cases(out) if args.resume else set()
+    todo = [c for c in cases if c[0] not in done]
+    print(f"sweep {file}: {len(cases)} cases ({len(done)} done before), "
+          f"{len(variations)} varied keys, on " + (args.scheduler or
+                                                 f"{args.workers or os.cpu_count()} local workers"))
+    bar = Progress(f"sweep {len(todo)} cases")
+    finished = [0]
+    t0 = time.perf_counter()
+
+    def progress(n: int) -> None:
+        finished[0] += n
+        bar(finished[0] / max(len(todo), 1))
+
+    try:
+        sweep.run(text, file, todo, out, args.workers, args.scheduler, progress)
+    except OSError as exc:
+        raise CliError(f"--scheduler {args.scheduler}: {exc}") from None
+    finally:
+        bar.done()
+    wall = time.perf_counter() - t0
+    table = sweep.read(out)
+    rows = table.to_pylist() if table is not None else []
+    by: dict[str, int] = {}
+    for r in rows:
+        by[r["outcome"]] = by.get(r["outcome"], 0) + 1
+    feasible = by.get("reached", 0)
+    rate = f", {len(todo) / wall:,.0f} cases/s" if wall > 0 and todo else ""
+    print(f"planned {len(todo)} cases in {wall:.1f} s{rate}")
+    print("outcomes: " + ", ".join(f"{k} {v}" for k, v in sorted(by.items())))
+    print(f"feasible (reached the last waypoint): {feasible} of {len(rows)} "
+          f"({100 * feasible / max(len(rows), 1):.1f} %)")
+    classes: dict[str, int] = {}
+    for r in rows:
+        if r.get("failure_class"):
+            classes[r["failure_class"]] = classes.get(r["failure_class"], 0) + 1
+    if classes:
+        print("first failures: " + ", ".join(
+            f"{k} {v}" for k, v in sorted(classes.items(), key=lambda kv: -kv[1])[:8]))
+    print(f"wrote {out} ({len(list(out.glob('part-*.parquet')))} parts)")
+    return EXIT_OK
+
+
+_COMMANDS = {"sweep": _sweep, "check": _check, "log": _log, "replay": _replay, "report": _report,
              "plan": _plan, "scenarios": _scenarios, "scenario": _scenario, "sim": _sim,
              "fly": _fly, "demo": _demo, "sitl": _sitl}
 

@@ -215,6 +215,11 @@ def parse(text: str, file: str) -> Mission:
         raise MissionError(file, None, f"invalid TOML: {exc}") from None
     except RecursionError:
         raise MissionError(file, None, "invalid TOML: nested too deeply") from None
+    return parse_data(data, file)
+
+
+def parse_data(data: dict, file: str) -> Mission:
+    """Validate a mission given as TOML data (a sweep's variants are edited data)."""
     top = _Table(data, "", file)
     name = top.string("name", Path(file).stem)
     top.string("description", "", max_len=10_000)

@@ -78,13 +78,15 @@ def dubins(start: Pose, goal: Pose, radius: float) -> tuple[Segment, ...]:
         p = math.sqrt(p2)
         tmp = math.atan2(ca + cb, d - sa - sb) - math.atan2(2.0, p)
         consider("RSL", _mod2pi(a - tmp), p, _mod2pi(b - tmp))
+    # the CCC words at their existence boundary (|tmp| = 1: a middle arc of 0 or 2 pi) are
+    # round-off: a goal 10 um to the side would be "reached" by a plain loop
     tmp = (6 - d * d + 2 * cab + 2 * d * (sa - sb)) / 8  # RLR
-    if abs(tmp) <= 1:
+    if abs(tmp) < 1 - 1e-9:
         p = _mod2pi(TWO_PI - math.acos(tmp))
         t = _mod2pi(a - math.atan2(ca - cb, d - sa + sb) + p / 2)
         consider("RLR", t, p, _mod2pi(a - b - t + p))
     tmp = (6 - d * d + 2 * cab + 2 * d * (sb - sa)) / 8  # LRL
-    if abs(tmp) <= 1:
+    if abs(tmp) < 1 - 1e-9:
         p = _mod2pi(TWO_PI - math.acos(tmp))
         t = _mod2pi(-a - math.atan2(ca - cb, d + sa - sb) + p / 2)
         consider("LRL", t, p, _mod2pi(b - a - t + p))

@@ -1,0 +1,108 @@
+"""``phantom sweep``: designs, variants validated and planned, Parquet rows that resume, and
+the same result on a real Dask cluster (scheduler and worker processes on loopback) as on
+a local one."""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from mission import sweep
+from planner.limits import TOLERANCE
+from tests.conftest import run_cli
+
+pytestmark = pytest.mark.integration
+
+
+def test_specs_and_designs():
+    v = sweep.variation("phantom.heading=0:0.3:0.1")
+    assert v.path == ("phantom", "heading") and len(v.values) == 3
+    assert sweep.variation("uavs[1].los_fraction=0.2,0.25").path == ("uavs", 1, "los_fraction")
+    assert sweep.key_path("phantom.waypoints[0].x") == ("phantom", "waypoints", 0, "x")
+    u = sweep.variation("wind.east=uniform(-10,10)")
+    n = sweep.variation("wind.north=normal(0,5)")
+    cases = sweep.design([v, u, n], samples=16, seed=3)
+    assert len(cases) == 3 * 16
+    assert cases == sweep.design([v, u, n], samples=16, seed=3)  # seeded, reproducible
+    east = sorted(c["wind.east"] for c in cases[:16])
+    # a Latin hypercube: one draw in each sixteenth of the range
+    assert all(-10 + 20 * k / 16 <= e < -10 + 20 * (k + 1) / 16 for k, e in enumerate(east))
+    for bad in ("phantom.heading", "x=uniform(3,1)", "a..b=1", "y=0:1:0"):
+        with pytest.raises(sweep.SweepError):
+            sweep.variation(bad)
+
+
+def _rows(out: Path) -> list[dict]:
+    """The rows, NaN as None (NaN is no value, and is not equal to itself)."""
+    return [{k: None if isinstance(v, float) and math.isnan(v) else v for k, v in r.items()}
+            for r in sweep.read(out).to_pylist()]
+
+
+def test_a_sweep_plans_every_case_and_an_invalid_one_is_a_row(tmp_path):
+    out = tmp_path / "s"
+    res = run_cli("sweep", "paper", "--vary", "phantom.heading=0:0.3:0.1",
+                  "--vary", "uavs[0].los_fraction=0.3,1.5", "--workers", "1",
+                  "--out", str(out))
+    assert res.code == 0, res.err
+    rows = _rows(out)
+    assert [r["case"] for r in rows] == list(range(6))
+    bad = [r for r in rows if r["vary:uavs[0].los_fraction"] == 1.5]
+    assert len(bad) == 3 and all(r["outcome"] == "invalid" and "los_fraction" in r["reason"]
+                                 for r in bad)
+    good = [r for r in rows if r["outcome"] != "invalid"]
+    assert all(r["outcome"] == "reached" and r["margin"] >= -TOLERANCE for r in good)
+    assert "feasible (reached the last waypoint): 3 of 6" in res.out
+    # resumed: nothing left to do, nothing duplicated
+    again = run_cli("sweep", "paper", "--vary", "phantom.heading=0:0.3:0.1",
+                    "--vary", "uavs[0].los_fraction=0.3,1.5", "--workers", "1",
+                    "--out", str(out), "--resume")
+    assert again.code == 0 and "6 cases (6 done before)" in again.out
+    assert len(_rows(out)) == 6
+    refused = run_cli("sweep", "paper", "--vary", "phantom.heading=0:0.3:0.1",
+                      "--out", str(out))
+    assert refused.code == 2 and "--resume" in refused.err
+
+
+def _free_port() -> int:
+    from mavlink_bridge.link import free_tcp_port
+
+    return free_tcp_port("127.0.0.1", 56540)
+
+
+def test_a_dask_cluster_gives_the_local_result(tmp_path):
+    port = _free_port()
+    dask = Path(sys.executable).parent / "dask"
+    scheduler = subprocess.Popen([str(dask), "scheduler", "--host", "127.0.0.1", "--port",
+                                  str(port), "--no-dashboard"],
+                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    worker = subprocess.Popen([str(dask), "worker", f"tcp://127.0.0.1:{port}", "--nworkers",
+                               "1", "--nthreads", "1", "--no-dashboard", "--host",
+                               "127.0.0.1"], stdout=subprocess.DEVNULL,
+                              stderr=subprocess.DEVNULL)
+    try:
+        args = ["sweep", "paper", "--vary", "phantom.heading=-0.2:0.2:0.1",
+                "--vary", "wind.east=uniform(-10,10)", "--samples", "3", "--seed", "7"]
+        deadline = time.monotonic() + 30
+        while True:  # the worker joins the scheduler
+            remote = run_cli(*args, "--scheduler", f"tcp://127.0.0.1:{port}",
+                             "--out", str(tmp_path / "remote"))
+            if remote.code == 0 or time.monotonic() > deadline:
+                break
+            time.sleep(1)
+        assert remote.code == 0, remote.err
+        local = run_cli(*args, "--workers", "1", "--out", str(tmp_path / "local"))
+        assert local.code == 0, local.err
+        a, b = _rows(tmp_path / "remote"), _rows(tmp_path / "local")
+        assert len(a) == 12 and a == b
+    finally:
+        for p in (worker, scheduler):
+            p.terminate()
+            try:
+                p.wait(10)
+            except subprocess.TimeoutExpired:
+                p.kill()
