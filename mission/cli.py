@@ -809,7 +809,11 @@ def _sweep(args: argparse.Namespace) -> int:
     if classes:
         print("first failures: " + ", ".join(
             f"{k} {v}" for k, v in sorted(classes.items(), key=lambda kv: -kv[1])[:8]))
-    print(f"wrote {out} ({len(list(out.glob('part-*.parquet')))} parts)")
+    from logs.sweep_report import render
+
+    figures = render(rows, out, file)
+    print(f"wrote {out} ({len(list(out.glob('part-*.parquet')))} parts, {len(figures)} "
+          f"figures, {out / 'index.html'})")
     return EXIT_OK
 
 

@@ -57,6 +57,9 @@ def test_a_sweep_plans_every_case_and_an_invalid_one_is_a_row(tmp_path):
     good = [r for r in rows if r["outcome"] != "invalid"]
     assert all(r["outcome"] == "reached" and r["margin"] >= -TOLERANCE for r in good)
     assert "feasible (reached the last waypoint): 3 of 6" in res.out
+    index = (out / "index.html").read_text()
+    assert "6 cases, feasible 50.0 %" in index and "map_0.png" in index
+    assert (out / "map_0.png").stat().st_size > 5000
     # resumed: nothing left to do, nothing duplicated
     again = run_cli("sweep", "paper", "--vary", "phantom.heading=0:0.3:0.1",
                     "--vary", "uavs[0].los_fraction=0.3,1.5", "--workers", "1",

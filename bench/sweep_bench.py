@@ -1,0 +1,44 @@
+"""Sweep throughput: paper's phantom heading x waypoint, planned on a local Dask cluster
+of 1 and of 2 worker processes; prints cases per second, the wall time of the sweep, and
+the scaling efficiency from 1 to 2 workers.
+
+    python bench/sweep_bench.py [CASES]   (default 2,000; issue 12's target sweep is 10,000)
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from mission import sweep  # noqa: E402
+from mission.loader import read_source  # noqa: E402
+
+
+def main() -> int:
+    n = int(sys.argv[1]) if len(sys.argv) > 1 else 2000
+    side = max(int(math.sqrt(n)), 1)
+    text, file = read_source("paper")
+    variations = [sweep.variation(f"phantom.heading=0:0.5:{0.5 / side}"),
+                  sweep.variation(f"phantom.waypoints[0].x=50000:70000:{20000 / side}")]
+    cases = list(enumerate(sweep.design(variations, 1)))[:n]
+    rates = {}
+    for workers in (1, 2):
+        with tempfile.TemporaryDirectory() as tmp:
+            t0 = time.perf_counter()
+            rows = sweep.run(text, file, cases, Path(tmp), workers=workers)
+            wall = time.perf_counter() - t0
+        rates[workers] = rows / wall
+        print(f"case=paper_heading_x_waypoint cases={rows} workers={workers} "
+              f"wall_s={wall:.1f} cases_per_s={rows / wall:.0f} (cluster start included)")
+    print(f"scaling_1_to_2={rates[2] / (2 * rates[1]):.2f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
