@@ -219,6 +219,15 @@ def _parser() -> argparse.ArgumentParser:
                     help="folder for part-*.parquet (created if missing)")
     sw.add_argument("--resume", action="store_true",
                     help="skip the cases DIR already holds (a killed sweep goes on)")
+    dg = sub.add_parser("design", help="choose each UAV's los_fraction and speed_ratio for a "
+                        "wider margin (or a shorter time) and write the improved mission")
+    dg.add_argument("mission", metavar="MISSION")
+    dg.add_argument("--objective", choices=("margin", "time"), default="margin",
+                    help="widen the smallest UAV limit margin (default), or reach the goal "
+                         "soonest with every limit kept")
+    dg.add_argument("--evals", type=int, default=400, metavar="N",
+                    help="plans the search may make (default 400)")
+    dg.add_argument("--out", required=True, metavar="BETTER.toml")
     sub.add_parser("scenarios", help="list the built-in scenarios")
     sc = sub.add_parser("scenario", help="built-in scenario tools")
     scs = sc.add_subparsers(dest="action", required=True, metavar="ACTION")
@@ -817,9 +826,43 @@ def _sweep(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-_COMMANDS = {"sweep": _sweep, "check": _check, "log": _log, "replay": _replay, "report": _report,
-             "plan": _plan, "scenarios": _scenarios, "scenario": _scenario, "sim": _sim,
-             "fly": _fly, "demo": _demo, "sitl": _sitl}
+def _design(args: argparse.Namespace) -> int:
+    from mission.design import design, rewrite
+    from mission.loader import read_source
+
+    if not 10 <= args.evals <= 100_000:
+        raise CliError(f"--evals {args.evals}: must be in 10..100000")
+    text, file = read_source(args.mission)
+    m = load(args.mission)
+    out = Path(args.out)
+    if out.exists() and out.is_dir():
+        raise CliError(f"{out}: is a directory")
+    t0 = time.perf_counter()
+    before, after = design(m, args.objective, args.evals)
+    new = rewrite(text, file, after)
+    _make_parent(out)
+    try:
+        out.write_text(new, encoding="utf-8")
+    except OSError as exc:
+        raise CliError(f"{out}: cannot write: {exc.strerror or exc}") from None
+
+    def line(o) -> str:
+        goal = f"{o.t_goal:.1f} s" if math.isfinite(o.t_goal) else "not reached"
+        return (f"smallest UAV margin {o.margin:.3f}, goal {goal}; los_fraction "
+                + ", ".join(f"{v:.4f}" for v in o.los_fraction) + "; speed_ratio "
+                + ", ".join(f"{v:.4f}" for v in o.speed_ratio))
+
+    print(f"design {file} ({args.objective}), {after.evaluations} plans in "
+          f"{time.perf_counter() - t0:.1f} s")
+    print("before: " + line(before))
+    print("after:  " + line(after))
+    print(f"wrote {out}")
+    return EXIT_OK
+
+
+_COMMANDS = {"design": _design, "sweep": _sweep, "check": _check, "log": _log,
+             "replay": _replay, "report": _report, "plan": _plan, "scenarios": _scenarios,
+             "scenario": _scenario, "sim": _sim, "fly": _fly, "demo": _demo, "sitl": _sitl}
 
 
 if __name__ == "__main__":

@@ -109,3 +109,23 @@ def test_a_dask_cluster_gives_the_local_result(tmp_path):
                 p.wait(10)
             except subprocess.TimeoutExpired:
                 p.kill()
+
+
+def test_design_widens_the_tightest_uav_margin_and_the_result_plans(tmp_path):
+    """paper's tightest UAV margin is U4's climb (0.041): the search widens it, and the
+    written file (the scenario's text with only those values changed) plans to the goal."""
+    import planner
+    from mission.loader import load
+
+    out = tmp_path / "better.toml"
+    res = run_cli("design", "paper", "--evals", "200", "--out", str(out))
+    assert res.code == 0, res.err
+    before = float(res.out.split("before: smallest UAV margin ")[1].split(",")[0])
+    after = float(res.out.split("after:  smallest UAV margin ")[1].split(",")[0])
+    assert after > before + 0.1
+    better = load(out)
+    result = planner.plan(better.problem())
+    assert result.stop.kind == "reached"
+    tight = min(m for who, (_, m) in result.tightest().items() if who != "phantom")
+    assert abs(tight - after) < 1e-3  # as printed, to 3 decimals
+    assert out.read_text().count("\n") == run_cli("scenario", "show", "paper").out.count("\n")
