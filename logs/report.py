@@ -225,6 +225,7 @@ def _fig7(d: _Data, out: Path) -> Figure:
     ph = d.plan["phantom"]
     radars = {r["id"]: (r["x"], r["y"]) for r in d.mission["radars"]}
     spans: list[str] = []  # curves that coincide hide each other: their values, in words
+    colors = _colors(d)
     for u in d.mission["uavs"]:
         tr = d.plan.get(u["id"])
         if tr is None:
@@ -232,7 +233,7 @@ def _fig7(d: _Data, out: Path) -> Figure:
         n = min(len(tr), len(ph))
         bx, by = radars[u["radar"]]
         ratio = tr[:n, 4] / ph[:n, 4]
-        line, = a1.plot(tr[:n, 0], ratio, label=u["id"], color=_colors(d)[u["id"]])
+        line, = a1.plot(tr[:n, 0], ratio, label=u["id"], color=colors[u["id"]])
         spans.append(f"{u['id']} {ratio[0]:.6g} (max drift {np.max(np.abs(ratio - ratio[0])):.1e})")
         r = np.hypot(tr[:n, 1] - bx, tr[:n, 2] - by)
         big_r = np.hypot(ph[:n, 1] - bx, ph[:n, 2] - by)

@@ -32,14 +32,12 @@ class LoopParams:
     heading_threshold: float
 
 
-def phantom_controls(state: np.ndarray, c: np.ndarray, s: np.ndarray, p: LoopParams
-                     ) -> tuple[np.ndarray, np.ndarray]:
-    """Phantom force ``f`` and torque ``tau`` (M,), blended by ``p.alpha``.
-
-    Feasibility (eq. 9): ``tau = sat(-K_w w)``, ``f = 0``. Team goal: turn towards the
-    waypoint with ``w_d = K_beta (beta - th) + beta'`` and fly ``v_max`` when aligned,
-    ``v_min`` otherwise. ``c, s`` are cos/sin of the phantom heading.
-    """
+def phantom_law(state: np.ndarray, c: np.ndarray, s: np.ndarray, p: LoopParams
+                ) -> tuple[np.ndarray, ...]:
+    """The phantom law before its saturations (M,) each: the heading error ``beta - th``,
+    the speed loop's force, the team goal's and the feasibility law's torques; and the
+    applied force ``f`` and torque ``tau``. The saturations and the heading threshold are
+    where the closed loop switches (:mod:`planner.verify` stops at each)."""
     g, lim = p.gains, p.phantom
     x, y, v, w = state[X, 0], state[Y, 0], state[V, 0], state[W, 0]
     ex = p.waypoint[0] - x
@@ -50,14 +48,29 @@ def phantom_controls(state: np.ndarray, c: np.ndarray, s: np.ndarray, p: LoopPar
     err = np.arctan2(n, m)  # wrap(beta - th) without a branch
     beta_dot = v * n / d2
     v_d = np.where(np.abs(err) > p.heading_threshold, lim.speed_min, lim.speed_max)
-    f = p.alpha * np.clip(g.k_v * (v_d - v), -lim.decel_max, lim.force_max)
+    f_raw = g.k_v * (v_d - v)
+    f = p.alpha * np.clip(f_raw, -lim.decel_max, lim.force_max)
     w_d = g.k_beta * err + beta_dot
     # beta'' along the flow, with v' = f (consensus): d/dt (v n / d^2).
     beta_ddot = (f * n + v * m * (2.0 * beta_dot - w)) / d2
     w_d_dot = g.k_beta * (beta_dot - w) + beta_ddot
-    tau_goal = np.clip(g.k_w * (w_d - w) + w_d_dot, -lim.torque_max, lim.torque_max)
-    tau_feas = np.clip(-g.k_w * w, -lim.torque_max, lim.torque_max)
-    return f, tau_feas + p.alpha * (tau_goal - tau_feas)
+    goal_raw = g.k_w * (w_d - w) + w_d_dot
+    feas_raw = -g.k_w * w
+    tau_goal = np.clip(goal_raw, -lim.torque_max, lim.torque_max)
+    tau_feas = np.clip(feas_raw, -lim.torque_max, lim.torque_max)
+    return err, f_raw, goal_raw, feas_raw, f, tau_feas + p.alpha * (tau_goal - tau_feas)
+
+
+def phantom_controls(state: np.ndarray, c: np.ndarray, s: np.ndarray, p: LoopParams
+                     ) -> tuple[np.ndarray, np.ndarray]:
+    """Phantom force ``f`` and torque ``tau`` (M,), blended by ``p.alpha``.
+
+    Feasibility (eq. 9): ``tau = sat(-K_w w)``, ``f = 0``. Team goal: turn towards the
+    waypoint with ``w_d = K_beta (beta - th) + beta'`` and fly ``v_max`` when aligned,
+    ``v_min`` otherwise. ``c, s`` are cos/sin of the phantom heading.
+    """
+    _, _, _, _, f, tau = phantom_law(state, c, s, p)
+    return f, tau
 
 
 def closed_loop(t: float, state: np.ndarray, p: LoopParams) -> np.ndarray:

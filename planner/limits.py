@@ -191,11 +191,9 @@ def first_failure(marg: np.ndarray, ys: np.ndarray, dys: np.ndarray, times: np.n
         if limit == 0:
             lo, hi = table.v_min[col], table.v_max[col]
             bound = lo if value < 0.5 * (lo + hi) else hi
-        elif limit == 1:
-            inv_r = table.inv_radius[col]
-            speed = q[0, k, vehicle, lane]
-            bound = min(table.w_max[col], speed * inv_r if inv_r > 0.0 else np.inf,
-                        table.g_tan_bank[col] / speed if speed > 0.0 else np.inf)
+        elif limit == 1:  # the table's own rule, at the speed as checked
+            speed = np.full(table.w_max.shape, q[0, k, vehicle, lane])
+            bound = table.turn_bound(speed)[col]
         elif limit == 2:
             bound = table.f_max[col] if value >= 0 else -table.decel_max[col]
         elif limit == 3:

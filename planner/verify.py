@@ -18,8 +18,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from planner.controllers import LoopParams, closed_loop
-from planner.dynamics import V, W, X, Y, geometry
+from planner.controllers import LoopParams, closed_loop, phantom_law
+from planner.dynamics import X, Y, geometry
 from planner.initial import initial_state
 from planner.plan import Plan
 
@@ -48,25 +48,12 @@ class Verification:
 def _switches(state: np.ndarray, p: LoopParams) -> np.ndarray:
     """Functions whose zeros are the closed loop's discontinuities (7, M): the heading
     threshold, and each saturation's edges (force, goal torque, feasibility torque)."""
-    g, lim = p.gains, p.phantom
+    lim = p.phantom
     geo = geometry(state, p.radar)
-    c, s = geo.c[0], geo.s[0]
-    x, y, v, w = state[X, 0], state[Y, 0], state[V, 0], state[W, 0]
-    ex, ey = p.waypoint[0] - x, p.waypoint[1] - y
-    d2 = ex * ex + ey * ey
-    n, m = ey * c - ex * s, ex * c + ey * s
-    err = np.arctan2(n, m)
-    beta_dot = v * n / d2
-    v_d = np.where(np.abs(err) > p.heading_threshold, lim.speed_min, lim.speed_max)
-    f_raw = g.k_v * (v_d - v)
-    f = p.alpha * np.clip(f_raw, -lim.decel_max, lim.force_max)
-    w_d = g.k_beta * err + beta_dot
-    beta_ddot = (f * n + v * m * (2.0 * beta_dot - w)) / d2
-    tau_raw = g.k_w * (w_d - w) + g.k_beta * (beta_dot - w) + beta_ddot
-    feas_raw = -g.k_w * w
+    err, f_raw, goal_raw, feas_raw, _, _ = phantom_law(state, geo.c[0], geo.s[0], p)
     return np.stack([np.abs(err) - p.heading_threshold, f_raw - lim.force_max,
-                     f_raw + lim.decel_max, tau_raw - lim.torque_max,
-                     tau_raw + lim.torque_max, feas_raw - lim.torque_max,
+                     f_raw + lim.decel_max, goal_raw - lim.torque_max,
+                     goal_raw + lim.torque_max, feas_raw - lim.torque_max,
                      feas_raw + lim.torque_max])
 
 

@@ -205,8 +205,6 @@ class Simulator:
         ap.params_changed = False
         bank = min(max(ap.param("bank_max"), 1.0), 89.0)
         airframe = self.config.vehicles[i].g_tan_bank
-        self.limits.g_tan_bank = np.asarray(self.limits.g_tan_bank, float) * np.ones(
-            len(self.autopilots))
         self.limits.g_tan_bank[i] = min(airframe, V.GRAVITY * math.tan(math.radians(bank)))
 
     # -- the loop ----------------------------------------------------------------------

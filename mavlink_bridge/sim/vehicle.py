@@ -67,7 +67,7 @@ class VehicleLimits:
     f_max: np.ndarray
     decel: np.ndarray
     tau_max: np.ndarray
-    g_tan_bank: np.ndarray | float = np.inf
+    g_tan_bank: np.ndarray = field(default_factory=lambda: np.array(np.inf))  # no bank limit
 
     def turn_bound(self, v: np.ndarray) -> np.ndarray:
         return np.minimum(np.minimum(self.w_max, v / self.r_min),
