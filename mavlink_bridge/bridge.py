@@ -27,8 +27,10 @@ LOST_AFTER = 3.0  # mission seconds without heartbeat ...
 MIN_LOST_WALL = 0.3  # ... and never under this many wall seconds
 MIN_RATE_HZ = 2.0
 COMMAND_TIMEOUT = 5.0  # wall s for every vehicle to accept a command ...
-RETRY_FIRST, RETRY_MAX = 0.25, 1.0  # ... resent after these waits (wall s), growing 1.5x
-SYNC_EVERY = 0.5  # wall s between TIMESYNC requests to each vehicle
+RETRY_FIRST, RETRY_MAX = 0.25, 0.5  # ... resent after these waits (wall s), growing 1.5x:
+# 11 tries in the 5 s, so a link losing 20 % each way fails one in 10^5 commands
+SYNC_EVERY = 0.1  # wall s between TIMESYNC requests to each vehicle (MAVROS: 10 Hz): the
+# least uplink delay is taken over as many samples as the vehicle's least over setpoints
 FIRST_COPIES = 3  # the stream's first setpoint to each vehicle, sent this many times
 TELEMETRY_HZ = {  # requested from every vehicle (mission time)
     mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 10.0,
