@@ -150,45 +150,44 @@ _WARM = False
 
 
 def plan_batch(text: str, file: str, cases: list[tuple[int, dict]]) -> list[dict]:
-    """Validate and plan each ``(case id, values)`` variant of the mission ``text``: the
-    task each Dask worker runs (a module function, so workers import it)."""
+    """Validate each ``(case id, values)`` variant of the mission ``text``, then plan the
+    valid ones together (:func:`planner.batch.plan_many`: the missions of one team size
+    are the lanes of one kernel call): the task each Dask worker runs (a module function,
+    so workers import it)."""
     global _WARM
-    import planner
     from mission.loader import parse_data
-    from planner import kernel
+    from planner import PlannerError, batch, kernel
+    from planner.initial import initial_state
 
     if not _WARM:
         kernel.warm()
         _WARM = True
     base = tomllib.loads(text)
-    rows = []
+    rows, problems, planned = [], [], []
     for case_id, values in cases:
         row: dict = {"case": case_id, **{f"vary:{k}": v for k, v in values.items()}}
+        rows.append(row)
         data = copy.deepcopy(base)
         try:
             for key, value in values.items():
                 apply(data, key_path(key), value, key)
-            m = parse_data(data, file)
-        except MissionError as exc:
+            problem = parse_data(data, file).problem()
+            initial_state(problem)
+        except (MissionError, PlannerError) as exc:
             row.update(outcome="invalid", reason=str(exc), t_stop=math.nan)
-            rows.append(row)
             continue
-        result = planner.plan(m.problem())
+        problems.append(problem)
+        planned.append(row)
+    for row, result in zip(planned, batch.plan_many(problems), strict=True):
         stop = result.stop
-        row.update(outcome=stop.kind if stop else "none", reason=stop.message if stop else "",
-                   t_stop=stop.t if stop else math.nan)
-        tight = result.tightest() if result.horizons else {}
-        for who, (limit, margin) in tight.items():
+        row.update(outcome=stop.kind, reason=stop.message, t_stop=stop.t)
+        for who, (limit, margin) in result.tightest.items():
             row[f"margin:{who}"] = float(margin)
             row[f"limit:{who}"] = limit
-        row["margin"] = min((m for _, m in tight.values()), default=math.nan)
-        fails = [f for h in result.decisions for f in h.failures.values() if f is not None]
-        if stop is not None and stop.failure is not None:
-            fails.insert(0, stop.failure)
-        first = min(fails, key=lambda f: f.t) if fails else None
+        row["margin"] = min((m for _, m in result.tightest.values()), default=math.nan)
+        first = result.first_failure
         row["first_failure"] = first.describe() if first else ""
         row["failure_class"] = f"{first.vehicle} {first.limit}" if first else ""
-        rows.append(row)
     return rows
 
 

@@ -69,7 +69,10 @@ class Horizon:
 
 
 @dataclass(frozen=True)
-class _Candidate:
+class Candidate:
+    """One candidate's trajectories over a horizon, the margins of every limit on them
+    and which lanes' subsystems respect every limit."""
+
     ys: np.ndarray
     dys: np.ndarray
     alts: np.ndarray
@@ -77,6 +80,14 @@ class _Candidate:
     marg: np.ndarray
     ok: np.ndarray
     wind: tuple
+
+
+def kernel_params(problem: Problem) -> np.ndarray:
+    """The kernel's parameter row (:data:`planner.kernel.PARAMS`) of ``problem``."""
+    g, lim = problem.settings.gains, problem.phantom_limits
+    return np.array([g.k_w, g.k_beta, g.k_v, g.k_wi, lim.speed_min, lim.speed_max,
+                     lim.force_max, lim.decel_max, lim.torque_max,
+                     problem.settings.heading_threshold])
 
 
 class Planner:
@@ -92,10 +103,8 @@ class Planner:
         self.stop: Stop | None = None
         self._radar = np.ascontiguousarray(problem.radars.T)
         self._limits = LimitTable.build(problem.phantom_limits, problem.uav_limits)
-        g, lim = s.gains, problem.phantom_limits
-        self._par = np.array([g.k_w, g.k_beta, g.k_v, g.k_wi, lim.speed_min, lim.speed_max,
-                              lim.force_max, lim.decel_max, lim.torque_max,
-                              s.heading_threshold])
+        lim, n = problem.phantom_limits, problem.n
+        self._par = np.tile(kernel_params(problem), (n, 1))  # (n, P): the kernel's, per lane
         self._h = s.dt / s.samples
         # the wind the horizons are planned in: the mission's (by altitude, with layers),
         # or an estimate a live planner sets (:meth:`set_wind`)
@@ -104,26 +113,31 @@ class Planner:
         self._radar_alt = problem.radar_alts()
         self._waypoint_alt = problem.waypoint_alts()
         self._fixed_alt = problem.fixed_alts()
-        self._climb_max = (np.inf if lim.climb_rate_max is None else lim.climb_rate_max)
-        self.zp = np.full(problem.n, float(problem.phantom_alt))  # the copies' altitude
+        self._climb_max = np.full(n, np.inf if lim.climb_rate_max is None
+                                  else lim.climb_rate_max)
+        self._goal_radius = np.full(n, s.goal_radius)
+        # each waypoint, and its altitude, for every lane: (2, n), (n,)
+        self._wp_lanes = [np.repeat(wp[:, None], n, axis=1) for wp in problem.waypoints]
+        self._wp_alt_lanes = [np.full(n, z) for z in self._waypoint_alt]
+        self.zp = np.full(n, float(problem.phantom_alt))  # the copies' altitude
 
-    def _evaluate(self, alpha: float) -> _Candidate:
+    def _evaluate(self, alpha: float) -> Candidate:
         n, steps = self.problem.n, self.problem.settings.samples
         ys = np.empty((steps + 1, 5, 2, n))
         dys = np.empty_like(ys)
-        wp = self.problem.waypoints[self.waypoint]
+        wp = self._wp_lanes[self.waypoint]
         kernel.integrate(self.state, self._radar, np.full(n, alpha), wp, self._par, self._h,
                          steps, ys, dys)
         alts = np.empty((steps + 1, 2, n))
         climbs = np.empty_like(alts)
         kernel.altitudes(ys, self._radar, self._radar_alt, self._fixed_alt, self.zp, wp,
-                         self._waypoint_alt[self.waypoint], self._h, self._climb_max,
-                         self.problem.settings.goal_radius, alts, climbs)
+                         self._wp_alt_lanes[self.waypoint], self._h, self._climb_max,
+                         self._goal_radius, alts, climbs)
         wind = self._wind(alts)
         marg = margins(ys, dys, self._limits, wind, self._h, climbs)
-        return _Candidate(ys, dys, alts, climbs, marg, feasible(marg), wind)
+        return Candidate(ys, dys, alts, climbs, marg, feasible(marg), wind)
 
-    def _failure(self, cand: _Candidate, times: np.ndarray, lane: int) -> LimitFailure | None:
+    def _failure(self, cand: Candidate, times: np.ndarray, lane: int) -> LimitFailure | None:
         return first_failure(cand.marg, cand.ys, cand.dys, times, lane,
                              self.problem.uav_ids[lane], self._limits, cand.wind, self._h,
                              cand.climbs)
@@ -146,7 +160,7 @@ class Planner:
         s, ids = self.problem.settings, self.problem.uav_ids
         t0 = self.t
         times = t0 + self._h * np.arange(s.samples + 1)
-        cands: dict[int, _Candidate] = {0: self._evaluate(self.ladder[0])}
+        cands: dict[int, Candidate] = {0: self._evaluate(self.ladder[0])}
         last = len(self.ladder) - 1
         if s.vote == "binary":
             goal_ok = cands[0].ok
@@ -185,7 +199,7 @@ class Planner:
                        times, cand.ys, cand.dys, cand.alts, cand.climbs, spread, horizon_wp,
                        self.stop)
 
-    def _advance(self, cand: _Candidate, times: np.ndarray) -> None:
+    def _advance(self, cand: Candidate, times: np.ndarray) -> None:
         s = self.problem.settings
         self.state = cand.ys[-1].copy()
         self.zp = cand.alts[-1, 0].copy()

@@ -6,8 +6,10 @@ compiled with numba. A horizon of a 4-UAV team is a few thousand floating-point
 operations; numpy's per-call overhead (about 1 us per ufunc on small arrays, some 110 calls
 per evaluation) made it 250 us per evaluation, the kernel takes well under 1 us.
 
-Parameter vector ``par`` (float64):
-``[k_w, k_beta, k_v, k_wi, v_min, v_max, f_max, decel_max, tau_max, heading_threshold]``.
+Parameters are per lane, so that lanes of one call may belong to different missions (a
+sweep plans a batch of missions as the lanes of one call): ``pars`` (M, P) float64, a row
+``[k_w, k_beta, k_v, k_wi, v_min, v_max, f_max, decel_max, tau_max, heading_threshold]``
+per lane; the waypoint each lane's phantom copy flies to, (2, M).
 """
 
 from __future__ import annotations
@@ -46,7 +48,7 @@ PARAMS = ("k_w", "k_beta", "k_v", "k_wi", "v_min", "v_max", "f_max", "decel_max"
           "tau_max", "heading_threshold")
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True, inline="always", error_model="numpy")
 def _clip(a: float, lo: float, hi: float) -> float:
     return lo if a < lo else (hi if a > hi else a)
 
@@ -54,7 +56,7 @@ def _clip(a: float, lo: float, hi: float) -> float:
 AUTO, FAR, NEAR = 0, 1, 2  # the phantom's speed target: by its heading error, or held
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _deriv(s, xb, yb, alpha, wx, wy, par, out, mode=AUTO):
     """Closed-loop derivative of one lane; ``s`` = (x, y, th, v, w, xi, yi, thi, vi, wi).
     ``mode`` holds the phantom's speed target on one side of its heading threshold (a
@@ -110,7 +112,7 @@ def _deriv(s, xb, yb, alpha, wx, wy, par, out, mode=AUTO):
     out[9] = k_wi * (wi_d - wi) + wi_d_dot
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _heading_gap(s, wx, wy, threshold):
     """|beta - theta| - threshold of the lane's phantom copy: its zero is the switch of
     the speed target (from speed_max to speed_min), a jump in the phantom's force."""
@@ -119,7 +121,7 @@ def _heading_gap(s, wx, wy, threshold):
     return abs(math.atan2(ey * c - ex * sn, ex * c + ey * sn)) - threshold
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _rk4(y, h, xb, yb, a, wx, wy, par, mode, out, k1, k2, k3, k4, tmp):
     """One classical RK4 step of ``h`` from ``y`` into ``out``, the speed target held by
     ``mode``; ``k1`` must hold the derivative at ``y`` under that mode already."""
@@ -137,8 +139,8 @@ def _rk4(y, h, xb, yb, a, wx, wy, par, mode, out, k1, k2, k3, k4, tmp):
         out[j] = y[j] + sixth * (k1[j] + 2.0 * (k2[j] + k3[j]) + k4[j])
 
 
-@numba.njit(cache=True)
-def integrate(state0, radar, alpha, waypoint, par, h, steps, ys, dys):
+@numba.njit(cache=True, error_model="numpy")
+def integrate(state0, radar, alpha, waypoint, pars, h, steps, ys, dys):
     """RK4 over ``steps`` steps of ``h`` for every lane, writing samples in place.
 
     A step across the phantom's heading threshold (where its speed target, hence its
@@ -146,11 +148,10 @@ def integrate(state0, radar, alpha, waypoint, par, h, steps, ys, dys):
     integrated with its own side's law, so no RK4 step straddles the discontinuity (which
     would cost an error of order ``h`` in the speed).
 
-    ``state0`` (5, 2, M); ``radar`` (2, M); ``alpha`` (M,); ``waypoint`` (2,);
-    ``ys``, ``dys`` (steps + 1, 5, 2, M): states and derivatives at every step.
+    ``state0`` (5, 2, M); ``radar`` (2, M); ``alpha`` (M,); ``waypoint`` (2, M); ``pars``
+    (M, P); ``ys``, ``dys`` (steps + 1, 5, 2, M): states and derivatives at every step.
     """
     lanes = state0.shape[2]
-    wx, wy, thr = waypoint[0], waypoint[1], par[9]
     y = np.empty(10)
     y1 = np.empty(10)
     ya = np.empty(10)
@@ -161,6 +162,8 @@ def integrate(state0, radar, alpha, waypoint, par, h, steps, ys, dys):
     k4 = np.empty(10)
     for lane in range(lanes):
         xb, yb, a = radar[0, lane], radar[1, lane], alpha[lane]
+        wx, wy, par = waypoint[0, lane], waypoint[1, lane], pars[lane]
+        thr = par[9]
         for q in range(5):
             y[q] = state0[q, 0, lane]
             y[q + 5] = state0[q, 1, lane]
@@ -193,22 +196,24 @@ def integrate(state0, radar, alpha, waypoint, par, h, steps, ys, dys):
                 y[j] = y1[j]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def altitudes(ys, radar, radar_alt, fixed, zp0, waypoint, z_waypoint, h, climb_max,
               goal_radius, alts, climbs):
     """The third dimension of a horizon, in place: :mod:`planner.vertical`'s phantom
     altitude profile and each UAV's altitude on its 3-D line of sight (the readable
-    reference, which the tests hold this to). ``ys`` (K, 5, 2, M); ``alts``, ``climbs``
+    reference, which the tests hold this to). ``ys`` (K, 5, 2, M); per lane: ``waypoint``
+    (2, M), ``z_waypoint``, ``climb_max``, ``goal_radius`` (M,); ``alts``, ``climbs``
     (K, 2, M)."""
     steps, lanes = ys.shape[0], ys.shape[3]
-    wx, wy = waypoint[0], waypoint[1]
     for lane in range(lanes):
         bx, by, bz = radar[0, lane], radar[1, lane], radar_alt[lane]
+        wx, wy, z_wp = waypoint[0, lane], waypoint[1, lane], z_waypoint[lane]
+        climb, radius = climb_max[lane], goal_radius[lane]
         z = zp0[lane]
         for k in range(steps):
             x, y, th, v = ys[k, 0, 0, lane], ys[k, 1, 0, lane], ys[k, 2, 0, lane], ys[k, 3, 0, lane]
-            dist = max(math.hypot(wx - x, wy - y), goal_radius)
-            rate = _clip((z_waypoint - z) * v / dist, -climb_max, climb_max)
+            dist = max(math.hypot(wx - x, wy - y), radius)
+            rate = _clip((z_wp - z) * v / dist, -climb, climb)
             alts[k, 0, lane], climbs[k, 0, lane] = z, rate
             if math.isnan(fixed[lane]):
                 px, py = x - bx, y - by
@@ -230,8 +235,9 @@ def warm() -> None:
     """Load (or compile, on a new machine) the kernel, so a timed run times planning only."""
     one = np.zeros((2, 5, 2, 1))
     state = np.ones((5, 2, 1))
-    integrate(state, np.zeros((2, 1)), np.ones(1), np.full(2, 10.0), np.ones(len(PARAMS)),
+    wp = np.full((2, 1), 10.0)
+    integrate(state, np.zeros((2, 1)), np.ones(1), wp, np.ones((1, len(PARAMS))),
               0.1, 1, one, one.copy())
     flat = np.zeros((2, 2, 1))
     altitudes(one, np.zeros((2, 1)), np.zeros(1), np.full(1, np.nan), np.zeros(1),
-              np.full(2, 10.0), 0.0, 0.1, np.inf, 1.0, flat, flat.copy())
+              wp, np.zeros(1), 0.1, np.full(1, np.inf), np.ones(1), flat, flat.copy())

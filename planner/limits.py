@@ -102,12 +102,17 @@ def quantities(ys: np.ndarray, dys: np.ndarray, wind: Wind = (0.0, 0.0),
     ax, ay = v * c - we, v * s - wn  # air velocity
     gx, gy = f * c - v * w * s, f * s + v * w * c  # ground acceleration (= air, W constant)
     a2 = ax * ax + ay * ay
+    # a lane in calm air all horizon keeps its ground values (its integrated torque, not
+    # one differentiated over the samples), as a mission without wind does
+    windy = (np.any(np.broadcast_to(we, v.shape) != 0.0, axis=0)
+             | np.any(np.broadcast_to(wn, v.shape) != 0.0, axis=0))
     with np.errstate(divide="ignore", invalid="ignore"):
-        q[0, :, 1] = np.sqrt(a2)
-        q[1, :, 1] = (ax * gy - ay * gx) / a2
-        q[2, :, 1] = (ax * gx + ay * gy) / q[0, :, 1]
+        speed = np.sqrt(a2)
+        q[0, :, 1] = np.where(windy, speed, q[0, :, 1])
+        q[1, :, 1] = np.where(windy, (ax * gy - ay * gx) / a2, q[1, :, 1])
+        q[2, :, 1] = np.where(windy, (ax * gx + ay * gy) / speed, q[2, :, 1])
     if ys.shape[0] > 1 and h > 0.0:
-        q[3, :, 1] = np.gradient(q[1, :, 1], h, axis=0)
+        q[3, :, 1] = np.where(windy, np.gradient(q[1, :, 1], h, axis=0), q[3, :, 1])
     return q
 
 

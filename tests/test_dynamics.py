@@ -114,7 +114,7 @@ def test_kernel_matches_numpy_reference():
     ys, dys = np.empty_like(ref_ys), np.empty_like(ref_dys)
     par = np.array([gains.k_w, gains.k_beta, gains.k_v, gains.k_wi, 360, 440, 0.7, 0.7,
                     0.04, 0.3])
-    kernel.integrate(np.ascontiguousarray(s0), np.ascontiguousarray(radar), alpha, wp, par,
-                     0.1, 20, ys, dys)
+    kernel.integrate(np.ascontiguousarray(s0), np.ascontiguousarray(radar), alpha,
+                     np.repeat(wp[:, None], 8, axis=1), np.tile(par, (8, 1)), 0.1, 20, ys, dys)
     np.testing.assert_allclose(ys, ref_ys, rtol=1e-11, atol=1e-9)
     np.testing.assert_allclose(dys, ref_dys, rtol=1e-9, atol=1e-12)

@@ -158,7 +158,7 @@ def test_interpolation_is_exact_at_samples_and_accurate_between(paper_plan):
         for k in (0, 4, 9):
             ys, dys = np.empty((2, 5, 2, prob.n)), np.empty((2, 5, 2, prob.n))
             kernel.integrate(np.ascontiguousarray(horizon.states[k]), p._radar,
-                             np.full(prob.n, horizon.alpha), prob.waypoints[horizon.waypoint],
+                             np.full(prob.n, horizon.alpha), p._wp_lanes[horizon.waypoint],
                              p._par, h / 2, 1, ys, dys)
             ref = paper_plan.at(float(horizon.times[k]) + h / 2)
             np.testing.assert_allclose(ref.phantom[:2], ys[1, :2, 0, 0], atol=1e-4)

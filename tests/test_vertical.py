@@ -107,8 +107,10 @@ def test_the_compiled_altitudes_equal_the_readable_reference(paper_plan, z_waypo
                                             climb_max, 1000.0)
     zu, zu_rate = vertical.uav_altitude(ys, prob.radars.T, bz, zp, zp_rate, fixed)
     alts, climbs = np.empty((len(ys), 2, prob.n)), np.empty((len(ys), 2, prob.n))
+    n = prob.n
     kernel.altitudes(ys, np.ascontiguousarray(prob.radars.T), bz, fixed, zp0,
-                     prob.waypoints[0], z_waypoint, step, climb_max, 1000.0, alts, climbs)
+                     np.repeat(prob.waypoints[0][:, None], n, axis=1), np.full(n, z_waypoint),
+                     step, np.full(n, climb_max), np.full(n, 1000.0), alts, climbs)
     np.testing.assert_allclose(alts, np.stack([zp, zu], axis=1), rtol=1e-12, atol=1e-9)
     np.testing.assert_allclose(climbs, np.stack([zp_rate, zu_rate], axis=1), rtol=1e-9,
                                atol=1e-9)
