@@ -67,6 +67,18 @@ def render(rows: list[dict], out: Path, title: str) -> list[Path]:
         path = out / "margins.png"
         _save(fig, path)
         figures.append(path)
+    flown = [r for r in rows if r.get("tracking") is not None
+             and np.isfinite(r["tracking"])]
+    if flown:  # --fly: how closely the vehicle model flew the plans, and the track's coherence
+        fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(9, 4))
+        ax1.hist([r["tracking"] for r in flown], bins=30, color="tab:blue")
+        ax1.set(xlabel="largest tracking error of any UAV (m)", ylabel="cases",
+                title="Tracking, flown")
+        ax2.hist([r["coherence"] for r in flown], bins=30, color="tab:purple")
+        ax2.set(xlabel="largest coherence spread (m)", title="Coherence, flown")
+        path = out / "flown.png"
+        _save(fig, path)
+        figures.append(path)
     classes: dict[str, int] = {}
     for r in rows:
         label = r.get("failure_class") or ("invalid" if r["outcome"] == "invalid" else "")

@@ -210,6 +210,11 @@ def _parser() -> argparse.ArgumentParser:
     sw.add_argument("--design", choices=("lhs", "sobol"), default="lhs",
                     help="random design: Latin hypercube or scrambled Sobol (default lhs)")
     sw.add_argument("--seed", type=int, default=0)
+    sw.add_argument("--fly", action="store_true",
+                    help="also fly each plan in-process against the simulator's vehicle "
+                         "model (the mission's wind; no sockets): tracking and coherence")
+    sw.add_argument("--noise", type=float, default=0.0, metavar="M",
+                    help="with --fly: reported-position noise, m (1 sigma; default 0)")
     how = sw.add_mutually_exclusive_group()
     how.add_argument("--workers", type=int, metavar="N",
                      help="a local Dask cluster of N processes (default: one per core)")
@@ -770,6 +775,10 @@ def _sweep(args: argparse.Namespace) -> int:
         raise CliError(f"--samples {args.samples}: must be in 1..1000000")
     if args.workers is not None and not 1 <= args.workers <= 1024:
         raise CliError(f"--workers {args.workers}: must be in 1..1024")
+    if not (math.isfinite(args.noise) and 0.0 <= args.noise <= 1000.0):
+        raise CliError(f"--noise {args.noise:g}: must be in 0..1000 m")
+    if args.noise and not args.fly:
+        raise CliError("--noise: only with --fly")
     text, file = read_source(args.mission)
     load(args.mission)  # the base mission itself must be valid
     out = Path(args.out)
@@ -794,7 +803,8 @@ def _sweep(args: argparse.Namespace) -> int:
         bar(finished[0] / max(len(todo), 1))
 
     try:
-        sweep.run(text, file, todo, out, args.workers, args.scheduler, progress)
+        sweep.run(text, file, todo, out, args.workers, args.scheduler, progress, args.fly,
+                  args.noise, args.seed)
     except OSError as exc:
         raise CliError(f"--scheduler {args.scheduler}: {exc}") from None
     finally:
@@ -807,7 +817,8 @@ def _sweep(args: argparse.Namespace) -> int:
         by[r["outcome"]] = by.get(r["outcome"], 0) + 1
     feasible = by.get("reached", 0)
     rate = f", {len(todo) / wall:,.0f} cases/s" if wall > 0 and todo else ""
-    print(f"planned {len(todo)} cases in {wall:.1f} s{rate}")
+    print(f"{'planned and flew' if args.fly else 'planned'} {len(todo)} cases in "
+          f"{wall:.1f} s{rate}")
     print("outcomes: " + ", ".join(f"{k} {v}" for k, v in sorted(by.items())))
     print(f"feasible (reached the last waypoint): {feasible} of {len(rows)} "
           f"({100 * feasible / max(len(rows), 1):.1f} %)")
@@ -818,6 +829,14 @@ def _sweep(args: argparse.Namespace) -> int:
     if classes:
         print("first failures: " + ", ".join(
             f"{k} {v}" for k, v in sorted(classes.items(), key=lambda kv: -kv[1])[:8]))
+    flown = [r for r in rows if r.get("tracking") is not None
+             and math.isfinite(r["tracking"])]
+    if flown:
+        track = sorted(r["tracking"] for r in flown)
+        coh = sorted(r["coherence"] for r in flown)
+        print(f"flown {len(flown)}: max tracking error median {track[len(track) // 2]:.2f} m, "
+              f"worst {track[-1]:.2f} m; max coherence spread median "
+              f"{coh[len(coh) // 2]:.2f} m, worst {coh[-1]:.2f} m")
     from logs.sweep_report import render
 
     figures = render(rows, out, file)

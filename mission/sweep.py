@@ -10,13 +10,14 @@ scrambled Sobol sequence (scipy.stats.qmc, seeded), and every grid point takes e
 
 Every case is a row: the varied values, its outcome (``reached``, ``max_time``,
 ``infeasible``, or ``invalid`` with the mission error), the stop time, the tightest margin
-per vehicle and the limit it belongs to, and the first limit failure. A killed sweep keeps
+per vehicle and the limit it belongs to, and the first limit failure; with ``fly``, each
+plan flown in-process against the simulator's vehicle model (:mod:`mission.simflight`) adds
+every UAV's largest tracking error and the largest coherence spread. A killed sweep keeps
 the batches it finished (``part-*.parquet``); ``resume`` skips their cases.
 """
 
 from __future__ import annotations
 
-import copy
 import itertools
 import math
 import os
@@ -30,7 +31,8 @@ import numpy as np
 
 from mission.errors import MissionError
 
-BATCH = 64  # cases per Dask task: the task overhead is amortised, the kernel loaded once
+BATCH = 72  # cases per Dask task (two kernel batches of paper-size missions): the task
+# overhead is amortised, the kernel loaded once
 _PART = re.compile(r"[A-Za-z_][A-Za-z0-9_]*(?:\[(\d+)\])*")
 _INDEX = re.compile(r"\[(\d+)\]")
 _DIST = re.compile(r"(uniform|normal)\(\s*([^,()]+)\s*,\s*([^,()]+)\s*\)")
@@ -122,39 +124,46 @@ def design(variations: list[Variation], samples: int, method: str = "lhs",
     return cases
 
 
-def apply(data: dict, path: tuple[str | int, ...], value: object, key: str) -> None:
-    """Set ``value`` at ``path`` in the mission's TOML data (tables on the way created)."""
-    node: object = data
-    for k, part in enumerate(path[:-1]):
-        nxt = path[k + 1]
+def apply(data: dict, path: tuple[str | int, ...], value: object, key: str) -> dict:
+    """``data`` (the mission's TOML data) with ``value`` at ``path`` (tables on the way
+    created): a new root, the tables and arrays along the path copied, the rest shared (the
+    loader only reads it), so a case costs no deep copy of its mission."""
+    root = dict(data)
+    node: dict | list = root
+    for k, part in enumerate(path):
+        last = k == len(path) - 1
         if isinstance(part, int):
             if not isinstance(node, list) or part >= len(node):
                 raise MissionError("--vary", key, f"no item [{part}] there")
-            node = node[part]
+        elif not isinstance(node, dict):
+            raise MissionError("--vary", key, f"{part!r} is not in a table")
+        if last:
+            node[part] = value  # type: ignore[index]
+            break
+        if isinstance(node, dict):
+            child = node.get(part, [] if isinstance(path[k + 1], int) else {})
         else:
-            if not isinstance(node, dict):
-                raise MissionError("--vary", key, f"{part!r} is not in a table")
-            node = node.setdefault(part, [] if isinstance(nxt, int) else {})
-    last = path[-1]
-    if isinstance(last, int):
-        if not isinstance(node, list) or last >= len(node):
-            raise MissionError("--vary", key, f"no item [{last}] there")
-        node[last] = value
-    elif isinstance(node, dict):
-        node[last] = value
-    else:
-        raise MissionError("--vary", key, f"{last!r} is not in a table")
+            child = node[part]  # type: ignore[index]
+        child = list(child) if isinstance(child, list) else (
+            dict(child) if isinstance(child, dict) else child)
+        node[part] = child  # type: ignore[index]
+        node = child
+    return root
 
 
 _WARM = False
 
 
-def plan_batch(text: str, file: str, cases: list[tuple[int, dict]]) -> list[dict]:
+def plan_batch(text: str, file: str, cases: list[tuple[int, dict]], fly: bool = False,
+               noise: float = 0.0, seed: int = 0) -> list[dict]:
     """Validate each ``(case id, values)`` variant of the mission ``text``, then plan the
     valid ones together (:func:`planner.batch.plan_many`: the missions of one team size
-    are the lanes of one kernel call): the task each Dask worker runs (a module function,
-    so workers import it)."""
+    are the lanes of one kernel call); with ``fly``, plan each alone (its trajectories are
+    flown) and fly them together against the simulator's vehicle model
+    (:func:`mission.simflight.fly`, reported-position noise ``noise`` m). The task each
+    Dask worker runs (a module function, so workers import it)."""
     global _WARM
+    import planner
     from mission.loader import parse_data
     from planner import PlannerError, batch, kernel
     from planner.initial import initial_state
@@ -163,22 +172,28 @@ def plan_batch(text: str, file: str, cases: list[tuple[int, dict]]) -> list[dict
         kernel.warm()
         _WARM = True
     base = tomllib.loads(text)
-    rows, problems, planned = [], [], []
+    rows, missions, planned = [], [], []
     for case_id, values in cases:
         row: dict = {"case": case_id, **{f"vary:{k}": v for k, v in values.items()}}
         rows.append(row)
-        data = copy.deepcopy(base)
+        data = base
         try:
             for key, value in values.items():
-                apply(data, key_path(key), value, key)
-            problem = parse_data(data, file).problem()
-            initial_state(problem)
+                data = apply(data, key_path(key), value, key)
+            m = parse_data(data, file)
+            initial_state(m.problem())
         except (MissionError, PlannerError) as exc:
             row.update(outcome="invalid", reason=str(exc), t_stop=math.nan)
             continue
-        problems.append(problem)
+        missions.append(m)
         planned.append(row)
-    for row, result in zip(planned, batch.plan_many(problems), strict=True):
+    problems = [m.problem() for m in missions]
+    if fly:
+        plans = [planner.plan(p) for p in problems]
+        results = [batch.summarise(p) for p in plans]
+    else:
+        results = batch.plan_many(problems)
+    for row, result in zip(planned, results, strict=True):
         stop = result.stop
         row.update(outcome=stop.kind, reason=stop.message, t_stop=stop.t)
         for who, (limit, margin) in result.tightest.items():
@@ -188,6 +203,18 @@ def plan_batch(text: str, file: str, cases: list[tuple[int, dict]]) -> list[dict
         first = result.first_failure
         row["first_failure"] = first.describe() if first else ""
         row["failure_class"] = f"{first.vehicle} {first.limit}" if first else ""
+    if fly:
+        from mission import simflight
+
+        flyable = [k for k, p in enumerate(plans) if p.horizons]
+        flown = simflight.fly([missions[k] for k in flyable], [plans[k] for k in flyable],
+                              noise, seed + (cases[0][0] if cases else 0))
+        for k, f in zip(flyable, flown, strict=True):
+            row = planned[k]
+            for uid, err in f.tracking.items():
+                row[f"tracking:{uid}"] = err
+            row["tracking"] = max(f.tracking.values())
+            row["coherence"] = f.coherence
     return rows
 
 
@@ -208,10 +235,12 @@ def batches(cases: list[tuple[int, dict]], size: int = BATCH) -> Iterator[list]:
 
 def run(text: str, file: str, cases: list[tuple[int, dict]], out: Path,
         workers: int | None = None, scheduler: str | None = None,
-        on_batch: Callable[[int], None] | None = None) -> int:
-    """Plan ``cases`` on Dask (a local cluster of ``workers`` processes on 127.0.0.1, or
-    the cluster at ``scheduler``), writing each finished batch to ``out`` as it completes;
-    returns the number of rows written."""
+        on_batch: Callable[[int], None] | None = None, fly: bool = False,
+        noise: float = 0.0, seed: int = 0) -> int:
+    """Plan ``cases`` (and with ``fly`` fly them: :func:`plan_batch`) on Dask (a local
+    cluster of ``workers`` processes on 127.0.0.1, or the cluster at ``scheduler``),
+    writing each finished batch to ``out`` as it completes; returns the rows written."""
+    import dask
     import pyarrow as pa
     import pyarrow.parquet as pq
     from dask.distributed import Client, LocalCluster, as_completed
@@ -220,15 +249,20 @@ def run(text: str, file: str, cases: list[tuple[int, dict]], out: Path,
     if scheduler:
         client = Client(scheduler, timeout=10)
     else:
-        cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1,
-                               threads_per_worker=1, processes=True, host="127.0.0.1",
-                               dashboard_address=None)
+        # Dask's workers set MALLOC_TRIM_THRESHOLD_ (for dataframes that must hand memory
+        # back): it pins glibc's mmap threshold, and planning, which allocates and frees the
+        # same arrays each horizon, ran a fifth slower in them. Not in ours.
+        with dask.config.set({"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_":
+                              None}):
+            cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1,
+                                   threads_per_worker=1, processes=True, host="127.0.0.1",
+                                   dashboard_address=None)
         client = Client(cluster)
     written = 0
     first = max((int(p.stem.split("-")[1]) + 1 for p in out.glob("part-*.parquet")),
                 default=0)
     try:
-        futures = [client.submit(plan_batch, text, file, b, pure=False)
+        futures = [client.submit(plan_batch, text, file, b, fly, noise, seed, pure=False)
                    for b in batches(cases)]
         for k, fut in enumerate(as_completed(futures)):
             rows = fut.result()

@@ -21,6 +21,7 @@ from planner.engine import Candidate, Stop, kernel_params
 from planner.initial import initial_state
 from planner.limits import LIMITS, LimitFailure, LimitTable, feasible, first_failure, margins
 from planner.model import Problem
+from planner.plan import Plan
 
 
 @dataclass(frozen=True)
@@ -35,6 +36,23 @@ class Outcome:
     tightest: dict[str, tuple[str, float]]
     first_failure: LimitFailure | None
     horizons: int
+
+
+# Lanes per kernel call: its (K, 5, 2, M) arrays stay under glibc's 128 KiB mmap threshold
+# (a Dask worker sets MALLOC_TRIM_THRESHOLD_, which pins that threshold, and each larger
+# array would be a fresh mmap and page faults: a quarter slower); 36 paper-size missions.
+MAX_LANES = 144
+
+
+def summarise(plan: Plan) -> Outcome:
+    """The :class:`Outcome` of a plan made alone (:func:`planner.plan`)."""
+    fails = [f for h in plan.decisions for f in h.failures.values() if f is not None]
+    assert plan.stop is not None
+    if plan.stop.failure is not None:
+        fails.insert(0, plan.stop.failure)  # a tie goes to the stop's, as in a batch
+    first = min(fails, key=lambda f: f.t) if fails else None
+    return Outcome(plan.stop, plan.tightest() if plan.horizons else {}, first,
+                   len(plan.decisions))
 
 
 def shape(problem: Problem) -> tuple:
@@ -102,15 +120,18 @@ class _Candidate(Candidate):
 
 
 def plan_many(problems: Sequence[Problem]) -> list[Outcome]:
-    """Plan every problem to its stop, those of one :func:`shape` together; outcomes in
-    the order given."""
+    """Plan every problem to its stop, those of one :func:`shape` together (up to
+    :data:`MAX_LANES` lanes a call); outcomes in the order given."""
     groups: dict[tuple, list[int]] = {}
     for k, p in enumerate(problems):
         groups.setdefault(shape(p), []).append(k)
     out: list[Outcome | None] = [None] * len(problems)
     for members in groups.values():
-        for k, o in zip(members, _plan_group([problems[k] for k in members]), strict=True):
-            out[k] = o
+        size = max(1, MAX_LANES // problems[members[0]].n)
+        for c in range(0, len(members), size):
+            chunk = members[c:c + size]
+            for k, o in zip(chunk, _plan_group([problems[k] for k in chunk]), strict=True):
+                out[k] = o
     return [o for o in out if o is not None]
 
 

@@ -15,16 +15,6 @@ from planner import batch
 from planner.model import PhantomStart
 
 
-def _summary(plan: planner.Plan) -> batch.Outcome:
-    fails = [f for h in plan.decisions for f in h.failures.values() if f is not None]
-    assert plan.stop is not None
-    if plan.stop.failure is not None:
-        fails.insert(0, plan.stop.failure)
-    first = min(fails, key=lambda f: f.t) if fails else None
-    return batch.Outcome(plan.stop, plan.tightest() if plan.horizons else {}, first,
-                         len(plan.decisions))
-
-
 def _variants() -> list[planner.Problem]:
     base = loader.load("paper").problem()
     out = []
@@ -61,7 +51,7 @@ def test_a_batch_plans_each_mission_as_planning_it_alone(vote):
     alone = []
     for p in problems:
         try:
-            alone.append(_summary(planner.plan(p)))
+            alone.append(batch.summarise(planner.plan(p)))
         except planner.PlannerError:
             alone.append(None)
     ok = [p for p, a in zip(problems, alone, strict=True) if a is not None]
@@ -94,5 +84,5 @@ def test_missions_of_different_shapes_are_planned_apart_in_order():
     problems = [base, three, short, three]
     got = batch.plan_many(problems)
     for p, b in zip(problems, got, strict=True):
-        a = _summary(planner.plan(p))
+        a = batch.summarise(planner.plan(p))
         assert b.stop == a.stop and set(b.tightest) == {"phantom", *p.uav_ids}

@@ -71,6 +71,27 @@ def test_a_sweep_plans_every_case_and_an_invalid_one_is_a_row(tmp_path):
     assert refused.code == 2 and "--resume" in refused.err
 
 
+def test_fly_flies_each_plan_against_the_vehicle_model(tmp_path):
+    """--fly: every feasible case flown in-process (the mission's wind, reported-position
+    noise) tracks its plan to within a few metres and holds a coherent track."""
+    out = tmp_path / "f"
+    res = run_cli("sweep", "paper", "--vary", "phantom.heading=0,0.3",
+                  "--vary", "wind.east=-8,0,8", "--fly", "--noise", "0.5", "--workers", "1",
+                  "--out", str(out))
+    assert res.code == 0, res.err
+    rows = _rows(out)
+    assert len(rows) == 6 and all(r["outcome"] == "reached" for r in rows)
+    for r in rows:
+        per_uav = [r[f"tracking:U{i}"] for i in range(1, 5)]
+        assert r["tracking"] == max(per_uav) and 0.3 < r["tracking"] < 4.0, r
+        # 0.5 m of noise at a UAV a tenth of the way out is 5 m at the phantom's range
+        assert 0.0 < r["coherence"] < 25.0, r
+    assert "flown 6: max tracking error median" in res.out
+    assert (out / "flown.png").stat().st_size > 5000
+    assert run_cli("sweep", "paper", "--vary", "phantom.heading=0", "--noise", "1",
+                   "--out", str(tmp_path / "n")).code == 2  # --noise without --fly
+
+
 def _free_port() -> int:
     from mavlink_bridge.link import free_tcp_port
 
@@ -128,4 +149,8 @@ def test_design_widens_the_tightest_uav_margin_and_the_result_plans(tmp_path):
     assert result.stop.kind == "reached"
     tight = min(m for who, (_, m) in result.tightest().items() if who != "phantom")
     assert abs(tight - after) < 1e-3  # as printed, to 3 decimals
+    from mission import simflight
+
+    flown = simflight.fly([better], [result])[0]  # and it flies
+    assert max(flown.tracking.values()) < 3.0 and flown.coherence < 8.0
     assert out.read_text().count("\n") == run_cli("scenario", "show", "paper").out.count("\n")
