@@ -1,6 +1,8 @@
 """Sweep throughput: paper's phantom heading x waypoint, planned on a local Dask cluster
-of 1 and of 2 worker processes; prints cases per second, the wall time of the sweep, and
-the scaling efficiency from 1 to 2 workers.
+of 1 and of 2 worker processes; prints cases per second (each validated and planned),
+the wall time of the sweep, and the scaling efficiency from 1 to 2 workers; first, the
+planning alone in this process (planner.batch.plan_many on the validated missions, one
+core), against planning each mission alone (planner.plan).
 
     python bench/sweep_bench.py [CASES]   (default 2,000; issue 12's target sweep is 10,000)
 """
@@ -20,6 +22,32 @@ from mission import sweep  # noqa: E402
 from mission.loader import read_source  # noqa: E402
 
 
+def planning(text: str, file: str, cases: list) -> None:
+    import tomllib
+
+    import planner
+    from mission.loader import parse_data
+    from planner import batch, kernel
+
+    base = tomllib.loads(text)
+    problems = []
+    for _, values in cases:
+        data = base
+        for key, value in values.items():
+            data = sweep.apply(data, sweep.key_path(key), value, key)
+        problems.append(parse_data(data, file).problem())
+    kernel.warm()
+    t0 = time.perf_counter()
+    batch.plan_many(problems)
+    together = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    for p in problems[:100]:
+        planner.plan(p)
+    alone = (time.perf_counter() - t0) / 100
+    print(f"case=paper_planning missions={len(problems)} batch_per_core_per_s="
+          f"{len(problems) / together:.0f} alone_per_core_per_s={1 / alone:.0f}")
+
+
 def main() -> int:
     n = int(sys.argv[1]) if len(sys.argv) > 1 else 2000
     side = max(int(math.sqrt(n)), 1)
@@ -27,6 +55,7 @@ def main() -> int:
     variations = [sweep.variation(f"phantom.heading=0:0.5:{0.5 / side}"),
                   sweep.variation(f"phantom.waypoints[0].x=50000:70000:{20000 / side}")]
     cases = list(enumerate(sweep.design(variations, 1)))[:n]
+    planning(text, file, cases[:720])
     rates = {}
     for workers in (1, 2):
         with tempfile.TemporaryDirectory() as tmp:

@@ -231,6 +231,45 @@ def altitudes(ys, radar, radar_alt, fixed, zp0, waypoint, z_waypoint, h, climb_m
             z += h * rate
 
 
+_BIG = float(np.finfo(np.float64).max)
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy")
+def _least(a: float, b: float) -> float:
+    """numpy.minimum: NaN if either is."""
+    if math.isnan(a) or math.isnan(b):
+        return math.nan
+    return a if a < b else b
+
+
+@numba.njit(cache=True, error_model="numpy")
+def calm_margins(ys, dys, climbs, v_min, v_max, w_max, inv_radius, f_max, decel_max, tau_max,
+                 climb_max, g_tan_bank, out):
+    """:func:`planner.limits.margins` in calm air, in place: ``out`` (K, 5, 2, M) from
+    ``ys``, ``dys`` (K, 5, 2, M), ``climbs`` (K, 2, M) and the limit table's rows (2, M);
+    the same operations in the same order (the tests hold the two equal), fused."""
+    steps, lanes = ys.shape[0], ys.shape[3]
+    for k in range(steps):
+        for j in range(2):
+            for m in range(lanes):
+                v, w = ys[k, 3, j, m], ys[k, 4, j, m]
+                f, tau, climb = dys[k, 3, j, m], dys[k, 4, j, m], climbs[k, j, m]
+                lo, hi = v_min[j, m], v_max[j, m]
+                out[k, 0, j, m] = _least(v - lo, hi - v) / (0.5 * (hi - lo))
+                by_radius = v * inv_radius[j, m] if inv_radius[j, m] > 0.0 else np.inf
+                bound = _least(_least(w_max[j, m], by_radius), g_tan_bank[j, m] / v)
+                out[k, 1, j, m] = 1.0 - abs(w) / bound
+                out[k, 2, j, m] = 1.0 - -_least(-f / f_max[j, m], f / decel_max[j, m])
+                out[k, 3, j, m] = 1.0 - abs(tau) / tau_max[j, m]
+                out[k, 4, j, m] = 1.0 - abs(climb) / climb_max[j, m]
+                for q in range(5):  # as numpy.nan_to_num(nan=-inf) leaves them
+                    x = out[k, q, j, m]
+                    if math.isnan(x):
+                        out[k, q, j, m] = -np.inf
+                    elif math.isinf(x):
+                        out[k, q, j, m] = _BIG if x > 0 else -_BIG
+
+
 def warm() -> None:
     """Load (or compile, on a new machine) the kernel, so a timed run times planning only."""
     one = np.zeros((2, 5, 2, 1))
@@ -241,3 +280,5 @@ def warm() -> None:
     flat = np.zeros((2, 2, 1))
     altitudes(one, np.zeros((2, 1)), np.zeros(1), np.full(1, np.nan), np.zeros(1),
               wp, np.zeros(1), 0.1, np.full(1, np.inf), np.ones(1), flat, flat.copy())
+    row = np.ones((2, 1))
+    calm_margins(one, one, flat, *([row] * 9), np.empty((2, 5, 2, 1)))

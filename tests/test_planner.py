@@ -197,3 +197,21 @@ def test_the_verification_sees_an_error_of_a_metre(paper_plan):
     plan = dataclasses.replace(paper_plan, horizons=(*paper_plan.horizons[:40], bad,
                                                      *paper_plan.horizons[41:]))
     assert abs(verify(plan).max_error - 1.0) < 0.01
+
+
+def test_the_compiled_calm_margins_equal_the_numpy_ones(paper_plan):
+    """Bit for bit, singular samples included (a NaN or zero speed, an infinite rate)."""
+    from planner import limits
+
+    prob = paper_plan.problem
+    table = limits.LimitTable.build(prob.phantom_limits, prob.uav_limits)
+    h = paper_plan.horizons[30]
+    for k, q, j, m, value in [(0, 0, 0, 0, None), (3, 3, 1, 2, np.nan), (4, 3, 1, 1, 0.0),
+                              (4, 3, 0, 1, -5.0), (2, 4, 1, 3, np.inf)]:
+        ys = h.states.copy()
+        if value is not None:
+            ys[k, q, j, m] = value
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ref = limits.numpy_margins(ys, h.rates, table, (0.0, 0.0), 0.1, h.climbs)
+        got = limits.margins(ys, h.rates, table, (0.0, 0.0), 0.1, h.climbs)
+        np.testing.assert_array_equal(got, ref)
