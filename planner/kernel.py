@@ -281,4 +281,5 @@ def warm() -> None:
     altitudes(one, np.zeros((2, 1)), np.zeros(1), np.full(1, np.nan), np.zeros(1),
               wp, np.zeros(1), 0.1, np.full(1, np.inf), np.ones(1), flat, flat.copy())
     row = np.ones((2, 1))
-    calm_margins(one, one, flat, *([row] * 9), np.empty((2, 5, 2, 1)))
+    calm_margins(one, one, flat, row, row, row, row, row, row, row, row, row,
+                 np.empty((2, 5, 2, 1)))
