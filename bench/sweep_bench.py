@@ -22,12 +22,10 @@ from mission import sweep  # noqa: E402
 from mission.loader import read_source  # noqa: E402
 
 
-def planning(text: str, file: str, cases: list) -> None:
+def _problems(text: str, file: str, cases: list) -> list:
     import tomllib
 
-    import planner
     from mission.loader import parse_data
-    from planner import batch, kernel
 
     base = tomllib.loads(text)
     problems = []
@@ -36,16 +34,41 @@ def planning(text: str, file: str, cases: list) -> None:
         for key, value in values.items():
             data = sweep.apply(data, sweep.key_path(key), value, key)
         problems.append(parse_data(data, file).problem())
+    return problems
+
+
+def _plan_timed(text: str, file: str, cases: list) -> tuple[float, float, int]:
+    """In a worker process: validate ``cases``, then plan them together, timed (unix s)."""
+    from planner import batch, kernel
+
+    problems = _problems(text, file, cases)
     kernel.warm()
-    t0 = time.perf_counter()
+    batch.plan_many(problems[:4])
+    t0 = time.time()
     batch.plan_many(problems)
-    together = time.perf_counter() - t0
+    return t0, time.time(), len(problems)
+
+
+def planning(text: str, file: str, cases: list) -> None:
+    """Planning alone, validation excluded: one core, then two processes at once; and
+    planning each mission alone (planner.plan) on one core."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    import planner
+
+    t0, t1, n = _plan_timed(text, file, cases)
+    one = n / (t1 - t0)
+    with ProcessPoolExecutor(2) as pool:
+        runs = list(pool.map(_plan_timed, [text] * 2, [file] * 2,
+                             [cases[0::2], cases[1::2]]))
+    two = sum(r[2] for r in runs) / (max(r[1] for r in runs) - min(r[0] for r in runs))
+    problems = _problems(text, file, cases[:100])
     t0 = time.perf_counter()
-    for p in problems[:100]:
+    for p in problems:
         planner.plan(p)
-    alone = (time.perf_counter() - t0) / 100
-    print(f"case=paper_planning missions={len(problems)} batch_per_core_per_s="
-          f"{len(problems) / together:.0f} alone_per_core_per_s={1 / alone:.0f}")
+    alone = len(problems) / (time.perf_counter() - t0)
+    print(f"case=paper_planning missions={n} batch_1_core_per_s={one:.0f} "
+          f"batch_2_cores_per_s={two:.0f} alone_1_core_per_s={alone:.0f}")
 
 
 def main() -> int:
@@ -55,7 +78,7 @@ def main() -> int:
     variations = [sweep.variation(f"phantom.heading=0:0.5:{0.5 / side}"),
                   sweep.variation(f"phantom.waypoints[0].x=50000:70000:{20000 / side}")]
     cases = list(enumerate(sweep.design(variations, 1)))[:n]
-    planning(text, file, cases[:720])
+    planning(text, file, cases[:1440])
     rates = {}
     for workers in (1, 2):
         with tempfile.TemporaryDirectory() as tmp:

@@ -31,7 +31,7 @@ import numpy as np
 
 from mission.errors import MissionError
 
-BATCH = 72  # cases per Dask task (two kernel batches of paper-size missions): the task
+BATCH = 144  # cases per Dask task (one kernel batch of paper-size missions): the task
 # overhead is amortised, the kernel loaded once
 _PART = re.compile(r"[A-Za-z_][A-Za-z0-9_]*(?:\[(\d+)\])*")
 _INDEX = re.compile(r"\[(\d+)\]")
@@ -166,7 +166,6 @@ def plan_batch(text: str, file: str, cases: list[tuple[int, dict]], fly: bool = 
     import planner
     from mission.loader import parse_data
     from planner import PlannerError, batch, kernel
-    from planner.initial import initial_state
 
     if not _WARM:
         kernel.warm()
@@ -180,8 +179,7 @@ def plan_batch(text: str, file: str, cases: list[tuple[int, dict]], fly: bool = 
         try:
             for key, value in values.items():
                 data = apply(data, key_path(key), value, key)
-            m = parse_data(data, file)
-            initial_state(m.problem())
+            m = parse_data(data, file)  # the start states too: a case with none is invalid
         except (MissionError, PlannerError) as exc:
             row.update(outcome="invalid", reason=str(exc), t_stop=math.nan)
             continue

@@ -38,10 +38,9 @@ class Outcome:
     horizons: int
 
 
-# Lanes per kernel call: its (K, 5, 2, M) arrays stay under glibc's 128 KiB mmap threshold
-# (a Dask worker sets MALLOC_TRIM_THRESHOLD_, which pins that threshold, and each larger
-# array would be a fresh mmap and page faults: a quarter slower); 36 paper-size missions.
-MAX_LANES = 144
+# Lanes per kernel call (144 paper-size missions): the per-horizon work of a batch is shared
+# by its missions; its arrays are allocated once per batch (see _buffers).
+MAX_LANES = 576
 
 
 def summarise(plan: Plan) -> Outcome:
@@ -119,6 +118,26 @@ class _Candidate(Candidate):
                              self.climbs[..., one])
 
 
+def _buffers(buffers: dict[float, np.ndarray], alpha: float, k: int, m: int, most: int
+             ) -> tuple[np.ndarray, ...]:
+    """C-contiguous arrays for a candidate of ``m`` lanes: states and rates (k, 5, 2, m),
+    altitudes and climb rates (k, 2, m), margins (k, 5, 2, m); carved from one flat buffer
+    per ladder level, kept for the group's every horizon (a horizon's candidates are done
+    with when it ends), so a large batch does not allocate (and, in a Dask worker, mmap)
+    them anew each horizon."""
+    big, small = k * 5 * 2 * m, k * 2 * m
+    flat = buffers.get(alpha)
+    if flat is None:
+        flat = buffers[alpha] = np.empty(3 * k * 5 * 2 * most + 2 * k * 2 * most)
+    sizes = (big, big, small, small, big)
+    shapes = ((k, 5, 2, m), (k, 5, 2, m), (k, 2, m), (k, 2, m), (k, 5, 2, m))
+    out, at = [], 0
+    for size, shp in zip(sizes, shapes, strict=True):
+        out.append(flat[at:at + size].reshape(shp))
+        at += size
+    return tuple(out)
+
+
 def plan_many(problems: Sequence[Problem]) -> list[Outcome]:
     """Plan every problem to its stop, those of one :func:`shape` together (up to
     :data:`MAX_LANES` lanes a call); outcomes in the order given."""
@@ -164,6 +183,7 @@ def _plan_group(problems: list[Problem]) -> list[Outcome]:
     failure: list[LimitFailure | None] = [None] * count
     stops: list[Stop | None] = [None] * count
     t0 = 0.0
+    buffers: dict[float, np.ndarray] = {}
 
     def evaluate(alpha: float, rows: np.ndarray) -> _Candidate:
         """Candidate ``alpha`` for the active missions at positions ``rows``."""
@@ -176,11 +196,8 @@ def _plan_group(problems: list[Problem]) -> list[Outcome]:
         m = len(which) * n
         wp = np.ascontiguousarray(np.repeat(wps[which, waypoint[which]].T, n, axis=1))
         z_wp = np.repeat(wp_alt[which, waypoint[which]], n)
-        ys = np.empty((steps + 1, 5, 2, m))
-        dys = np.empty_like(ys)
+        ys, dys, alts, climbs, out = _buffers(buffers, alpha, steps + 1, m, count * n)
         kernel.integrate(st, ln.radar, np.full(m, alpha), wp, ln.par, h, steps, ys, dys)
-        alts = np.empty((steps + 1, 2, m))
-        climbs = np.empty_like(alts)
         kernel.altitudes(ys, ln.radar, ln.radar_alt, ln.fixed_alt, z0, wp, z_wp, h,
                          ln.climb_max, ln.goal_radius, alts, climbs)
         wind: tuple = ln.wind
@@ -191,7 +208,7 @@ def _plan_group(problems: list[Problem]) -> list[Outcome]:
                 cols = slice(j * n, (j + 1) * n)
                 we[:, cols], wn[:, cols] = problems[which[j]].wind_at(alts[:, 1, cols])
             wind = (we, wn)
-        marg = margins(ys, dys, ln.table, wind, h, climbs)
+        marg = margins(ys, dys, ln.table, wind, h, climbs, out)
         return _Candidate(ys, dys, alts, climbs, marg, feasible(marg).reshape(-1, n), wind,
                           ln.table, rows)
 

@@ -119,14 +119,15 @@ def quantities(ys: np.ndarray, dys: np.ndarray, wind: Wind = (0.0, 0.0),
 
 def margins(ys: np.ndarray, dys: np.ndarray, table: LimitTable,
             wind: Wind = (0.0, 0.0), h: float = 0.0,
-            climbs: np.ndarray | None = None) -> np.ndarray:
+            climbs: np.ndarray | None = None, out: np.ndarray | None = None) -> np.ndarray:
     """Normalised margins (K, 5, 2, M) for samples ``ys``, ``dys`` (K, 5, 2, M), ``h`` s
     apart, the UAVs' air-relative in ``wind``, with climb rates ``climbs`` (K, 2, M). In
-    calm air by the compiled :func:`planner.kernel.calm_margins` (a twentieth of the time),
-    else as :func:`numpy_margins`."""
+    calm air by the compiled :func:`planner.kernel.calm_margins` (a twentieth of the time;
+    into ``out`` if given), else as :func:`numpy_margins`."""
     if not calm(wind):
         return numpy_margins(ys, dys, table, wind, h, climbs)
-    out = np.empty((ys.shape[0], len(LIMITS), *ys.shape[2:]))
+    if out is None:
+        out = np.empty((ys.shape[0], len(LIMITS), *ys.shape[2:]))
     kernel.calm_margins(ys, dys, np.zeros(ys[:, V].shape) if climbs is None else climbs,
                         table.v_min, table.v_max, table.w_max, table.inv_radius,
                         table.f_max, table.decel_max, table.tau_max, table.climb_max,
