@@ -61,11 +61,31 @@ def _deriv(s, xb, yb, alpha, wx, wy, par, out, mode=AUTO):
     """Closed-loop derivative of one lane; ``s`` = (x, y, th, v, w, xi, yi, thi, vi, wi).
     ``mode`` holds the phantom's speed target on one side of its heading threshold (a
     step split at the switch integrates each side with its own law)."""
-    x, y, th, v, w = s[0], s[1], s[2], s[3], s[4]
-    xi, yi, thi, vi, wi = s[5], s[6], s[7], s[8], s[9]
+    _deriv_cs(s, math.cos(s[2]), math.sin(s[2]), math.cos(s[7]), math.sin(s[7]), xb, yb,
+              alpha, wx, wy, par, out, mode)
+
+
+SMALL_TURN = 0.02  # rad: a heading step this small is turned by its Taylor series
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy")
+def _turned(th, c, sn, d):
+    """(cos, sin) of ``th + d`` from those of ``th``: a rotation by the series of ``d``
+    (to its d^7 term: exact in double precision below :data:`SMALL_TURN`), else direct."""
+    if abs(d) > SMALL_TURN:
+        return math.cos(th + d), math.sin(th + d)
+    d2 = d * d
+    cd = 1.0 - d2 * (0.5 - d2 * (1.0 / 24.0 - d2 * (1.0 / 720.0)))
+    sd = d * (1.0 - d2 * (1.0 / 6.0 - d2 * (1.0 / 120.0 - d2 * (1.0 / 5040.0))))
+    return c * cd - sn * sd, sn * cd + c * sd
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _deriv_cs(s, c, sn, ci, si, xb, yb, alpha, wx, wy, par, out, mode):
+    """:func:`_deriv` given the cosines and sines of both headings."""
+    x, y, v, w = s[0], s[1], s[3], s[4]
+    xi, yi, vi, wi = s[5], s[6], s[8], s[9]
     k_w, k_beta, k_v, k_wi = par[0], par[1], par[2], par[3]
-    c, sn = math.cos(th), math.sin(th)
-    ci, si = math.cos(thi), math.sin(thi)
     rx, ry = xi - xb, yi - yb
     px, py = x - xb, y - yb
     h, g = rx * sn - ry * c, rx * c + ry * sn
@@ -113,28 +133,39 @@ def _deriv(s, xb, yb, alpha, wx, wy, par, out, mode=AUTO):
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _heading_gap(s, wx, wy, threshold):
+def _heading_gap(s, wx, wy, threshold, c=math.nan, sn=math.nan):
     """|beta - theta| - threshold of the lane's phantom copy: its zero is the switch of
-    the speed target (from speed_max to speed_min), a jump in the phantom's force."""
-    c, sn = math.cos(s[2]), math.sin(s[2])
+    the speed target (from speed_max to speed_min), a jump in the phantom's force.
+    ``c, sn``: the cosine and sine of its heading, when known."""
+    if math.isnan(c):
+        c, sn = math.cos(s[2]), math.sin(s[2])
     ex, ey = wx - s[0], wy - s[1]
     return abs(math.atan2(ey * c - ex * sn, ex * c + ey * sn)) - threshold
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _rk4(y, h, xb, yb, a, wx, wy, par, mode, out, k1, k2, k3, k4, tmp):
+def _rk4(y, c, sn, ci, si, h, xb, yb, a, wx, wy, par, mode, out, k1, k2, k3, k4, tmp):
     """One classical RK4 step of ``h`` from ``y`` into ``out``, the speed target held by
-    ``mode``; ``k1`` must hold the derivative at ``y`` under that mode already."""
+    ``mode``; ``k1`` must hold the derivative at ``y`` under that mode already, and
+    ``c, sn, ci, si`` the cosines and sines of ``y``'s headings. The stages' headings are
+    turned from those (:func:`_turned`): no cosine or sine is taken in a step's stages."""
     half, sixth = 0.5 * h, h / 6.0
+    th, thi = y[2], y[7]
     for j in range(10):
         tmp[j] = y[j] + half * k1[j]
-    _deriv(tmp, xb, yb, a, wx, wy, par, k2, mode)
+    c2, s2 = _turned(th, c, sn, half * k1[2])
+    ci2, si2 = _turned(thi, ci, si, half * k1[7])
+    _deriv_cs(tmp, c2, s2, ci2, si2, xb, yb, a, wx, wy, par, k2, mode)
     for j in range(10):
         tmp[j] = y[j] + half * k2[j]
-    _deriv(tmp, xb, yb, a, wx, wy, par, k3, mode)
+    c2, s2 = _turned(th, c, sn, half * k2[2])
+    ci2, si2 = _turned(thi, ci, si, half * k2[7])
+    _deriv_cs(tmp, c2, s2, ci2, si2, xb, yb, a, wx, wy, par, k3, mode)
     for j in range(10):
         tmp[j] = y[j] + h * k3[j]
-    _deriv(tmp, xb, yb, a, wx, wy, par, k4, mode)
+    c2, s2 = _turned(th, c, sn, h * k3[2])
+    ci2, si2 = _turned(thi, ci, si, h * k3[7])
+    _deriv_cs(tmp, c2, s2, ci2, si2, xb, yb, a, wx, wy, par, k4, mode)
     for j in range(10):
         out[j] = y[j] + sixth * (k1[j] + 2.0 * (k2[j] + k3[j]) + k4[j])
 
@@ -167,8 +198,9 @@ def integrate(state0, radar, alpha, waypoint, pars, h, steps, ys, dys):
         for q in range(5):
             y[q] = state0[q, 0, lane]
             y[q + 5] = state0[q, 1, lane]
+        c, sn, ci, si = math.cos(y[2]), math.sin(y[2]), math.cos(y[7]), math.sin(y[7])
         for k in range(steps + 1):
-            _deriv(y, xb, yb, a, wx, wy, par, k1, AUTO)
+            _deriv_cs(y, c, sn, ci, si, xb, yb, a, wx, wy, par, k1, AUTO)
             for q in range(5):
                 ys[k, q, 0, lane] = y[q]
                 ys[k, q, 1, lane] = y[q + 5]
@@ -176,22 +208,33 @@ def integrate(state0, radar, alpha, waypoint, pars, h, steps, ys, dys):
                 dys[k, q, 1, lane] = k1[q + 5]
             if k == steps:
                 break
-            g0 = _heading_gap(y, wx, wy, thr)
+            g0 = _heading_gap(y, wx, wy, thr, c, sn)
             side = FAR if g0 > 0.0 else NEAR
-            _rk4(y, h, xb, yb, a, wx, wy, par, side, y1, k1, k2, k3, k4, tmp)
-            if (_heading_gap(y1, wx, wy, thr) > 0.0) != (g0 > 0.0) and a != 0.0:
+            _rk4(y, c, sn, ci, si, h, xb, yb, a, wx, wy, par, side, y1, k1, k2, k3, k4, tmp)
+            # the next step's headings' cosines and sines, taken once
+            c1, s1, ci1, si1 = (math.cos(y1[2]), math.sin(y1[2]), math.cos(y1[7]),
+                                math.sin(y1[7]))
+            if (_heading_gap(y1, wx, wy, thr, c1, s1) > 0.0) != (g0 > 0.0) and a != 0.0:
                 lo, hi = 0.0, h  # the switch lies in (lo, hi]: bisect on the step length
                 for _ in range(40):
                     mid = 0.5 * (lo + hi)
-                    _rk4(y, mid, xb, yb, a, wx, wy, par, side, ya, k1, k2, k3, k4, tmp)
+                    _rk4(y, c, sn, ci, si, mid, xb, yb, a, wx, wy, par, side, ya, k1, k2, k3,
+                         k4, tmp)
                     if (_heading_gap(ya, wx, wy, thr) > 0.0) == (g0 > 0.0):
                         lo = mid
                     else:
                         hi = mid
-                _rk4(y, hi, xb, yb, a, wx, wy, par, side, ya, k1, k2, k3, k4, tmp)
+                _rk4(y, c, sn, ci, si, hi, xb, yb, a, wx, wy, par, side, ya, k1, k2, k3, k4,
+                     tmp)
                 other = NEAR if side == FAR else FAR
-                _deriv(ya, xb, yb, a, wx, wy, par, k1, other)
-                _rk4(ya, h - hi, xb, yb, a, wx, wy, par, other, y1, k1, k2, k3, k4, tmp)
+                ca, sa, cia, sia = (math.cos(ya[2]), math.sin(ya[2]), math.cos(ya[7]),
+                                    math.sin(ya[7]))
+                _deriv_cs(ya, ca, sa, cia, sia, xb, yb, a, wx, wy, par, k1, other)
+                _rk4(ya, ca, sa, cia, sia, h - hi, xb, yb, a, wx, wy, par, other, y1, k1, k2,
+                     k3, k4, tmp)
+                c1, s1, ci1, si1 = (math.cos(y1[2]), math.sin(y1[2]), math.cos(y1[7]),
+                                    math.sin(y1[7]))
+            c, sn, ci, si = c1, s1, ci1, si1
             for j in range(10):
                 y[j] = y1[j]
 
