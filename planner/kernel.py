@@ -61,8 +61,8 @@ def _deriv(s, xb, yb, alpha, wx, wy, par, out, mode=AUTO):
     """Closed-loop derivative of one lane; ``s`` = (x, y, th, v, w, xi, yi, thi, vi, wi).
     ``mode`` holds the phantom's speed target on one side of its heading threshold (a
     step split at the switch integrates each side with its own law)."""
-    _deriv_cs(s, math.cos(s[2]), math.sin(s[2]), math.cos(s[7]), math.sin(s[7]), xb, yb,
-              alpha, wx, wy, par, out, mode)
+    _deriv_cs(s, math.cos(s[2]), math.sin(s[2]), math.cos(s[7]), math.sin(s[7]), math.nan,
+              math.nan, math.nan, xb, yb, alpha, wx, wy, par, out, mode)
 
 
 SMALL_TURN = 0.02  # rad: a heading step this small is turned by its Taylor series
@@ -80,9 +80,31 @@ def _turned(th, c, sn, d):
     return c * cd - sn * sd, sn * cd + c * sd
 
 
+@numba.njit(cache=True, inline="always", error_model="numpy")
+def _near_angle(err0, m0, n0, m, n):
+    """``atan2(n, m)`` given ``err0 = atan2(n0, m0)`` of a nearby direction: ``err0`` plus
+    the small angle between the two (the arctangent series of its tangent, to its t^9 term:
+    exact in double precision below :data:`SMALL_TURN`), wrapped to (-pi, pi]; direct when
+    not near, or ``err0`` is NaN (none)."""
+    cross, dot = m0 * n - n0 * m, m0 * m + n0 * n
+    if math.isnan(err0) or not (dot > 0.0 and abs(cross) < SMALL_TURN * dot):
+        return math.atan2(n, m)
+    t = cross / dot
+    t2 = t * t
+    err = err0 + t * (1.0 - t2 * (1.0 / 3.0 - t2 * (0.2 - t2 * (1.0 / 7.0 - t2 * (1.0 / 9.0)))))
+    if err > math.pi:
+        err -= 2.0 * math.pi
+    elif err <= -math.pi:
+        err += 2.0 * math.pi
+    return err
+
+
 @numba.njit(cache=True, error_model="numpy")
-def _deriv_cs(s, c, sn, ci, si, xb, yb, alpha, wx, wy, par, out, mode):
-    """:func:`_deriv` given the cosines and sines of both headings."""
+def _deriv_cs(s, c, sn, ci, si, m0, n0, err0, xb, yb, alpha, wx, wy, par, out, mode):
+    """:func:`_deriv` given the cosines and sines of both headings, and ``(m0, n0, err0)``
+    of a nearby state's goal direction (NaN: none; see :func:`_near_angle`). Returns this
+    state's ``(m, n, err)``: the goal's along and cross components in the phantom's frame
+    and its bearing from the heading."""
     x, y, v, w = s[0], s[1], s[3], s[4]
     xi, yi, vi, wi = s[5], s[6], s[8], s[9]
     k_w, k_beta, k_v, k_wi = par[0], par[1], par[2], par[3]
@@ -96,7 +118,7 @@ def _deriv_cs(s, c, sn, ci, si, xb, yb, alpha, wx, wy, par, out, mode):
     ex, ey = wx - x, wy - y
     d2 = ex * ex + ey * ey
     n, m = ey * c - ex * sn, ex * c + ey * sn
-    err = math.atan2(n, m)
+    err = _near_angle(err0, m0, n0, m, n)
     beta_dot = v * n / d2
     far = abs(err) > par[9] if mode == AUTO else mode == FAR
     v_d = par[4] if far else par[5]
@@ -130,6 +152,15 @@ def _deriv_cs(s, c, sn, ci, si, xb, yb, alpha, wx, wy, par, out, mode):
     out[7] = wi
     out[8] = vi_dot
     out[9] = k_wi * (wi_d - wi) + wi_d_dot
+    return m, n, err
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy")
+def _goal(s, c, sn, wx, wy):
+    """The goal direction of the lane's phantom copy, as :func:`_deriv_cs` returns it."""
+    ex, ey = wx - s[0], wy - s[1]
+    m, n = ex * c + ey * sn, ey * c - ex * sn
+    return m, n, math.atan2(n, m)
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -144,28 +175,31 @@ def _heading_gap(s, wx, wy, threshold, c=math.nan, sn=math.nan):
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _rk4(y, c, sn, ci, si, h, xb, yb, a, wx, wy, par, mode, out, k1, k2, k3, k4, tmp):
+def _rk4(y, c, sn, ci, si, m0, n0, e0, h, xb, yb, a, wx, wy, par, mode, out, k1, k2, k3,
+         k4, tmp):
     """One classical RK4 step of ``h`` from ``y`` into ``out``, the speed target held by
-    ``mode``; ``k1`` must hold the derivative at ``y`` under that mode already, and
-    ``c, sn, ci, si`` the cosines and sines of ``y``'s headings. The stages' headings are
-    turned from those (:func:`_turned`): no cosine or sine is taken in a step's stages."""
+    ``mode``; ``k1`` must hold the derivative at ``y`` under that mode already, ``c, sn,
+    ci, si`` the cosines and sines of ``y``'s headings and ``m0, n0, e0`` its goal direction
+    (as :func:`_deriv_cs` returns it). The stages' headings are turned from those
+    (:func:`_turned`) and their goal bearings found near ``y``'s (:func:`_near_angle`): no
+    cosine, sine or arctangent is taken in a step's stages."""
     half, sixth = 0.5 * h, h / 6.0
     th, thi = y[2], y[7]
     for j in range(10):
         tmp[j] = y[j] + half * k1[j]
     c2, s2 = _turned(th, c, sn, half * k1[2])
     ci2, si2 = _turned(thi, ci, si, half * k1[7])
-    _deriv_cs(tmp, c2, s2, ci2, si2, xb, yb, a, wx, wy, par, k2, mode)
+    _deriv_cs(tmp, c2, s2, ci2, si2, m0, n0, e0, xb, yb, a, wx, wy, par, k2, mode)
     for j in range(10):
         tmp[j] = y[j] + half * k2[j]
     c2, s2 = _turned(th, c, sn, half * k2[2])
     ci2, si2 = _turned(thi, ci, si, half * k2[7])
-    _deriv_cs(tmp, c2, s2, ci2, si2, xb, yb, a, wx, wy, par, k3, mode)
+    _deriv_cs(tmp, c2, s2, ci2, si2, m0, n0, e0, xb, yb, a, wx, wy, par, k3, mode)
     for j in range(10):
         tmp[j] = y[j] + h * k3[j]
     c2, s2 = _turned(th, c, sn, h * k3[2])
     ci2, si2 = _turned(thi, ci, si, h * k3[7])
-    _deriv_cs(tmp, c2, s2, ci2, si2, xb, yb, a, wx, wy, par, k4, mode)
+    _deriv_cs(tmp, c2, s2, ci2, si2, m0, n0, e0, xb, yb, a, wx, wy, par, k4, mode)
     for j in range(10):
         out[j] = y[j] + sixth * (k1[j] + 2.0 * (k2[j] + k3[j]) + k4[j])
 
@@ -199,8 +233,10 @@ def integrate(state0, radar, alpha, waypoint, pars, h, steps, ys, dys):
             y[q] = state0[q, 0, lane]
             y[q + 5] = state0[q, 1, lane]
         c, sn, ci, si = math.cos(y[2]), math.sin(y[2]), math.cos(y[7]), math.sin(y[7])
+        m0 = n0 = e0 = math.nan  # the goal direction at y: none yet
         for k in range(steps + 1):
-            _deriv_cs(y, c, sn, ci, si, xb, yb, a, wx, wy, par, k1, AUTO)
+            m0, n0, e0 = _deriv_cs(y, c, sn, ci, si, m0, n0, e0, xb, yb, a, wx, wy, par, k1,
+                                   AUTO)
             for q in range(5):
                 ys[k, q, 0, lane] = y[q]
                 ys[k, q, 1, lane] = y[q + 5]
@@ -208,33 +244,38 @@ def integrate(state0, radar, alpha, waypoint, pars, h, steps, ys, dys):
                 dys[k, q, 1, lane] = k1[q + 5]
             if k == steps:
                 break
-            g0 = _heading_gap(y, wx, wy, thr, c, sn)
+            g0 = abs(e0) - thr  # _heading_gap at y
             side = FAR if g0 > 0.0 else NEAR
-            _rk4(y, c, sn, ci, si, h, xb, yb, a, wx, wy, par, side, y1, k1, k2, k3, k4, tmp)
-            # the next step's headings' cosines and sines, taken once
+            _rk4(y, c, sn, ci, si, m0, n0, e0, h, xb, yb, a, wx, wy, par, side, y1, k1, k2,
+                 k3, k4, tmp)
+            # the next step's headings' cosines and sines and goal direction, taken once
             c1, s1, ci1, si1 = (math.cos(y1[2]), math.sin(y1[2]), math.cos(y1[7]),
                                 math.sin(y1[7]))
-            if (_heading_gap(y1, wx, wy, thr, c1, s1) > 0.0) != (g0 > 0.0) and a != 0.0:
+            m1, n1, e1 = _goal(y1, c1, s1, wx, wy)
+            if (abs(e1) - thr > 0.0) != (g0 > 0.0) and a != 0.0:
                 lo, hi = 0.0, h  # the switch lies in (lo, hi]: bisect on the step length
                 for _ in range(40):
                     mid = 0.5 * (lo + hi)
-                    _rk4(y, c, sn, ci, si, mid, xb, yb, a, wx, wy, par, side, ya, k1, k2, k3,
-                         k4, tmp)
+                    _rk4(y, c, sn, ci, si, m0, n0, e0, mid, xb, yb, a, wx, wy, par, side, ya,
+                         k1, k2, k3, k4, tmp)
                     if (_heading_gap(ya, wx, wy, thr) > 0.0) == (g0 > 0.0):
                         lo = mid
                     else:
                         hi = mid
-                _rk4(y, c, sn, ci, si, hi, xb, yb, a, wx, wy, par, side, ya, k1, k2, k3, k4,
-                     tmp)
+                _rk4(y, c, sn, ci, si, m0, n0, e0, hi, xb, yb, a, wx, wy, par, side, ya, k1,
+                     k2, k3, k4, tmp)
                 other = NEAR if side == FAR else FAR
                 ca, sa, cia, sia = (math.cos(ya[2]), math.sin(ya[2]), math.cos(ya[7]),
                                     math.sin(ya[7]))
-                _deriv_cs(ya, ca, sa, cia, sia, xb, yb, a, wx, wy, par, k1, other)
-                _rk4(ya, ca, sa, cia, sia, h - hi, xb, yb, a, wx, wy, par, other, y1, k1, k2,
-                     k3, k4, tmp)
+                ma, na, ea = _deriv_cs(ya, ca, sa, cia, sia, math.nan, math.nan, math.nan,
+                                       xb, yb, a, wx, wy, par, k1, other)
+                _rk4(ya, ca, sa, cia, sia, ma, na, ea, h - hi, xb, yb, a, wx, wy, par, other,
+                     y1, k1, k2, k3, k4, tmp)
                 c1, s1, ci1, si1 = (math.cos(y1[2]), math.sin(y1[2]), math.cos(y1[7]),
                                     math.sin(y1[7]))
+                m1, n1, e1 = _goal(y1, c1, s1, wx, wy)
             c, sn, ci, si = c1, s1, ci1, si1
+            m0, n0, e0 = m1, n1, e1
             for j in range(10):
                 y[j] = y1[j]
 
