@@ -557,14 +557,18 @@ def _serve_on(served) -> None:
 
 
 class Progress:
-    """A progress bar on stderr for long batch work (reading a log), a terminal only:
-    redrawn at most 5 times a second, cleared when done."""
+    """A progress bar on stderr for long batch work (reading a log, a sweep), a terminal
+    only: redrawn at most 5 times a second, cleared when done. Given the ``total`` count of
+    ``unit``, it shows the rate and the time left too."""
 
-    def __init__(self, label: str, out=sys.stderr) -> None:
-        self.label, self.out = label, out
+    def __init__(self, label: str, out=sys.stderr, total: int | None = None,
+                 unit: str = "") -> None:
+        self.label, self.out, self.total, self.unit = label, out, total, unit
         self.tty = bool(getattr(out, "isatty", lambda: False)())
         self._last = 0.0
+        self._start = time.monotonic()
         self._shown = False
+        self._width = 0
 
     def __call__(self, fraction: float) -> None:
         now = time.monotonic()
@@ -572,14 +576,21 @@ class Progress:
             return
         self._last, self._shown = now, True
         width = 30
-        filled = int(width * min(max(fraction, 0.0), 1.0))
-        self.out.write(f"\r{self.label} [{'#' * filled}{'.' * (width - filled)}] "
-                       f"{100 * fraction:3.0f}%")
+        fraction = min(max(fraction, 0.0), 1.0)
+        filled = int(width * fraction)
+        line = f"{self.label} [{'#' * filled}{'.' * (width - filled)}] {100 * fraction:3.0f}%"
+        elapsed = now - self._start
+        if self.total and fraction > 0 and elapsed > 0:
+            left = int(elapsed * (1.0 - fraction) / fraction)
+            line += (f", {fraction * self.total / elapsed:,.0f} {self.unit}/s, "
+                     f"{left // 60}:{left % 60:02d} left")
+        self._width = max(self._width, len(line))
+        self.out.write("\r" + line.ljust(self._width))
         self.out.flush()
 
     def done(self) -> None:
         if self._shown:
-            self.out.write("\r" + " " * (len(self.label) + 40) + "\r")
+            self.out.write("\r" + " " * self._width + "\r")
             self.out.flush()
 
 
@@ -794,7 +805,7 @@ def _sweep(args: argparse.Namespace) -> int:
     print(f"sweep {file}: {len(cases)} cases ({len(done)} done before), "
           f"{len(variations)} varied keys, on " + (args.scheduler or
                                                  f"{args.workers or os.cpu_count()} local workers"))
-    bar = Progress(f"sweep {len(todo)} cases")
+    bar = Progress(f"sweep {len(todo)} cases", total=len(todo), unit="cases")
     finished = [0]
     t0 = time.perf_counter()
 

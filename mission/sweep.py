@@ -10,9 +10,11 @@ scrambled Sobol sequence (scipy.stats.qmc, seeded), and every grid point takes e
 
 Every case is a row: the varied values, its outcome (``reached``, ``max_time``,
 ``infeasible``, or ``invalid`` with the mission error), the stop time, the tightest margin
-per vehicle and the limit it belongs to, and the first limit failure; with ``fly``, each
-plan flown in-process against the simulator's vehicle model (:mod:`mission.simflight`) adds
-every UAV's largest tracking error and the largest coherence spread. A killed sweep keeps
+per vehicle and the limit it belongs to (``margin:U1``, ``limit:U1``), the least margin of
+every limit of every vehicle (``margin:U1:turn_rate``), and the first limit failure; with
+``fly``, each plan flown in-process against the simulator's vehicle model
+(:mod:`mission.simflight`) adds every UAV's largest tracking error and the largest
+coherence spread. A killed sweep keeps
 the batches it finished (``part-*.parquet``); ``resume`` skips their cases.
 """
 
@@ -191,12 +193,15 @@ def plan_batch(text: str, file: str, cases: list[tuple[int, dict]], fly: bool = 
         results = [batch.summarise(p) for p in plans]
     else:
         results = batch.plan_many(problems)
-    for row, result in zip(planned, results, strict=True):
+    for row, m, result in zip(planned, missions, results, strict=True):
         stop = result.stop
         row.update(outcome=stop.kind, reason=stop.message, t_stop=stop.t)
         for who, (limit, margin) in result.tightest.items():
             row[f"margin:{who}"] = float(margin)
             row[f"limit:{who}"] = limit
+        for who, per in result.by_limit([u.id for u in m.uavs]).items():
+            for limit, margin in per.items():
+                row[f"margin:{who}:{limit}"] = margin
         row["margin"] = min((m for _, m in result.tightest.values()), default=math.nan)
         first = result.first_failure
         row["first_failure"] = first.describe() if first else ""

@@ -30,12 +30,23 @@ class Outcome:
     each UAV id) its least normalised margin over the flown horizons and the limit it
     belongs to (as :meth:`planner.plan.Plan.tightest`; empty if no horizon was flown);
     ``first_failure``: the earliest limit any vehicle broke under the team-goal controls
-    (flown or not), or the stop's, or ``None``; ``horizons`` planned."""
+    (flown or not), or the stop's, or ``None``; ``horizons`` planned; ``margins`` every
+    limit's least margin over the flown horizons, per vehicle (``None`` if none was flown)."""
 
     stop: Stop
     tightest: dict[str, tuple[str, float]]
     first_failure: LimitFailure | None
     horizons: int
+    margins: np.ndarray | None = None  # (5, 2, N): the least of each limit, vehicle, lane
+
+    def by_limit(self, uav_ids: Sequence[str]) -> dict[str, dict[str, float]]:
+        """Per vehicle (``phantom``, each UAV id), its least margin of each limit."""
+        if self.margins is None:
+            return {}
+        out = {"phantom": {lim: float(self.margins[k, 0].min()) for k, lim in enumerate(LIMITS)}}
+        for i, uid in enumerate(uav_ids):
+            out[uid] = {lim: float(self.margins[k, 1, i]) for k, lim in enumerate(LIMITS)}
+        return out
 
 
 # Lanes per kernel call (144 paper-size missions): the per-horizon work of a batch is shared
@@ -50,8 +61,9 @@ def summarise(plan: Plan) -> Outcome:
     if plan.stop.failure is not None:
         fails.insert(0, plan.stop.failure)  # a tie goes to the stop's, as in a batch
     first = min(fails, key=lambda f: f.t) if fails else None
+    least = np.stack([h.margins for h in plan.horizons]).min(axis=0) if plan.horizons else None
     return Outcome(plan.stop, plan.tightest() if plan.horizons else {}, first,
-                   len(plan.decisions))
+                   len(plan.decisions), least)
 
 
 def shape(problem: Problem) -> tuple:
@@ -304,5 +316,6 @@ def _plan_group(problems: list[Problem]) -> list[Outcome]:
             table["phantom"] = (LIMITS[int(np.argmin(ph))], float(ph.min()))
             for i, uid in enumerate(p.uav_ids):
                 table[uid] = (LIMITS[int(np.argmin(marg[:, 1, i]))], float(marg[:, 1, i].min()))
-        out.append(Outcome(stop, table, failure[k], int(planned[k])))
+        out.append(Outcome(stop, table, failure[k], int(planned[k]),
+                           tight[k] if flown[k] else None))
     return out

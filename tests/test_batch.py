@@ -68,6 +68,9 @@ def test_a_batch_plans_each_mission_as_planning_it_alone(vote):
         for who, (limit, margin) in a.tightest.items():
             assert b.tightest[who][0] == limit
             assert b.tightest[who][1] == pytest.approx(margin, abs=1e-12)
+        assert (a.margins is None) == (b.margins is None)
+        if a.margins is not None:
+            np.testing.assert_allclose(b.margins, a.margins, rtol=0, atol=1e-12)
     # the variants reach every kind of stop, and some break a limit on the way
     assert kinds == {"reached", "max_time", "infeasible"}
     assert sum(a is not None and a.first_failure is not None for a in alone) >= 2

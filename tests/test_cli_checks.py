@@ -105,3 +105,20 @@ def test_progress_bar_on_a_terminal_only(tmp_path):
     assert "replaying f.mcap [" in tty.getvalue() and " 50%" in tty.getvalue()
     assert tty.getvalue().endswith("\r")  # cleared
     assert pipe.getvalue() == ""  # a pipe or a file gets no bar
+
+
+def test_a_counted_progress_bar_shows_its_rate_and_time_left(monkeypatch):
+    import io
+
+    from mission import cli
+
+    class Tty(io.StringIO):
+        def isatty(self) -> bool:
+            return True
+
+    clock = iter([100.0, 110.0])  # made at t=100; a quarter done 10 s later
+    monkeypatch.setattr(cli.time, "monotonic", lambda: next(clock))
+    out = Tty()
+    bar = cli.Progress("sweep 400 cases", out=out, total=400, unit="cases")
+    bar(0.25)
+    assert " 25%, 10 cases/s, 0:30 left" in out.getvalue()

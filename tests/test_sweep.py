@@ -56,6 +56,13 @@ def test_a_sweep_plans_every_case_and_an_invalid_one_is_a_row(tmp_path):
                                  for r in bad)
     good = [r for r in rows if r["outcome"] != "invalid"]
     assert all(r["outcome"] == "reached" and r["margin"] >= -TOLERANCE for r in good)
+    for r in good:  # every limit's least margin, per vehicle; the tightest is their least
+        for who in ("phantom", "U1", "U2", "U3", "U4"):
+            per = {lim: r[f"margin:{who}:{lim}"] for lim in
+                   ("speed", "turn_rate", "force", "torque", "climb_rate")}
+            assert r[f"margin:{who}"] == min(per.values())
+            assert per[r[f"limit:{who}"]] == r[f"margin:{who}"]
+    assert all(r["margin:phantom:turn_rate"] is not None for r in good)
     assert "feasible (reached the last waypoint): 3 of 6" in res.out
     index = (out / "index.html").read_text()
     assert "6 cases, feasible 50.0 %" in index and "map_0.png" in index
