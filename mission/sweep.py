@@ -269,7 +269,11 @@ def run(text: str, file: str, cases: list[tuple[int, dict]], out: Path,
                    for b in batches(cases)]
         for k, fut in enumerate(as_completed(futures)):
             rows = fut.result()
-            pq.write_table(pa.Table.from_pylist(rows), out / f"part-{first + k:05d}.parquet")
+            # every row with every column of the batch (pyarrow takes the columns from the
+            # first row alone, and an invalid case has no margins)
+            keys = dict.fromkeys(key for row in rows for key in row)
+            table = pa.Table.from_pylist([{key: row.get(key) for key in keys} for row in rows])
+            pq.write_table(table, out / f"part-{first + k:05d}.parquet")
             written += len(rows)
             if on_batch is not None:
                 on_batch(len(rows))

@@ -5,8 +5,9 @@ not bound by the per-horizon Python work of planning each alone.
 Each mission keeps its own radars, limits, gains, waypoints, wind and stop; the team's vote
 is taken within each mission's lanes; a mission leaves the batch when it stops. The result
 per mission is what a study needs of a plan (:class:`Outcome`: the stop, the tightest
-margin per vehicle and the first limit failure), the same as :func:`planner.plan` gives
-(the tests hold the two to each other), without the trajectories.
+margin per vehicle, every limit's least margin and the first limit failure), the same as
+:func:`planner.plan` gives (the tests hold the two to each other), without the
+trajectories.
 """
 
 from __future__ import annotations

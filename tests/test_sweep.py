@@ -46,10 +46,10 @@ def _rows(out: Path) -> list[dict]:
 def test_a_sweep_plans_every_case_and_an_invalid_one_is_a_row(tmp_path):
     out = tmp_path / "s"
     res = run_cli("sweep", "paper", "--vary", "phantom.heading=0:0.3:0.1",
-                  "--vary", "uavs[0].los_fraction=0.3,1.5", "--workers", "1",
+                  "--vary", "uavs[0].los_fraction=1.5,0.3", "--workers", "1",
                   "--out", str(out))
     assert res.code == 0, res.err
-    rows = _rows(out)
+    rows = _rows(out)  # the first case is invalid: the others keep every column
     assert [r["case"] for r in rows] == list(range(6))
     bad = [r for r in rows if r["vary:uavs[0].los_fraction"] == 1.5]
     assert len(bad) == 3 and all(r["outcome"] == "invalid" and "los_fraction" in r["reason"]
@@ -69,7 +69,7 @@ def test_a_sweep_plans_every_case_and_an_invalid_one_is_a_row(tmp_path):
     assert (out / "map_0.png").stat().st_size > 5000
     # resumed: nothing left to do, nothing duplicated
     again = run_cli("sweep", "paper", "--vary", "phantom.heading=0:0.3:0.1",
-                    "--vary", "uavs[0].los_fraction=0.3,1.5", "--workers", "1",
+                    "--vary", "uavs[0].los_fraction=1.5,0.3", "--workers", "1",
                     "--out", str(out), "--resume")
     assert again.code == 0 and "6 cases (6 done before)" in again.out
     assert len(_rows(out)) == 6
@@ -83,10 +83,12 @@ def test_fly_flies_each_plan_against_the_vehicle_model(tmp_path):
     noise) tracks its plan to within a few metres and holds a coherent track."""
     out = tmp_path / "f"
     res = run_cli("sweep", "paper", "--vary", "phantom.heading=0,0.3",
-                  "--vary", "wind.east=-8,0,8", "--fly", "--noise", "0.5", "--workers", "1",
-                  "--out", str(out))
+                  "--vary", "wind.east=-800,-8,0,8", "--fly", "--noise", "0.5", "--workers",
+                  "1", "--out", str(out))
     assert res.code == 0, res.err
     rows = _rows(out)
+    assert rows[0]["outcome"] == "invalid" and rows[0]["tracking"] is None  # no wind of 800
+    rows = [r for r in rows if r["vary:wind.east"] != -800]
     assert len(rows) == 6 and all(r["outcome"] == "reached" for r in rows)
     for r in rows:
         per_uav = [r[f"tracking:U{i}"] for i in range(1, 5)]
