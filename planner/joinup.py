@@ -51,6 +51,9 @@ def dubins(start: Pose, goal: Pose, radius: float) -> tuple[Segment, ...]:
     a, b = _mod2pi(start.heading - theta), _mod2pi(goal.heading - theta)
     sa, ca, sb, cb = math.sin(a), math.cos(a), math.sin(b), math.cos(b)
     cab = math.cos(a - b)
+    # 2 - 2 cos(a - b), without the cancellation (a goal a few um ahead on the same heading
+    # had its straight leg lengthened by 2e-16 / d: 7 um in 10)
+    gap = 4.0 * math.sin(0.5 * (a - b)) ** 2
     best: tuple[float, tuple[tuple[int, float], ...]] | None = None
 
     def consider(word: str, t: float, p: float, q: float) -> None:
@@ -60,20 +63,20 @@ def dubins(start: Pose, goal: Pose, radius: float) -> tuple[Segment, ...]:
             turns = {"L": 1, "S": 0, "R": -1}
             best = (total, tuple((turns[c], v) for c, v in zip(word, (t, p, q), strict=True)))
 
-    p2 = 2 + d * d - 2 * cab + 2 * d * (sa - sb)  # LSL
+    p2 = d * d + gap + 2 * d * (sa - sb)  # LSL
     if p2 >= 0:
         tmp = math.atan2(cb - ca, d + sa - sb)
         consider("LSL", _mod2pi(tmp - a), math.sqrt(p2), _mod2pi(b - tmp))
-    p2 = 2 + d * d - 2 * cab + 2 * d * (sb - sa)  # RSR
+    p2 = d * d + gap + 2 * d * (sb - sa)  # RSR
     if p2 >= 0:
         tmp = math.atan2(ca - cb, d - sa + sb)
         consider("RSR", _mod2pi(a - tmp), math.sqrt(p2), _mod2pi(tmp - b))
-    p2 = -2 + d * d + 2 * cab + 2 * d * (sa + sb)  # LSR
+    p2 = d * d - gap + 2 * d * (sa + sb)  # LSR
     if p2 >= 0:
         p = math.sqrt(p2)
         tmp = math.atan2(-ca - cb, d + sa + sb) - math.atan2(-2.0, p)
         consider("LSR", _mod2pi(tmp - a), p, _mod2pi(tmp - b))
-    p2 = -2 + d * d + 2 * cab - 2 * d * (sa + sb)  # RSL
+    p2 = d * d - gap - 2 * d * (sa + sb)  # RSL
     if p2 >= 0:
         p = math.sqrt(p2)
         tmp = math.atan2(ca + cb, d - sa - sb) - math.atan2(2.0, p)

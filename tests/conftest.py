@@ -49,8 +49,9 @@ def paper_text() -> str:
     return scenarios.text("paper")
 
 
-# Property tests explore at random on a developer's machine; in CI they run a fixed set
-# of examples, so a green run is reproducible.
-if os.environ.get("CI"):
-    settings.register_profile("ci", derandomize=True, deadline=None)
-    settings.load_profile("ci")
+# Property tests run a fixed set of examples, so that a green run is reproducible (a fresh
+# machine, CI); PHANTOM_HYPOTHESIS=explore draws new ones at random, to look for bugs.
+settings.register_profile("fixed", derandomize=True, deadline=None)
+settings.register_profile("explore", deadline=None)
+settings.load_profile("explore" if os.environ.get("PHANTOM_HYPOTHESIS") == "explore"
+                      else "fixed")

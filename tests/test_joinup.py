@@ -25,6 +25,7 @@ def _end(start: Pose, segments) -> Pose:
 @settings(max_examples=300)
 @given(pose, pose, st.floats(30, 800))
 @example(Pose(0.0, 0.0, 1e-5), Pose(0.0, 1e-5, 1e-5), 475.0)  # a CCC word at its boundary
+@example(Pose(0.0, 1e-5, 0.0), Pose(1e-5, 1e-5, 0.0), 672.0)  # 10 um ahead: 2 - 2 cos 0
 def test_a_dubins_path_ends_at_the_goal_pose_and_is_no_longer_than_a_detour(a, b, r):
     segs = joinup.dubins(a, b, r)
     end = _end(a, segs)
