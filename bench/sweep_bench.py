@@ -25,16 +25,8 @@ from mission.loader import read_source  # noqa: E402
 def _problems(text: str, file: str, cases: list) -> list:
     import tomllib
 
-    from mission.loader import parse_data
-
     base = tomllib.loads(text)
-    problems = []
-    for _, values in cases:
-        data = base
-        for key, value in values.items():
-            data = sweep.apply(data, sweep.key_path(key), value, key)
-        problems.append(parse_data(data, file).problem())
-    return problems
+    return [sweep.variant(base, file, values).problem() for _, values in cases]
 
 
 def _plan_timed(text: str, file: str, cases: list) -> tuple[float, float, int]:

@@ -28,10 +28,11 @@ def _axis(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return idx, 0.5 * (edges[:-1] + edges[1:])
 
 
-def _save(fig, path: Path) -> None:
+def _save(fig, path: Path) -> Path:
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
+    return path
 
 
 def render(rows: list[dict], out: Path, title: str) -> list[Path]:
@@ -53,9 +54,7 @@ def render(rows: list[dict], out: Path, title: str) -> list[Path]:
         im = ax.pcolormesh(ca, cb, frac, vmin=0, vmax=1, cmap="RdYlGn", shading="nearest")
         fig.colorbar(im, ax=ax, label="feasible fraction")
         ax.set(xlabel=a[5:], ylabel=b[5:], title=f"Feasible: {a[5:]} x {b[5:]}")
-        path = out / f"map_{len(figures)}.png"
-        _save(fig, path)
-        figures.append(path)
+        figures.append(_save(fig, out / f"map_{len(figures)}.png"))
     margins = np.array([r.get("margin") for r in rows if r["outcome"] == "reached"
                         and r.get("margin") is not None], float)
     margins = margins[np.isfinite(margins)]
@@ -64,9 +63,7 @@ def render(rows: list[dict], out: Path, title: str) -> list[Path]:
         ax.hist(margins, bins=30, color="tab:green")
         ax.set(xlabel="tightest limit margin (0 = on the bound)", ylabel="cases",
                title="Tightest margin of the feasible cases")
-        path = out / "margins.png"
-        _save(fig, path)
-        figures.append(path)
+        figures.append(_save(fig, out / "margins.png"))
     flown = [r for r in rows if r.get("tracking") is not None
              and np.isfinite(r["tracking"])]
     if flown:  # --fly: how closely the vehicle model flew the plans, and the track's coherence
@@ -76,9 +73,7 @@ def render(rows: list[dict], out: Path, title: str) -> list[Path]:
                 title="Tracking, flown")
         ax2.hist([r["coherence"] for r in flown], bins=30, color="tab:purple")
         ax2.set(xlabel="largest coherence spread (m)", title="Coherence, flown")
-        path = out / "flown.png"
-        _save(fig, path)
-        figures.append(path)
+        figures.append(_save(fig, out / "flown.png"))
     classes: dict[str, int] = {}
     for r in rows:
         label = r.get("failure_class") or ("invalid" if r["outcome"] == "invalid" else "")
@@ -89,9 +84,7 @@ def render(rows: list[dict], out: Path, title: str) -> list[Path]:
         fig, ax = plt.subplots(figsize=(7, 0.6 + 0.35 * len(items)))
         ax.barh([k for k, _ in items][::-1], [v for _, v in items][::-1], color="tab:red")
         ax.set(xlabel="cases", title="First failures (vehicle, limit), and invalid cases")
-        path = out / "failures.png"
-        _save(fig, path)
-        figures.append(path)
+        figures.append(_save(fig, out / "failures.png"))
     outcomes: dict[str, int] = {}
     for r in rows:
         outcomes[r["outcome"]] = outcomes.get(r["outcome"], 0) + 1

@@ -97,7 +97,7 @@ def fly(missions: Sequence[Mission], plans: Sequence[Plan], noise: float = 0.0,
         refs[:len(times), cols], refs[len(times):, cols] = uavs, uavs[-1]
         phantom[:len(times), k], phantom[len(times):, k] = ph, ph[-1]
         valid[:len(times), cols] = True
-    radars = np.concatenate([m.problem().radars for m in missions])  # (N, 2)
+    radars = np.concatenate([p.problem.radars for p in plans])  # (N, 2)
     owner = np.repeat(np.arange(len(missions)), sizes)
     same = len(set(sizes)) == 1
     cmd = V.Command.idle(len(vehicles), state.alt)

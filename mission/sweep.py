@@ -153,6 +153,18 @@ def apply(data: dict, path: tuple[str | int, ...], value: object, key: str) -> d
     return root
 
 
+def variant(base: dict, file: str, values: dict):
+    """The mission ``base`` (TOML data of ``file``) with ``values`` at their key paths,
+    validated as the loader validates a file (its start states too): a
+    :class:`mission.model.Mission`, or :class:`MissionError`."""
+    from mission.loader import parse_data
+
+    data = base
+    for key, value in values.items():
+        data = apply(data, key_path(key), value, key)
+    return parse_data(data, file)
+
+
 _WARM = False
 
 
@@ -166,7 +178,6 @@ def plan_batch(text: str, file: str, cases: list[tuple[int, dict]], fly: bool = 
     Dask worker runs (a module function, so workers import it)."""
     global _WARM
     import planner
-    from mission.loader import parse_data
     from planner import PlannerError, batch, kernel
 
     if not _WARM:
@@ -177,11 +188,8 @@ def plan_batch(text: str, file: str, cases: list[tuple[int, dict]], fly: bool = 
     for case_id, values in cases:
         row: dict = {"case": case_id, **{f"vary:{k}": v for k, v in values.items()}}
         rows.append(row)
-        data = base
         try:
-            for key, value in values.items():
-                data = apply(data, key_path(key), value, key)
-            m = parse_data(data, file)  # the start states too: a case with none is invalid
+            m = variant(base, file, values)
         except (MissionError, PlannerError) as exc:
             row.update(outcome="invalid", reason=str(exc), t_stop=math.nan)
             continue
@@ -193,16 +201,16 @@ def plan_batch(text: str, file: str, cases: list[tuple[int, dict]], fly: bool = 
         results = [batch.summarise(p) for p in plans]
     else:
         results = batch.plan_many(problems)
-    for row, m, result in zip(planned, missions, results, strict=True):
-        stop = result.stop
+    for row, result in zip(planned, results, strict=True):
+        stop, tight = result.stop, result.tightest
         row.update(outcome=stop.kind, reason=stop.message, t_stop=stop.t)
-        for who, (limit, margin) in result.tightest.items():
+        for who, (limit, margin) in tight.items():
             row[f"margin:{who}"] = float(margin)
             row[f"limit:{who}"] = limit
-        for who, per in result.by_limit([u.id for u in m.uavs]).items():
+        for who, per in result.by_limit().items():
             for limit, margin in per.items():
                 row[f"margin:{who}:{limit}"] = margin
-        row["margin"] = min((m for _, m in result.tightest.values()), default=math.nan)
+        row["margin"] = min((v for _, v in tight.values()), default=math.nan)
         first = result.first_failure
         row["first_failure"] = first.describe() if first else ""
         row["failure_class"] = f"{first.vehicle} {first.limit}" if first else ""

@@ -20,32 +20,43 @@ import numpy as np
 from planner import kernel
 from planner.engine import Candidate, Stop, kernel_params
 from planner.initial import initial_state
-from planner.limits import LIMITS, LimitFailure, LimitTable, feasible, first_failure, margins
+from planner.limits import (
+    LIMITS,
+    LimitFailure,
+    LimitTable,
+    feasible,
+    first_failure,
+    margins,
+    tightest,
+)
 from planner.model import Problem
 from planner.plan import Plan
 
 
 @dataclass(frozen=True)
 class Outcome:
-    """One mission's plan, summarised: ``stop``; ``tightest`` per vehicle (``phantom`` and
-    each UAV id) its least normalised margin over the flown horizons and the limit it
-    belongs to (as :meth:`planner.plan.Plan.tightest`; empty if no horizon was flown);
-    ``first_failure``: the earliest limit any vehicle broke under the team-goal controls
-    (flown or not), or the stop's, or ``None``; ``horizons`` planned; ``margins`` every
-    limit's least margin over the flown horizons, per vehicle (``None`` if none was flown)."""
+    """One mission's plan, summarised: ``stop``; ``first_failure``: the earliest limit any
+    vehicle broke under the team-goal controls (flown or not), or the stop's, or ``None``;
+    ``horizons`` planned; ``margins`` every limit's least margin over the flown horizons,
+    per vehicle and lane (5, 2, N; ``None`` if none was flown), of the UAVs ``uav_ids``."""
 
     stop: Stop
-    tightest: dict[str, tuple[str, float]]
     first_failure: LimitFailure | None
     horizons: int
-    margins: np.ndarray | None = None  # (5, 2, N): the least of each limit, vehicle, lane
+    margins: np.ndarray | None
+    uav_ids: tuple[str, ...]
 
-    def by_limit(self, uav_ids: Sequence[str]) -> dict[str, dict[str, float]]:
+    @property
+    def tightest(self) -> dict[str, tuple[str, float]]:
+        """As :meth:`planner.plan.Plan.tightest` (empty if no horizon was flown)."""
+        return {} if self.margins is None else tightest(self.margins, self.uav_ids)
+
+    def by_limit(self) -> dict[str, dict[str, float]]:
         """Per vehicle (``phantom``, each UAV id), its least margin of each limit."""
         if self.margins is None:
             return {}
         out = {"phantom": {lim: float(self.margins[k, 0].min()) for k, lim in enumerate(LIMITS)}}
-        for i, uid in enumerate(uav_ids):
+        for i, uid in enumerate(self.uav_ids):
             out[uid] = {lim: float(self.margins[k, 1, i]) for k, lim in enumerate(LIMITS)}
         return out
 
@@ -62,9 +73,8 @@ def summarise(plan: Plan) -> Outcome:
     if plan.stop.failure is not None:
         fails.insert(0, plan.stop.failure)  # a tie goes to the stop's, as in a batch
     first = min(fails, key=lambda f: f.t) if fails else None
-    least = np.stack([h.margins for h in plan.horizons]).min(axis=0) if plan.horizons else None
-    return Outcome(plan.stop, plan.tightest() if plan.horizons else {}, first,
-                   len(plan.decisions), least)
+    least = plan.least_margins() if plan.horizons else None
+    return Outcome(plan.stop, first, len(plan.decisions), least, plan.problem.uav_ids)
 
 
 def shape(problem: Problem) -> tuple:
@@ -310,13 +320,6 @@ def _plan_group(problems: list[Problem]) -> list[Outcome]:
     for k, p in enumerate(problems):
         stop = stops[k]
         assert stop is not None
-        table: dict[str, tuple[str, float]] = {}
-        if flown[k]:
-            marg = tight[k]
-            ph = marg[:, 0].min(axis=1)
-            table["phantom"] = (LIMITS[int(np.argmin(ph))], float(ph.min()))
-            for i, uid in enumerate(p.uav_ids):
-                table[uid] = (LIMITS[int(np.argmin(marg[:, 1, i]))], float(marg[:, 1, i].min()))
-        out.append(Outcome(stop, table, failure[k], int(planned[k]),
-                           tight[k] if flown[k] else None))
+        out.append(Outcome(stop, failure[k], int(planned[k]), tight[k] if flown[k] else None,
+                           p.uav_ids))
     return out

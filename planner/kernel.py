@@ -56,15 +56,6 @@ def _clip(a: float, lo: float, hi: float) -> float:
 AUTO, FAR, NEAR = 0, 1, 2  # the phantom's speed target: by its heading error, or held
 
 
-@numba.njit(cache=True, error_model="numpy")
-def _deriv(s, xb, yb, alpha, wx, wy, par, out, mode=AUTO):
-    """Closed-loop derivative of one lane; ``s`` = (x, y, th, v, w, xi, yi, thi, vi, wi).
-    ``mode`` holds the phantom's speed target on one side of its heading threshold (a
-    step split at the switch integrates each side with its own law)."""
-    _deriv_cs(s, math.cos(s[2]), math.sin(s[2]), math.cos(s[7]), math.sin(s[7]), math.nan,
-              math.nan, math.nan, xb, yb, alpha, wx, wy, par, out, mode)
-
-
 SMALL_TURN = 0.02  # rad: a heading step this small is turned by its Taylor series
 
 
@@ -85,9 +76,9 @@ def _near_angle(err0, m0, n0, m, n):
     """``atan2(n, m)`` given ``err0 = atan2(n0, m0)`` of a nearby direction: ``err0`` plus
     the small angle between the two (the arctangent series of its tangent, to its t^9 term:
     exact in double precision below :data:`SMALL_TURN`), wrapped to (-pi, pi]; direct when
-    not near, or ``err0`` is NaN (none)."""
+    not near."""
     cross, dot = m0 * n - n0 * m, m0 * m + n0 * n
-    if math.isnan(err0) or not (dot > 0.0 and abs(cross) < SMALL_TURN * dot):
+    if not (dot > 0.0 and abs(cross) < SMALL_TURN * dot):
         return math.atan2(n, m)
     t = cross / dot
     t2 = t * t
@@ -100,11 +91,12 @@ def _near_angle(err0, m0, n0, m, n):
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _deriv_cs(s, c, sn, ci, si, m0, n0, err0, xb, yb, alpha, wx, wy, par, out, mode):
-    """:func:`_deriv` given the cosines and sines of both headings, and ``(m0, n0, err0)``
-    of a nearby state's goal direction (NaN: none; see :func:`_near_angle`). Returns this
-    state's ``(m, n, err)``: the goal's along and cross components in the phantom's frame
-    and its bearing from the heading."""
+def _deriv_cs(s, c, sn, ci, si, m0, n0, err0, xb, yb, alpha, wx, wy, par, out, mode=AUTO):
+    """Closed-loop derivative of one lane into ``out``; ``s`` = (x, y, th, v, w, xi, yi,
+    thi, vi, wi), ``c, sn, ci, si`` the cosines and sines of its headings and ``(m0, n0,
+    err0)`` the goal direction (:func:`_goal`) of the state itself or a nearby one (see
+    :func:`_near_angle`). ``mode`` holds the phantom's speed target on one side of its
+    heading threshold (a step split at the switch integrates each side with its own law)."""
     x, y, v, w = s[0], s[1], s[3], s[4]
     xi, yi, vi, wi = s[5], s[6], s[8], s[9]
     k_w, k_beta, k_v, k_wi = par[0], par[1], par[2], par[3]
@@ -152,26 +144,23 @@ def _deriv_cs(s, c, sn, ci, si, m0, n0, err0, xb, yb, alpha, wx, wy, par, out, m
     out[7] = wi
     out[8] = vi_dot
     out[9] = k_wi * (wi_d - wi) + wi_d_dot
-    return m, n, err
 
 
 @numba.njit(cache=True, inline="always", error_model="numpy")
 def _goal(s, c, sn, wx, wy):
-    """The goal direction of the lane's phantom copy, as :func:`_deriv_cs` returns it."""
+    """The goal direction of the lane's phantom copy (its heading's cosine and sine ``c,
+    sn``): the waypoint's along and cross components in the phantom's frame, and its
+    bearing from the heading."""
     ex, ey = wx - s[0], wy - s[1]
     m, n = ex * c + ey * sn, ey * c - ex * sn
     return m, n, math.atan2(n, m)
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _heading_gap(s, wx, wy, threshold, c=math.nan, sn=math.nan):
+def _heading_gap(s, wx, wy, threshold):
     """|beta - theta| - threshold of the lane's phantom copy: its zero is the switch of
-    the speed target (from speed_max to speed_min), a jump in the phantom's force.
-    ``c, sn``: the cosine and sine of its heading, when known."""
-    if math.isnan(c):
-        c, sn = math.cos(s[2]), math.sin(s[2])
-    ex, ey = wx - s[0], wy - s[1]
-    return abs(math.atan2(ey * c - ex * sn, ex * c + ey * sn)) - threshold
+    the speed target (from speed_max to speed_min), a jump in the phantom's force."""
+    return abs(_goal(s, math.cos(s[2]), math.sin(s[2]), wx, wy)[2]) - threshold
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -233,10 +222,9 @@ def integrate(state0, radar, alpha, waypoint, pars, h, steps, ys, dys):
             y[q] = state0[q, 0, lane]
             y[q + 5] = state0[q, 1, lane]
         c, sn, ci, si = math.cos(y[2]), math.sin(y[2]), math.cos(y[7]), math.sin(y[7])
-        m0 = n0 = e0 = math.nan  # the goal direction at y: none yet
+        m0, n0, e0 = _goal(y, c, sn, wx, wy)
         for k in range(steps + 1):
-            m0, n0, e0 = _deriv_cs(y, c, sn, ci, si, m0, n0, e0, xb, yb, a, wx, wy, par, k1,
-                                   AUTO)
+            _deriv_cs(y, c, sn, ci, si, m0, n0, e0, xb, yb, a, wx, wy, par, k1)
             for q in range(5):
                 ys[k, q, 0, lane] = y[q]
                 ys[k, q, 1, lane] = y[q + 5]
@@ -244,7 +232,7 @@ def integrate(state0, radar, alpha, waypoint, pars, h, steps, ys, dys):
                 dys[k, q, 1, lane] = k1[q + 5]
             if k == steps:
                 break
-            g0 = abs(e0) - thr  # _heading_gap at y
+            g0 = abs(e0) - thr  # the heading gap at y
             side = FAR if g0 > 0.0 else NEAR
             _rk4(y, c, sn, ci, si, m0, n0, e0, h, xb, yb, a, wx, wy, par, side, y1, k1, k2,
                  k3, k4, tmp)
@@ -267,8 +255,8 @@ def integrate(state0, radar, alpha, waypoint, pars, h, steps, ys, dys):
                 other = NEAR if side == FAR else FAR
                 ca, sa, cia, sia = (math.cos(ya[2]), math.sin(ya[2]), math.cos(ya[7]),
                                     math.sin(ya[7]))
-                ma, na, ea = _deriv_cs(ya, ca, sa, cia, sia, math.nan, math.nan, math.nan,
-                                       xb, yb, a, wx, wy, par, k1, other)
+                ma, na, ea = _goal(ya, ca, sa, wx, wy)
+                _deriv_cs(ya, ca, sa, cia, sia, ma, na, ea, xb, yb, a, wx, wy, par, k1, other)
                 _rk4(ya, ca, sa, cia, sia, ma, na, ea, h - hi, xb, yb, a, wx, wy, par, other,
                      y1, k1, k2, k3, k4, tmp)
                 c1, s1, ci1, si1 = (math.cos(y1[2]), math.sin(y1[2]), math.cos(y1[7]),

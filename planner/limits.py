@@ -190,6 +190,17 @@ class LimitFailure:
         return "" if self.wind is None else f" in wind ({self.wind[0]:g}, {self.wind[1]:g})"
 
 
+def tightest(marg: np.ndarray, uav_ids) -> dict[str, tuple[str, float]]:
+    """Per vehicle (``phantom``, over every lane's copy, and each UAV id), its least
+    margin in ``marg`` (5, 2, N) and the limit it belongs to."""
+    ph = marg[:, 0].min(axis=1)
+    out = {"phantom": (LIMITS[int(np.argmin(ph))], float(ph.min()))}
+    for i, uid in enumerate(uav_ids):
+        m = marg[:, 1, i]
+        out[uid] = (LIMITS[int(np.argmin(m))], float(m.min()))
+    return out
+
+
 def feasible(marg: np.ndarray) -> np.ndarray:
     """Lanes (M,) whose every sample respects every limit."""
     return np.asarray(~(marg < -TOLERANCE).any(axis=(0, 1, 2)))

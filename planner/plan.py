@@ -14,7 +14,7 @@ import numpy as np
 
 from planner.dynamics import TH, V, W, X, Y, los_residual, velocity_residual
 from planner.engine import Horizon, Stop
-from planner.limits import LIMITS
+from planner.limits import tightest
 from planner.model import Problem
 
 # Columns of a vehicle's reference sample, SI units, heading CCW from east, altitude m
@@ -144,14 +144,11 @@ class Plan:
 
     def tightest(self) -> dict[str, tuple[str, float]]:
         """Per vehicle, its least normalised margin over the plan and the limit it belongs to."""
-        marg = np.stack([h.margins for h in self.horizons]).min(axis=0)  # (5, 2, N)
-        out = {}
-        ph = marg[:, 0].min(axis=1)
-        out["phantom"] = (LIMITS[int(np.argmin(ph))], float(ph.min()))
-        for i, uid in enumerate(self.problem.uav_ids):
-            m = marg[:, 1, i]
-            out[uid] = (LIMITS[int(np.argmin(m))], float(m.min()))
-        return out
+        return tightest(self.least_margins(), self.problem.uav_ids)
+
+    def least_margins(self) -> np.ndarray:
+        """Every limit's least margin over the plan, per vehicle and lane (5, 2, N)."""
+        return np.stack([h.margins for h in self.horizons]).min(axis=0)
 
     def counts(self) -> dict[str, int]:
         """Horizons by decision: ``goal``, ``feasible``, ``partial`` (graded, 0 < alpha < 1)."""
