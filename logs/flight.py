@@ -56,7 +56,9 @@ def _round(v: float) -> float:
 
 FLIGHT_SCHEMA = {"title": "phantom.Flight", "type": "object", "properties": {
     "start_unix": _NUM, "speedup": _NUM, "profile": {"type": "string"},
-    "track_tolerance": _NUM}}
+    "track_tolerance": _NUM, "lockstep": {
+        "type": "boolean", "description": "the flight's clock was the built-in simulator's "
+        "steps (phantom sim/fly --lockstep): deterministic, as fast as the machine goes"}}}
 RAW_SCHEMA = {"title": "phantom.MavlinkRaw", "type": "object", "properties": {
     "t": _NUM, "direction": {"type": "string", "enum": ["in", "out"]},
     "data": {"type": "string", "contentEncoding": "base64"}},
@@ -131,10 +133,12 @@ class FlightWriter:
             "source": source})
 
     def start(self, unix_time: float, speedup: float, profile: str,
-              track_tolerance: float | None = None) -> None:
-        """``/flight``, once at t = 0: when the mission clock started (Unix seconds), and
-        the tracking tolerance the run is judged by (m)."""
-        msg = {"start_unix": unix_time, "speedup": speedup, "profile": profile}
+              track_tolerance: float | None = None, lockstep: bool = False) -> None:
+        """``/flight``, once at t = 0: when the mission clock started (Unix seconds), the
+        tracking tolerance the run is judged by (m), and whether it flew in lockstep (its
+        clock the simulator's steps: Unix times are the simulator's, not the machine's)."""
+        msg = {"start_unix": unix_time, "speedup": speedup, "profile": profile,
+               "lockstep": lockstep}
         if track_tolerance is not None:
             msg["track_tolerance"] = track_tolerance
         self.rec.write("/flight", "phantom.Flight", FLIGHT_SCHEMA, 0, msg)

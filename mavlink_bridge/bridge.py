@@ -3,6 +3,8 @@
 Every vehicle gets setpoints at ``rate_hz`` (mission time), phase-staggered across the
 period so that a large team does not burst; the ground-station heartbeat goes out at 1 Hz;
 incoming telemetry updates each session; a vehicle is lost after 3 s without heartbeat.
+Every wait is on the clock's ``wall()``: the machine's, or in lockstep the simulator's steps
+(:mod:`mavlink_bridge.lockstep`), so a lockstepped flight times nothing by the machine.
 """
 
 from __future__ import annotations
@@ -11,13 +13,14 @@ import contextlib
 import heapq
 import math
 import selectors
-import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from mavlink_bridge.clock import Clock
+from mavlink_bridge import lockstep
+from mavlink_bridge.channel import Message
+from mavlink_bridge.clock import Clock, SteppedClock
 from mavlink_bridge.errors import BridgeError, CommandRejected, NoHeartbeat
 from mavlink_bridge.session import VehicleSession, profile_hint
 from mavlink_bridge.setpoints import ARDUPLANE_MODES, PX4_MODES, Setpoint, px4_custom
@@ -31,6 +34,8 @@ RETRY_FIRST, RETRY_MAX = 0.25, 0.5  # ... resent after these waits (wall s), gro
 # 11 tries in the 5 s, so a link losing 20 % each way fails one in 10^5 commands
 SYNC_EVERY = 0.1  # wall s between TIMESYNC requests to each vehicle (MAVROS: 10 Hz): the
 # least uplink delay is taken over as many samples as the vehicle's least over setpoints
+DUE_EPS = 1e-6  # mission s: what is due this close to now is due now (lockstep's clock
+# is in whole milliseconds; a schedule's sums of periods miss it by rounding)
 FIRST_COPIES = 3  # the stream's first setpoint to each vehicle, sent this many times
 TELEMETRY_HZ = {  # requested from every vehicle (mission time)
     mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 10.0,
@@ -71,7 +76,9 @@ def silence_hint(s: VehicleSession) -> str:
 
 class Bridge:
     def __init__(self, sessions: list[VehicleSession], clock: Clock, rate_hz: float = 10.0,
-                 profile: str = "generic") -> None:
+                 profile: str = "generic", stall: float = 10.0) -> None:
+        """``clock`` a :class:`SteppedClock` flies in lockstep, and a simulator silent for
+        ``stall`` wall seconds then ends the flight."""
         if rate_hz < MIN_RATE_HZ:
             raise BridgeError(f"setpoint rate {rate_hz:g} Hz is below {MIN_RATE_HZ:g} Hz")
         self.sessions, self.clock, self.rate_hz, self.profile = sessions, clock, rate_hz, profile
@@ -79,30 +86,50 @@ class Bridge:
         for s in sessions:
             self.sel.register(s.ch.transport.fileno(), selectors.EVENT_READ, s)
             s.speedup = clock.speedup
+            s.wall = clock.wall
+        self.lockstep = lockstep.GroundLockstep(sessions, clock, self.sel, stall,
+                                                silence_hint) \
+            if isinstance(clock, SteppedClock) else None
         self._next_heartbeat = -float("inf")
         self._next_sync = -float("inf")
-        self._boot_wall = time.monotonic()
+        self._boot_wall = clock.wall()
         self.stream_stats = StreamStats([])
         # called with every setpoint sent (a recorder hooks in there)
         self.on_setpoint: Callable[[VehicleSession, Setpoint], None] | None = None
 
     # -- receiving ---------------------------------------------------------------------
     def poll(self, timeout: float) -> None:
-        """Wait up to ``timeout`` wall seconds for input; handle everything waiting."""
+        """Wait up to ``timeout`` wall seconds for input; handle everything waiting. In
+        lockstep: let the simulator step ``timeout`` ahead, and take what it sent."""
+        if self.lockstep is not None:
+            self.lockstep.poll(timeout, self._take)  # type: ignore[arg-type]
+            return
         for key, _ in self.sel.select(max(0.0, timeout)):
             s: VehicleSession = key.data
-            t, wall = self.clock.now(), time.monotonic()
-            for msg in s.ch.poll():
-                s.handle(msg, t, wall)
-            two = getattr(s.ch.transport, "conflict", None)
-            if two is not None:
-                (h1, p1), (h2, p2) = two
-                raise BridgeError(f"two vehicles answer as system {s.target} (from {h1}:{p1} "
-                                  f"and {h2}:{p2}): not flown; stop the other one", s.id,
-                                  s.url)
+            self._take(s, s.ch.poll())
+
+    def lead(self, timeout: float) -> None:
+        """Lockstep: everything due until ``timeout`` wall seconds from now is sent, so the
+        simulator may step that far while the bridge does its own work."""
+        if self.lockstep is not None:
+            self.lockstep.grant(timeout)
+
+    def _take(self, s: VehicleSession, msgs: list[Message]) -> None:
+        t, wall = self.clock.now(), self.clock.wall()
+        for msg in msgs:
+            if lockstep.is_step(msg) and msg.get_srcSystem() == s.target:
+                raise BridgeError("the simulator steps in lockstep (phantom sim --lockstep): "
+                                  "fly with --lockstep too", s.id, s.url)
+            s.handle(msg, t, wall)
+        two = getattr(s.ch.transport, "conflict", None)
+        if two is not None:
+            (h1, p1), (h2, p2) = two
+            raise BridgeError(f"two vehicles answer as system {s.target} (from {h1}:{p1} "
+                              f"and {h2}:{p2}): not flown; stop the other one", s.id,
+                              s.url)
 
     def check_lost(self) -> list[VehicleSession]:
-        wall = time.monotonic()
+        wall = self.clock.wall()
         # 3 s of mission time, but never under 0.3 s of wall time (a scheduling hiccup at a
         # high speed-up is not a lost link)
         after_wall = max(LOST_AFTER / self.clock.speedup, MIN_LOST_WALL)
@@ -120,7 +147,7 @@ class Bridge:
     def heartbeat(self) -> None:
         """The ground station's heartbeat, 1 Hz of mission time, to every vehicle; and a
         TIMESYNC request every ``SYNC_EVERY`` wall seconds (the link's delay)."""
-        wall = time.monotonic()
+        wall = self.clock.wall()
         if wall >= self._next_sync:
             self._next_sync = wall + SYNC_EVERY
             ts1 = self._boot_ms() * 1_000_000
@@ -128,7 +155,7 @@ class Bridge:
                 if not s.lost:
                     s.send_timesync(ts1)
         t = self.clock.now()
-        if t < self._next_heartbeat:
+        if t + DUE_EPS < self._next_heartbeat:
             return
         self._next_heartbeat = t + 1.0
         for s in self.sessions:
@@ -141,7 +168,7 @@ class Bridge:
     def wait_heartbeats(self, timeout: float) -> None:
         """Every vehicle's first heartbeat within ``timeout`` wall seconds, or
         :class:`NoHeartbeat` naming the first that stayed silent."""
-        deadline = time.monotonic() + timeout
+        deadline = self.clock.wall() + timeout
         while True:
             self.heartbeat()
             missing = [s for s in self.sessions if s.heartbeat_t is None]
@@ -153,7 +180,7 @@ class Bridge:
                     if mismatch:
                         raise BridgeError(mismatch, s.id, s.url)
                 return
-            left = deadline - time.monotonic()
+            left = deadline - self.clock.wall()
             if left <= 0:
                 s = missing[0]
                 raise NoHeartbeat(f"no heartbeat within {timeout:g} s: {silence_hint(s)}",
@@ -168,7 +195,7 @@ class Bridge:
         ``RETRY_FIRST`` wall seconds, times 1.5, at most ``RETRY_MAX``) until ``timeout``
         wall seconds: a lossy link loses commands and acknowledgements."""
         pending = {s.id: s for s in (self.sessions if sessions is None else sessions)}
-        start = time.monotonic()
+        start = self.clock.wall()
         deadline, wait = start + timeout, RETRY_FIRST
         cmd_id = None
         sent = 0
@@ -180,9 +207,9 @@ class Bridge:
                     s.stats.acks.pop(cmd_id, None)
                 s.send(msg)
             sent += 1
-            until = min(time.monotonic() + wait, deadline)
+            until = min(self.clock.wall() + wait, deadline)
             wait = min(wait * 1.5, RETRY_MAX)
-            while pending and time.monotonic() < until:
+            while pending and self.clock.wall() < until:
                 self.poll(0.01)
                 self.heartbeat()
                 for vid, s in list(pending.items()):
@@ -194,7 +221,7 @@ class Bridge:
                         raise CommandRejected(f"{what} refused (MAV_RESULT {result})"
                                               + (f"; {mismatch}" if mismatch else ""),
                                               s.id, s.url)
-            if pending and time.monotonic() >= deadline:
+            if pending and self.clock.wall() >= deadline:
                 s = next(iter(pending.values()))
                 hint = ""
                 mismatch = profile_hint(s.encoder.profile, s.autopilot or 0)
@@ -221,9 +248,9 @@ class Bridge:
             ts1 = self._boot_ms() * 1_000_000
             for s in self.sessions:
                 s.send_timesync(ts1)
-            until = time.monotonic() + every
-            while time.monotonic() < until:
-                self.poll(until - time.monotonic())
+            until = self.clock.wall() + every
+            while self.clock.wall() < until:
+                self.poll(until - self.clock.wall())
 
     def request_telemetry(self) -> None:
         """The message intervals the bridge needs, from every vehicle."""
@@ -250,11 +277,11 @@ class Bridge:
         setpoints already stream (> 2 Hz) when it enters: one second of wall time at 10 Hz
         of ``reference`` at the clock's time goes first."""
         if self.profile == "px4":
-            start = time.monotonic()
+            start = self.clock.wall()
             for k in range(10):
                 for s in self.sessions:
                     s.send_setpoint(reference(s.index, self.clock.now()), self._boot_ms())
-                while (left := start + 0.1 * (k + 1) - time.monotonic()) > 0:
+                while (left := start + 0.1 * (k + 1) - self.clock.wall()) > 0:
                     self.poll(left)
                 self.heartbeat()
         self.set_mode("GUIDED")
@@ -265,7 +292,7 @@ class Bridge:
         """Poll until ``done(s)`` holds for every vehicle, for at most ``timeout`` mission
         seconds; :class:`BridgeError` names the first vehicle that did not get there (with
         the autopilot's latest warning) or that was lost."""
-        deadline = time.monotonic() + max(timeout / self.clock.speedup, MIN_LOST_WALL)
+        deadline = self.clock.wall() + max(timeout / self.clock.speedup, MIN_LOST_WALL)
         while True:
             pending = [s for s in self.sessions if not done(s)]
             if not pending:
@@ -274,7 +301,7 @@ class Bridge:
             lost = next((s for s in self.sessions if s.lost), None)
             if lost is not None:
                 raise BridgeError(f"lost while waiting: {what}", lost.id, lost.url)
-            if time.monotonic() > deadline:
+            if self.clock.wall() > deadline:
                 s = pending[0]
                 said = f" (autopilot: {s.last_text})" if s.last_text else ""
                 raise BridgeError(f"not {what} within {timeout:g} s{said}", s.id, s.url)
@@ -289,18 +316,18 @@ class Bridge:
             s.params.pop(name, None)
         pid = name.encode()
         sent_wall = -math.inf
-        deadline = time.monotonic() + timeout
+        deadline = self.clock.wall() + timeout
         while True:
             pending = [s for s in self.sessions
                        if s.params.get(name) is None or abs(s.params[name] - value) > 1e-3]
             if not pending:
                 return
-            if time.monotonic() > deadline:
+            if self.clock.wall() > deadline:
                 s = pending[0]
                 raise CommandRejected(f"parameter {name} = {value:g} not confirmed within "
                                       f"{timeout:g} s", s.id, s.url)
-            if time.monotonic() - sent_wall > RETRY_MAX / 2:
-                sent_wall = time.monotonic()
+            if self.clock.wall() - sent_wall > RETRY_MAX / 2:
+                sent_wall = self.clock.wall()
                 for s in pending:
                     s.send(mavlink.MAVLink_param_set_message(
                         s.target, 1, pid, value, mavlink.MAV_PARAM_TYPE_REAL32))
@@ -348,7 +375,7 @@ class Bridge:
     def arm(self, timeout: float, retry: float = 2.0) -> None:
         """Arm every vehicle, retrying a refused arm every ``retry`` mission seconds until
         ``timeout``; then fail with the autopilot's own reason (its STATUSTEXT)."""
-        deadline = time.monotonic() + max(timeout / self.clock.speedup, 1.0)
+        deadline = self.clock.wall() + max(timeout / self.clock.speedup, 1.0)
         every = max(retry / self.clock.speedup, 0.5)
         pending = {s.id: s for s in self.sessions if not s.armed}
         arm = mavlink.MAV_CMD_COMPONENT_ARM_DISARM
@@ -357,14 +384,14 @@ class Bridge:
                 s.stats.acks.pop(arm, None)
                 s.send(mavlink.MAVLink_command_long_message(s.target, 1, arm, 0, 1, 0, 0, 0,
                                                             0, 0, 0))
-            until = min(time.monotonic() + every, deadline)
-            while pending and time.monotonic() < until:
+            until = min(self.clock.wall() + every, deadline)
+            while pending and self.clock.wall() < until:
                 self.poll(0.02)
                 self.heartbeat()
                 for vid, s in list(pending.items()):
                     if s.stats.acks.get(arm) == mavlink.MAV_RESULT_ACCEPTED:
                         del pending[vid]
-            if pending and time.monotonic() >= deadline:
+            if pending and self.clock.wall() >= deadline:
                 s = next(iter(pending.values()))
                 result = s.stats.acks.get(arm)
                 why = f"autopilot: {s.last_text}" if s.last_text else (
@@ -386,7 +413,7 @@ class Bridge:
     def _boot_ms(self) -> int:
         """The bridge's own ``time_boot_ms``: monotonic, on the (scaled) mission clock's
         rate, never restarted, so a vehicle can map it onto its own clock."""
-        return int((time.monotonic() - self._boot_wall) * self.clock.speedup * 1000)
+        return int((self.clock.wall() - self._boot_wall) * self.clock.speedup * 1000)
 
     # -- streaming ---------------------------------------------------------------------
     def stream(self, reference: Reference, until: Callable[[float], bool],
@@ -399,7 +426,9 @@ class Bridge:
         n = len(self.sessions)
         t0 = self.clock.now()
         # the first round goes to everyone at once (the vehicles start on it, together);
-        # after it, phases are staggered across the period
+        # after it, phases are staggered across the period (a real link's load spread; in
+        # lockstep the simulator waits for the round, so one round a period is the least)
+        stagger = 0.0 if self.lockstep is not None else period / n
         heap = [(t0, i) for i in range(n)]
         first = [True] * n
         next_tick = t0
@@ -408,7 +437,7 @@ class Bridge:
             now = self.clock.now()
             if until(now):
                 return
-            while heap and heap[0][0] <= now:
+            while heap and heap[0][0] <= now + DUE_EPS:
                 t_due, i = heapq.heappop(heap)
                 s = self.sessions[i]
                 if not s.lost:
@@ -425,19 +454,25 @@ class Bridge:
                 nxt = t_due + period
                 if first[i]:
                     first[i] = False
-                    nxt += period * i / n
+                    nxt += stagger * i
                 if nxt <= now:  # fell a whole period behind: skip, keep the phase
                     nxt += period * (1 + int((now - nxt) / period))
                 heapq.heappush(heap, (nxt, i))
             self.heartbeat()
-            if on_tick is not None and now >= next_tick:
-                on_tick(now)
+            ticking = on_tick is not None and now + DUE_EPS >= next_tick
+            if ticking:
                 next_tick += 1.0 / tick_hz
                 if next_tick <= now:
                     next_tick = now + 1.0 / tick_hz
-            self.check_lost()
             wake = min(heap[0][0] if heap else now + period, self._next_heartbeat,
                        next_tick if on_tick is not None else float("inf"))
+            # nothing more goes out before the wake: in lockstep the simulator steps on
+            # while the tick plans, measures and logs
+            self.lead(self.clock.wall_until(wake))
+            if ticking:
+                assert on_tick is not None
+                on_tick(now)
+            self.check_lost()
             self.poll(self.clock.wall_until(wake))
 
     def close(self) -> None:

@@ -92,6 +92,7 @@ class Channel:
         self.counters = Counters()
         self.tap = tap
         self._datagrams = not transport.url.startswith("tcp:")
+        self._seqs: dict[int, int] = {}  # other components' sequence numbers (send_as)
         if key is not None:
             s = self.mav.signing
             s.secret_key, s.sign_outgoing, s.link_id = key, True, link_id
@@ -113,6 +114,24 @@ class Channel:
         self.send_bytes(data)
         return data
 
+    def send_as(self, msg: Message, compid: int, tap: bool = True) -> bytes:
+        """Send ``msg`` from another component of this system (its own sequence numbers):
+        lockstep's clock component speaks on the vehicle's link (untapped with ``tap``
+        False: not the vehicle's traffic)."""
+        mav = self.mav
+        own = mav.srcComponent, mav.seq
+        mav.srcComponent, mav.seq = compid, self._seqs.get(compid, 0)
+        try:
+            data = self.pack(msg)
+        finally:
+            self._seqs[compid] = mav.seq
+            mav.srcComponent, mav.seq = own
+        if self.transport.send(data):
+            self.counters.sent += 1
+        if tap and self.tap is not None:
+            self.tap("out", data)
+        return data
+
     def send_bytes(self, data: bytes) -> None:
         if self.transport.send(data):
             self.counters.sent += 1
@@ -122,11 +141,22 @@ class Channel:
     def poll(self) -> list[Message]:
         """Every complete, valid message waiting on the transport."""
         out: list[Message] = []
+        for _, msgs in self.receive(tap=True):
+            out.extend(msgs)
+        return out
+
+    def receive(self, tap: bool = False) -> list[tuple[bytes, list[Message]]]:
+        """Every datagram (or stream chunk) waiting, with the valid messages it held. The
+        tap sees each one here only with ``tap``; else the caller hands it on (lockstep
+        dates a datagram by the step that sent it, known once the link is read)."""
+        out: list[tuple[bytes, list[Message]]] = []
         c = self.counters
         for k, data in enumerate(self.transport.recv()):
             valid = False
-            if self.tap is not None:
+            if tap and self.tap is not None:
                 self.tap("in", data)
+            taken: list[Message] = []
+            out.append((data, taken))
             if self._datagrams:
                 self._reset_parser()  # a datagram is whole: no bytes carry over
             try:
@@ -152,7 +182,7 @@ class Channel:
                     continue
                 c.received += 1
                 c.by_type[name] = c.by_type.get(name, 0) + 1
-                out.append(m)
+                taken.append(m)
                 valid = valid or self.peer_sysid is None or m.get_srcSystem() == self.peer_sysid
             if valid:
                 self.transport.accept(k)

@@ -124,6 +124,7 @@ class VehicleSession:
         self._cmd_sent: dict[int, float | None] = {}  # command -> wall time it went out
         self._sync_sent: dict[int, float] = {}  # unanswered TIMESYNC: ts1 -> wall sent
         self.uplink: float | None = None  # least (vehicle clock - mission time), TIMESYNC
+        self.wall: Callable[[], float] = time.monotonic  # the bridge's clock's wall time
 
     @property
     def one_way(self) -> float:
@@ -150,7 +151,7 @@ class VehicleSession:
             self.stats.commands_sent += 1
             # a command sent again makes its acknowledgement's round trip ambiguous
             c = msg.command
-            self._cmd_sent[c] = None if c in self._cmd_sent else time.monotonic()
+            self._cmd_sent[c] = None if c in self._cmd_sent else self.wall()
         data = self.ch.send(msg)
         if self.on_message is not None:
             self.on_message(self, "out", msg.get_type(), msg.to_dict())
@@ -334,7 +335,7 @@ class VehicleSession:
         ``SYNC_PENDING`` are outstanding (the oldest unanswered is forgotten)."""
         if len(self._sync_sent) >= SYNC_PENDING:
             del self._sync_sent[next(iter(self._sync_sent))]
-        self._sync_sent[ts1] = time.monotonic()
+        self._sync_sent[ts1] = self.wall()
         self.send(mavlink.MAVLink_timesync_message(0, ts1))
 
     def _check_boot(self, boot: float, t: float) -> bool:

@@ -57,6 +57,12 @@ def _signing(args: argparse.Namespace, m: Mission) -> str | None:
         return key
     return args.signing_key or os.environ.get(SIGNING_ENV) or m.link.signing_key
 
+def _lockstep_arg(p: argparse.ArgumentParser, what: str) -> None:
+    p.add_argument("--lockstep", action="store_true", help=what + " (the built-in "
+                   "simulator steps only once the bridge has answered: deterministic, as "
+                   "fast as the machine goes; sim and fly both take it)")
+
+
 def _wind_arg(p: argparse.ArgumentParser) -> None:
     p.add_argument("--wind", metavar="E,N", help="wind, m/s east,north, the way the air "
                    "moves (20,0 blows from the west; default: the mission's [wind], none)")
@@ -131,6 +137,7 @@ def _parser() -> argparse.ArgumentParser:
     sim.add_argument("--reboot", metavar="ID@T", action="append", default=[],
                      help="fault injection: vehicle ID reboots at simulated time T s (silent "
                           "2 s, then up disarmed with its clock restarted); repeatable")
+    _lockstep_arg(sim, "step in lockstep with the bridge")
     st = sub.add_parser("sitl", help="run one ArduPlane SITL instance per UAV (real "
                         "autopilots), until Ctrl-C")
     st.add_argument("mission", metavar="MISSION")
@@ -169,6 +176,8 @@ def _parser() -> argparse.ArgumentParser:
         f.add_argument("--end", choices=("loiter", "rtl"),
                        help="after the run (or on abort): loiter where the vehicles are, or "
                        "return to launch (default: the mission's launch.end, loiter)")
+        _lockstep_arg(f, "fly in lockstep with " + (
+            "the simulator" if name == "demo" else "a simulator started with --lockstep"))
         if name == "fly":
             f.add_argument("--connect", action="append", default=[], metavar="ID=URL",
                            help="vehicle address (default udpin:127.0.0.1:<14540+i>)")
@@ -450,7 +459,8 @@ def _sim(args: argparse.Namespace) -> int:
                      wind=m.wind, wind_layers=m.wind_layers, noise=args.noise,
                      seed=args.seed,
                      duration=args.duration or float("inf"), ready_after=args.ready_after,
-                     refuse_arm=args.refuse_arm, reboots=_reboots(args.reboot, m))
+                     refuse_arm=args.refuse_arm, reboots=_reboots(args.reboot, m),
+                     lockstep=args.lockstep)
     try:
         return serve(cfg)
     except BridgeError as exc:
@@ -488,7 +498,7 @@ def _flight(args: argparse.Namespace, m, out: Path, urls: dict[str, str],
                          signing=_signing(args, m),
                          heartbeat_timeout=heartbeat_timeout, status=not args.quiet,
                          rerun=args.rerun, track_tolerance=args.track_tolerance,
-                         base_port=args.port_base, end=args.end)
+                         base_port=args.port_base, end=args.end, lockstep=args.lockstep)
     from mavlink_bridge.errors import BadUrl
     from mavlink_bridge.link import parse_url
 
@@ -660,6 +670,8 @@ def _demo(args: argparse.Namespace) -> int:
            str(args.speedup),
            "--flavour", "px4" if (args.profile or m.link.profile) == "px4" else "ardupilot",
            "--port-base", str(args.port_base)]
+    if args.lockstep:
+        cmd.append("--lockstep")
     if args.wind:  # else the simulator takes the mission's own (with its layers)
         cmd.append(f"--wind={args.wind}")
     env = dict(os.environ)
@@ -693,6 +705,9 @@ def _demo_sitl(args: argparse.Namespace, m, out: Path) -> int:
 
     if args.profile not in (None, "ardupilot"):
         raise CliError("--arduplane flies the ardupilot profile (drop --profile)")
+    if args.lockstep:
+        raise CliError("--lockstep is the built-in simulator's: SITL runs on its own clock "
+                       "(drop --lockstep)")
     args.profile = "ardupilot"
     if m.launch.start != "ground":
         m = dataclasses.replace(m, launch=dataclasses.replace(m.launch, start="ground"))

@@ -25,7 +25,7 @@ from logs.rerun_view import LiveRerun, Served
 from logs.topics import PlanWriter
 from mavlink_bridge.bridge import GCS_COMPID, Bridge
 from mavlink_bridge.channel import Channel, signing_key
-from mavlink_bridge.clock import Clock
+from mavlink_bridge.clock import Clock, SteppedClock
 from mavlink_bridge.errors import BridgeError
 from mavlink_bridge.link import open_transport
 from mavlink_bridge.session import VehicleSession, VehicleState
@@ -70,6 +70,7 @@ class FlightOptions:
     base_port: int = BASE_PORT
     end: str | None = None  # loiter or rtl; None: the mission's launch.end
     served: Served | None = None  # the web viewer for rerun = "serve"
+    lockstep: bool = False  # the built-in simulator steps only when the bridge has answered
 
 
 @dataclass
@@ -216,7 +217,7 @@ class Flight:
     def __init__(self, mission: Mission, opts: FlightOptions, recorder: Recorder | None,
                  out: TextIO = sys.stdout) -> None:
         self.m, self.opts, self.out = mission, opts, out
-        self.clock = Clock(opts.speedup)
+        self.clock = SteppedClock(opts.speedup) if opts.lockstep else Clock(opts.speedup)
         self.geo = Geodetic(mission.origin.lat, mission.origin.lon, mission.origin.alt)
         self.rec = recorder
         self.plan_writer = PlanWriter(recorder, *self._ids(), geo=self.geo) \
@@ -274,8 +275,10 @@ class Flight:
         that drops its oldest when full, counted; states and setpoints queue apart and
         are never dropped."""
         q = self._traffic
-        if len(q) == q.maxlen:
+        if len(q) == q.maxlen and not self.opts.lockstep:
             self.traffic_dropped += 1
+        elif len(q) == q.maxlen:  # lockstep waits for the log rather than drop from it
+            self._drain()
         q.append((time.monotonic(), item))
 
     def _on_state(self, s: VehicleSession, st: VehicleState) -> None:
@@ -311,6 +314,8 @@ class Flight:
         if w is None:
             return
         start = time.monotonic()
+        if self.opts.lockstep:
+            budget = math.inf  # the simulator waits: every record is written, none late
         queue, self._queue = self._queue, []
         for kind, vid, *rest in queue:
             if kind == "setpoint":
@@ -675,7 +680,7 @@ class Flight:
             raise BridgeError("the planner produced no trajectory: " + (
                 self.live.stop.message if self.live.stop else "no horizon"))
         self.bridge = bridge = Bridge(self._sessions(), self.clock, self.opts.rate_hz,
-                                      self.opts.profile)
+                                      self.opts.profile, stall=self.opts.heartbeat_timeout)
         bridge.on_setpoint = self._on_setpoint
         reason = ""
         gate_errors = []
@@ -746,9 +751,9 @@ class Flight:
             self._run_start = (max(self.clock.now(), 0.0), bridge.stream_stats.sent)
             if self.flight_writer is not None:
                 # the unix time of mission t = 0 (an air start's clock starts a little before)
-                self.flight_writer.start(time.time() - self.clock.now() / self.opts.speedup,
+                self.flight_writer.start(self.clock.unix() - self.clock.now() / self.opts.speedup,
                                          self.opts.speedup, self.opts.profile,
-                                         self.opts.track_tolerance)
+                                         self.opts.track_tolerance, self.opts.lockstep)
 
             def done(t: float) -> bool:
                 nonlocal reason

@@ -234,6 +234,7 @@ class Autopilot:
         self._climb_rate = 0.0
         self.pending_requests: list[int] = []
         self.changed_intervals: list[int] = []
+        self.unix = time.time  # the Unix clock its SYSTEM_TIME reports (lockstep: the steps')
         self.stats = Stats()
         self.boot_t = 0.0  # simulated time of the last (re)boot
         self.silent_until = 0.0  # a rebooting vehicle sends and hears nothing until then
@@ -1024,7 +1025,7 @@ class Autopilot:
                 mavlink.MAV_VTOL_STATE_UNDEFINED, mavlink.MAV_LANDED_STATE_IN_AIR
                 if s.airborne[i] else mavlink.MAV_LANDED_STATE_ON_GROUND)
         if msg_id == mavlink.MAVLINK_MSG_ID_SYSTEM_TIME:
-            return mavlink.MAVLink_system_time_message(int(time.time() * 1e6), boot_ms)
+            return mavlink.MAVLink_system_time_message(int(self.unix() * 1e6), boot_ms)
         if msg_id == mavlink.MAVLINK_MSG_ID_MISSION_CURRENT:
             return mavlink.MAVLink_mission_current_message(self.mission_current)
         if msg_id == mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION:

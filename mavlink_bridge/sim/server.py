@@ -3,7 +3,8 @@
 The loop advances every vehicle in ticks of simulated time, sends each telemetry message
 when its interval is due (stamped with the state's own ``time_boot_ms``), and waits on
 all sockets for the next event. ``speedup`` scales the clock, so every interval and
-timestamp stays consistent with it.
+timestamp stays consistent with it. In lockstep (:mod:`mavlink_bridge.lockstep`) the clock
+is the steps': the loop steps only as far as the bridge has granted, then waits for it.
 """
 
 from __future__ import annotations
@@ -18,8 +19,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from mavlink_bridge.channel import Channel, signing_key
-from mavlink_bridge.clock import Clock
+from mavlink_bridge.clock import Clock, SteppedClock
 from mavlink_bridge.link import UdpTransport
+from mavlink_bridge.lockstep import RESEND, SimLockstep
 from mavlink_bridge.sim import vehicle as V
 from mavlink_bridge.sim.autopilot import Autopilot
 from planner.geodesy import Geodetic
@@ -76,6 +78,7 @@ class SimConfig:
     refuse_arm: str | None = None  # fault injection: every arm refused with this reason
     # fault injection: (vehicle id, simulated time) of reboots; each is silent REBOOT_S
     reboots: tuple[tuple[str, float], ...] = ()
+    lockstep: bool = False  # step only as far as the bridge grants (mavlink_bridge.lockstep)
 
 
 @dataclass
@@ -86,7 +89,7 @@ class Simulator:
     def __post_init__(self) -> None:
         c = self.config
         vs = c.vehicles
-        self.clock = Clock(c.speedup)
+        self.clock = SteppedClock(c.speedup) if c.lockstep else Clock(c.speedup)
         self.geo = Geodetic(*c.origin)
         arr = lambda name: np.array([getattr(v, name) for v in vs], float)  # noqa: E731
         self.state = V.VehicleState(arr("x"), arr("y"), arr("heading"), arr("speed"),
@@ -115,6 +118,10 @@ class Simulator:
             self.autopilots[-1].wind = self._wind_here(i)
         for i in range(len(self.autopilots)):
             self._apply_params(i)
+            self.autopilots[i].unix = self.clock.unix
+        self.lockstep = SimLockstep([ap.ch for ap in self.autopilots], self.clock,
+                                    c.gcs_sysid) if isinstance(self.clock, SteppedClock) \
+            else None
         self._reboots = sorted((t, vid) for vid, t in c.reboots)
         self.t_state = 0.0
         self._due: list[tuple[float, int, int, int]] = []
@@ -134,7 +141,7 @@ class Simulator:
                     ap.reboot(self.t_state, REBOOT_S, self.state, self.cmd)
                     while ap.changed_intervals:
                         self._reschedule(i, ap.changed_intervals.pop())
-        while self.t_state + tick <= now:
+        while self.t_state + tick <= now + 1e-9:
             for ap in self.autopilots:
                 ap.supervise(self.t_state, self.state, self.cmd)
             self.state = V.step(self.state, self.cmd, self.limits, self.t_state, tick,
@@ -175,6 +182,8 @@ class Simulator:
         return float(e), float(n)
 
     def _send(self, ap: Autopilot, msg_id: int, t: float, boot_ms: int) -> None:
+        if self.lockstep is not None:
+            self.lockstep.mark(ap.index)
         noise = (0.0, 0.0)
         if self.wind.noise > 0:
             noise = tuple(self.wind.rng.normal(0.0, self.wind.noise, 2))
@@ -188,7 +197,12 @@ class Simulator:
     def receive(self, i: int) -> None:
         ap = self.autopilots[i]
         now = self.clock.now()
+        ls = self.lockstep
+        if ls is not None:
+            ls.mark(i)  # answers are sent at the step the simulator stands at
         for msg in ap.ch.poll():
+            if ls is not None and ls.take(i, msg):
+                continue  # the bridge's grant: the simulator's, not the autopilot's
             if self.t_state >= ap.silent_until:  # a rebooting vehicle hears nothing
                 ap.handle(msg, now, self.state, self.cmd)
         while ap.outbox:
@@ -216,7 +230,10 @@ class Simulator:
         if on_ready is not None:
             on_ready(self)
         try:
-            while not self._stop and self.t_state < self.config.duration:
+            if self.lockstep is not None:
+                self._run_lockstep(sel)
+            while self.lockstep is None and not self._stop \
+                    and self.t_state < self.config.duration:
                 now = self.clock.now()
                 self.advance(now)
                 self.send_due()
@@ -229,6 +246,31 @@ class Simulator:
             sel.close()
             for ap in self.autopilots:
                 ap.ch.close()
+
+    def _run_lockstep(self, sel: selectors.BaseSelector) -> None:
+        """Step as far as every link has granted, say where the simulator stands, and
+        wait for the next grants (saying it again every ``RESEND`` wall seconds)."""
+        ls, clock, tick = self.lockstep, self.clock, self.config.tick
+        assert ls is not None and isinstance(clock, SteppedClock)
+        duration = self.config.duration
+        ls.stand()
+        while not self._stop and self.t_state < duration:
+            g = ls.granted()
+            if g is not None and g > clock.ms:
+                if not ls.started:  # the world starts with its first telemetry, at t = 0
+                    ls.started = True
+                    self.send_due()
+                while self.t_state + tick <= g / 1000.0 + 1e-9 and self.t_state < duration:
+                    clock.set_ms(round((self.t_state + tick) * 1000.0))
+                    self.advance(clock.now())
+                    self.send_due()
+                clock.set_ms(g)
+                ls.stand()
+            events = sel.select(RESEND)
+            if not events:
+                ls.stand(force=True)
+            for key, _ in events:
+                self.receive(key.data)
 
     def stop(self, *_: object) -> None:
         self._stop = True
