@@ -13,7 +13,7 @@ import sys
 import time
 from collections import deque
 from dataclasses import dataclass, field
-from typing import TextIO
+from typing import TYPE_CHECKING, TextIO
 
 import numpy as np
 
@@ -21,7 +21,6 @@ from logs import foxglove
 from logs.errors import LogError
 from logs.flight import FlightWriter
 from logs.recorder import Recorder
-from logs.rerun_view import LiveRerun, Served
 from logs.topics import PlanWriter
 from mavlink_bridge.bridge import GCS_COMPID, Bridge
 from mavlink_bridge.channel import Channel, signing_key
@@ -37,6 +36,9 @@ from planner import Planner, echo
 from planner.engine import Horizon, Stop
 from planner.geodesy import Geodetic
 from planner.plan import Plan
+
+if TYPE_CHECKING:  # rerun's import is a second's work: only a flight with a viewer pays it
+    from logs.rerun_view import LiveRerun, Served
 
 FLUSH_S = 0.5  # wall seconds between chunk flushes of the flight log
 DRAIN_BUDGET_S = 0.01  # wall seconds of link-traffic writing per tick (10 Hz) at most
@@ -673,6 +675,8 @@ class Flight:
         if self.plan_writer is not None:
             self.plan_writer.mission(self.m.to_dict())
         if self.opts.rerun:
+            from logs.rerun_view import LiveRerun
+
             self.viewer = LiveRerun(self.opts.rerun, self.m.to_dict(),
                                     served=self.opts.served)
         self.live.ahead(0.0)

@@ -22,7 +22,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from planner import kernel
 from planner.dynamics import V, W
 from planner.model import GRAVITY, Limits
 
@@ -128,6 +127,8 @@ def margins(ys: np.ndarray, dys: np.ndarray, table: LimitTable,
         return numpy_margins(ys, dys, table, wind, h, climbs)
     if out is None:
         out = np.empty((ys.shape[0], len(LIMITS), *ys.shape[2:]))
+    from planner import kernel  # numba: loaded by the first check, not by an import
+
     kernel.calm_margins(ys, dys, np.zeros(ys[:, V].shape) if climbs is None else climbs,
                         table.v_min, table.v_max, table.w_max, table.inv_radius,
                         table.f_max, table.decel_max, table.tau_max, table.climb_max,

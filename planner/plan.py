@@ -7,6 +7,8 @@ Hermite on every state quantity, with the integrated rates as the derivatives.
 
 from __future__ import annotations
 
+import bisect
+from collections import OrderedDict
 from dataclasses import dataclass, field
 from functools import cached_property
 
@@ -23,6 +25,8 @@ FIELDS = ("t", "x", "y", "heading", "speed", "turn_rate", "force", "torque", "al
           "climb_rate")
 COLUMNS = len(FIELDS) - 1
 ALT = FIELDS.index("alt") - 1  # column of the altitude in a sample row
+# force, torque, climb rate: linear between samples (the rest is cubic Hermite)
+_LINEAR = [FIELDS.index(k) - 1 for k in ("force", "torque", "climb_rate")]
 
 
 def columns(states: np.ndarray, rates: np.ndarray, alts: np.ndarray,
@@ -33,6 +37,38 @@ def columns(states: np.ndarray, rates: np.ndarray, alts: np.ndarray,
     return np.stack([states[..., X, :, :], states[..., Y, :, :], states[..., TH, :, :],
                      states[..., V, :, :], states[..., W, :, :], rates[..., V, :, :],
                      rates[..., W, :, :], alts, climbs], axis=-1)
+
+
+_TERMS: OrderedDict[int, tuple[Horizon, np.ndarray]] = OrderedDict()
+_TERMS_KEPT = 16  # horizons whose terms are kept (a live plan looks at its last few)
+
+
+def _hermite_terms(h: Horizon) -> np.ndarray:
+    """(K, 2, N, 4, 9): for each sample interval of ``h``, side (phantom copy, UAV) and
+    lane, the cubic Hermite terms of every sample column: its value at the interval's
+    start, its derivative there times the interval, the same at the end. Every state
+    quantity and the altitude take their integrated rates as derivatives; force, torque
+    and climb rate are linear between samples, so theirs is the interval's slope at both
+    ends (a cubic Hermite with that slope at both ends is the straight line). Computed
+    once per horizon."""
+    hit = _TERMS.get(id(h))
+    if hit is not None and hit[0] is h:
+        _TERMS.move_to_end(id(h))
+        return hit[1]
+    dt = np.diff(h.times)[:, None, None, None]  # (K, 1, 1, 1)
+    vals = columns(h.states, h.rates, h.alts, h.climbs)  # (K+1, 2, N, 9)
+    ders = np.zeros_like(vals)
+    ders[..., :5] = np.moveaxis(h.rates, 1, -1)
+    ders[..., ALT] = h.climbs
+    d0, d1 = ders[:-1] * dt, ders[1:] * dt
+    slope = vals[1:, ..., _LINEAR] - vals[:-1, ..., _LINEAR]
+    d0[..., _LINEAR] = slope
+    d1[..., _LINEAR] = slope
+    terms = np.stack([vals[:-1], d0, vals[1:], d1], axis=-2)
+    _TERMS[id(h)] = (h, terms)
+    while len(_TERMS) > _TERMS_KEPT:
+        _TERMS.popitem(last=False)
+    return terms
 
 
 @dataclass(frozen=True)
@@ -83,32 +119,39 @@ class Plan:
 
     def at(self, t: float) -> Reference:
         """Reference at time ``t`` (clamped to the planned span), cubic Hermite."""
-        t, cols = self._interpolate(t, slice(None))
+        t, hz, k, w = self._locate(t)
+        terms = _hermite_terms(self.horizons[hz])[k]  # (2, N, 4, 9)
+        h00, h10, h01, h11 = w
+        cols = (h00 * terms[..., 0, :] + h10 * terms[..., 1, :] + h01 * terms[..., 2, :]
+                + h11 * terms[..., 3, :])
         return Reference(t, cols[0, 0], cols[1])
 
     def uav(self, t: float, i: int) -> np.ndarray:
-        """UAV ``i``'s reference at ``t`` (9,), as :meth:`at` but for one lane only: the
-        bridge asks once per setpoint, so the cost must not grow with the team."""
-        return self._interpolate(t, slice(i, i + 1))[1][1, 0]
+        """UAV ``i``'s reference at ``t`` (9,), as :meth:`at` (bit for bit) but for one
+        lane only: the bridge asks once per setpoint, so the cost must not grow with the
+        team. In floats, in :meth:`at`'s order of operations."""
+        _, hz, k, (h00, h10, h01, h11) = self._locate(t)
+        a, b, c, d = _hermite_terms(self.horizons[hz])[k, 1, i].tolist()
+        return np.array([h00 * p + h10 * q + h01 * r + h11 * s
+                         for p, q, r, s in zip(a, b, c, d, strict=True)])
 
-    def _interpolate(self, t: float, lanes: slice) -> tuple[float, np.ndarray]:
-        times, states, rates, alts, climbs = self._stacked
-        t = float(np.clip(t, times[0, 0], times[-1, -1]))
-        hz = int(np.clip(np.searchsorted(times[:, 0], t, side="right") - 1, 0, len(times) - 1))
+    @cached_property
+    def _times(self) -> tuple[list[float], list[list[float]]]:
+        """Each horizon's start, and its sample times, as floats (bisected per query)."""
+        times = self._stacked[0]
+        return times[:, 0].tolist(), times.tolist()
+
+    def _locate(self, t: float) -> tuple[float, int, int, tuple[float, float, float, float]]:
+        """``t`` clamped to the plan, its horizon, its sample interval there and the four
+        cubic Hermite weights at it."""
+        starts, times = self._times
+        t = min(max(float(t), times[0][0]), times[-1][-1])
+        hz = min(max(bisect.bisect_right(starts, t) - 1, 0), len(starts) - 1)
         ts = times[hz]
-        k = int(np.clip(np.searchsorted(ts, t, side="right") - 1, 0, len(ts) - 2))
-        dt = ts[k + 1] - ts[k]
-        u = (t - ts[k]) / dt
-        h00, h10 = 2 * u**3 - 3 * u**2 + 1, u**3 - 2 * u**2 + u
-        h01, h11 = -2 * u**3 + 3 * u**2, u**3 - u**2
-        s0, s1 = states[hz, k, ..., lanes], states[hz, k + 1, ..., lanes]
-        d0, d1 = rates[hz, k, ..., lanes], rates[hz, k + 1, ..., lanes]
-        s = h00 * s0 + h10 * dt * d0 + h01 * s1 + h11 * dt * d1
-        d = (1 - u) * d0 + u * d1  # force and torque: linear between samples
-        z0, z1 = alts[hz, k, :, lanes], alts[hz, k + 1, :, lanes]
-        c0, c1 = climbs[hz, k, :, lanes], climbs[hz, k + 1, :, lanes]
-        z = h00 * z0 + h10 * dt * c0 + h01 * z1 + h11 * dt * c1
-        return t, columns(s, d, z, (1 - u) * c0 + u * c1)  # (2, n, 9)
+        k = min(max(bisect.bisect_right(ts, t) - 1, 0), len(ts) - 2)
+        u = (t - ts[k]) / (ts[k + 1] - ts[k])
+        u2, u3 = u * u, u * u * u
+        return t, hz, k, (2 * u3 - 3 * u2 + 1, u3 - 2 * u2 + u, -2 * u3 + 3 * u2, u3 - u2)
 
     # -- figures of merit ----------------------------------------------------------------
     def los_deviation(self) -> float:

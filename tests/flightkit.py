@@ -20,12 +20,24 @@ from mcap.reader import make_reader
 ROOT = Path(__file__).resolve().parents[1]
 
 
+def port_base(n: int = 4) -> int:
+    """A block of free loopback ports for a flight of ``n`` vehicles (the bridge's P+i and
+    the simulator's P+listen_offset(n)+i), away from PX4's 14540 and from other flights."""
+    from mavlink_bridge.link import free_port_base
+    from mission.vehicles import listen_offset
+
+    offsets = [*range(n), *(listen_offset(n) + i for i in range(n))]
+    return free_port_base(offsets, random.randrange(20000, 50000))
+
+
 class Sim:
     """``phantom sim`` in its own process; ``stop()`` returns its report lines."""
 
-    def __init__(self, *args: str, mission: str = "paper", timeout: float = 30.0) -> None:
+    def __init__(self, *args: str, mission: str = "paper", timeout: float = 30.0,
+                 lockstep: bool = False) -> None:
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "mission.cli", "sim", mission, *args],
+            [sys.executable, "-m", "mission.cli", "sim", mission, *args,
+             *(["--lockstep"] if lockstep else [])],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
         self.lines: list[str] = []
         deadline = time.monotonic() + timeout
@@ -64,11 +76,31 @@ class Sim:
             self.proc.wait(5)
 
 
-def fly(*args: str, mission: str = "paper", timeout: float = 120.0
+def fly(*args: str, mission: str = "paper", timeout: float = 120.0, lockstep: bool = False
         ) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "mission.cli", "fly", mission, "--quiet",
-                           *args], capture_output=True, text=True, cwd=ROOT, timeout=timeout,
+                           *args, *(["--lockstep"] if lockstep else [])],
+                          capture_output=True, text=True, cwd=ROOT, timeout=timeout,
                           env={**os.environ, "PYTHONUNBUFFERED": "1"})
+
+
+def lockstep_flight(*fly_args: str, mission: str = "paper", sim_args: tuple[str, ...] = (),
+                    vehicles: int = 4, timeout: float = 180.0
+                    ) -> tuple[subprocess.CompletedProcess, list[str]]:
+    """``phantom sim --lockstep`` and ``phantom fly --lockstep`` on a free block of ports:
+    the flight as it is on any machine, however loaded. Returns the flight's result and
+    the simulator's report lines."""
+    base = str(port_base(vehicles))
+    with Sim("--port-base", base, *sim_args, mission=mission, lockstep=True) as sim:
+        res = fly("--port-base", base, *fly_args, mission=mission, timeout=timeout,
+                  lockstep=True)
+        lines = sim.stop()
+    return res, lines
+
+
+def summary_value(stdout: str, vid: str, what: str = "max tracking error") -> float:
+    """A number from a flight summary line, e.g. U2's max tracking error (m)."""
+    return float(stdout.split(f"{vid}: {what} ")[1].split(" ")[0])
 
 
 def topics(path: Path) -> dict[str, list[tuple[int, dict]]]:

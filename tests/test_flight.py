@@ -1,42 +1,62 @@
-"""Flights over real loopback UDP, simulators in their own processes, at a speed-up."""
+"""Flights over real loopback UDP, simulators in their own processes.
+
+Flights that test what the bridge does fly in lockstep (the simulator steps only when the
+bridge has answered): the same flight on any machine, however loaded. Flights that test
+real time itself (the loss of a vehicle, a lossy and late link, a simulator at another
+speed-up) run at speed-ups the machine holds with a margin, each stated where it runs.
+"""
 
 from __future__ import annotations
 
 import itertools
 import os
 import socket
+import subprocess
+import sys
 import threading
 import time
 
 import pytest
 
-from tests.flightkit import LossyLink, Sim, fly, report_value, topics
+from tests.flightkit import (
+    LossyLink,
+    Sim,
+    fly,
+    lockstep_flight,
+    port_base,
+    report_value,
+    summary_value,
+    topics,
+)
 
 pytestmark = pytest.mark.integration
 SPEEDUP = "10"
+UAVS = ("U1", "U2", "U3", "U4")
 
 
-def test_paper_flight_tracks_and_stays_coherent(tmp_path):
-    out = tmp_path / "flight.mcap"
-    base = "25540"
-    with Sim("--speedup", SPEEDUP, "--port-base", base) as sim:
-        t0 = time.monotonic()
-        res = fly("--speedup", SPEEDUP, "--port-base", base, "--out", str(out))
-        wall = time.monotonic() - t0
-        sim.stop()
+def _compared(path) -> dict:
+    """What two runs of one flight must share bit for bit: every state, setpoint, metric
+    and planned sample, as logged."""
+    return {k: v for k, v in topics(path).items()
+            if k.startswith(("/vehicle/", "/metrics", "/plan/"))}
+
+
+def test_paper_flight_tracks_stays_coherent_and_is_the_same_beside_a_cpu_hog(tmp_path):
+    out, again = tmp_path / "flight.mcap", tmp_path / "again.mcap"
+    res, _ = lockstep_flight("--speedup", SPEEDUP, "--out", str(out))
     assert res.returncode == 0, res.stdout + res.stderr
     assert "limits respected" in res.stdout and "acknowledged" in res.stdout
     kept = float(res.stdout.split("setpoint rate kept ")[1].split(" %")[0])
     assert kept >= 95.0, res.stdout
-    assert wall < 88.1 / float(SPEEDUP) + 10
     log = topics(out)
+    assert log["/flight"][0][1]["lockstep"] is True
     metrics = [m for _, m in log["/metrics"]]
     assert len(metrics) > 500
     worst = max(max(m["tracking_error"].values()) for m in metrics)
     spread = max(m["coherence_spread"] for m in metrics if m["coherence_spread"] is not None)
     assert worst <= 5.0, worst
     assert spread <= 25.0, spread
-    for uid in ("U1", "U2", "U3", "U4"):
+    for uid in UAVS:
         states = [m for _, m in log[f"/vehicle/{uid}/state"]]
         sps = [m for _, m in log[f"/vehicle/{uid}/setpoint"]]
         assert set(states[0]) == {"t", "x", "y", "alt", "heading", "speed"}
@@ -48,18 +68,32 @@ def test_paper_flight_tracks_and_stays_coherent(tmp_path):
     plan_t = [m["t"] for _, m in log["/plan/uav/U1"]]
     assert plan_t[0] == 0.0 and plan_t[-1] >= 88.0
     assert any("armed" in m["message"] or "connected" in m["message"] for _, m in log["/log"])
+    # lockstep: the same flight again, one core kept busy by another process
+    hog = subprocess.Popen([sys.executable, "-c", "while True: pass"])
+    try:
+        res2, _ = lockstep_flight("--speedup", SPEEDUP, "--out", str(again))
+    finally:
+        hog.kill()
+        hog.wait(5)
+    assert res2.returncode == 0, res2.stdout + res2.stderr
+    summary = [line for line in res.stdout.splitlines() if not line.startswith("wrote")]
+    assert summary == [line for line in res2.stdout.splitlines()
+                       if not line.startswith("wrote")]
+    first, second = _compared(out), _compared(again)
+    assert first.keys() == second.keys()
+    for topic in first:
+        assert first[topic] == second[topic], topic
 
 
 @pytest.mark.parametrize("profile", ["px4", "ardupilot"])
 def test_the_other_profiles_fly_the_paper_mission(profile, tmp_path):
-    base = {"px4": "40540", "ardupilot": "41540"}[profile]
     flavour = "px4" if profile == "px4" else "ardupilot"
-    with Sim("--speedup", SPEEDUP, "--port-base", base, "--flavour", flavour):
-        res = fly("--speedup", SPEEDUP, "--port-base", base, "--profile", profile,
-                  # the ardupilot profile's outer loop is tuned for ArduPlane-sized vehicles
-                  # (22 m/s); the paper's 100 m/s UAVs track within 10-20 m with it
-                  "--track-tolerance", "15" if profile == "px4" else "25",
-                  "--out", str(tmp_path / "f.mcap"))
+    res, _ = lockstep_flight("--speedup", SPEEDUP, "--profile", profile,
+                             # the ardupilot profile's outer loop is tuned for ArduPlane-sized
+                             # vehicles (22 m/s); the paper's 100 m/s UAVs track within 10-20 m
+                             "--track-tolerance", "15" if profile == "px4" else "25",
+                             "--out", str(tmp_path / "f.mcap"),
+                             sim_args=("--speedup", SPEEDUP, "--flavour", flavour))
     assert res.returncode == 0, res.stdout + res.stderr
     log = topics(tmp_path / "f.mcap")
     sent = {t.rsplit("/", 1)[1] for t in log if t.startswith("/mavlink/U1/out/")}
@@ -73,17 +107,32 @@ def test_the_other_profiles_fly_the_paper_mission(profile, tmp_path):
 
 
 def test_a_vehicle_that_never_answers_is_one_clear_error(tmp_path):
-    res = fly("--port-base", "26540", "--heartbeat-timeout", "1", "--out",
+    base = port_base()
+    res = fly("--port-base", str(base), "--heartbeat-timeout", "1", "--out",
               str(tmp_path / "x.mcap"))
     assert res.returncode == 2
     err = res.stderr.strip().splitlines()
     assert len(err) == 1 and "Traceback" not in res.stderr
-    assert "U1" in err[0] and "udpin:127.0.0.1:26540" in err[0] and "no heartbeat" in err[0]
+    assert "U1" in err[0] and f"udpin:127.0.0.1:{base}" in err[0] and "no heartbeat" in err[0]
+
+
+def _run_time(out) -> float | None:
+    """How far a running flight is: its log's latest U1 state (mission s), or None."""
+    from logs.errors import LogError
+    from logs.reader import LogReader
+
+    try:
+        states = list(LogReader(out).messages(["/vehicle/U1/state"], ordered=False))
+    except LogError:
+        return None  # not written yet
+    return max((m["t"] for _, _, m in states), default=None)
 
 
 def test_a_vehicle_killed_mid_flight_is_declared_lost(tmp_path):
+    """Real time (the loss of a vehicle is silence in wall time), at 10x: the loss window
+    is 0.3 s of wall time there, and the kill waits for the run's 15th second."""
     out = tmp_path / "lost.mcap"
-    base = "27540"
+    base = str(port_base())
     with Sim("--speedup", SPEEDUP, "--port-base", base, "--vehicles", "U2") as lone, \
             Sim("--speedup", SPEEDUP, "--port-base", base, "--vehicles", "U1,U3,U4") as rest:
         result: dict = {}
@@ -94,7 +143,9 @@ def test_a_vehicle_killed_mid_flight_is_declared_lost(tmp_path):
 
         th = threading.Thread(target=run)
         th.start()
-        time.sleep(4.0)  # the flight is under way
+        deadline = time.monotonic() + 60
+        while th.is_alive() and time.monotonic() < deadline and (_run_time(out) or 0) < 15:
+            time.sleep(0.2)  # the flight is under way
         lone.kill()
         killed = time.monotonic()
         th.join(60)
@@ -110,7 +161,7 @@ def test_a_vehicle_killed_mid_flight_is_declared_lost(tmp_path):
 
 
 def test_malformed_and_random_datagrams_are_ignored_and_counted(tmp_path):
-    base = 28540
+    base = port_base()
     out = tmp_path / "noisy.mcap"
     stop = threading.Event()
 
@@ -120,14 +171,15 @@ def test_malformed_and_random_datagrams_are_ignored_and_counted(tmp_path):
             for port in (base, base + 1, base + 40, base + 41):  # the bridge's and the sim's
                 sock.sendto(os.urandom(40) + b"\xfd\x09\x00\x00" + os.urandom(20),
                             ("127.0.0.1", port))
-            time.sleep(0.01)
+            time.sleep(0.002)
         sock.close()
 
-    with Sim("--speedup", SPEEDUP, "--port-base", str(base)) as sim:
+    with Sim("--speedup", SPEEDUP, "--port-base", str(base), lockstep=True) as sim:
         th = threading.Thread(target=noise)
         th.start()
         try:
-            res = fly("--speedup", SPEEDUP, "--port-base", str(base), "--out", str(out))
+            res = fly("--speedup", SPEEDUP, "--port-base", str(base), "--out", str(out),
+                      lockstep=True)
         finally:
             stop.set()
             th.join()
@@ -142,21 +194,24 @@ def test_malformed_and_random_datagrams_are_ignored_and_counted(tmp_path):
 
 
 def test_signing_rejects_unsigned_commands_and_flies_signed(tmp_path):
-    base = "29540"
+    base = str(port_base())
     key = "phantom-track test key"
-    with Sim("--speedup", "20", "--port-base", base, "--signing-key", key) as sim:
-        unsigned = fly("--speedup", "20", "--port-base", base, "--out",
-                       str(tmp_path / "u.mcap"))
+    # the refused flights give up after 2 s of wall time without a step or a heartbeat
+    with Sim("--speedup", "20", "--port-base", base, "--signing-key", key,
+             lockstep=True) as sim:
+        unsigned = fly("--speedup", "20", "--port-base", base, "--heartbeat-timeout", "2",
+                       "--out", str(tmp_path / "u.mcap"), lockstep=True)
         wrong = fly("--speedup", "20", "--port-base", base, "--signing-key", "wrong key",
-                    "--out", str(tmp_path / "w.mcap"))
+                    "--heartbeat-timeout", "2", "--out", str(tmp_path / "w.mcap"),
+                    lockstep=True)
         keyfile = tmp_path / "key"
         keyfile.write_text(key + "\n")  # a key file keeps the key out of ps
         signed = fly("--speedup", "20", "--port-base", base, "--signing-key-file",
-                     str(keyfile), "--out",
-                     str(tmp_path / "s.mcap"))
+                     str(keyfile), "--out", str(tmp_path / "s.mcap"), lockstep=True)
         lines = sim.stop()
-    # unsigned: the vehicle drops the bridge's commands; wrong key: each side drops the other's
-    assert unsigned.returncode == 2 and "not acknowledged" in unsigned.stderr, unsigned.stderr
+    # unsigned: the vehicle drops the bridge's messages (in lockstep, its steps too: the
+    # simulator never moves); wrong key: each side drops the other's
+    assert unsigned.returncode == 2, unsigned.stderr
     assert "the vehicle signs its messages" in unsigned.stderr  # the diagnosis, not a guess
     assert wrong.returncode == 2 and "no heartbeat" in wrong.stderr, wrong.stderr
     assert "wrongly signed messages arrived" in wrong.stderr
@@ -169,7 +224,7 @@ def test_signing_rejects_unsigned_commands_and_flies_signed(tmp_path):
 def test_mavutil_sees_sets_mode_arms_and_is_obeyed_only_from_the_gcs():
     from pymavlink import mavutil
 
-    base = 30540
+    base = port_base()
     # --gcs-sysid restricts the simulator to one ground station (SYSID_ENFORCE); by
     # default it obeys any (tests/test_gcs.py)
     with Sim("--port-base", str(base), "--vehicles", "U1", "--gcs-sysid", "255"):
@@ -213,7 +268,7 @@ def test_mavutil_sees_sets_mode_arms_and_is_obeyed_only_from_the_gcs():
 def test_vehicle_loiters_when_setpoints_stop():
     from pymavlink import mavutil
 
-    base = 32540
+    base = port_base()
     with Sim("--port-base", str(base), "--vehicles", "U1", "--speedup", SPEEDUP):
         gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{base}", source_system=255)
         gcs.wait_heartbeat(timeout=5)
@@ -252,7 +307,7 @@ def test_fly_refuses_bad_options_before_touching_anything(tmp_path):
 def test_absurd_message_intervals_are_clamped_and_the_sim_still_stops():
     from pymavlink import mavutil
 
-    base = 33740
+    base = port_base()
     with Sim("--port-base", str(base), "--vehicles", "U1") as sim:
         gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{base}", source_system=255)
         gcs.wait_heartbeat(timeout=5)
@@ -273,11 +328,9 @@ def test_absurd_message_intervals_are_clamped_and_the_sim_still_stops():
 
 
 def test_a_vehicle_that_reboots_inside_the_loss_window_fails_the_flight(tmp_path):
-    base = "34740"
     out = tmp_path / "f.mcap"
-    with Sim("--speedup", SPEEDUP, "--port-base", base, "--reboot", "U2@20") as sim:
-        res = fly("--speedup", SPEEDUP, "--port-base", base, "--out", str(out))
-        sim.stop()
+    res, _ = lockstep_flight("--speedup", SPEEDUP, "--out", str(out),
+                             sim_args=("--speedup", SPEEDUP, "--reboot", "U2@20"))
     # silent 2 s (under the 3 s loss window), back disarmed with its clock restarted
     assert res.returncode == 2, res.stdout + res.stderr
     err = res.stderr.strip().splitlines()
@@ -290,24 +343,31 @@ def test_a_vehicle_that_reboots_inside_the_loss_window_fails_the_flight(tmp_path
 def test_twenty_percent_loss_and_a_jittery_100_ms_delay_at_5x_still_track(tmp_path):
     """20 % of datagrams lost each way, the rest 100 +/- 50 ms late (reordered), at 5x:
     0.5 +/- 0.25 s of mission time each way. Handshake commands are retried; liveness is
-    any message; the link's delay (TIMESYNC) dates telemetry and leads setpoints."""
+    any message; the link's delay (TIMESYNC) dates telemetry and leads setpoints. Real
+    time (the delay is wall time): at 5x the flight and the simulator take about a third
+    of a core each here, and the test keeps 100 % of the setpoint rate beside a busy core
+    (bench/lossy_bench.py --hog)."""
     out = tmp_path / "f.mcap"
-    with Sim("--speedup", "5", "--port-base", "37740") as sim, \
-            LossyLink(4, 37740, 38740, loss=0.2, delay=0.1, jitter=0.05, seed=7) as link:
-        res = fly("--speedup", "5", "--port-base", "38740", "--track-tolerance", "15",
-                  "--out", str(out), timeout=240)
+    sim_base = bridge_base = port_base()
+    while abs(bridge_base - sim_base) < 100:  # two blocks apart
+        bridge_base = port_base()
+    with Sim("--speedup", "5", "--port-base", str(sim_base)) as sim, \
+            LossyLink(4, sim_base, bridge_base, loss=0.2, delay=0.1, jitter=0.05,
+                      seed=7) as link:
+        res = fly("--speedup", "5", "--port-base", str(bridge_base), "--track-tolerance",
+                  "15", "--out", str(out), timeout=240)
         sim.stop()
     assert res.returncode == 0, res.stdout + res.stderr
     assert link.dropped > 0.15 * (link.dropped + link.delivered)
-    for vid in ("U1", "U2", "U3", "U4"):
-        err = float(res.stdout.split(f"{vid}: max tracking error ")[1].split(" m")[0])
+    for vid in UAVS:
+        err = summary_value(res.stdout, vid)
         assert err <= 15.0, (vid, err)
 
 
 def test_a_second_vehicle_with_the_same_system_id_is_refused(tmp_path):
     from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-    base = 33940
+    base = port_base()
     stop = threading.Event()
 
     def impostor() -> None:  # another process heartbeating as system 1 to U1's port
@@ -320,11 +380,11 @@ def test_a_second_vehicle_with_the_same_system_id_is_refused(tmp_path):
         sock.close()
 
     thread = threading.Thread(target=impostor, daemon=True)
-    with Sim("--speedup", SPEEDUP, "--port-base", str(base)):
+    with Sim("--speedup", SPEEDUP, "--port-base", str(base), lockstep=True):
         thread.start()
         try:
             res = fly("--speedup", SPEEDUP, "--port-base", str(base), "--out",
-                      str(tmp_path / "f.mcap"))
+                      str(tmp_path / "f.mcap"), lockstep=True)
         finally:
             stop.set()
             thread.join(2)
@@ -335,21 +395,32 @@ def test_a_second_vehicle_with_the_same_system_id_is_refused(tmp_path):
 
 def test_misconfigurations_are_diagnosed_in_one_line(tmp_path):
     """What a user gets wrong first, each said in the one error line: nothing running,
-    the wrong profile for the autopilot, another speed-up, a simulator that already flew."""
+    the wrong profile for the autopilot, a simulator that already flew, another speed-up,
+    one side in lockstep and not the other."""
     def one_line(res, said: str) -> None:
         assert res.returncode == 2, res.stdout + res.stderr
         err = res.stderr.strip().splitlines()
         assert len(err) == 1 and said in err[0] and "Traceback" not in res.stderr, err
 
-    one_line(fly("--port-base", "34840", "--heartbeat-timeout", "1", "--out",
+    one_line(fly("--port-base", str(port_base()), "--heartbeat-timeout", "1", "--out",
                  str(tmp_path / "a.mcap")), "is a vehicle sending to it?")
-    with Sim("--speedup", SPEEDUP, "--port-base", "34940"):
-        one_line(fly("--speedup", SPEEDUP, "--port-base", "34940", "--profile", "px4",
-                     "--out", str(tmp_path / "b.mcap")), "try --profile ardupilot")
-        assert fly("--speedup", SPEEDUP, "--port-base", "34940", "--out",
-                   str(tmp_path / "c.mcap")).returncode == 0
-        one_line(fly("--speedup", SPEEDUP, "--port-base", "34940", "--out",
-                     str(tmp_path / "d.mcap")), "from its start state")
-    with Sim("--speedup", "1", "--port-base", "35040"):
-        one_line(fly("--speedup", SPEEDUP, "--port-base", "35040", "--out",
+    base = str(port_base())
+    with Sim("--speedup", SPEEDUP, "--port-base", base, lockstep=True):
+        one_line(fly("--speedup", SPEEDUP, "--port-base", base, "--profile", "px4",
+                     "--out", str(tmp_path / "b.mcap"), lockstep=True),
+                 "try --profile ardupilot")
+        one_line(fly("--speedup", SPEEDUP, "--port-base", base, "--out",
+                     str(tmp_path / "b2.mcap")), "fly with --lockstep too")
+        assert fly("--speedup", SPEEDUP, "--port-base", base, "--out",
+                   str(tmp_path / "c.mcap"), lockstep=True).returncode == 0
+        one_line(fly("--speedup", SPEEDUP, "--port-base", base, "--out",
+                     str(tmp_path / "d.mcap"), lockstep=True), "from its start state")
+    # real time: a simulator at 1x, a flight at 10x (in lockstep the speed-ups cannot
+    # disagree: both sides keep the simulator's clock)
+    base = str(port_base())
+    with Sim("--speedup", "1", "--port-base", base):
+        one_line(fly("--speedup", SPEEDUP, "--port-base", base, "--out",
                      str(tmp_path / "e.mcap")), "another --speedup")
+        one_line(fly("--speedup", SPEEDUP, "--port-base", base, "--heartbeat-timeout", "2",
+                     "--out", str(tmp_path / "f.mcap"), lockstep=True),
+                 "start it with phantom sim --lockstep")

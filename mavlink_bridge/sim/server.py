@@ -14,6 +14,7 @@ import math
 import selectors
 import signal
 import sys
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -254,6 +255,7 @@ class Simulator:
         assert ls is not None and isinstance(clock, SteppedClock)
         duration = self.config.duration
         ls.stand()
+        said = time.monotonic()
         while not self._stop and self.t_state < duration:
             g = ls.granted()
             if g is not None and g > clock.ms:
@@ -266,11 +268,12 @@ class Simulator:
                     self.send_due()
                 clock.set_ms(g)
                 ls.stand()
-            events = sel.select(RESEND)
-            if not events:
-                ls.stand(force=True)
-            for key, _ in events:
+                said = time.monotonic()
+            for key, _ in sel.select(RESEND):
                 self.receive(key.data)
+            if time.monotonic() - said >= RESEND:  # still waiting (whatever else arrived)
+                ls.stand(force=True)
+                said = time.monotonic()
 
     def stop(self, *_: object) -> None:
         self._stop = True
