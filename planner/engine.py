@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from planner import kernel, vote
+from planner import vote
 from planner.initial import initial_state
 from planner.limits import LimitFailure, LimitTable, feasible, first_failure, margins
 from planner.model import Problem
@@ -94,6 +94,9 @@ class Planner:
     """Plans ``problem`` horizon by horizon: call :meth:`step` until :attr:`stop` is set."""
 
     def __init__(self, problem: Problem) -> None:
+        from planner import kernel  # numba: loaded by the first planner, not by an import
+
+        self._kernel = kernel
         self.problem = problem
         s = problem.settings
         self.ladder = s.ladder()
@@ -126,11 +129,11 @@ class Planner:
         ys = np.empty((steps + 1, 5, 2, n))
         dys = np.empty_like(ys)
         wp = self._wp_lanes[self.waypoint]
-        kernel.integrate(self.state, self._radar, np.full(n, alpha), wp, self._par, self._h,
+        self._kernel.integrate(self.state, self._radar, np.full(n, alpha), wp, self._par, self._h,
                          steps, ys, dys)
         alts = np.empty((steps + 1, 2, n))
         climbs = np.empty_like(alts)
-        kernel.altitudes(ys, self._radar, self._radar_alt, self._fixed_alt, self.zp, wp,
+        self._kernel.altitudes(ys, self._radar, self._radar_alt, self._fixed_alt, self.zp, wp,
                          self._wp_alt_lanes[self.waypoint], self._h, self._climb_max,
                          self._goal_radius, alts, climbs)
         wind = self._wind(alts)

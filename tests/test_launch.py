@@ -1,5 +1,6 @@
-"""Flights from the ground against the built-in simulator, over loopback UDP, at 10x:
-preflight, launch, join-up, run and recovery, and each way a launch can fail."""
+"""Flights from the ground against the built-in simulator, over loopback UDP: preflight,
+launch, join-up, run and recovery, and each way a launch can fail. In lockstep, but for
+the loss of a vehicle (silence is wall time: at 10x) and the ground-station test."""
 
 from __future__ import annotations
 
@@ -7,13 +8,12 @@ import os
 import signal
 import subprocess
 import sys
-import threading
 import time
 
 import pytest
 
 from mission import scenarios
-from tests.flightkit import ROOT, Sim, fly, topics
+from tests.flightkit import ROOT, Sim, lockstep_flight, port_base, topics
 
 pytestmark = pytest.mark.integration
 SPEEDUP = "10"
@@ -33,16 +33,14 @@ def _events(log: dict) -> list[str]:
     return [m["message"] for _, m in log["/log"]]
 
 
-@pytest.mark.parametrize("profile,base", [("ardupilot", "42540"), ("generic", "43540"),
-                                          ("px4", "41040")])
-def test_from_the_ground_through_every_phase(profile, base, tmp_path):
+@pytest.mark.parametrize("profile", ["ardupilot", "generic", "px4"])
+def test_from_the_ground_through_every_phase(profile, tmp_path):
     out = tmp_path / "f.mcap"
     flavour = "px4" if profile == "px4" else "ardupilot"
-    with Sim("--speedup", SPEEDUP, "--port-base", base, "--ready-after", "3",
-             "--flavour", flavour, mission="plane") as sim:
-        res = fly("--speedup", SPEEDUP, "--port-base", base, "--profile", profile,
-                  "--track-tolerance", "10", "--out", str(out), mission="plane")
-        sim.stop()
+    res, _ = lockstep_flight("--speedup", SPEEDUP, "--profile", profile,
+                             "--track-tolerance", "10", "--out", str(out), mission="plane",
+                             sim_args=("--speedup", SPEEDUP, "--ready-after", "3",
+                                       "--flavour", flavour))
     assert res.returncode == 0, res.stdout + res.stderr
     text = res.stdout
     assert "gate timing spread" in text
@@ -84,12 +82,10 @@ def _mission_with(tmp_path, **launch: str) -> str:
 
 
 def test_a_vehicle_never_ready_fails_with_its_reason(tmp_path):
-    base = "44540"
     mission = _mission_with(tmp_path, ready_timeout="5.0")
-    with Sim("--speedup", SPEEDUP, "--port-base", base, "--ready-after", "1000",
-             mission=mission):
-        res = fly("--speedup", SPEEDUP, "--port-base", base, "--out",
-                  str(tmp_path / "f.mcap"), mission=mission)
+    res, _ = lockstep_flight("--speedup", SPEEDUP, "--out", str(tmp_path / "f.mcap"),
+                             mission=mission,
+                             sim_args=("--speedup", SPEEDUP, "--ready-after", "1000"))
     assert res.returncode == 2, res.stdout + res.stderr
     err = res.stderr.strip().splitlines()
     assert len(err) == 1 and "not ready to arm (pre-arm checks) within 5 s" in err[0], err
@@ -97,13 +93,10 @@ def test_a_vehicle_never_ready_fails_with_its_reason(tmp_path):
 
 
 def test_arming_refused_is_retried_then_fails_with_the_autopilots_reason(tmp_path):
-    base = "45540"
     mission = _mission_with(tmp_path, ready_timeout="20.0")
-    with Sim("--speedup", SPEEDUP, "--port-base", base, "--refuse-arm",
-             "Throttle too high", mission=mission) as sim:
-        res = fly("--speedup", SPEEDUP, "--port-base", base, "--out",
-                  str(tmp_path / "f.mcap"), mission=mission)
-        sim.stop()
+    res, _ = lockstep_flight("--speedup", SPEEDUP, "--out", str(tmp_path / "f.mcap"),
+                             mission=mission, sim_args=("--speedup", SPEEDUP, "--refuse-arm",
+                                                        "Throttle too high"))
     assert res.returncode == 2, res.stdout + res.stderr
     err = res.stderr.strip().splitlines()
     assert len(err) == 1 and "arming refused" in err[0], err
@@ -111,6 +104,7 @@ def test_arming_refused_is_retried_then_fails_with_the_autopilots_reason(tmp_pat
     log = topics(tmp_path / "f.mcap")
     arms = [m for _, m in log["/mavlink/U1/out/COMMAND_LONG"] if m["command"] == 400]
     assert len(arms) >= 3  # retried (every 2 s of mission time, 0.5 s of wall time at least)
+    assert len(arms) == 4  # in lockstep, exactly: at 0, 0.5, 1 and 1.5 s of (virtual) wall
 
 
 def _fly_process(*args: str, mission: str) -> subprocess.Popen:
@@ -132,7 +126,7 @@ def _wait_for_line(proc: subprocess.Popen, prefix: str, timeout: float = 90.0) -
 
 
 def test_a_vehicle_lost_during_the_join_up_fails_and_the_others_loiter(tmp_path):
-    base = "46540"
+    base = str(port_base())
     out = tmp_path / "f.mcap"
     with Sim("--speedup", SPEEDUP, "--port-base", base, "--vehicles", "U2",
              mission="plane") as lone, \
@@ -156,17 +150,15 @@ def test_a_vehicle_lost_during_the_join_up_fails_and_the_others_loiter(tmp_path)
 
 
 def test_an_abort_during_the_run_sends_every_vehicle_to_loiter(tmp_path):
-    base = "47540"
+    base = str(port_base())
     out = tmp_path / "f.mcap"
-    with Sim("--speedup", SPEEDUP, "--port-base", base, mission="plane"):
+    with Sim("--speedup", SPEEDUP, "--port-base", base, mission="plane", lockstep=True):
         proc = _fly_process("--speedup", SPEEDUP, "--port-base", base, "--out", str(out),
-                            mission="plane")
+                            "--lockstep", mission="plane")
         try:
-            _wait_for_line(proc, "gate:")
-            timer = threading.Timer(1.0, proc.send_signal, (signal.SIGINT,))
-            timer.start()
+            _wait_for_line(proc, "gate:")  # the run starts: interrupted at once
+            proc.send_signal(signal.SIGINT)
             stdout, stderr = proc.communicate(timeout=60)
-            timer.join()
         finally:
             if proc.poll() is None:
                 proc.kill()
@@ -179,7 +171,7 @@ def test_an_abort_during_the_run_sends_every_vehicle_to_loiter(tmp_path):
 def test_the_px4_sim_disarms_when_idle_and_takes_off_on_nav_takeoff():
     from pymavlink import mavutil
 
-    base = 41240
+    base = port_base()
     with Sim("--port-base", str(base), "--vehicles", "U1", "--speedup", SPEEDUP, "--flavour",
              "px4", mission="plane"):
         gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{base}", source_system=255)

@@ -17,7 +17,7 @@ import pytest
 from logs.reader import LogReader
 from logs.recorder import Recorder
 from tests.conftest import run_cli
-from tests.flightkit import ROOT, Sim, fly
+from tests.flightkit import ROOT, Sim, lockstep_flight, port_base
 
 SPEEDUP = "20"
 
@@ -25,8 +25,8 @@ SPEEDUP = "20"
 @pytest.fixture(scope="module")
 def flight_log(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("flight") / "flight.mcap"
-    with Sim("--speedup", SPEEDUP, "--port-base", "36540"):
-        res = fly("--speedup", SPEEDUP, "--port-base", "36540", "--out", str(out))
+    res, _ = lockstep_flight("--speedup", SPEEDUP, "--out", str(out),
+                             sim_args=("--speedup", SPEEDUP))
     assert res.returncode == 0, res.stdout + res.stderr
     return out
 
@@ -112,11 +112,8 @@ def test_rrd_passes_rerun_verify(flight_log, tmp_path):
 
 def test_live_rerun_file_passes_verify(tmp_path):
     out = tmp_path / "live.rrd"
-    # 10x: a live view costs the flight loop time, and at 20x on a busy two-core machine
-    # the run rightly fails for keeping under 90 % of its setpoint rate
-    with Sim("--speedup", "10", "--port-base", "39540"):
-        res = fly("--speedup", "10", "--port-base", "39540", "--rerun", str(out),
-                  "--out", str(tmp_path / "live.mcap"))
+    res, _ = lockstep_flight("--speedup", "10", "--rerun", str(out), "--out",
+                             str(tmp_path / "live.mcap"), sim_args=("--speedup", "10"))
     assert res.returncode == 0, res.stdout + res.stderr
     rerun = Path(sys.executable).parent / "rerun"
     proc = subprocess.run([str(rerun), "rrd", "verify", str(out)], capture_output=True,
@@ -176,15 +173,33 @@ def test_replay_resends_the_telemetry_at_pace(flight_log):
     assert 88 / 30 * 0.8 < wall < 88 / 30 + 5  # the recorded pace, 30 times faster
 
 
+def _run_time(out: Path) -> float:
+    """How far a running flight is: its log's latest U1 state (mission s; 0 before)."""
+    from logs.errors import LogError
+
+    try:
+        return max((m["t"] for _, _, m in LogReader(out).messages(
+            ["/vehicle/U1/state"], ordered=False)), default=0.0)
+    except LogError:
+        return 0.0  # not written yet
+
+
+def _until_run_time(out: Path, proc: subprocess.Popen, t: float) -> None:
+    deadline = time.monotonic() + 60
+    while proc.poll() is None and time.monotonic() < deadline and _run_time(out) < t:
+        time.sleep(0.2)
+
+
 def test_killed_flight_leaves_a_recoverable_log(tmp_path):
+    """Real time (a crash loses what the wall clock had not flushed), at 10x."""
     out = tmp_path / "killed.mcap"
-    base = "37540"
+    base = str(port_base())
     with Sim("--speedup", "10", "--port-base", base):
         proc = subprocess.Popen(
             [sys.executable, "-m", "mission.cli", "fly", "paper", "--quiet", "--speedup",
              "10", "--port-base", base, "--out", str(out)], cwd=ROOT,
             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        time.sleep(5.0)
+        _until_run_time(out, proc, 20.0)
         proc.send_signal(signal.SIGKILL)
         killed = time.time()
         proc.wait(10)
@@ -202,13 +217,13 @@ def test_killed_flight_leaves_a_recoverable_log(tmp_path):
 
 def test_sigterm_closes_the_log(tmp_path):
     out = tmp_path / "term.mcap"
-    base = "38540"
+    base = str(port_base())
     with Sim("--speedup", "10", "--port-base", base):
         proc = subprocess.Popen(
             [sys.executable, "-m", "mission.cli", "fly", "paper", "--quiet", "--speedup",
              "10", "--port-base", base, "--out", str(out)], cwd=ROOT,
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        time.sleep(4.0)
+        _until_run_time(out, proc, 10.0)
         proc.send_signal(signal.SIGTERM)
         _, err = proc.communicate(timeout=20)
     assert proc.returncode == 130 and "Traceback" not in err
@@ -258,7 +273,7 @@ def test_sigkill_at_64_vehicles_loses_at_most_a_second_of_the_log(tmp_path):
     mission = tmp_path / "m64.toml"
     mission.write_text(mission_text(64, seed=1))
     out = tmp_path / "killed64.mcap"
-    base = "50540"
+    base = str(port_base(64))
     with Sim("--port-base", base, mission=str(mission), timeout=60.0):
         proc = subprocess.Popen(
             [sys.executable, "-m", "mission.cli", "fly", str(mission),
@@ -296,12 +311,13 @@ def _file_size_limit(limit: int):
 
 def test_a_full_disk_during_a_flight_lands_reports_and_keeps_the_log(tmp_path):
     out = tmp_path / "full.mcap"
-    base = "39940"
-    with Sim("--speedup", "10", "--port-base", base):
+    base = str(port_base())
+    with Sim("--speedup", "10", "--port-base", base, lockstep=True):
         res = subprocess.run(
             [sys.executable, "-m", "mission.cli", "fly", "paper", "--quiet", "--speedup",
-             "10", "--port-base", base, "--out", str(out)], cwd=ROOT, capture_output=True,
-            text=True, timeout=120, preexec_fn=_file_size_limit(300_000))
+             "10", "--port-base", base, "--lockstep", "--out", str(out)], cwd=ROOT,
+            capture_output=True, text=True, timeout=120,
+            preexec_fn=_file_size_limit(300_000))
     assert res.returncode == 2, res.stdout + res.stderr
     err = res.stderr.strip().splitlines()
     assert len(err) == 1 and "write failed" in err[0] and "Traceback" not in res.stderr, err
@@ -387,11 +403,11 @@ def test_served_viewer_is_on_loopback_prints_its_url_and_serves_on(tmp_path):
     import re
     import urllib.request
 
-    base = "40240"
-    with Sim("--speedup", SPEEDUP, "--port-base", base):
+    base = str(port_base())
+    with Sim("--speedup", SPEEDUP, "--port-base", base, lockstep=True):
         proc = subprocess.Popen(
             [sys.executable, "-m", "mission.cli", "fly", "paper", "--quiet", "--speedup",
-             SPEEDUP, "--port-base", base, "--rerun", "serve", "--out",
+             SPEEDUP, "--port-base", base, "--lockstep", "--rerun", "serve", "--out",
              str(tmp_path / "f.mcap")], cwd=ROOT, stdout=subprocess.PIPE,
             stderr=subprocess.PIPE, text=True)
         try:

@@ -123,13 +123,11 @@ def test_the_simulator_starts_crabbed_in_the_mission_wind():
 def test_windy_flies_in_a_crosswind_tracked_coherent_and_in_one_cell(tmp_path):
     """15 m/s from the north, flown against the simulator (which flies in that air): the
     targets of the windy scenario, the wind on /wind, the radars' view on /metrics."""
-    from tests.flightkit import Sim, fly, topics
+    from tests.flightkit import lockstep_flight, topics
 
     out = tmp_path / "windy.mcap"
-    base = "52540"
-    with Sim("--speedup", "10", "--port-base", base, "--wind=0,-15", mission="windy"):
-        res = fly("--speedup", "10", "--port-base", base, "--wind=0,-15", "--out", str(out),
-                  mission="windy")
+    res, _ = lockstep_flight("--speedup", "10", "--wind=0,-15", "--out", str(out),
+                             mission="windy", sim_args=("--speedup", "10", "--wind=0,-15"))
     assert res.returncode == 0, res.stdout + res.stderr
     tracking = [float(x.split("max tracking error ")[1].split(" m")[0])
                 for x in res.stdout.splitlines() if "max tracking error" in x]
@@ -218,7 +216,7 @@ def test_a_layered_wind_is_flown_and_estimated_per_vehicle(tmp_path):
     simulator flies each vehicle in its layer's air and reports that wind; the bridge plans
     each lane in its own vehicle's estimate."""
     from mission import scenarios
-    from tests.flightkit import Sim, fly, topics
+    from tests.flightkit import lockstep_flight, topics
 
     path = tmp_path / "layered.toml"
     path.write_text(scenarios.text("windy").replace(
@@ -226,10 +224,8 @@ def test_a_layered_wind_is_flown_and_estimated_per_vehicle(tmp_path):
         "north = 0.0\n\n[[wind.layers]]\nabove = 1500.0\neast = 0.0\nnorth = -15.0\n\n"
         "[planner]", 1))
     out = tmp_path / "layered.mcap"
-    base = "52740"
-    with Sim("--speedup", "10", "--port-base", base, mission=str(path)):
-        res = fly("--speedup", "10", "--port-base", base, "--out", str(out),
-                  mission=str(path))
+    res, _ = lockstep_flight("--speedup", "10", "--out", str(out), mission=str(path),
+                             sim_args=("--speedup", "10"))
     assert res.returncode == 0, res.stdout + res.stderr
     winds = [m for _, m in topics(out)["/wind"]][3:]
     assert winds
