@@ -83,6 +83,17 @@ def mavlink_schema(name: str, fields: dict) -> dict:
 
 
 def _jsonable(fields: dict) -> dict:
+    """``fields`` as JSON can hold them: as they are when they can (most messages: ints,
+    finite floats and strings), else a copy with NaN and infinities as null and bytes as
+    text."""
+    for v in fields.values():
+        kind = type(v)
+        if not (kind is int or kind is str or (kind is float and v - v == 0.0)):
+            return _converted(fields)
+    return fields
+
+
+def _converted(fields: dict) -> dict:
     out = {}
     for k, v in fields.items():
         if isinstance(v, float) and not math.isfinite(v):

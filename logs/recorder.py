@@ -17,6 +17,8 @@ from mcap.writer import CompressionType, Writer
 from logs.errors import LogError
 
 PROFILE = ""  # no ROS profile: plain JSON
+# one encoder for every message (json.dumps would build one a call)
+_encode = json.JSONEncoder(separators=(",", ":"), allow_nan=False).encode
 
 
 class Recorder:
@@ -77,7 +79,7 @@ class Recorder:
             raise ValueError(f"{topic}: log time {log_time_ns} ns is before the log's start")
         if self.failed is not None:
             return
-        data = json.dumps(message, separators=(",", ":"), allow_nan=False).encode()
+        data = _encode(message).encode()
         try:
             cid = self.channel(topic, schema_name, schema)
             self._writer.add_message(cid, log_time_ns, data, log_time_ns)

@@ -31,6 +31,15 @@ def run_cli(*args: str, cwd: Path | None = None, timeout: float = 120) -> CliRes
     return CliResult(proc.returncode, proc.stdout, proc.stderr)
 
 
+@pytest.fixture(scope="session", autouse=True)
+def _bytecode_cache(tmp_path_factory):
+    """The tests start a few hundred processes: let them keep their compiled bytecode, in
+    the session's temporary folder (never in the checkout), even where the environment
+    says not to write it (PYTHONDONTWRITEBYTECODE): a fifth of each start-up."""
+    os.environ.pop("PYTHONDONTWRITEBYTECODE", None)
+    os.environ["PYTHONPYCACHEPREFIX"] = str(tmp_path_factory.getbasetemp() / "pycache")
+
+
 @pytest.fixture(scope="session")
 def paper_plan():
     import planner

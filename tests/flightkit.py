@@ -18,6 +18,8 @@ from pathlib import Path
 from mcap.reader import make_reader
 
 ROOT = Path(__file__).resolve().parents[1]
+# paper to a nearer waypoint (18 s of run, a turn in it): for flights that test the link
+SHORT = str(ROOT / "tests" / "missions" / "short.toml")
 
 
 def port_base(n: int = 4) -> int:
@@ -34,21 +36,24 @@ class Sim:
     """``phantom sim`` in its own process; ``stop()`` returns its report lines."""
 
     def __init__(self, *args: str, mission: str = "paper", timeout: float = 30.0,
-                 lockstep: bool = False) -> None:
+                 lockstep: bool = False, wait: bool = True) -> None:
+        """``wait``: until it says it runs (a flight in lockstep need not wait: it waits
+        for the simulator's first step itself, so both start at once)."""
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "mission.cli", "sim", mission, *args,
              *(["--lockstep"] if lockstep else [])],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
         self.lines: list[str] = []
         deadline = time.monotonic() + timeout
-        for line in self.proc.stdout:
+        for line in self.proc.stdout if wait else ():
             self.lines.append(line.rstrip())
             if line.startswith("sim: running"):
                 break
             if time.monotonic() > deadline:
                 break
         else:
-            raise RuntimeError("simulator did not start: " + self.proc.stderr.read())
+            if wait:
+                raise RuntimeError("simulator did not start: " + self.proc.stderr.read())
         self._reader = threading.Thread(target=self._drain, daemon=True)
         self._reader.start()
 
@@ -91,7 +96,8 @@ def lockstep_flight(*fly_args: str, mission: str = "paper", sim_args: tuple[str,
     the flight as it is on any machine, however loaded. Returns the flight's result and
     the simulator's report lines."""
     base = str(port_base(vehicles))
-    with Sim("--port-base", base, *sim_args, mission=mission, lockstep=True) as sim:
+    with Sim("--port-base", base, *sim_args, mission=mission, lockstep=True,
+             wait=False) as sim:
         res = fly("--port-base", base, *fly_args, mission=mission, timeout=timeout,
                   lockstep=True)
         lines = sim.stop()

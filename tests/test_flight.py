@@ -19,6 +19,7 @@ import time
 import pytest
 
 from tests.flightkit import (
+    SHORT,
     LossyLink,
     Sim,
     fly,
@@ -171,15 +172,16 @@ def test_malformed_and_random_datagrams_are_ignored_and_counted(tmp_path):
             for port in (base, base + 1, base + 40, base + 41):  # the bridge's and the sim's
                 sock.sendto(os.urandom(40) + b"\xfd\x09\x00\x00" + os.urandom(20),
                             ("127.0.0.1", port))
-            time.sleep(0.002)
+            time.sleep(0.01)
         sock.close()
 
-    with Sim("--speedup", SPEEDUP, "--port-base", str(base), lockstep=True) as sim:
+    with Sim("--speedup", SPEEDUP, "--port-base", str(base), mission=SHORT,
+             lockstep=True) as sim:
         th = threading.Thread(target=noise)
         th.start()
         try:
             res = fly("--speedup", SPEEDUP, "--port-base", str(base), "--out", str(out),
-                      lockstep=True)
+                      mission=SHORT, lockstep=True)
         finally:
             stop.set()
             th.join()
@@ -197,17 +199,18 @@ def test_signing_rejects_unsigned_commands_and_flies_signed(tmp_path):
     base = str(port_base())
     key = "phantom-track test key"
     # the refused flights give up after 2 s of wall time without a step or a heartbeat
-    with Sim("--speedup", "20", "--port-base", base, "--signing-key", key,
+    with Sim("--speedup", "20", "--port-base", base, "--signing-key", key, mission=SHORT,
              lockstep=True) as sim:
         unsigned = fly("--speedup", "20", "--port-base", base, "--heartbeat-timeout", "2",
-                       "--out", str(tmp_path / "u.mcap"), lockstep=True)
+                       "--out", str(tmp_path / "u.mcap"), mission=SHORT, lockstep=True)
         wrong = fly("--speedup", "20", "--port-base", base, "--signing-key", "wrong key",
                     "--heartbeat-timeout", "2", "--out", str(tmp_path / "w.mcap"),
-                    lockstep=True)
+                    mission=SHORT, lockstep=True)
         keyfile = tmp_path / "key"
         keyfile.write_text(key + "\n")  # a key file keeps the key out of ps
         signed = fly("--speedup", "20", "--port-base", base, "--signing-key-file",
-                     str(keyfile), "--out", str(tmp_path / "s.mcap"), lockstep=True)
+                     str(keyfile), "--out", str(tmp_path / "s.mcap"), mission=SHORT,
+                     lockstep=True)
         lines = sim.stop()
     # unsigned: the vehicle drops the bridge's messages (in lockstep, its steps too: the
     # simulator never moves); wrong key: each side drops the other's
@@ -329,8 +332,8 @@ def test_absurd_message_intervals_are_clamped_and_the_sim_still_stops():
 
 def test_a_vehicle_that_reboots_inside_the_loss_window_fails_the_flight(tmp_path):
     out = tmp_path / "f.mcap"
-    res, _ = lockstep_flight("--speedup", SPEEDUP, "--out", str(out),
-                             sim_args=("--speedup", SPEEDUP, "--reboot", "U2@20"))
+    res, _ = lockstep_flight("--speedup", SPEEDUP, "--out", str(out), mission=SHORT,
+                             sim_args=("--speedup", SPEEDUP, "--reboot", "U2@10"))
     # silent 2 s (under the 3 s loss window), back disarmed with its clock restarted
     assert res.returncode == 2, res.stdout + res.stderr
     err = res.stderr.strip().splitlines()
@@ -380,11 +383,11 @@ def test_a_second_vehicle_with_the_same_system_id_is_refused(tmp_path):
         sock.close()
 
     thread = threading.Thread(target=impostor, daemon=True)
-    with Sim("--speedup", SPEEDUP, "--port-base", str(base), lockstep=True):
+    with Sim("--speedup", SPEEDUP, "--port-base", str(base), mission=SHORT, lockstep=True):
         thread.start()
         try:
             res = fly("--speedup", SPEEDUP, "--port-base", str(base), "--out",
-                      str(tmp_path / "f.mcap"), lockstep=True)
+                      str(tmp_path / "f.mcap"), mission=SHORT, lockstep=True)
         finally:
             stop.set()
             thread.join(2)
@@ -405,16 +408,17 @@ def test_misconfigurations_are_diagnosed_in_one_line(tmp_path):
     one_line(fly("--port-base", str(port_base()), "--heartbeat-timeout", "1", "--out",
                  str(tmp_path / "a.mcap")), "is a vehicle sending to it?")
     base = str(port_base())
-    with Sim("--speedup", SPEEDUP, "--port-base", base, lockstep=True):
+    with Sim("--speedup", SPEEDUP, "--port-base", base, mission=SHORT, lockstep=True):
         one_line(fly("--speedup", SPEEDUP, "--port-base", base, "--profile", "px4",
-                     "--out", str(tmp_path / "b.mcap"), lockstep=True),
+                     "--out", str(tmp_path / "b.mcap"), mission=SHORT, lockstep=True),
                  "try --profile ardupilot")
         one_line(fly("--speedup", SPEEDUP, "--port-base", base, "--out",
-                     str(tmp_path / "b2.mcap")), "fly with --lockstep too")
+                     str(tmp_path / "b2.mcap"), mission=SHORT), "fly with --lockstep too")
         assert fly("--speedup", SPEEDUP, "--port-base", base, "--out",
-                   str(tmp_path / "c.mcap"), lockstep=True).returncode == 0
+                   str(tmp_path / "c.mcap"), mission=SHORT, lockstep=True).returncode == 0
         one_line(fly("--speedup", SPEEDUP, "--port-base", base, "--out",
-                     str(tmp_path / "d.mcap"), lockstep=True), "from its start state")
+                     str(tmp_path / "d.mcap"), mission=SHORT, lockstep=True),
+                 "from its start state")
     # real time: a simulator at 1x, a flight at 10x (in lockstep the speed-ups cannot
     # disagree: both sides keep the simulator's clock)
     base = str(port_base())

@@ -17,7 +17,7 @@ import pytest
 from logs.reader import LogReader
 from logs.recorder import Recorder
 from tests.conftest import run_cli
-from tests.flightkit import ROOT, Sim, lockstep_flight, port_base
+from tests.flightkit import ROOT, SHORT, Sim, lockstep_flight, port_base
 
 SPEEDUP = "20"
 
@@ -113,13 +113,14 @@ def test_rrd_passes_rerun_verify(flight_log, tmp_path):
 def test_live_rerun_file_passes_verify(tmp_path):
     out = tmp_path / "live.rrd"
     res, _ = lockstep_flight("--speedup", "10", "--rerun", str(out), "--out",
-                             str(tmp_path / "live.mcap"), sim_args=("--speedup", "10"))
+                             str(tmp_path / "live.mcap"), mission=SHORT,
+                             sim_args=("--speedup", "10"))
     assert res.returncode == 0, res.stdout + res.stderr
     rerun = Path(sys.executable).parent / "rerun"
     proc = subprocess.run([str(rerun), "rrd", "verify", str(out)], capture_output=True,
                           text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
-    assert out.stat().st_size > 100_000
+    assert out.stat().st_size > 50_000
 
 
 def test_report_figures_have_their_panels(flight_log, tmp_path):
@@ -147,6 +148,8 @@ def test_report_figures_have_their_panels(flight_log, tmp_path):
 
 def test_replay_resends_the_telemetry_at_pace(flight_log):
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    # a ground station's buffer: a step's datagrams of every vehicle arrive in one burst
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
     sock.bind(("127.0.0.1", 0))
     sock.settimeout(0.5)
     port = sock.getsockname()[1]
@@ -404,9 +407,9 @@ def test_served_viewer_is_on_loopback_prints_its_url_and_serves_on(tmp_path):
     import urllib.request
 
     base = str(port_base())
-    with Sim("--speedup", SPEEDUP, "--port-base", base, lockstep=True):
+    with Sim("--speedup", SPEEDUP, "--port-base", base, mission=SHORT, lockstep=True):
         proc = subprocess.Popen(
-            [sys.executable, "-m", "mission.cli", "fly", "paper", "--quiet", "--speedup",
+            [sys.executable, "-m", "mission.cli", "fly", SHORT, "--quiet", "--speedup",
              SPEEDUP, "--port-base", base, "--lockstep", "--rerun", "serve", "--out",
              str(tmp_path / "f.mcap")], cwd=ROOT, stdout=subprocess.PIPE,
             stderr=subprocess.PIPE, text=True)

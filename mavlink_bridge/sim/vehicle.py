@@ -127,6 +127,11 @@ class Wind:
         return wind_at((self.east, self.north), self.layers, alt)
 
 
+def _clip(a, lo, hi):
+    """``np.clip`` without its dispatch (a fifth of the time on a few vehicles)."""
+    return np.minimum(np.maximum(a, lo), hi)
+
+
 def _wrap(a: np.ndarray) -> np.ndarray:
     return np.arctan2(np.sin(a), np.cos(a))
 
@@ -135,7 +140,7 @@ def _air_heading(course: np.ndarray, v: np.ndarray, we: float, wn: float) -> np.
     """The air heading that makes good the ground ``course`` at airspeed ``v`` in the wind
     (the course less the crab angle)."""
     cross = -we * np.sin(course) + wn * np.cos(course)
-    return course - np.arcsin(np.clip(cross / np.maximum(v, 1e-6), -1.0, 1.0))
+    return course - np.arcsin(_clip(cross / np.maximum(v, 1e-6), -1.0, 1.0))
 
 
 def reference_at(cmd: Command, t: float) -> tuple[np.ndarray, ...]:
@@ -197,7 +202,7 @@ def step(s: VehicleState, cmd: Command, lim: VehicleLimits, t: float, dt: float,
         # ArduPlane's GUIDED heading hold: bank in proportion to the course error, within
         # the commanded lateral acceleration; a coordinated turn at that bank
         limit = np.arctan(cmd.accel / GRAVITY)
-        bank = np.clip(np.radians(GUIDED_P) * _wrap(heading - s.th), -limit, limit)
+        bank = _clip(np.radians(GUIDED_P) * _wrap(heading - s.th), -limit, limit)
         w_course = GRAVITY * np.tan(bank) / np.maximum(s.v, 1.0)
         w_cmd = np.where(course, w_course, w_cmd)
     straight = (mode == STRAIGHT) | (mode == TAKEOFF)
@@ -208,14 +213,14 @@ def step(s: VehicleState, cmd: Command, lim: VehicleLimits, t: float, dt: float,
     airborne = s.airborne
     rolling = ~airborne & (mode == TAKEOFF)
     v_lo = np.where(airborne, lim.v_min, 0.0)
-    v_cmd = np.clip(v_cmd, lim.v_min, lim.v_max)
-    force = np.clip(K_V * (v_cmd - s.v), -lim.decel, lim.f_max)
+    v_cmd = _clip(v_cmd, lim.v_min, lim.v_max)
+    force = _clip(K_V * (v_cmd - s.v), -lim.decel, lim.f_max)
     force = np.where(rolling, lim.f_max, force)  # the take-off roll: full throttle
-    v = np.clip(s.v + force * dt, v_lo, lim.v_max)
+    v = _clip(s.v + force * dt, v_lo, lim.v_max)
     bound = np.where(airborne, lim.turn_bound(v), 0.0)
-    w_cmd = np.clip(w_cmd, -bound, bound)
-    torque = np.clip(K_W * (w_cmd - s.w), -lim.tau_max, lim.tau_max)
-    w = np.clip(s.w + torque * dt, -bound, bound)
+    w_cmd = _clip(w_cmd, -bound, bound)
+    torque = _clip(K_W * (w_cmd - s.w), -lim.tau_max, lim.tau_max)
+    w = _clip(s.w + torque * dt, -bound, bound)
     th = s.th + 0.5 * (s.w + w) * dt
     mid = 0.5 * (s.th + th)
     vm = 0.5 * (s.v + v)
@@ -224,7 +229,7 @@ def step(s: VehicleState, cmd: Command, lim: VehicleLimits, t: float, dt: float,
     y = s.y + (vm * np.sin(mid) + np.where(airborne, wn, 0.0)) * dt
     lift = airborne | (rolling & (v >= lim.v_min))
     alt_target = np.where((mode == HOLD) | ~lift, s.alt, cmd.alt_ref)
-    alt = s.alt + np.clip(alt_target - s.alt, -CLIMB_RATE * dt, CLIMB_RATE * dt)
+    alt = s.alt + _clip(alt_target - s.alt, -CLIMB_RATE * dt, CLIMB_RATE * dt)
     moving = (mode != HOLD) & (airborne | rolling)
     return VehicleState(
         np.where(moving, x, s.x), np.where(moving, y, s.y), np.where(moving, th, s.th),
