@@ -129,6 +129,7 @@ def _run_time(out) -> float | None:
     return max((m["t"] for _, _, m in states), default=None)
 
 
+@pytest.mark.realtime
 def test_a_vehicle_killed_mid_flight_is_declared_lost(tmp_path):
     """Real time (the loss of a vehicle is silence in wall time), at 10x: the loss window
     is 0.3 s of wall time there, and the kill waits for the run's 15th second."""
@@ -224,6 +225,7 @@ def test_signing_rejects_unsigned_commands_and_flies_signed(tmp_path):
     assert report_value(lines, "U1", "bad signature") > 0
 
 
+@pytest.mark.realtime
 def test_mavutil_sees_sets_mode_arms_and_is_obeyed_only_from_the_gcs():
     from pymavlink import mavutil
 
@@ -268,6 +270,7 @@ def test_mavutil_sees_sets_mode_arms_and_is_obeyed_only_from_the_gcs():
         gcs.close()
 
 
+@pytest.mark.realtime
 def test_vehicle_loiters_when_setpoints_stop():
     from pymavlink import mavutil
 
@@ -307,6 +310,7 @@ def test_fly_refuses_bad_options_before_touching_anything(tmp_path):
     assert not (tmp_path / "new.mcap").exists()
 
 
+@pytest.mark.realtime
 def test_absurd_message_intervals_are_clamped_and_the_sim_still_stops():
     from pymavlink import mavutil
 
@@ -343,22 +347,24 @@ def test_a_vehicle_that_reboots_inside_the_loss_window_fails_the_flight(tmp_path
     assert any(e.startswith("rebooted (time_boot_ms went back") for e in events), events
 
 
+@pytest.mark.realtime
 def test_twenty_percent_loss_and_a_jittery_100_ms_delay_at_5x_still_track(tmp_path):
     """20 % of datagrams lost each way, the rest 100 +/- 50 ms late (reordered), at 5x:
     0.5 +/- 0.25 s of mission time each way. Handshake commands are retried; liveness is
     any message; the link's delay (TIMESYNC) dates telemetry and leads setpoints. Real
-    time (the delay is wall time): at 5x the flight and the simulator take about a third
-    of a core each here, and the test keeps 100 % of the setpoint rate beside a busy core
-    (bench/lossy_bench.py --hog)."""
+    time (the delay is wall time), with the machine to itself: at 5x the flight and the
+    simulator take about a third of a core each here. The short mission's run (18 s, a
+    turn in it); bench/lossy_bench.py flies paper so over many seeds, beside a busy core
+    too."""
     out = tmp_path / "f.mcap"
     sim_base = bridge_base = port_base()
     while abs(bridge_base - sim_base) < 100:  # two blocks apart
         bridge_base = port_base()
-    with Sim("--speedup", "5", "--port-base", str(sim_base)) as sim, \
+    with Sim("--speedup", "5", "--port-base", str(sim_base), mission=SHORT) as sim, \
             LossyLink(4, sim_base, bridge_base, loss=0.2, delay=0.1, jitter=0.05,
                       seed=7) as link:
         res = fly("--speedup", "5", "--port-base", str(bridge_base), "--track-tolerance",
-                  "15", "--out", str(out), timeout=240)
+                  "15", "--out", str(out), mission=SHORT, timeout=240)
         sim.stop()
     assert res.returncode == 0, res.stdout + res.stderr
     assert link.dropped > 0.15 * (link.dropped + link.delivered)

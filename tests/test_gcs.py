@@ -9,9 +9,9 @@ import time
 import pytest
 from pymavlink import mavutil
 
-from tests.flightkit import Sim
+from tests.flightkit import Sim, port_base
 
-pytestmark = pytest.mark.integration
+pytestmark = [pytest.mark.integration, pytest.mark.realtime]  # a ground station waits in wall time
 M = mavutil.mavlink
 
 
@@ -19,7 +19,7 @@ M = mavutil.mavlink
 def gcs():
     """One simulated vehicle (U1 of the paper mission) and a ground station of sysid 245
     (MAVSDK's default), not the bridge's 255."""
-    base = 31740
+    base = port_base()
     with Sim("--port-base", str(base), "--vehicles", "U1"):
         conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{base}", source_system=245)
         conn.wait_heartbeat(timeout=5)
@@ -221,7 +221,7 @@ def _upload(conn, items: list[tuple[int, int, float, float, float, float]]) -> N
 def test_auto_flies_the_uploaded_mission_and_reports_each_item_reached():
     """ArduPlane: item 0 is home; AUTO flies a DO_CHANGE_SPEED, a waypoint 1.5 km ahead
     (MISSION_ITEM_REACHED 2, MISSION_CURRENT on), then circles in LOITER_UNLIM."""
-    base = 53940
+    base = port_base()
     with Sim("--port-base", str(base), "--vehicles", "U1", "--speedup", "10"):
         conn = _connect(base)
         pos = conn.recv_match(type="GLOBAL_POSITION_INT", blocking=True, timeout=3)
@@ -244,7 +244,7 @@ def test_auto_flies_the_uploaded_mission_and_reports_each_item_reached():
 
 def test_a_bank_limit_parameter_bounds_the_turns():
     """ROLL_LIMIT_DEG 10: loitering, the vehicle banks no more than 10 degrees."""
-    base = 54040
+    base = port_base()
     with Sim("--port-base", str(base), "--vehicles", "U1", "--speedup", "10"):
         conn = _connect(base)
         conn.mav.param_set_send(1, 1, b"ROLL_LIMIT_DEG", 10.0, M.MAV_PARAM_TYPE_REAL32)
@@ -267,7 +267,7 @@ def test_px4_names_its_parameters_and_takes_off_orbits_and_lands():
     """The px4 flavour from the ground (plane: 150 m lines of sight): PX4's parameter
     names; NAV_TAKEOFF, DO_ORBIT (clockwise for a positive radius), NAV_LAND to a touchdown
     and the disarm after it."""
-    base = 54140
+    base = port_base()
     with Sim("--port-base", str(base), "--vehicles", "U1", "--speedup", "10", "--flavour",
              "px4", mission="plane"):
         conn = _connect(base)
@@ -303,7 +303,7 @@ def test_px4_names_its_parameters_and_takes_off_orbits_and_lands():
 def test_arduplane_modes_without_a_pilot_fly_straight():
     """FBWA (5) and CRUISE (7) are accepted and fly wings level; a mode it has not got is
     refused, with ArduPilot's text."""
-    base = 54240
+    base = port_base()
     with Sim("--port-base", str(base), "--vehicles", "U1", "--speedup", "10"):
         conn = _connect(base)
         assert _command(conn, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == 0
@@ -340,7 +340,7 @@ def test_request_data_stream_sets_arduPilots_stream_rates(gcs):
 
 
 def test_the_battery_drains_while_flying():
-    base = 54340
+    base = port_base()
     with Sim("--port-base", str(base), "--vehicles", "U1", "--speedup", "10"):
         conn = _connect(base)
         first = _until(conn, "BATTERY_STATUS", lambda m: True, 3)

@@ -125,6 +125,7 @@ def _wait_for_line(proc: subprocess.Popen, prefix: str, timeout: float = 90.0) -
     raise AssertionError(f"no line {prefix!r} in: {''.join(seen)[-2000:]}")
 
 
+@pytest.mark.realtime
 def test_a_vehicle_lost_during_the_join_up_fails_and_the_others_loiter(tmp_path):
     base = str(port_base())
     out = tmp_path / "f.mcap"
@@ -168,6 +169,7 @@ def test_an_abort_during_the_run_sends_every_vehicle_to_loiter(tmp_path):
     assert all(_last_mode(log, v) == (ARDUPLANE_LOITER, 0) for v in ("U1", "U2", "U3", "U4"))
 
 
+@pytest.mark.realtime
 def test_the_px4_sim_disarms_when_idle_and_takes_off_on_nav_takeoff():
     from pymavlink import mavutil
 

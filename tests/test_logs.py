@@ -146,6 +146,7 @@ def test_report_figures_have_their_panels(flight_log, tmp_path):
     assert "flight: reached the last waypoint" in index
 
 
+@pytest.mark.realtime
 def test_replay_resends_the_telemetry_at_pace(flight_log):
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     # a ground station's buffer: a step's datagrams of every vehicle arrive in one burst
@@ -193,6 +194,7 @@ def _until_run_time(out: Path, proc: subprocess.Popen, t: float) -> None:
         time.sleep(0.2)
 
 
+@pytest.mark.realtime
 def test_killed_flight_leaves_a_recoverable_log(tmp_path):
     """Real time (a crash loses what the wall clock had not flushed), at 10x."""
     out = tmp_path / "killed.mcap"
@@ -218,6 +220,7 @@ def test_killed_flight_leaves_a_recoverable_log(tmp_path):
     assert res.code == 0, res.err
 
 
+@pytest.mark.realtime
 def test_sigterm_closes_the_log(tmp_path):
     out = tmp_path / "term.mcap"
     base = str(port_base())
@@ -268,6 +271,7 @@ def test_plan_log_renders_without_flight_panels(tmp_path):
     assert "flown" not in " ".join(p for f in figures for p in f.panels)
 
 
+@pytest.mark.realtime
 def test_sigkill_at_64_vehicles_loses_at_most_a_second_of_the_log(tmp_path):
     """The log's queue is bounded and drained every tick: at 64 vehicles, a SIGKILL
     loses about a flush interval, not the backlog of a writer that fell behind."""
@@ -350,10 +354,11 @@ def test_an_output_under_a_file_is_one_line(tmp_path):
         assert len(res.err.strip().splitlines()) == 1
 
 
-@pytest.mark.parametrize("where", [0.3, 0.5, 0.7])
-def test_every_reader_answers_a_damaged_chunk_in_one_line(flight_log, where, tmp_path):
-    """A real flight log with 64 bytes scrambled inside it: every reader either recovers
-    (exit 0) or says what is wrong in one line (exit 2), never a traceback."""
+def test_every_reader_answers_a_damaged_chunk_in_one_line(flight_log, tmp_path):
+    """A real flight log with 64 bytes scrambled in its middle: every reader either
+    recovers (exit 0) or says what is wrong in one line (exit 2), never a traceback
+    (bench/fuzz_logs.py scrambles it anywhere, many times)."""
+    where = 0.5
     data = bytearray(flight_log.read_bytes())
     at = int(len(data) * where)
     data[at:at + 64] = bytes(b ^ 0x5A for b in data[at:at + 64])

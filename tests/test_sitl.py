@@ -19,6 +19,7 @@ from tests.flightkit import ROOT, topics
 BINARY = os.environ.get("PHANTOM_ARDUPLANE")
 pytestmark = [
     pytest.mark.integration,
+    pytest.mark.realtime,  # SITL keeps its own clock
     pytest.mark.skipif(not BINARY or not Path(BINARY).is_file(),
                        reason="no ArduPlane SITL binary: set PHANTOM_ARDUPLANE to run these"),
 ]
