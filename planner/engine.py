@@ -94,9 +94,6 @@ class Planner:
     """Plans ``problem`` horizon by horizon: call :meth:`step` until :attr:`stop` is set."""
 
     def __init__(self, problem: Problem) -> None:
-        from planner import kernel  # numba: loaded by the first planner, not by an import
-
-        self._kernel = kernel
         self.problem = problem
         s = problem.settings
         self.ladder = s.ladder()
@@ -125,15 +122,17 @@ class Planner:
         self.zp = np.full(n, float(problem.phantom_alt))  # the copies' altitude
 
     def _evaluate(self, alpha: float) -> Candidate:
+        from planner import kernel  # numba: loaded by the first plan, not by an import
+
         n, steps = self.problem.n, self.problem.settings.samples
         ys = np.empty((steps + 1, 5, 2, n))
         dys = np.empty_like(ys)
         wp = self._wp_lanes[self.waypoint]
-        self._kernel.integrate(self.state, self._radar, np.full(n, alpha), wp, self._par, self._h,
+        kernel.integrate(self.state, self._radar, np.full(n, alpha), wp, self._par, self._h,
                          steps, ys, dys)
         alts = np.empty((steps + 1, 2, n))
         climbs = np.empty_like(alts)
-        self._kernel.altitudes(ys, self._radar, self._radar_alt, self._fixed_alt, self.zp, wp,
+        kernel.altitudes(ys, self._radar, self._radar_alt, self._fixed_alt, self.zp, wp,
                          self._wp_alt_lanes[self.waypoint], self._h, self._climb_max,
                          self._goal_radius, alts, climbs)
         wind = self._wind(alts)

@@ -47,6 +47,9 @@ def pytest_collection_modifyitems(items):
         for name in _SHARED_FIXTURES:
             if name in getattr(item, "fixturenames", ()):
                 item.add_marker(pytest.mark.xdist_group(f"{item.module.__name__}.{name}"))
+    # the tests that run alone, last: every worker is busy until then, and they wait for
+    # one another only (the order of the rest is kept)
+    items.sort(key=lambda item: item.get_closest_marker("realtime") is not None)
 
 
 @pytest.fixture(scope="session", autouse=True)
