@@ -109,12 +109,34 @@ def summary_value(stdout: str, vid: str, what: str = "max tracking error") -> fl
     return float(stdout.split(f"{vid}: {what} ")[1].split(" ")[0])
 
 
+class _Topics(dict):
+    """Topic -> [(log time ns, message)], in log-time order; each topic's JSON decoded
+    when it is first looked at (a flight log holds some 50,000 messages, a test reads a
+    few topics of them)."""
+
+    def __getitem__(self, topic: str) -> list[tuple[int, dict]]:
+        got = super().__getitem__(topic)
+        if got and isinstance(got[0][1], bytes):
+            got[:] = [(t, json.loads(data)) for t, data in got]
+        return got
+
+    def get(self, topic, default=None):
+        return self[topic] if topic in self else default
+
+    def items(self):
+        return ((k, self[k]) for k in self)
+
+    def values(self):
+        return (self[k] for k in self)
+
+
 def topics(path: Path) -> dict[str, list[tuple[int, dict]]]:
-    out: dict[str, list[tuple[int, dict]]] = {}
+    out = _Topics()
     with open(path, "rb") as f:
-        for _, channel, message in make_reader(f).iter_messages():
-            out.setdefault(channel.topic, []).append((message.log_time,
-                                                      json.loads(message.data)))
+        for _, channel, message in make_reader(f).iter_messages(log_time_order=False):
+            dict.setdefault(out, channel.topic, []).append((message.log_time, message.data))
+    for topic in out:
+        dict.__getitem__(out, topic).sort(key=lambda m: m[0])  # stable: ties in file order
     return out
 
 

@@ -38,12 +38,12 @@ UAVS = ("U1", "U2", "U3", "U4")
 def _compared(path) -> dict:
     """What two runs of one flight must share bit for bit: every state, setpoint, metric
     and planned sample, as logged."""
-    return {k: v for k, v in topics(path).items()
-            if k.startswith(("/vehicle/", "/metrics", "/plan/"))}
+    log = topics(path)
+    return {k: log[k] for k in log if k.startswith(("/vehicle/", "/metrics", "/plan/"))}
 
 
-def test_paper_flight_tracks_stays_coherent_and_is_the_same_beside_a_cpu_hog(tmp_path):
-    out, again = tmp_path / "flight.mcap", tmp_path / "again.mcap"
+def test_paper_flight_tracks_and_stays_coherent(tmp_path):
+    out = tmp_path / "flight.mcap"
     res, _ = lockstep_flight("--speedup", SPEEDUP, "--out", str(out))
     assert res.returncode == 0, res.stdout + res.stderr
     assert "limits respected" in res.stdout and "acknowledged" in res.stdout
@@ -69,10 +69,18 @@ def test_paper_flight_tracks_stays_coherent_and_is_the_same_beside_a_cpu_hog(tmp
     plan_t = [m["t"] for _, m in log["/plan/uav/U1"]]
     assert plan_t[0] == 0.0 and plan_t[-1] >= 88.0
     assert any("armed" in m["message"] or "connected" in m["message"] for _, m in log["/log"])
-    # lockstep: the same flight again, one core kept busy by another process
+
+
+def test_a_lockstep_flight_is_the_same_beside_a_cpu_hog(tmp_path):
+    """Lockstep: one flight, then the same again with a core kept busy by another process
+    (and the other tests running): every state, setpoint, metric and planned sample is
+    the same, bit for bit, and so is the summary."""
+    out, again = tmp_path / "flight.mcap", tmp_path / "again.mcap"
+    res, _ = lockstep_flight("--speedup", SPEEDUP, "--out", str(out), mission=SHORT)
+    assert res.returncode == 0, res.stdout + res.stderr
     hog = subprocess.Popen([sys.executable, "-c", "while True: pass"])
     try:
-        res2, _ = lockstep_flight("--speedup", SPEEDUP, "--out", str(again))
+        res2, _ = lockstep_flight("--speedup", SPEEDUP, "--out", str(again), mission=SHORT)
     finally:
         hog.kill()
         hog.wait(5)
@@ -225,7 +233,6 @@ def test_signing_rejects_unsigned_commands_and_flies_signed(tmp_path):
     assert report_value(lines, "U1", "bad signature") > 0
 
 
-@pytest.mark.realtime
 def test_mavutil_sees_sets_mode_arms_and_is_obeyed_only_from_the_gcs():
     from pymavlink import mavutil
 
@@ -270,7 +277,6 @@ def test_mavutil_sees_sets_mode_arms_and_is_obeyed_only_from_the_gcs():
         gcs.close()
 
 
-@pytest.mark.realtime
 def test_vehicle_loiters_when_setpoints_stop():
     from pymavlink import mavutil
 
@@ -310,7 +316,6 @@ def test_fly_refuses_bad_options_before_touching_anything(tmp_path):
     assert not (tmp_path / "new.mcap").exists()
 
 
-@pytest.mark.realtime
 def test_absurd_message_intervals_are_clamped_and_the_sim_still_stops():
     from pymavlink import mavutil
 

@@ -11,7 +11,10 @@ from pymavlink import mavutil
 
 from tests.flightkit import Sim, port_base
 
-pytestmark = [pytest.mark.integration, pytest.mark.realtime]  # a ground station waits in wall time
+# A ground station's waits are in wall time, with a margin that holds on a shared machine:
+# one simulated vehicle at 1x or 10x takes under a tenth of a core here, and every wait is
+# a second or more.
+pytestmark = pytest.mark.integration
 M = mavutil.mavlink
 
 

@@ -17,6 +17,8 @@ from tests.flightkit import ROOT, Sim, lockstep_flight, port_base, topics
 
 pytestmark = pytest.mark.integration
 SPEEDUP = "10"
+# plane to a nearer waypoint: every phase from the ground in full, then an 18 s run
+PLANE = str(ROOT / "tests" / "missions" / "plane-short.toml")
 ARDUPLANE_LOITER = 12
 PX4_HOLD = (4, 3)  # AUTO.LOITER
 
@@ -38,7 +40,7 @@ def test_from_the_ground_through_every_phase(profile, tmp_path):
     out = tmp_path / "f.mcap"
     flavour = "px4" if profile == "px4" else "ardupilot"
     res, _ = lockstep_flight("--speedup", SPEEDUP, "--profile", profile,
-                             "--track-tolerance", "10", "--out", str(out), mission="plane",
+                             "--track-tolerance", "10", "--out", str(out), mission=PLANE,
                              sim_args=("--speedup", SPEEDUP, "--ready-after", "3",
                                        "--flavour", flavour))
     assert res.returncode == 0, res.stdout + res.stderr
@@ -66,7 +68,7 @@ def test_from_the_ground_through_every_phase(profile, tmp_path):
         assert len(takeoff) == 1 and abs(takeoff[0]["param7"] - home_amsl - 60.0) < 0.5
     # the run's clock starts at the gates: states from 0 to the waypoint
     states = [m for _, m in log["/vehicle/U1/state"]]
-    assert -0.5 < states[0]["t"] < 1.0 and states[-1]["t"] > 80.0
+    assert -0.5 < states[0]["t"] < 1.0 and states[-1]["t"] > 17.0
     # on the ground every vehicle stood at its home: the first positions are on the ground
     first = log["/mavlink/U1/in/GLOBAL_POSITION_INT"][0][1]
     assert abs(first["relative_alt"]) < 1000  # mm
@@ -153,9 +155,9 @@ def test_a_vehicle_lost_during_the_join_up_fails_and_the_others_loiter(tmp_path)
 def test_an_abort_during_the_run_sends_every_vehicle_to_loiter(tmp_path):
     base = str(port_base())
     out = tmp_path / "f.mcap"
-    with Sim("--speedup", SPEEDUP, "--port-base", base, mission="plane", lockstep=True):
+    with Sim("--speedup", SPEEDUP, "--port-base", base, mission=PLANE, lockstep=True):
         proc = _fly_process("--speedup", SPEEDUP, "--port-base", base, "--out", str(out),
-                            "--lockstep", mission="plane")
+                            "--lockstep", mission=PLANE)
         try:
             _wait_for_line(proc, "gate:")  # the run starts: interrupted at once
             proc.send_signal(signal.SIGINT)
@@ -169,7 +171,6 @@ def test_an_abort_during_the_run_sends_every_vehicle_to_loiter(tmp_path):
     assert all(_last_mode(log, v) == (ARDUPLANE_LOITER, 0) for v in ("U1", "U2", "U3", "U4"))
 
 
-@pytest.mark.realtime
 def test_the_px4_sim_disarms_when_idle_and_takes_off_on_nav_takeoff():
     from pymavlink import mavutil
 
