@@ -121,7 +121,7 @@ class _Topics(dict):
         return got
 
     def get(self, topic, default=None):
-        return self[topic] if topic in self else default
+        return self[topic] if topic in self else default  # noqa: SIM401 (decodes)
 
     def items(self):
         return ((k, self[k]) for k in self)
