@@ -182,7 +182,8 @@ def _parser() -> argparse.ArgumentParser:
             f.add_argument("--connect", action="append", default=[], metavar="ID=URL",
                            help="vehicle address (default udpin:127.0.0.1:<14540+i>)")
             f.add_argument("--heartbeat-timeout", type=float, default=10.0, metavar="S",
-                           help="seconds to wait for every vehicle's first heartbeat "
+                           help="seconds to wait for every vehicle's first heartbeat, and in "
+                           "lockstep the longest a simulator may go without a step "
                            "(default 10)")
         else:
             _sitl_args(f, demo=True)

@@ -39,7 +39,7 @@ def _shared_dir(tmp_path_factory) -> Path:
 
 # fixtures of a module that stand for a whole flight or simulator: their tests run in one
 # worker (pytest-xdist's loadgroup), so each is set up once
-_SHARED_FIXTURES = ("flight_log", "gcs")
+_SHARED_FIXTURES = ("flight_log", "plan_log", "gcs")
 
 
 def pytest_collection_modifyitems(items):

@@ -236,17 +236,26 @@ def test_sigterm_closes_the_log(tmp_path):
     assert LogReader(out).complete
 
 
+@pytest.fixture(scope="module")
+def plan_log(tmp_path_factory) -> Path:
+    """``phantom plan paper``'s log (a log without a flight)."""
+    path = tmp_path_factory.mktemp("plan") / "plan.mcap"
+    res = run_cli("plan", "paper", "--out", str(path))
+    assert res.code == 0, res.err
+    return path
+
+
 @pytest.mark.parametrize("command", [["log", "info"], ["log", "export"], ["replay"],
                                      ["report"]])
 @pytest.mark.parametrize("kind", ["foreign", "corrupt", "plan-only"])
-def test_readers_answer_bad_files_in_one_line(command, kind, tmp_path):
+def test_readers_answer_bad_files_in_one_line(command, kind, tmp_path, plan_log):
     path = tmp_path / "bad.mcap"
     if kind == "foreign":
         path.write_text("name,value\na,1\n")
     elif kind == "corrupt":
         path.write_bytes(b"\x89MCAP0\r\n" + os.urandom(2000))
     else:
-        assert run_cli("plan", "paper", "--out", str(path)).code == 0
+        path.write_bytes(plan_log.read_bytes())
     extra = {"log export": ["--tlog", str(tmp_path / "o.tlog")],
              "replay": ["--rrd", str(tmp_path / "o.rrd")],
              "report": ["--out", str(tmp_path / "rep")]}.get(" ".join(command), [])
@@ -259,12 +268,10 @@ def test_readers_answer_bad_files_in_one_line(command, kind, tmp_path):
     assert len(lines) == 1 and "Traceback" not in res.err and str(path) in lines[0]
 
 
-def test_plan_log_renders_without_flight_panels(tmp_path):
+def test_plan_log_renders_without_flight_panels(tmp_path, plan_log):
     from logs.report import render
 
-    path = tmp_path / "p.mcap"
-    assert run_cli("plan", "paper", "--out", str(path)).code == 0
-    figures = render(LogReader(path), tmp_path / "rep")
+    figures = render(LogReader(plan_log), tmp_path / "rep")
     assert [f.path.name for f in figures] == [
         "fig4_tracks.png", "fig5_speed_turn_rate.png", "per_uav_speed_turn_rate.png",
         "fig6_torque_force.png", "fig7_ratios.png"]
