@@ -155,9 +155,11 @@ def test_a_vehicle_lost_during_the_join_up_fails_and_the_others_loiter(tmp_path)
 def test_an_abort_during_the_run_sends_every_vehicle_to_loiter(tmp_path):
     base = str(port_base())
     out = tmp_path / "f.mcap"
-    with Sim("--speedup", SPEEDUP, "--port-base", base, mission=PLANE, lockstep=True):
+    # the whole plane mission: its run (84 s) outlasts the few wall seconds the signal may
+    # take to be sent on a loaded machine, in lockstep too
+    with Sim("--speedup", SPEEDUP, "--port-base", base, mission="plane", lockstep=True):
         proc = _fly_process("--speedup", SPEEDUP, "--port-base", base, "--out", str(out),
-                            "--lockstep", mission=PLANE)
+                            "--lockstep", mission="plane")
         try:
             _wait_for_line(proc, "gate:")  # the run starts: interrupted at once
             proc.send_signal(signal.SIGINT)
