@@ -109,10 +109,17 @@ def test_arming_refused_is_retried_then_fails_with_the_autopilots_reason(tmp_pat
     assert len(arms) == 4  # in lockstep, exactly: at 0, 0.5, 1 and 1.5 s of (virtual) wall
 
 
+def _interruptible() -> None:
+    """Ctrl-C as a terminal sends it: a test run in the background (a shell's ``&``, a CI
+    runner) ignores SIGINT, and a child would inherit that."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _fly_process(*args: str, mission: str) -> subprocess.Popen:
     return subprocess.Popen([sys.executable, "-m", "mission.cli", "fly", mission, *args],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            cwd=ROOT, env={**os.environ, "PYTHONUNBUFFERED": "1"})
+                            cwd=ROOT, env={**os.environ, "PYTHONUNBUFFERED": "1"},
+                            preexec_fn=_interruptible)
 
 
 def _wait_for_line(proc: subprocess.Popen, prefix: str, timeout: float = 90.0) -> list[str]:
