@@ -140,7 +140,10 @@ def _run_time(out) -> float | None:
 @pytest.mark.realtime
 def test_a_vehicle_killed_mid_flight_is_declared_lost(tmp_path):
     """Real time (the loss of a vehicle is silence in wall time), at 10x: the loss window
-    is 0.3 s of wall time there, and the kill waits for the run's 15th second."""
+    is 0.3 s of wall time there, and the kill waits for the run's 15th second. Headroom,
+    measured on a 2-core CI machine (paper at 10x, `phantom sim` and `fly` side by side):
+    fly 58 % of a core (startup included), sim 46 %, so about 2x; realtime tests run
+    alone."""
     out = tmp_path / "lost.mcap"
     base = str(port_base())
     with Sim("--speedup", SPEEDUP, "--port-base", base, "--vehicles", "U2") as lone, \

@@ -196,7 +196,9 @@ def _until_run_time(out: Path, proc: subprocess.Popen, t: float) -> None:
 
 @pytest.mark.realtime
 def test_killed_flight_leaves_a_recoverable_log(tmp_path):
-    """Real time (a crash loses what the wall clock had not flushed), at 10x."""
+    """Real time (a crash loses what the wall clock had not flushed), at 10x: fly takes
+    58 % of a core and sim 46 % there on a 2-core CI machine (about 2x headroom; realtime
+    tests run alone), and the assertion allows a wall second."""
     out = tmp_path / "killed.mcap"
     base = str(port_base())
     with Sim("--speedup", "10", "--port-base", base):
@@ -222,6 +224,8 @@ def test_killed_flight_leaves_a_recoverable_log(tmp_path):
 
 @pytest.mark.realtime
 def test_sigterm_closes_the_log(tmp_path):
+    """Real time at 10x (about 2x headroom on a 2-core CI machine: fly 58 %, sim 46 % of a
+    core); only the close is asserted, not the rate."""
     out = tmp_path / "term.mcap"
     base = str(port_base())
     with Sim("--speedup", "10", "--port-base", base):
@@ -279,15 +283,17 @@ def test_plan_log_renders_without_flight_panels(tmp_path, plan_log):
 
 
 @pytest.mark.realtime
-def test_sigkill_at_64_vehicles_loses_at_most_a_second_of_the_log(tmp_path):
-    """The log's queue is bounded and drained every tick: at 64 vehicles, a SIGKILL
-    loses about a flush interval, not the backlog of a writer that fell behind."""
+def test_sigkill_at_32_vehicles_loses_at_most_a_second_of_the_log(tmp_path):
+    """The log's queue is bounded and drained every tick: at 32 vehicles, a SIGKILL
+    loses about a flush interval, not the backlog of a writer that fell behind. Real time
+    at 1x. 32, not 64: at 64 fly and sim each take 63-68 % of a core on a 2-core CI
+    machine (1.5x headroom); at 32 about half that. bench/ holds the 256-vehicle figures."""
     from mission.synthetic import mission_text
 
-    mission = tmp_path / "m64.toml"
-    mission.write_text(mission_text(64, seed=1))
-    out = tmp_path / "killed64.mcap"
-    base = str(port_base(64))
+    mission = tmp_path / "m32.toml"
+    mission.write_text(mission_text(32, seed=1))
+    out = tmp_path / "killed32.mcap"
+    base = str(port_base(32))
     with Sim("--port-base", base, mission=str(mission), timeout=60.0):
         proc = subprocess.Popen(
             [sys.executable, "-m", "mission.cli", "fly", str(mission),
@@ -303,12 +309,12 @@ def test_sigkill_at_64_vehicles_loses_at_most_a_second_of_the_log(tmp_path):
         status = proc.communicate(timeout=10)[0].splitlines()
     # not a terminal: a status line every 5 s, and a team this large summarised in it
     runs = [line for line in status if line.startswith("run t=")]
-    assert runs and all("64 vehicles, " in r and len(r) < 200 for r in runs), status[-5:]
-    assert "64 vehicles, 64 armed, 0 lost, worst U" in runs[-1], runs
+    assert runs and all("32 vehicles, " in r and len(r) < 200 for r in runs), status[-5:]
+    assert "32 vehicles, 32 armed, 0 lost, worst U" in runs[-1], runs
     log = LogReader(out)
     start = next(m for _, _, m in log.messages(["/flight"]))
     t_kill = (killed - start["start_unix"]) * start["speedup"]
-    for vid in ("U1", "U32", "U64"):
+    for vid in ("U1", "U16", "U32"):
         last = max(m["t"] for _, _, m in log.messages([f"/vehicle/{vid}/state"]))
         assert last > t_kill - 1.0, (vid, t_kill - last)  # speed-up 1: a wall second
 
