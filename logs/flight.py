@@ -6,6 +6,7 @@
                             coherence_spread_3d (m), radars (id -> echo errors), in_cell
 ``/wind``                   t, mission and planned wind, each vehicle's estimate and its source
 ``/log``                    link events as ``foxglove.Log``
+``/link``                   t, vehicle, event, source, text: what happened to a link (impostors)
 ``/vehicle/<id>/fix``       ``foxglove.LocationFix`` from telemetry
 ``/mavlink/<id>/raw``       every datagram, both directions, base64 (a .tlog rebuilds from it)
 ``/mavlink/<id>/<in|out>/<NAME>``  every MAVLink message, decoded
@@ -59,6 +60,12 @@ FLIGHT_SCHEMA = {"title": "phantom.Flight", "type": "object", "properties": {
     "track_tolerance": _NUM, "lockstep": {
         "type": "boolean", "description": "the flight's clock was the built-in simulator's "
         "steps (phantom sim/fly --lockstep): deterministic, as fast as the machine goes"}}}
+LINK_SCHEMA = {"title": "phantom.LinkEvent", "type": "object", "properties": {
+    "t": _NUM, "vehicle": {"type": "string"},
+    "event": {"type": "string", "enum": ["impostor"], "description": "impostor: another "
+              "address sends as the vehicle's system id (its frames are ignored)"},
+    "source": {"type": "string", "description": "the sender, host:port"},
+    "text": {"type": "string"}}, "required": ["t", "vehicle", "event", "source"]}
 RAW_SCHEMA = {"title": "phantom.MavlinkRaw", "type": "object", "properties": {
     "t": _NUM, "direction": {"type": "string", "enum": ["in", "out"]},
     "data": {"type": "string", "contentEncoding": "base64"}},
@@ -156,6 +163,11 @@ class FlightWriter:
 
     def log(self, t: float, level: str, name: str, message: str) -> None:
         foxglove.log(self.rec, ns(t), level, name, message)
+
+    def link(self, t: float, vid: str, event: str, source: str, text: str) -> None:
+        """``/link``: an event on a vehicle's link, once per source (an impostor)."""
+        self.rec.write("/link", "phantom.LinkEvent", LINK_SCHEMA, ns(t), {
+            "t": t, "vehicle": vid, "event": event, "source": source, "text": text})
 
     def fix(self, vid: str, t: float, lat: float, lon: float, alt: float) -> None:
         foxglove.location_fix(self.rec, f"/vehicle/{vid}/fix", ns(t), lat, lon, alt, vid)

@@ -94,6 +94,7 @@ class Bridge:
         self._next_sync = -float("inf")
         self._boot_wall = clock.wall()
         self.stream_stats = StreamStats([])
+        self.streaming = False  # setpoints have gone out: the flight is under way
         # called with every setpoint sent (a recorder hooks in there)
         self.on_setpoint: Callable[[VehicleSession, Setpoint], None] | None = None
 
@@ -121,12 +122,11 @@ class Bridge:
                 raise BridgeError("the simulator steps in lockstep (phantom sim --lockstep): "
                                   "fly with --lockstep too", s.id, s.url)
             s.handle(msg, t, wall)
-        two = getattr(s.ch.transport, "conflict", None)
-        if two is not None:
-            (h1, p1), (h2, p2) = two
+        if s.ch.conflict is not None:
+            (h1, p1), (h2, p2) = s.ch.conflict
             raise BridgeError(f"two vehicles answer as system {s.target} (from {h1}:{p1} "
-                              f"and {h2}:{p2}): not flown; stop the other one", s.id,
-                              s.url)
+                              f"and {h2}:{p2}): {'stopped' if self.streaming else 'not flown'};"
+                              " stop the other one", s.id, s.url)
 
     def check_lost(self) -> list[VehicleSession]:
         wall = self.clock.wall()
@@ -425,6 +425,7 @@ class Bridge:
         period = 1.0 / self.rate_hz
         n = len(self.sessions)
         t0 = self.clock.now()
+        self.streaming = True
         # the first round goes to everyone at once (the vehicles start on it, together);
         # after it, phases are staggered across the period (a real link's load spread; in
         # lockstep the simulator waits for the round, so one round a period is the least)

@@ -22,6 +22,10 @@ _SIGNING_EPOCH = 1420070400
 
 Message: TypeAlias = mavlink.MAVLink_message
 Tap = Callable[[str, bytes], None]
+Address = tuple[str, int]
+HANDSHAKE_S = 2.0  # wall s after the lock: another sender answering the same commands is
+# a second vehicle on the system id (it got them too), not an impostor
+_COMMANDS = (mavlink.MAVLINK_MSG_ID_COMMAND_LONG, mavlink.MAVLINK_MSG_ID_COMMAND_INT)
 
 
 class _MAVLink(mavlink.MAVLink):
@@ -49,7 +53,16 @@ class _MAVLink(mavlink.MAVLink):
             return False  # a new stream more than a minute behind this side's clock
         sign.stream_timestamps[stream] = timestamp
         sign.timestamp = max(sign.timestamp, timestamp)
+        self.verified_at = timestamp
         return True
+
+    def decode(self, msgbuf: bytearray) -> Message:
+        """pymavlink's, with each message's verified signing timestamp kept on it
+        (``signed_at``; None when unsigned or unverified)."""
+        self.verified_at = None
+        m = super().decode(msgbuf)
+        m.signed_at = self.verified_at
+        return m
 
 
 def signing_key(secret: str) -> bytes:
@@ -70,6 +83,7 @@ class Counters:
     malformed: int = 0
     bad_signature: int = 0
     foreign: int = 0  # well-formed, but from a system this side does not talk to
+    impostor: int = 0  # valid frames claiming the peer's system id from another address
     by_type: dict[str, int] = field(default_factory=dict)
 
 
@@ -78,8 +92,21 @@ class Channel:
 
     With ``key`` set, outgoing messages are signed and incoming unsigned or wrongly
     signed ones are rejected and counted. ``tap(direction, data)`` sees every raw
-    datagram, ``"out"`` or ``"in"`` (a recorder hooks in there). A listening transport
-    answers the sender of the last valid message from ``peer_sysid`` (any, if None).
+    datagram, ``"out"`` or ``"in"`` (a recorder hooks in there).
+
+    With ``peer_sysid``, the channel talks to one vehicle, and decides which sender it is
+    (a datagram's source address is not authenticated): until the link is locked, every
+    sender of valid frames from that system is a candidate, and is sent to; the first one
+    to acknowledge a command sent to it (the handshake) is the vehicle, and the link locks
+    to it (``source``; ``on_lock(address)``: what came before may have been anyone's).
+    After that, frames from another address that claim the vehicle's system id are
+    impostors: counted per address (``impostors``; ``on_impostor(address)`` once for
+    each), and dropped. On a signed link only verified frames count at all, and an
+    acknowledgement completes the handshake only if it is signed after the command it
+    answers: a replay or an unsigned frame is never the vehicle, nor a second sender. One
+    exception: another sender that answers the handshake's commands within
+    ``HANDSHAKE_S`` of the lock got them too: a second vehicle on the same system id,
+    kept in ``conflict``.
     """
 
     def __init__(self, transport: Transport, sysid: int, compid: int,
@@ -93,6 +120,14 @@ class Channel:
         self.tap = tap
         self._datagrams = not transport.url.startswith("tcp:")
         self._seqs: dict[int, int] = {}  # other components' sequence numbers (send_as)
+        self.source: Address | None = None  # the vehicle's address, once locked
+        self.impostors: dict[Address, int] = {}
+        self.on_impostor: Callable[[Address], None] | None = None
+        self.conflict: tuple[Address, Address] | None = None
+        # commands sent before the lock -> the signing timestamp of their first sending
+        self._asked: dict[int, int] = {}
+        self.on_lock: Callable[[Address], None] | None = None
+        self._locked_wall = -float("inf")
         if key is not None:
             s = self.mav.signing
             s.secret_key, s.sign_outgoing, s.link_id = key, True, link_id
@@ -103,13 +138,27 @@ class Channel:
     def url(self) -> str:
         return self.transport.url
 
+    @property
+    def locked(self) -> bool:
+        """Whether the vehicle's sender is known: the handshake locked the link, or the
+        link has no addresses to choose from (TCP), or no one vehicle to talk to."""
+        return (self.source is not None or self.peer_sysid is None
+                or not self.transport.addressed)
+
     def pack(self, msg: Message) -> bytes:
-        """Frame ``msg`` with this channel's next sequence number (and signature)."""
+        """Frame ``msg`` with this channel's next sequence number (and signature: dated
+        by the wall clock, as the signing spec asks of a system that knows the time, and
+        never before a verified timestamp received)."""
+        sign = self.mav.signing
+        if sign.sign_outgoing:
+            sign.timestamp = max(sign.timestamp, int((time.time() - _SIGNING_EPOCH) * 1e5))
         data = msg.pack(self.mav)
         self.mav.seq = (self.mav.seq + 1) % 256
         return data
 
     def send(self, msg: Message) -> bytes:
+        if self.source is None and msg.id in _COMMANDS:
+            self._asked.setdefault(msg.command, self.mav.signing.timestamp)
         data = self.pack(msg)
         self.send_bytes(data)
         return data
@@ -151,8 +200,8 @@ class Channel:
         dates a datagram by the step that sent it, known once the link is read)."""
         out: list[tuple[bytes, list[Message]]] = []
         c = self.counters
+        peer = self.peer_sysid
         for k, data in enumerate(self.transport.recv()):
-            valid = False
             if tap and self.tap is not None:
                 self.tap("in", data)
             taken: list[Message] = []
@@ -167,6 +216,7 @@ class Channel:
                 continue
             if self._datagrams and self.mav.buf_len() > 0:
                 c.malformed += 1  # a datagram ending in a cut-off frame
+            addr = self.transport.sender(k) if peer is not None else None
             for m in msgs or ():
                 name = m.get_type()
                 if name.startswith("UNKNOWN_"):
@@ -180,13 +230,41 @@ class Channel:
                     else:
                         c.malformed += 1
                     continue
+                if addr is not None and m.get_srcSystem() == peer \
+                        and not self._from_vehicle(m, name, addr):
+                    continue
                 c.received += 1
                 c.by_type[name] = c.by_type.get(name, 0) + 1
                 taken.append(m)
-                valid = valid or self.peer_sysid is None or m.get_srcSystem() == self.peer_sysid
-            if valid:
-                self.transport.accept(k)
         return out
+
+    def _from_vehicle(self, m: Message, name: str, addr: Address) -> bool:
+        """Whether a valid frame claiming the peer's system id, from ``addr``, is the
+        vehicle's (see the class docstring); an impostor's is counted."""
+        answers = name == "COMMAND_ACK" and m.command in self._asked and (
+            # signed: an answer is not older than its question (a system raises its
+            # signing clock to every verified timestamp: the vehicle's ACK is dated after
+            # our command; a replayed one was signed before it existed)
+            self.mav.signing.secret_key is None
+            or (m.signed_at is not None and m.signed_at >= self._asked[m.command]))
+        if self.source is None:
+            self.transport.offer(addr)
+            if answers:  # the handshake: it got a command, and answered
+                self.source, self._locked_wall = addr, time.monotonic()
+                self.transport.lock(addr)
+                if self.on_lock is not None:
+                    self.on_lock(addr)
+            return True
+        if addr == self.source:
+            return True
+        if answers and time.monotonic() - self._locked_wall < HANDSHAKE_S:
+            self.conflict = (self.source, addr)
+        n = self.impostors.get(addr, 0)
+        self.impostors[addr] = n + 1
+        self.counters.impostor += 1
+        if n == 0 and self.on_impostor is not None:
+            self.on_impostor(addr)
+        return False
 
     def _reset_parser(self) -> None:
         m = self.mav

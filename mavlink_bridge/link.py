@@ -11,27 +11,33 @@ waiting now. Endpoints bind to 127.0.0.1 unless a URL names another address.
 from __future__ import annotations
 
 import errno
-import math
 import random
 import socket
-import time
 from typing import Protocol
 
-from mavlink_bridge.errors import BadUrl, BridgeError
+from mavlink_bridge.errors import BadUrl, BridgeError, short
 
 MAX_DATAGRAM = 65535
 
 
 class Transport(Protocol):
     url: str
+    addressed: bool  # datagrams come with their sender's address (UDP)
 
     def send(self, data: bytes) -> bool: ...
 
     def recv(self) -> list[bytes]: ...
 
-    def accept(self, index: int) -> None:
-        """Datagram ``index`` of the last :meth:`recv` held valid MAVLink: answer its
-        sender from now on (a listening endpoint follows its peer, never a stray sender)."""
+    def sender(self, index: int) -> tuple[str, int] | None:
+        """Where datagram ``index`` of the last :meth:`recv` came from (None: a stream, or
+        a transport without addresses)."""
+
+    def offer(self, addr: tuple[str, int]) -> None:
+        """A sender of the vehicle's valid frames, before the link is locked: a listening
+        endpoint sends to every one offered (one of them is the vehicle)."""
+
+    def lock(self, addr: tuple[str, int]) -> None:
+        """The vehicle is at ``addr``: a listening endpoint sends there only, from now on."""
 
     def fileno(self) -> int: ...
 
@@ -51,9 +57,9 @@ def parse_url(url: str) -> tuple[str, str, int]:
     try:
         port = int(port_s)
     except ValueError:
-        raise BadUrl(f"port {port_s!r} is not a number", url=url) from None
+        raise BadUrl(f"port {short(port_s, 20)!r} is not a number", url=url) from None
     if not 0 <= port <= 65535 or (port == 0 and scheme != "udpin"):
-        raise BadUrl(f"port {port} out of range", url=url)
+        raise BadUrl(f"port {short(port_s, 20)} out of range", url=url)
     return scheme, host or "127.0.0.1", port
 
 
@@ -111,11 +117,13 @@ def tcp_listening(host: str, port: int) -> bool:
         return False
 
 
-TWO_PEERS_S = 2.0  # wall s: two senders of one system id heard within this are two vehicles
-
-
 class UdpTransport:
-    """UDP, either bound (``udpin``) or aimed (``udpout``)."""
+    """UDP, either bound (``udpin``) or aimed (``udpout``).
+
+    A bound endpoint learns its peer: until :meth:`lock`, it sends to every address
+    offered (each sender of the vehicle's valid frames, one of which is the vehicle); once
+    locked, to the locked address only. Which sender is the vehicle is the channel's call
+    (:class:`mavlink_bridge.channel.Channel`)."""
 
     def __init__(self, url: str, local_port: int | None = None) -> None:
         self.url = url
@@ -142,19 +150,29 @@ class UdpTransport:
                               url=url) from None
         self.sock.setblocking(False)
         self.dropped = 0
-        self.conflict: tuple[tuple[str, int], tuple[str, int]] | None = None
-        self._peer_seen = -math.inf
+        self.addressed = True
+        self.locked = self._fixed
+        self._candidates: list[tuple[str, int]] = []
+        self._senders: list[tuple[str, int]] = []
 
     @property
     def local_address(self) -> tuple[str, int]:
         return self.sock.getsockname()
 
     def send(self, data: bytes) -> bool:
-        if self.peer is None:
+        if self.locked or len(self._candidates) < 2:
+            return self._send_to(data, self.peer)
+        sent = False
+        for addr in self._candidates:
+            sent = self._send_to(data, addr) or sent
+        return sent
+
+    def _send_to(self, data: bytes, addr: tuple[str, int] | None) -> bool:
+        if addr is None:
             self.dropped += 1
             return False
         try:
-            self.sock.sendto(data, self.peer)
+            self.sock.sendto(data, addr)
             return True
         except OSError as exc:
             if exc.errno in (errno.ECONNREFUSED, errno.EAGAIN, errno.ENOBUFS):
@@ -164,7 +182,7 @@ class UdpTransport:
 
     def recv(self) -> list[bytes]:
         out: list[bytes] = []
-        self._senders: list[tuple[str, int]] = []
+        self._senders = []
         while True:
             try:
                 data, addr = self.sock.recvfrom(MAX_DATAGRAM)
@@ -175,16 +193,21 @@ class UdpTransport:
             self._senders.append(addr)
             out.append(data)
 
-    def accept(self, index: int) -> None:
-        """The sender of datagram ``index`` (valid, from the peer's system) is the peer.
-        Another sender than the last, while the last was heard under ``TWO_PEERS_S`` ago,
-        is a second vehicle with the same system id: kept in ``conflict``."""
-        if self._fixed:
+    def sender(self, index: int) -> tuple[str, int] | None:
+        return self._senders[index]
+
+    def offer(self, addr: tuple[str, int]) -> None:
+        if self.locked:
             return
-        addr, now = self._senders[index], time.monotonic()
-        if self.peer is not None and addr != self.peer and now - self._peer_seen < TWO_PEERS_S:
-            self.conflict = (self.peer, addr)
-        self.peer, self._peer_seen = addr, now
+        if addr not in self._candidates:
+            self._candidates.append(addr)
+        self.peer = addr
+
+    def lock(self, addr: tuple[str, int]) -> None:
+        if not self._fixed:
+            self.peer = addr
+        self.locked = True
+        self._candidates = []
 
     def fileno(self) -> int:
         return self.sock.fileno()
@@ -206,6 +229,7 @@ class TcpTransport:
         self.sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         self.sock.setblocking(False)
         self.dropped = 0
+        self.addressed = False
 
     def send(self, data: bytes) -> bool:
         try:
@@ -228,7 +252,13 @@ class TcpTransport:
                 return out
             out.append(data)
 
-    def accept(self, index: int) -> None:
+    def sender(self, index: int) -> tuple[str, int] | None:
+        return None  # one stream, one peer
+
+    def offer(self, addr: tuple[str, int]) -> None:
+        pass
+
+    def lock(self, addr: tuple[str, int]) -> None:
         pass
 
     def fileno(self) -> int:
@@ -246,6 +276,7 @@ class MemoryTransport:
         self.inbox: list[bytes] = []
         self.peer: MemoryTransport | None = None
         self.dropped = 0
+        self.addressed = False
 
     def send(self, data: bytes) -> bool:
         if self.peer is None:
@@ -258,7 +289,13 @@ class MemoryTransport:
         out, self.inbox = self.inbox, []
         return out
 
-    def accept(self, index: int) -> None:
+    def sender(self, index: int) -> tuple[str, int] | None:
+        return None
+
+    def offer(self, addr: tuple[str, int]) -> None:
+        pass
+
+    def lock(self, addr: tuple[str, int]) -> None:
         pass
 
     def fileno(self) -> int:

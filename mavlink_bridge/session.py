@@ -58,6 +58,8 @@ class SessionStats:
 
 
 Event = Callable[["VehicleSession", str, str], None]  # (session, level, text)
+# (session, event, source address "host:port", text): a link event (an impostor)
+LinkEvent = Callable[["VehicleSession", str, str, str], None]
 # (session, "in" | "out", message name, fields as plain data)
 MessageTap = Callable[["VehicleSession", str, str, dict], None]
 
@@ -73,6 +75,7 @@ def profile_hint(profile: str, autopilot: int) -> str | None:
     return None
 
 
+_BEFORE_LOCK = frozenset(("HEARTBEAT", "COMMAND_ACK"))  # taken from every candidate
 REBOOT_BACK = 1.0  # s: time_boot_ms going back this far is a reboot (not reordering)
 CLOCK_JUMP = 1.0  # s: a clock offset this far below the one believed is a jump
 RATE_WINDOW = 1.5  # mission s of dated messages before the clocks' rates are compared
@@ -89,6 +92,9 @@ class VehicleSession:
         self.id, self.index, self.ch, self.target = vid, index, channel, target
         self.geo, self.encoder = geo, encoder
         self.on_event = on_event
+        self.on_link: LinkEvent | None = None
+        channel.on_impostor = self._impostor
+        channel.on_lock = self._locked
         self.on_message: MessageTap | None = None
         self.on_state: Callable[[VehicleSession, VehicleState], None] | None = None
         self.heartbeat_t: float | None = None  # mission time of the last heartbeat
@@ -145,6 +151,28 @@ class VehicleSession:
     def event(self, level: str, text: str) -> None:
         if self.on_event is not None:
             self.on_event(self, level, text)
+
+    def _locked(self, addr: tuple[str, int]) -> None:
+        """The handshake found the vehicle: what every candidate sent before it (a replay,
+        a spoofer) may have set the clock estimates and the state; they start again from
+        the vehicle's own messages."""
+        self.offset = self.uplink = self.rtt = self.last_boot = None
+        self.state = None
+        self._rate_ref, self._rate_checked = None, False
+        self._sync_sent.clear()
+
+    def _impostor(self, addr: tuple[str, int]) -> None:
+        source = f"{addr[0]}:{addr[1]}"
+        text = (f"impostor: {source} sends as system {self.target} (its frames are "
+                "ignored; the vehicle is the sender that answered the handshake)")
+        self.event("warn", text)
+        if self.on_link is not None:
+            self.on_link(self, "impostor", source, text)
+
+    def impostor_summary(self) -> list[str]:
+        """One line per impostor address: how many frames it sent, all ignored."""
+        return [f"impostor {h}:{p} sent {n} frame{'s' if n > 1 else ''} as system "
+                f"{self.target}, ignored" for (h, p), n in self.ch.impostors.items()]
 
     def send(self, msg: Message) -> bytes:
         if msg.get_type() in ("COMMAND_LONG", "COMMAND_INT"):
@@ -207,6 +235,8 @@ class VehicleSession:
         name = msg.get_type()
         if self.on_message is not None:
             self.on_message(self, "in", name, msg.to_dict())
+        if name not in _BEFORE_LOCK and not self.ch.locked:
+            return  # before the handshake, anyone's: only who is there, and the answers
         self.heard_wall = wall  # any valid message is a sign of life, not only HEARTBEAT
         if getattr(msg.get_header(), "incompat_flags", 0) & mavlink.MAVLINK_IFLAG_SIGNED:
             self.signed_seen = True  # the vehicle signs (verified or not, if we have no key)

@@ -14,7 +14,7 @@ from datetime import datetime
 from pathlib import Path
 
 from mission import scenarios
-from mission.errors import MissionError
+from mission.errors import MissionError, shown
 from mission.loader import load
 from mission.model import Mission
 
@@ -314,14 +314,30 @@ def _sitl(args: argparse.Namespace) -> int:
             pass
         dead = [(vid, p.returncode) for vid, p in sitl.procs if p.poll() is not None]
     if dead:
-        print(f"phantom: error: SITL for {dead[0][0]} exited (status {dead[0][1]})",
-              file=sys.stderr)
+        _error(f"SITL for {dead[0][0]} exited (status {dead[0][1]})")
         return EXIT_ERROR
     return EXIT_OK
 
 
 def _terminate(signum: int, frame: object) -> None:
     raise KeyboardInterrupt  # SIGTERM closes logs the way Ctrl-C does
+
+
+ERROR_CHARS = 300  # an error line keeps its start and end within this many characters
+
+
+def error_line(text: str) -> str:
+    """``text`` as one line of at most :data:`ERROR_CHARS`: what and where come first,
+    the value and the hint last, so a long middle gives way."""
+    text = " ".join(text.split())
+    if len(text) <= ERROR_CHARS:
+        return text
+    keep = (ERROR_CHARS - 5) // 2
+    return f"{text[:keep]} ... {text[-keep:]}"
+
+
+def _error(text: str) -> None:
+    print(error_line(f"phantom: error: {text}"), file=sys.stderr)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -339,7 +355,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return _COMMANDS[args.command](args)
     except (MissionError, PlannerError, LogError, BridgeError, CliError, SitlError) as exc:
-        print(f"phantom: error: {exc}", file=sys.stderr)
+        _error(f"{exc}")
         return EXIT_ERROR
     except KeyboardInterrupt:
         print("phantom: interrupted", file=sys.stderr)
@@ -415,7 +431,7 @@ def _plan(args: argparse.Namespace) -> int:
         print(verify(result).line())
     stop = result.stop
     if stop is not None and stop.kind == "infeasible":
-        print(f"phantom: error: {m.source}: {stop.message}", file=sys.stderr)
+        _error(f"{m.source}: {stop.message}")
         return EXIT_ERROR
     return EXIT_OK if stop is not None and stop.kind == "reached" else EXIT_NOT_REACHED
 
@@ -451,7 +467,7 @@ def _sim(args: argparse.Namespace) -> int:
         only = tuple(v.strip() for v in args.vehicles.split(",") if v.strip())
         unknown = set(only) - {u.id for u in m.uavs}
         if unknown:
-            raise CliError(f"--vehicles: no UAV {sorted(unknown)[0]!r} in {m.source}")
+            raise CliError(f"--vehicles: no UAV {shown(sorted(unknown)[0])} in {m.source}")
     if not args.speedup > 0:
         raise CliError(f"--speedup {args.speedup:g}: must be > 0")
     cfg = sim_config(m, args.speedup, only, args.port_base, gcs_sysid=args.gcs_sysid,
@@ -500,17 +516,18 @@ def _flight(args: argparse.Namespace, m, out: Path, urls: dict[str, str],
                          heartbeat_timeout=heartbeat_timeout, status=not args.quiet,
                          rerun=args.rerun, track_tolerance=args.track_tolerance,
                          base_port=args.port_base, end=args.end, lockstep=args.lockstep)
-    from mavlink_bridge.errors import BadUrl
+    from mavlink_bridge.errors import BadUrl, short
     from mavlink_bridge.link import parse_url
 
     ids = {u.id for u in m.uavs}
     for vid, url in urls.items():  # checked before the log is opened: a retry finds no file
         if vid not in ids:
-            raise CliError(f"--connect {vid}={url}: no UAV {vid!r} in {m.source}")
+            raise CliError(f"--connect {short(vid, 40)}={short(url)}: no UAV {shown(vid)} in "
+                           f"{m.source}")
         try:
             parse_url(url)
         except BadUrl as exc:
-            raise CliError(f"--connect {vid}={url}: {exc.reason}") from None
+            raise CliError(f"--connect {short(vid, 40)}={short(url)}: {exc.reason}") from None
     _make_parent(out)
     served = None
     if args.rerun == "serve":
@@ -532,8 +549,7 @@ def _flight(args: argparse.Namespace, m, out: Path, urls: dict[str, str],
     for line in report.lines():
         print(line)
     if rec.failed is not None:  # the vehicles are loitering and the summary is out
-        print(f"phantom: error: {rec.failed} (the log holds the flight up to then)",
-              file=sys.stderr)
+        _error(f"{rec.failed} (the log holds the flight up to then)")
         return EXIT_ERROR
     print(f"wrote {out}")
     if args.rerun and args.rerun.endswith(".rrd"):
@@ -545,11 +561,11 @@ def _flight(args: argparse.Namespace, m, out: Path, urls: dict[str, str],
         return 130
     lost = [vid for vid, v in report.vehicles.items() if v.lost_at is not None]
     if lost:
-        print(f"phantom: error: vehicle {lost[0]} lost: {report.reason}", file=sys.stderr)
+        _error(f"vehicle {lost[0]} lost: {report.reason}")
         return EXIT_ERROR
     faulty = [(vid, v.fault) for vid, v in report.vehicles.items() if v.fault is not None]
     if faulty:
-        print(f"phantom: error: vehicle {faulty[0][0]}: {faulty[0][1]}", file=sys.stderr)
+        _error(f"vehicle {faulty[0][0]}: {faulty[0][1]}")
         return EXIT_ERROR
     return EXIT_OK if report.ok else EXIT_NOT_REACHED
 
@@ -642,7 +658,7 @@ def _parse_connect(items: list[str]) -> dict[str, str]:
     for item in items:
         vid, sep, url = item.partition("=")
         if not sep or not vid or not url:
-            raise CliError(f"--connect {item!r}: expected ID=URL")
+            raise CliError(f"--connect {shown(item)}: expected ID=URL")
         urls[vid] = url
     return urls
 

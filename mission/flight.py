@@ -126,6 +126,7 @@ class FlightReport:
     bad_signature: int
     gates: list = field(default_factory=list)  # GateError per UAV, for a ground start
     refusals: list[str] = field(default_factory=list)
+    impostors: list[str] = field(default_factory=list)  # per vehicle and source address
     rate_kept: float | None = None  # fraction of the setpoint rate kept over the run
     rate_hz: float = 10.0
     log_dropped: int = 0  # link-traffic records the log writer dropped (it fell behind)
@@ -169,6 +170,7 @@ class FlightReport:
                    f"{self.commands_sent}, acknowledged {self.commands_acked}; "
                    f"malformed {self.malformed}, bad signature {self.bad_signature}")
         out += ["  " + r for r in self.refusals]
+        out += ["  " + r for r in self.impostors]
         if self.rate_kept is not None:
             slow = (f" (NOT KEPT: under {100 * MIN_RATE_KEPT:.0f} %)"
                     if self.rate_kept < MIN_RATE_KEPT else "")
@@ -268,6 +270,10 @@ class Flight:
         clock = self.clock
         return lambda direction, data: self._traffic_in(
             ("raw", vid, max(clock.now(), 0.0), direction, data))
+
+    def _on_link(self, s: VehicleSession, event: str, source: str, text: str) -> None:
+        assert self.flight_writer is not None
+        self.flight_writer.link(max(self.clock.now(), 0.0), s.id, event, source, text)
 
     def _on_message(self, s: VehicleSession, direction: str, name: str, fields: dict) -> None:
         self._traffic_in(("msg", s.id, max(self.clock.now(), 0.0), direction, name, fields))
@@ -661,6 +667,7 @@ class Flight:
                                          self._event)
                 if self.flight_writer is not None:
                     session.on_message = self._on_message
+                    session.on_link = self._on_link
                 session.on_state = self._on_state
                 sessions.append(session)
         except BridgeError as exc:
@@ -816,6 +823,8 @@ class Flight:
             malformed=sum(c.malformed for c in counters),
             bad_signature=sum(c.bad_signature for c in counters), gates=gate_errors,
             refusals=[f"{s.id}: {r}" for s in bridge.sessions for r in s.refusal_summary()],
+            impostors=[f"{s.id}: {r}" for s in bridge.sessions
+                       for r in s.impostor_summary()],
             rate_kept=self._rate_kept(self.clock.now()), rate_hz=bridge.rate_hz,
             log_dropped=self.traffic_dropped,
             max_gap=max(MAX_UNMEASURED, MIN_UNMEASURED_WALL * self.opts.speedup),

@@ -162,3 +162,102 @@ def test_a_replayed_signed_frame_is_rejected():
     assert len(vehicle.poll()) == 2
     gcs.transport.send(frame)  # the first frame again: its timestamp is not newer
     assert vehicle.poll() == [] and vehicle.counters.bad_signature == 1
+
+
+def _udp_link(key: bytes | None = None):
+    """A bridge-side listening channel for system 1, and two senders aimed at it: the
+    vehicle (system 1) and another process claiming system 1."""
+    from mavlink_bridge.link import UdpTransport
+
+    listen = UdpTransport("udpin:127.0.0.1:0")
+    port = listen.local_address[1]
+    ch = Channel(listen, 255, 190, key, peer_sysid=1)
+    a = Channel(UdpTransport(f"udpout:127.0.0.1:{port}"), 1, 1, key)
+    b = Channel(UdpTransport(f"udpout:127.0.0.1:{port}"), 1, 1, key)
+    return ch, a, b
+
+
+def _command() -> mavlink.MAVLink_command_long_message:
+    return mavlink.MAVLink_command_long_message(
+        1, 1, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0, 33, 1e5, 0, 0, 0, 0, 0)
+
+
+def _ack() -> mavlink.MAVLink_command_ack_message:
+    return mavlink.MAVLink_command_ack_message(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
+                                               mavlink.MAV_RESULT_ACCEPTED, 0, 0, 255, 190)
+
+
+def _drain(ch: Channel, n: int = 1) -> list:
+    import time
+
+    got: list = []
+    for _ in range(200):
+        got += ch.poll()
+        if len(got) >= n:
+            break
+        time.sleep(0.005)
+    return got
+
+
+def test_the_first_sender_to_answer_the_handshake_is_the_vehicle_and_others_are_impostors():
+    ch, vehicle, other = _udp_link()
+    seen: list = []
+    ch.on_impostor = seen.append
+    other.send(heartbeat())
+    vehicle.send(heartbeat())
+    assert len(_drain(ch, 2)) == 2  # before the lock, both are candidates ...
+    ch.send(_command())  # ... and both get the handshake's command
+    assert [m.get_type() for m in _drain(vehicle)] == ["COMMAND_LONG"]
+    assert [m.get_type() for m in _drain(other)] == ["COMMAND_LONG"]
+    vehicle.send(_ack())
+    assert [m.get_type() for m in _drain(ch)] == ["COMMAND_ACK"]
+    assert ch.source == vehicle.transport.local_address
+    import time
+
+    time.sleep(0.01)
+    for _ in range(3):
+        other.send(heartbeat())
+    vehicle.send(heartbeat())
+    assert [m.get_type() for m in _drain(ch)] == ["HEARTBEAT"]  # the vehicle's only
+    assert ch.impostors == {other.transport.local_address: 3} and ch.counters.impostor == 3
+    assert seen == [other.transport.local_address]  # reported once per source
+    assert ch.conflict is None
+    ch.send(heartbeat())  # after the lock, only the vehicle is sent to
+    assert _drain(vehicle) and not _drain(other, 1)
+    for c in (ch, vehicle, other):
+        c.close()
+
+
+def test_two_senders_answering_the_handshake_are_two_vehicles():
+    ch, a, b = _udp_link()
+    a.send(heartbeat())
+    b.send(heartbeat())
+    _drain(ch, 2)
+    ch.send(_command())
+    a.send(_ack())
+    b.send(_ack())
+    _drain(ch, 1)
+    _drain(ch, 1)
+    assert ch.conflict == (a.transport.local_address, b.transport.local_address)
+    for c in (ch, a, b):
+        c.close()
+
+
+def test_a_replay_on_a_signed_link_is_never_a_sender():
+    """Frames captured from the vehicle and sent again from elsewhere fail the timestamp
+    check: rejected as signatures, never counted as a second sender."""
+    key = signing_key("replay")
+    ch, vehicle, replayer = _udp_link(key)
+    captured = [vehicle.pack(heartbeat()) for _ in range(2)]
+    vehicle.transport.send(captured[0])
+    _drain(ch)
+    ch.send(_command())
+    vehicle.send(_ack())
+    assert [m.get_type() for m in _drain(ch)] == ["COMMAND_ACK"]
+    for data in captured:  # one sent already, one not: both older than the ACK
+        replayer.transport.send(data)
+    vehicle.send(heartbeat())
+    assert [m.get_type() for m in _drain(ch)] == ["HEARTBEAT"]
+    assert ch.counters.bad_signature == 2 and ch.impostors == {}
+    for c in (ch, vehicle, replayer):
+        c.close()

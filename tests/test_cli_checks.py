@@ -122,3 +122,25 @@ def test_a_counted_progress_bar_shows_its_rate_and_time_left(monkeypatch):
     bar = cli.Progress("sweep 400 cases", out=out, total=400, unit="cases")
     bar(0.25)
     assert " 25%, 10 cases/s, 0:30 left" in out.getvalue()
+
+
+def test_error_lines_stay_short_whatever_the_input(tmp_path):
+    """About 300 characters at most, the file, key and value still readable: a TOML
+    header 5,000 levels deep, a path of 600 characters, an id of 5,000."""
+    from mission import scenarios
+
+    deep = tmp_path / "deep.toml"
+    deep.write_text(scenarios.text("paper") + "\n[uavs.limits." + ".".join(["a"] * 5000)
+                    + "]\n")
+    far = tmp_path.joinpath(*["d" * 100] * 6)
+    far.mkdir(parents=True)
+    (far / "m.toml").write_text("x = 1\n")
+    for args, said in ((("check", str(deep)), "deep.toml"),
+                       (("check", str(far / "m.toml")), "m.toml: origin: missing"),
+                       (("sim", "paper", "--vehicles", "U" * 5000), "--vehicles: no UAV 'UUU"),
+                       (("fly", "paper", "--connect", "U1=udp:127.0.0.1:" + "9" * 5000),
+                        "port")):
+        res = run_cli(*args)
+        assert res.code == 2, (args[0], res.err[:300])
+        lines = res.err.strip().splitlines()
+        assert len(lines) == 1 and len(lines[0]) <= 300 and said in lines[0], lines

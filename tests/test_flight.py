@@ -8,6 +8,7 @@ speed-up) run at speed-ups the machine holds with a margin, each stated where it
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import os
 import socket
@@ -19,6 +20,7 @@ import time
 import pytest
 
 from tests.flightkit import (
+    ROOT,
     SHORT,
     LossyLink,
     Sim,
@@ -381,33 +383,128 @@ def test_twenty_percent_loss_and_a_jittery_100_ms_delay_at_5x_still_track(tmp_pa
         assert err <= 15.0, (vid, err)
 
 
+_SECOND_SIM = """
+import dataclasses, sys
+from mavlink_bridge.sim.server import serve
+from mission.loader import load
+from mission.vehicles import sim_config
+cfg = sim_config(load(sys.argv[1]), 1.0, None, int(sys.argv[2]))
+# the same vehicles, sending to the same bridge ports, from ports of their own
+cfg = dataclasses.replace(cfg, vehicles=tuple(
+    dataclasses.replace(v, local_port=None) for v in cfg.vehicles))
+serve(cfg)
+"""
+
+
 def test_a_second_vehicle_with_the_same_system_id_is_refused(tmp_path):
-    from pymavlink.dialects.v20 import ardupilotmega as mavlink
-
+    """Two real simulators of the same team, both sending to the bridge's ports: both
+    answer the handshake's first command (sent to every candidate before the lock), so
+    the flight is refused before it starts, naming both addresses."""
     base = port_base()
-    stop = threading.Event()
-
-    def impostor() -> None:  # another process heartbeating as system 1 to U1's port
-        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
-        while not stop.is_set():
-            msg = mavlink.MAVLink_heartbeat_message(1, 3, 0, 0, 3, 3)
-            sock.sendto(msg.pack(mav), ("127.0.0.1", base))
-            time.sleep(0.1)
-        sock.close()
-
-    thread = threading.Thread(target=impostor, daemon=True)
-    with Sim("--speedup", SPEEDUP, "--port-base", str(base), mission=SHORT, lockstep=True):
-        thread.start()
+    with Sim("--port-base", str(base), mission=SHORT):
+        second = subprocess.Popen([sys.executable, "-c", _SECOND_SIM, SHORT, str(base)],
+                                  cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                  text=True)
         try:
-            res = fly("--speedup", SPEEDUP, "--port-base", str(base), "--out",
-                      str(tmp_path / "f.mcap"), mission=SHORT, lockstep=True)
+            assert second.stdout.readline().startswith("sim: U1")  # it is up
+            res = fly("--port-base", str(base), "--out", str(tmp_path / "f.mcap"),
+                      mission=SHORT)
         finally:
-            stop.set()
-            thread.join(2)
+            second.kill()
+            second.wait(5)
     assert res.returncode == 2, res.stdout + res.stderr
     err = res.stderr.strip().splitlines()
-    assert len(err) == 1 and "two vehicles answer as system 1" in err[0], err
+    assert len(err) == 1 and "two vehicles answer as system" in err[0], err
+    assert err[0].count("127.0.0.1:") >= 3 and "not flown" in err[0], err  # link, both
+
+
+class _Sender:
+    """A local process's socket sending ``frames`` in turn to ``port`` every ``every`` s
+    until stopped (an attacker on the same host)."""
+
+    def __init__(self, port: int, frames: list[bytes], every: float = 0.01) -> None:
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.address = f"127.0.0.1:{self.sock.getsockname()[1]}"
+        self.port, self.frames, self.every = port, frames, every
+        self.sent = 0
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+
+    def _run(self) -> None:
+        for data in itertools.cycle(self.frames):
+            if self._stop.wait(self.every):
+                return
+            with contextlib.suppress(OSError):
+                self.sock.sendto(data, ("127.0.0.1", self.port))
+                self.sent += 1
+
+    def __enter__(self) -> _Sender:
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stop.set()
+        self._thread.join(2)
+        self.sock.close()
+
+
+def test_spoofed_heartbeats_through_a_flight_are_impostors_not_faults(tmp_path):
+    """MAVLink 1 heartbeats claiming U2's system id, from another local socket, every
+    10 ms from before the connection to the end of the run: the vehicle is the sender
+    that answered the handshake; the spoofer is counted, reported once, and ignored."""
+    from pymavlink.dialects.v10 import ardupilotmega as mavlink1
+
+    mav = mavlink1.MAVLink(None, srcSystem=2, srcComponent=1)
+    spoof = mavlink1.MAVLink_heartbeat_message(1, 3, 0, 0, 3, 3).pack(mav)
+    assert spoof[0] == 0xFE  # MAVLink 1
+    base = port_base()
+    out = tmp_path / "f.mcap"
+    with Sim("--port-base", str(base), mission=SHORT, lockstep=True, wait=False) as sim, \
+            _Sender(base + 1, [spoof]) as spoofer:
+        res = fly("--port-base", str(base), "--out", str(out), mission=SHORT, lockstep=True)
+        sim.stop()
+    assert res.returncode == 0, res.stdout + res.stderr
+    assert spoofer.sent > 100
+    said = [line.strip() for line in res.stdout.splitlines() if "impostor" in line]
+    assert len(said) == 1 and said[0].startswith(f"U2: impostor {spoofer.address} sent "), said
+    n = int(said[0].split(" sent ")[1].split()[0])
+    assert 0 < n <= spoofer.sent
+    events = [m for _, m in topics(out)["/link"]]
+    assert [(e["vehicle"], e["event"], e["source"]) for e in events] == [
+        ("U2", "impostor", spoofer.address)]
+    for vid in UAVS:
+        assert summary_value(res.stdout, vid) < 5.0
+
+
+def test_a_replayed_signed_capture_cannot_stop_a_signed_flight(tmp_path):
+    """Every datagram U1 sent in one signed flight, replayed to U1's port from another
+    socket throughout the next signed flight, from before it connects to its end: each
+    fails the timestamp check (the vehicle's own frames are newer), and none is a
+    sender."""
+    key = "replay-test-key"
+    first = tmp_path / "first.mcap"
+    res, _ = lockstep_flight("--out", str(first), "--signing-key", key, mission=SHORT,
+                             sim_args=("--signing-key", key))
+    assert res.returncode == 0, res.stdout + res.stderr
+    import base64
+
+    capture = [base64.b64decode(m["data"]) for _, m in topics(first)["/mavlink/U1/raw"]
+               if m["direction"] == "in"]
+    assert len(capture) > 200
+    base = port_base()
+    with Sim("--port-base", str(base), "--signing-key", key, mission=SHORT, lockstep=True,
+             wait=False) as sim, _Sender(base, capture, every=0.002) as replayer:
+        res = fly("--port-base", str(base), "--out", str(tmp_path / "second.mcap"),
+                  "--signing-key", key, mission=SHORT, lockstep=True)
+        sim.stop()
+    assert res.returncode == 0, res.stdout + res.stderr
+    assert replayer.sent > 500
+    assert "impostor" not in res.stdout, res.stdout
+    rejected = int(res.stdout.split("bad signature ")[1].split()[0])
+    assert rejected > 200, (rejected, replayer.sent)  # (the rest: no bridge bound yet)
+    for vid in UAVS:
+        assert summary_value(res.stdout, vid) < 5.0
 
 
 def test_misconfigurations_are_diagnosed_in_one_line(tmp_path):

@@ -358,3 +358,46 @@ def test_the_battery_drains_while_flying():
         status = _latest(conn, "SYS_STATUS", 1.5)
         assert 0 <= later.battery_remaining - status.battery_remaining <= 1  # 15 s on
         conn.close()
+
+
+def test_what_a_ground_station_asks_for_comes_from_the_model(gcs):
+    """MAVSDK's telemetry subscriptions: attitude as a quaternion, altitudes, IMU, wind,
+    home, landed state, each by SET_MESSAGE_INTERVAL and by REQUEST_MESSAGE, and each
+    agreeing with the rest of the telemetry: the quaternion is ATTITUDE's angles, the
+    accelerometer feels the coordinated turn's load factor and no side force, the gyros
+    turn at ATTITUDE's yaw rate, ALTITUDE's AMSL is the position's."""
+    names = {M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: "ATTITUDE_QUATERNION",
+             M.MAVLINK_MSG_ID_ALTITUDE: "ALTITUDE", M.MAVLINK_MSG_ID_SCALED_IMU: "SCALED_IMU",
+             M.MAVLINK_MSG_ID_HIGHRES_IMU: "HIGHRES_IMU", M.MAVLINK_MSG_ID_WIND: "WIND",
+             M.MAVLINK_MSG_ID_HOME_POSITION: "HOME_POSITION",
+             M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: "EXTENDED_SYS_STATE"}
+    _latest(gcs, "HEARTBEAT", 0.5)  # what queued while other tests ran goes first
+    for msg_id, name in names.items():
+        assert _command(gcs, M.MAV_CMD_REQUEST_MESSAGE, msg_id) == 0, name
+        assert gcs.recv_match(type=name, blocking=True, timeout=3) is not None, name
+        assert _command(gcs, M.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e5) == 0, name
+    latest = {name: _latest(gcs, name, 1.0) for name in
+              ("ATTITUDE_QUATERNION", "ATTITUDE", "HIGHRES_IMU", "SCALED_IMU", "ALTITUDE",
+               "GLOBAL_POSITION_INT")}
+    q, att = latest["ATTITUDE_QUATERNION"], latest["ATTITUDE"]
+    assert abs(q.q1 ** 2 + q.q2 ** 2 + q.q3 ** 2 + q.q4 ** 2 - 1.0) < 1e-6
+    roll = math.atan2(2 * (q.q1 * q.q2 + q.q3 * q.q4), 1 - 2 * (q.q2 ** 2 + q.q3 ** 2))
+    yaw = math.atan2(2 * (q.q1 * q.q4 + q.q2 * q.q3), 1 - 2 * (q.q3 ** 2 + q.q4 ** 2))
+    assert abs(roll - att.roll) < 0.05 and abs(math.remainder(yaw - att.yaw, 2 * math.pi)) < 0.2
+    imu = latest["HIGHRES_IMU"]
+    load = math.hypot(imu.xacc, imu.yacc, imu.zacc) / 9.80665
+    assert imu.yacc == 0.0 and imu.zacc < 0 and abs(load - 1 / math.cos(att.roll)) < 0.05
+    assert abs(math.hypot(imu.xgyro, imu.ygyro, imu.zgyro) - abs(att.yawspeed)) < 0.01
+    assert abs(latest["SCALED_IMU"].zacc - imu.zacc / 9.80665 * 1000) < 60  # mG, later
+    amsl = latest["GLOBAL_POSITION_INT"].alt / 1000
+    assert abs(latest["ALTITUDE"].altitude_amsl - amsl) < 5.0
+    assert abs(imu.pressure_alt - amsl) < 5.0 and 500 < imu.abs_pressure < 1013.25
+    for msg_id in names:  # back to the defaults
+        assert _command(gcs, M.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 0) == 0
+
+
+def test_messages_it_cannot_send_are_refused_as_unsupported(gcs):
+    for msg_id in (M.MAVLINK_MSG_ID_SCALED_PRESSURE3, M.MAVLINK_MSG_ID_DISTANCE_SENSOR, 9000):
+        assert _command(gcs, M.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e5) \
+            == M.MAV_RESULT_UNSUPPORTED
+        assert _command(gcs, M.MAV_CMD_REQUEST_MESSAGE, msg_id) == M.MAV_RESULT_UNSUPPORTED

@@ -85,6 +85,26 @@ BATTERY_AMPS = (10.0, 3.0, 0.5)
 BATTERY_LOW = 0.2
 PX4_AUTO_DISARM = 10.0  # s armed on the ground without a take-off (PX4's COM_DISARM_PRFLT)
 GRAVITY = 9.80665
+ISA_T0, ISA_P0, ISA_LAPSE, GAS_R = 288.15, 101325.0, 0.0065, 287.053  # K, Pa, K/m, J/(kg K)
+# HIGHRES_IMU's fields_updated: accelerations and rates (bits 0-5), absolute and
+# differential pressure, pressure altitude and temperature (bits 9-12); no magnetometer
+HIGHRES_FIELDS = 0b1_1110_0011_1111
+
+
+def isa(amsl: float) -> tuple[float, float, float]:
+    """Pressure (Pa), density (kg/m^3) and temperature (K) of the ISA troposphere."""
+    temp = ISA_T0 - ISA_LAPSE * min(amsl, 11000.0)
+    pressure = ISA_P0 * (temp / ISA_T0) ** (GRAVITY / (GAS_R * ISA_LAPSE))
+    return pressure, pressure / (GAS_R * temp), temp
+
+
+def quaternion(roll: float, pitch: float, yaw: float) -> list[float]:
+    """The NED attitude (w, x, y, z) of Euler angles (rad, ZYX)."""
+    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
+    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
+    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
+    return [cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy]
 # The parameters the simulator flies by, by what they do: (ArduPlane name, PX4 name)
 PARAM_NAMES: dict[str, tuple[str | None, str | None]] = {
     "takeoff_alt": ("TKOFF_ALT", "MIS_TAKEOFF_ALT"),  # m above home
@@ -125,7 +145,11 @@ DEFAULT_INTERVALS = {  # seconds of simulated time
 # the wind estimate, as each autopilot publishes it: ArduPilot's WIND, PX4's WIND_COV
 WIND_MESSAGE = {"ardupilot": mavlink.MAVLINK_MSG_ID_WIND, "px4": mavlink.MAVLINK_MSG_ID_WIND_COV}
 WIND_INTERVAL = 1.0
-STREAMABLE = set(DEFAULT_INTERVALS) | set(WIND_MESSAGE.values())
+# sent when a ground station asks (SET_MESSAGE_INTERVAL, REQUEST_MESSAGE, a data stream):
+# the attitude as a quaternion, the altitudes, and the IMU, from the model's state and rates
+ON_ASKING = {mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, mavlink.MAVLINK_MSG_ID_ALTITUDE,
+             mavlink.MAVLINK_MSG_ID_SCALED_IMU, mavlink.MAVLINK_MSG_ID_HIGHRES_IMU}
+STREAMABLE = set(DEFAULT_INTERVALS) | set(WIND_MESSAGE.values()) | ON_ASKING
 
 
 def default_intervals(flavour: str) -> dict[int, float]:
@@ -143,6 +167,7 @@ CAPABILITIES = (mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
 # ArduPilot's streams (REQUEST_DATA_STREAM ids), with the messages of each this simulator
 # sends; MAV_DATA_STREAM_ALL (0) is all of them
 DATA_STREAMS = {
+    mavlink.MAV_DATA_STREAM_RAW_SENSORS: (mavlink.MAVLINK_MSG_ID_SCALED_IMU,),
     mavlink.MAV_DATA_STREAM_EXTENDED_STATUS: (
         mavlink.MAVLINK_MSG_ID_SYS_STATUS, mavlink.MAVLINK_MSG_ID_MISSION_CURRENT,
         mavlink.MAVLINK_MSG_ID_GPS_RAW_INT),
@@ -498,7 +523,7 @@ class Autopilot:
         if c == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
             msg_id, interval = int(m.param1), m.param2
             if msg_id not in STREAMABLE:
-                return mavlink.MAV_RESULT_DENIED
+                return mavlink.MAV_RESULT_UNSUPPORTED  # nothing here could send it
             if interval == 0:
                 self.intervals[msg_id] = default_intervals(self.flavour).get(msg_id, math.inf)
             elif interval < 0:
@@ -513,7 +538,7 @@ class Autopilot:
         if c == mavlink.MAV_CMD_REQUEST_MESSAGE:
             msg_id = int(m.param1)
             if msg_id not in STREAMABLE and msg_id not in ON_REQUEST:
-                return mavlink.MAV_RESULT_DENIED
+                return mavlink.MAV_RESULT_UNSUPPORTED
             self.pending_requests.append(msg_id)
             return mavlink.MAV_RESULT_ACCEPTED
         if c == mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
@@ -996,7 +1021,11 @@ class Autopilot:
 
     def telemetry(self, msg_id: int, t: float, boot_ms: int, s: V.VehicleState,
                   errors: int, rng_noise: tuple[float, float],
-                  wind: tuple[float, float] = (0.0, 0.0)) -> Message:
+                  wind: tuple[float, float] = (0.0, 0.0), dv: float = 0.0) -> Message:
+        """Message ``msg_id`` of the state ``s`` at ``t`` (``dv``: the vehicle's airspeed
+        rate, m/s^2, for the IMU)."""
+        if msg_id in ON_ASKING:
+            return self._asked_for(msg_id, t, boot_ms, s, dv)
         i = self.index
         x, y = s.x[i] + rng_noise[0], s.y[i] + rng_noise[1]
         alt, th, v, w = s.alt[i], s.th[i], s.v[i], s.w[i]
@@ -1096,3 +1125,34 @@ class Autopilot:
         return mavlink.MAVLink_gps_global_origin_message(lat, lon, round(home_amsl * 1000),
                                                          boot_ms * 1000)
 
+    def _asked_for(self, msg_id: int, t: float, boot_ms: int, s: V.VehicleState,
+                   dv: float) -> Message:
+        """What a ground station may ask for beside the streams the bridge uses, from the
+        model: a coordinated turn at the pitch ATTITUDE reports (level), so the body's
+        rates are the turn's and the accelerometer reads the tangential acceleration and
+        the lift's load factor, with no side force."""
+        i = self.index
+        alt, th, v, w = s.alt[i], s.th[i], s.v[i], s.w[i]
+        yaw = yaw_from_heading(th)
+        roll = -math.atan(v * w / GRAVITY)  # NED: right wing down positive; w > 0 left
+        amsl = self.geo.to_geodetic(s.x[i], s.y[i], alt)[2]
+        if msg_id == mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION:
+            return mavlink.MAVLink_attitude_quaternion_message(
+                boot_ms, *quaternion(roll, 0.0, yaw), 0.0, 0.0, -w, [0.0] * 4)
+        if msg_id == mavlink.MAVLINK_MSG_ID_ALTITUDE:
+            above_home = amsl - self.home_amsl  # flat ground at home's altitude
+            return mavlink.MAVLink_altitude_message(
+                boot_ms * 1000, amsl, amsl, above_home, above_home, above_home, -1.0)
+        yaw_rate = -w  # NED
+        gyro = (0.0, yaw_rate * math.sin(roll), yaw_rate * math.cos(roll))
+        lift = -math.hypot(GRAVITY, v * w) if s.airborne[i] else -GRAVITY
+        acc = (dv, 0.0, lift)
+        if msg_id == mavlink.MAVLINK_MSG_ID_SCALED_IMU:
+            mg = [round(a / GRAVITY * 1000) for a in acc]
+            mrad = [round(g * 1000) for g in gyro]
+            return mavlink.MAVLink_scaled_imu_message(boot_ms, *mg, *mrad, 0, 0, 0, 0)
+        pressure, rho, temp = isa(amsl)
+        dynamic = 0.5 * rho * v * v  # the pitot's: true airspeed v in the air at amsl
+        return mavlink.MAVLink_highres_imu_message(
+            boot_ms * 1000, *acc, *gyro, 0.0, 0.0, 0.0, pressure / 100.0, dynamic / 100.0,
+            amsl, temp - 273.15, HIGHRES_FIELDS, 0)

@@ -125,6 +125,7 @@ class Simulator:
             else None
         self._reboots = sorted((t, vid) for vid, t in c.reboots)
         self.t_state = 0.0
+        self.dv = np.zeros(len(vs))  # each vehicle's airspeed rate over the last step
         self._due: list[tuple[float, int, int, int]] = []
         self._version: dict[tuple[int, int], int] = {}
         for i, ap in enumerate(self.autopilots):
@@ -145,8 +146,10 @@ class Simulator:
         while self.t_state + tick <= now + 1e-9:
             for ap in self.autopilots:
                 ap.supervise(self.t_state, self.state, self.cmd)
+            before = self.state.v
             self.state = V.step(self.state, self.cmd, self.limits, self.t_state, tick,
                                 self.wind, self.geo.alt0)
+            self.dv = (self.state.v - before) / tick
             self.t_state += tick
             if self.wind.layers is not None:  # the air each vehicle is in now
                 for i, ap in enumerate(self.autopilots):
@@ -190,7 +193,7 @@ class Simulator:
             noise = tuple(self.wind.rng.normal(0.0, self.wind.noise, 2))
         c = ap.ch.counters
         msg = ap.telemetry(msg_id, t, boot_ms, self.state, c.malformed + c.bad_signature, noise,
-                           self._wind_here(ap.index))
+                           self._wind_here(ap.index), float(self.dv[ap.index]))
         ap.ch.send(msg)
         while ap.outbox:
             ap.ch.send(ap.outbox.pop(0))
