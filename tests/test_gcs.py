@@ -401,3 +401,42 @@ def test_messages_it_cannot_send_are_refused_as_unsupported(gcs):
         assert _command(gcs, M.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e5) \
             == M.MAV_RESULT_UNSUPPORTED
         assert _command(gcs, M.MAV_CMD_REQUEST_MESSAGE, msg_id) == M.MAV_RESULT_UNSUPPORTED
+
+
+def _every_command() -> list[int]:
+    return sorted(k for k, v in M.enums["MAV_CMD"].items() if v.name.startswith("MAV_CMD_")
+                  and not v.name.endswith("_ENUM_END"))
+
+
+@pytest.mark.parametrize("flavour", ["ardupilot", "px4"])
+def test_every_command_is_answered_in_every_state(flavour):
+    """Each MAV_CMD of the dialect (the ones the simulator acts on and the rest), as
+    COMMAND_LONG and as COMMAND_INT, on the ground disarmed, armed, and after everything
+    else sent: exactly one COMMAND_ACK each, with a MAV_RESULT, and the vehicle still
+    talking."""
+    results = {M.MAV_RESULT_ACCEPTED, M.MAV_RESULT_TEMPORARILY_REJECTED, M.MAV_RESULT_DENIED,
+               M.MAV_RESULT_UNSUPPORTED, M.MAV_RESULT_FAILED}
+    commands = _every_command()
+    assert len(commands) > 150
+    base = port_base()
+    with Sim("--port-base", str(base), "--vehicles", "U1", "--flavour", flavour,
+             "--speedup", "5", mission="plane"):
+        conn = _connect(base)
+        for state in ("disarmed", "armed", "after"):
+            if state == "armed":
+                assert _command(conn, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) in (0, 4)
+            _latest(conn, "HEARTBEAT", 0.3)
+            for cmd in commands:
+                if cmd == M.MAV_CMD_COMPONENT_ARM_DISARM:
+                    continue  # the states' own
+                for as_int in (False, True):
+                    if as_int:
+                        conn.mav.command_int_send(1, 1, M.MAV_FRAME_GLOBAL, cmd, 0, 0, 0, 0,
+                                                  0, 0, 0, 0, 0)
+                    else:
+                        conn.mav.command_long_send(1, 1, cmd, 0, 0, 0, 0, 0, 0, 0, 0)
+                    ack = conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=3)
+                    assert ack is not None, (state, cmd, as_int)
+                    assert ack.command == cmd and ack.result in results, (state, cmd, ack)
+        assert _latest(conn, "HEARTBEAT", 1.5) is not None
+        conn.close()
