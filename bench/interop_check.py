@@ -6,17 +6,27 @@ through the conversations a user has with a vehicle, and what each showed. Not r
     python bench/interop_check.py --gcs-python /tmp/gcs/bin/python [--port-base 55540]
 
 MAVProxy (ArduPlane flavour, paper's U1, in the air): `param fetch`, `wp list`,
-`fence list`, `mode GUIDED`, `arm throttle`, `guided LAT LON ALT`, `rtl`: every line it
-printed after each, and any error or time-out. MAVSDK (px4 flavour, plane's U1, on the
-ground): health_all_ok, get_all_params, download_mission, arm, takeoff, goto_location,
-offboard position and velocity, return_to_launch and land, each checked to move the vehicle
-as asked. Exit status 0 when both ran clean.
+`fence list`, `mode GUIDED`, `arm throttle`, `guided LAT LON ALT`, `rtl`, `status
+HEARTBEAT`: each one OK or FAILED with every line MAVProxy printed after it.
+
+MAVSDK, once per flavour (ArduPlane: paper's U1, an air start; PX4: plane's U1, a ground
+start): health, get_all_params, a mission upload and download, arm, takeoff, disarm in
+flight (which the autopilot must refuse), goto_location, offboard position and velocity,
+do_orbit, return_to_launch and land, each checked to move the vehicle as asked; and every
+``TelemetryAsync.subscribe_*`` (found by introspection), each waited on for its first value
+while in the air. Each step is OK, refused(intended) (an autopilot's own refusal the real
+one gives too: the COMMAND_ACK it answered is shown), or FAILED; each subscription OK or
+TIMEOUT, with the MAVLink message MAVSDK makes it from. The MAVSDK side runs this same file
+under the ground stations' Python (``--mavsdk-child``). Exit status 0 when nothing failed
+and nothing timed out.
 """
 
 from __future__ import annotations
 
 import argparse
+import asyncio
 import json
+import math
 import re
 import subprocess
 import sys
@@ -26,128 +36,401 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-FAILURE = re.compile(r"time ?out|failed|FAILED|DENIED|UNSUPPORTED|Traceback|[Ee]rror")
+OK, REFUSED, FAILED, TIMEOUT = "OK", "refused(intended)", "FAILED", "TIMEOUT"
 
+# -- MAVProxy -------------------------------------------------------------------------------
+FAILURE = re.compile(r"time ?out|failed|FAILED|DENIED|UNSUPPORTED|Traceback|[Ee]rror")
 MAVPROXY_COMMANDS = [  # (seconds to wait after it, command)
     (12, "param fetch"), (4, "wp list"), (4, "fence list"), (3, "mode GUIDED"),
     (3, "arm throttle"), (6, "guided {lat} {lon} 120"), (4, "rtl"), (2, "status HEARTBEAT"),
 ]
+# what each MAVProxy command must show, beside having no error line
+MAVPROXY_EXPECT = {
+    "param fetch": r"Received \d+ parameters|parameters",
+    "wp list": r"Requesting \d+ waypoints|waypoints",
+    "fence list": r"fence|Fence",
+    "mode GUIDED": r"GUIDED",
+    "arm throttle": r"ARMED|Armed|ARM",
+    "guided": r"REPOSITION|ACCEPTED|Guided|GUIDED",
+    "rtl": r"RTL",
+    "status HEARTBEAT": r"HEARTBEAT",
+}
 
-MAVSDK_SCRIPT = r'''
-import asyncio, json, math, sys, time
-from mavsdk.asyncio import Mavsdk, Configuration, ComponentType
-from mavsdk.asyncio.plugins.action import ActionAsync
-from mavsdk.asyncio.plugins.mission_raw import MissionRawAsync
-from mavsdk.asyncio.plugins.offboard import OffboardAsync
-from mavsdk.asyncio.plugins.param import ParamAsync
-from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
-from mavsdk.plugins.offboard import PositionNedYaw, VelocityNedYaw
+# -- MAVSDK ---------------------------------------------------------------------------------
+# MAVSDK's answers that are the autopilot's refusal (a COMMAND_ACK that is not ACCEPTED)
+REFUSALS = {"COMMAND_DENIED", "COMMAND_DENIED_NOT_LANDED", "FAILED", "UNSUPPORTED", "DENIED"}
+# steps the real autopilot refuses, by flavour: ArduPlane (no QuadPlane) takes off, lands and
+# orbits only from a mission or its own modes; both refuse a non-forced disarm in flight
+INTENDED = {"ardupilot": {"takeoff", "land", "do_orbit", "disarm in flight"},
+            "px4": {"disarm in flight"}}
+FLIGHTS = {"ardupilot": "paper", "px4": "plane"}  # the mission each flavour flies
+TELEMETRY_WAIT = 8.0  # s for a subscription's first value
+# what MAVSDK's telemetry plugin makes each subscription from (telemetry_impl.cpp)
+TELEMETRY_SOURCE = {
+    "actuator_control_target": "ACTUATOR_CONTROL_TARGET",
+    "actuator_output_status": "ACTUATOR_OUTPUT_STATUS",
+    "altitude": "ALTITUDE",
+    "armed": "HEARTBEAT",
+    "attitude_angular_velocity_body": "ATTITUDE or ATTITUDE_QUATERNION",
+    "attitude_euler": "ATTITUDE",
+    "attitude_quaternion": "ATTITUDE_QUATERNION",
+    "battery": "BATTERY_STATUS (SYS_STATUS until one comes)",
+    "distance_sensor": "DISTANCE_SENSOR",
+    "fixedwing_metrics": "VFR_HUD",
+    "flight_mode": "HEARTBEAT",
+    "gps_info": "GPS_RAW_INT",
+    "ground_truth": "HIL_STATE_QUATERNION",
+    "heading": "GLOBAL_POSITION_INT",
+    "health": "HEARTBEAT (health from SYS_STATUS, HOME_POSITION)",
+    "health_all_ok": "HEARTBEAT, SYS_STATUS",
+    "home": "HOME_POSITION",
+    "imu": "HIGHRES_IMU",
+    "in_air": "EXTENDED_SYS_STATE",
+    "landed_state": "EXTENDED_SYS_STATE",
+    "odometry": "ODOMETRY",
+    "position": "GLOBAL_POSITION_INT",
+    "position_velocity_ned": "LOCAL_POSITION_NED",
+    "raw_gps": "GPS_RAW_INT",
+    "raw_imu": "RAW_IMU",
+    "rc_status": "RC_CHANNELS, SYS_STATUS",
+    "scaled_imu": "SCALED_IMU",
+    "scaled_pressure": "SCALED_PRESSURE",
+    "status_text": "STATUSTEXT",
+    "unix_epoch_time": "SYSTEM_TIME",
+    "velocity_ned": "GLOBAL_POSITION_INT",
+    "vtol_state": "EXTENDED_SYS_STATE",
+    "wind": "WIND_COV",
+}
+MAV_RESULT = {0: "ACCEPTED", 1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "UNSUPPORTED",
+              4: "FAILED", 5: "IN_PROGRESS", 6: "CANCELLED"}
 
-URL = sys.argv[1]
 
-def report(step, ok, detail):
-    print(json.dumps({"step": step, "ok": bool(ok), "detail": str(detail)}), flush=True)
-
-async def first(agen):
-    async for x in agen:
-        return x
-
-async def until(agen_factory, cond, timeout):
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        x = await asyncio.wait_for(first(agen_factory()), 5)
-        if cond(x):
-            return x
-        await asyncio.sleep(0.2)
-    return None
-
-def metres(a, b):
+def metres(a, b) -> float:
+    """Ground distance between two objects with latitude_deg and longitude_deg."""
     dn = (b.latitude_deg - a.latitude_deg) * 111_320.0
     de = (b.longitude_deg - a.longitude_deg) * 111_320.0 * math.cos(math.radians(a.latitude_deg))
     return math.hypot(dn, de)
 
-async def step(name, coro, timeout=20):
+
+def offset(p, north: float, east: float) -> tuple[float, float]:
+    """The latitude and longitude ``north``, ``east`` metres from ``p``."""
+    return (p.latitude_deg + north / 111_320.0,
+            p.longitude_deg + east / (111_320.0 * math.cos(math.radians(p.latitude_deg))))
+
+
+class Point:
+    def __init__(self, lat: float, lon: float) -> None:
+        self.latitude_deg, self.longitude_deg = lat, lon
+
+
+async def first(agen, timeout: float = 5.0):
+    """The first value of a subscription, then unsubscribe."""
     try:
-        r = await asyncio.wait_for(coro, timeout)
-        return r
-    except Exception as e:
-        report(name, False, f"{type(e).__name__}: {e}")
-        raise
-
-async def main():
-    sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
-    await sdk.add_any_connection(URL)
-    system = await sdk.first_autopilot(timeout_s=10.0)
-    report("first_autopilot", system is not None, "connected")
-    tel, act, par = TelemetryAsync(system), ActionAsync(system), ParamAsync(system)
-    mission, off = MissionRawAsync(system), OffboardAsync(system)
-    ok = await until(lambda: tel.subscribe_health_all_ok(), bool, 15)
-    report("health_all_ok", ok, ok)
-    p = await step("get_all_params", par.get_all_params())
-    n = len(p.int_params) + len(p.float_params)
-    report("get_all_params", n > 0, f"{n} parameters: " + ", ".join(
-        x.name for x in list(p.int_params) + list(p.float_params)))
-    items = await step("download_mission", mission.download_mission())
-    report("download_mission", True, f"{len(items)} items")
-    await step("arm", act.arm())
-    armed = await until(lambda: tel.subscribe_armed(), bool, 5)
-    report("arm", armed, "armed")
-    alt = await act.get_takeoff_altitude()
-    await step("takeoff", act.takeoff())
-    up = await until(lambda: tel.subscribe_position(),
-                     lambda q: q.relative_altitude_m >= 0.8 * alt, 90)
-    report("takeoff", up is not None, f"climbed to {up.relative_altitude_m:.0f} m of {alt:.0f}"
-           if up else "did not climb")
-    here = await first(tel.subscribe_position())
-    target_lat = here.latitude_deg + 0.004
-    await step("goto_location", act.goto_location(target_lat, here.longitude_deg,
-                                                    here.absolute_altitude_m, 0.0))
-    class T: pass
-    goal = T(); goal.latitude_deg, goal.longitude_deg = target_lat, here.longitude_deg
-    d0 = metres(here, goal)
-    near = await until(lambda: tel.subscribe_position(), lambda q: metres(q, goal) < 150, 60)
-    report("goto_location", near is not None, f"{d0:.0f} m to go -> within 150 m"
-           if near else "did not get there")
-    pv = await first(tel.subscribe_position_velocity_ned())
-    await off.set_position_ned(PositionNedYaw(pv.position.north_m - 500.0,
-                                              pv.position.east_m, pv.position.down_m, 180.0))
-    await step("offboard start", off.start())
-    await asyncio.sleep(1.0)
-    mode = await asyncio.wait_for(first(tel.subscribe_flight_mode()), 5)
-    start = pv.position.north_m
-    moved = await until(lambda: tel.subscribe_position_velocity_ned(),
-                        lambda q: q.position.north_m < start - 200.0, 40)
-    offboard = "OFFBOARD" in str(mode) or mode == 7  # MAVSDK's FlightMode.OFFBOARD is 7
-    report("offboard position", offboard and moved is not None,
-           f"mode {'OFFBOARD' if offboard else mode}: flew "
-           f"{start - moved.position.north_m:.0f} m south" if moved
-           else f"mode {mode}: did not move south")
-    await off.set_velocity_ned(VelocityNedYaw(0.0, 22.0, 0.0, 90.0))
-    east = await until(lambda: tel.subscribe_position_velocity_ned(),
-                       lambda q: q.velocity.east_m_s > 15.0 and abs(q.velocity.north_m_s) < 5,
-                       40)
-    report("offboard velocity", east is not None,
-           f"v east {east.velocity.east_m_s:.1f} m/s" if east else "not flying east")
-    await off.stop()
-    home = await first(tel.subscribe_home())
-    await step("return_to_launch", act.return_to_launch())
-    here = await first(tel.subscribe_position())
-    d_home = metres(here, home)
-    rtl = await until(lambda: tel.subscribe_position(),
-                      lambda q: metres(q, home) < max(200.0, 0.5 * d_home), 90)
-    report("return_to_launch", rtl is not None, f"{d_home:.0f} m from home -> closer"
-           if rtl else "not homing")
-    await step("land", act.land())
-    down = await until(lambda: tel.subscribe_in_air(), lambda a: not a, 120)
-    report("land", down is not None, "landed" if down is not None else "still in the air")
-
-try:
-    asyncio.run(asyncio.wait_for(main(), 400))
-except Exception as e:
-    report("run", False, f"{type(e).__name__}: {e}")
-'''
+        return await asyncio.wait_for(agen.__anext__(), timeout)
+    finally:
+        await agen.aclose()
 
 
+async def until(agen, cond, timeout: float):
+    """The first value of a subscription that satisfies ``cond`` within ``timeout`` s."""
+    end = time.monotonic() + timeout
+    try:
+        while (left := end - time.monotonic()) > 0:
+            x = await asyncio.wait_for(agen.__anext__(), min(left, 8.0))
+            if cond(x):
+                return x
+    except (TimeoutError, StopAsyncIteration):
+        pass
+    finally:
+        await agen.aclose()
+    return None
+
+
+class Wire:
+    """Every COMMAND_ACK and STATUSTEXT the vehicle sent, as MAVSDK's MavlinkDirect saw them:
+    what the autopilot answered each step."""
+
+    def __init__(self, direct) -> None:
+        self.direct, self.log, self.tasks = direct, [], []
+
+    def start(self) -> None:
+        for name in ("COMMAND_ACK", "STATUSTEXT"):
+            self.tasks.append(asyncio.create_task(self._listen(name)))
+
+    async def _listen(self, name: str) -> None:
+        async for m in self.direct.subscribe_message(name):
+            f = json.loads(m.fields_json)
+            if name == "COMMAND_ACK":
+                self.log.append(f"ACK {f.get('command')}: "
+                                f"{MAV_RESULT.get(f.get('result'), f.get('result'))}")
+            else:
+                self.log.append(f"TEXT {f.get('text', '')!r}")
+
+    def mark(self) -> int:
+        return len(self.log)
+
+    def since(self, mark: int) -> str:
+        seen = [x for x in self.log[mark:] if not x.startswith("ACK 511:")]  # rates asked
+        return "; ".join(seen[:6]) or "no COMMAND_ACK or STATUSTEXT"
+
+
+class Flight:
+    """One MAVSDK session: every step reported as a JSON line on stdout."""
+
+    def __init__(self, flavour: str) -> None:
+        self.flavour = flavour
+        self.wire: Wire | None = None
+
+    def report(self, kind: str, name: str, status: str, detail: str) -> None:
+        print(json.dumps({"kind": kind, "name": name, "status": status,
+                          "detail": str(detail)}), flush=True)
+
+    async def act(self, name: str, coro, timeout: float = 30.0) -> bool:
+        """Await one MAVSDK call: True when it succeeded; otherwise reported, as refused
+        (intended) when the autopilot refused a step the real one refuses too."""
+        from mavsdk.asyncio import MavsdkError
+
+        mark = self.wire.mark()
+        try:
+            await asyncio.wait_for(coro, timeout)
+            return True
+        except TimeoutError:
+            self.report("step", name, FAILED, f"no answer in {timeout:.0f} s; vehicle: "
+                        f"{self.wire.since(mark)}")
+        except MavsdkError as e:
+            await asyncio.sleep(0.5)  # the STATUSTEXT that may follow the ACK
+            result = getattr(getattr(e, "result", None), "name", type(e).__name__)
+            status = REFUSED if name in INTENDED[self.flavour] and result in REFUSALS \
+                else FAILED
+            self.report("step", name, status, f"MAVSDK: {result}; vehicle: "
+                        f"{self.wire.since(mark)}")
+        return False
+
+    def check(self, name: str, ok: bool, detail: str) -> None:
+        self.report("step", name, OK if ok else FAILED, detail)
+
+    async def run(self, url: str) -> None:
+        from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
+        from mavsdk.asyncio.plugins.action import ActionAsync
+        from mavsdk.asyncio.plugins.mavlink_direct import MavlinkDirectAsync
+        from mavsdk.asyncio.plugins.mission_raw import MissionRawAsync
+        from mavsdk.asyncio.plugins.offboard import OffboardAsync
+        from mavsdk.asyncio.plugins.param import ParamAsync
+        from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+
+        sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+        await sdk.add_any_connection(url)
+        system = await sdk.first_autopilot(timeout_s=20.0)
+        self.check("first_autopilot", system is not None, "connected" if system
+                   else "no autopilot in 20 s")
+        if system is None:
+            return
+        self.wire = Wire(MavlinkDirectAsync(system))
+        self.wire.start()
+        self.tel, self.action = TelemetryAsync(system), ActionAsync(system)
+        self.par, self.mission = ParamAsync(system), MissionRawAsync(system)
+        self.off = OffboardAsync(system)
+        await self._preflight()
+        if not await self._arm_and_takeoff():
+            return
+        await self._telemetry_and_disarm()
+        await self._goto()
+        await self._offboard()
+        await self._orbit()
+        await self._rtl_and_land()
+
+    async def _preflight(self) -> None:
+        from mavsdk.plugins.mission_raw import MissionItem
+
+        ok = await until(self.tel.subscribe_health_all_ok(), bool, 20)
+        self.check("health_all_ok", ok, "all ok" if ok else "not all ok in 20 s")
+        if await self.act("get_all_params", self._params(), 60):
+            p = self._params_got
+            n = len(p.int_params) + len(p.float_params)
+            self.check("get_all_params", n > 0, f"{n}: " + ", ".join(
+                x.name for x in [*p.int_params, *p.float_params]))
+        here = await first(self.tel.subscribe_position())
+        items = []
+        for seq, north in enumerate((0.0, 800.0, 1600.0)):
+            lat, lon = offset(here, north, 300.0)
+            items.append(MissionItem(seq, 6, 16, int(seq == 0), 1, 0.0, 0.0, 0.0, math.nan,
+                                     round(lat * 1e7), round(lon * 1e7), 100.0, 0))
+        if await self.act("mission upload", self.mission.upload_mission(items), 30) \
+                and await self.act("mission download", self._download(), 30):
+            got = self._mission_got
+            same = [(i.command, i.x, i.y) for i in got] == \
+                [(i.command, i.x, i.y) for i in items]
+            self.check("mission upload/download", same, f"{len(items)} up, {len(got)} down"
+                       + ("" if same else ": not the same items"))
+
+    async def _params(self) -> None:
+        self._params_got = await self.par.get_all_params()
+
+    async def _download(self) -> None:
+        self._mission_got = await self.mission.download_mission()
+
+    async def _arm_and_takeoff(self) -> bool:
+        if not await self.act("arm", self.action.arm()):
+            return False
+        armed = await until(self.tel.subscribe_armed(), bool, 5)
+        self.check("arm", armed, "armed" if armed else "ACCEPTED but not armed in 5 s")
+        alt = await self.action.get_takeoff_altitude()
+        in_air = await first(self.tel.subscribe_in_air())
+        mark = self.wire.mark()
+        if await self.act("takeoff", self.action.takeoff()):
+            up = await until(self.tel.subscribe_position(),
+                             lambda q: q.relative_altitude_m >= 0.8 * alt, 120)
+            self.check("takeoff", up is not None,
+                       f"climbed to {up.relative_altitude_m:.0f} m of {alt:.0f}" if up
+                       else f"did not climb; vehicle: {self.wire.since(mark)}")
+        elif not in_air:
+            return False  # on the ground and not taking off: nothing more to fly
+        return True
+
+    async def _telemetry_and_disarm(self) -> None:
+        """Every telemetry subscription's first value, while (1 s in) a disarm is sent that
+        the autopilot must refuse in flight (and the STATUSTEXT it says it in arrives)."""
+        from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+
+        names = sorted(n for n in dir(TelemetryAsync) if n.startswith("subscribe_"))
+
+        async def one(name: str):
+            return await first(getattr(self.tel, name)(), TELEMETRY_WAIT)
+
+        async def disarm() -> None:
+            await asyncio.sleep(1.0)
+            if await self.act("disarm in flight", self.action.disarm(), 15):
+                self.check("disarm in flight", False, "ACCEPTED: disarmed in the air")
+            armed = await first(self.tel.subscribe_armed())
+            if not armed:
+                self.check("still armed after disarm", False, "disarmed in the air")
+
+        *values, _ = await asyncio.gather(*(one(n) for n in names), disarm(),
+                                          return_exceptions=True)
+        for name, v in zip(names, values, strict=True):
+            short = name.removeprefix("subscribe_")
+            if isinstance(v, BaseException):
+                self.report("telemetry", short, TIMEOUT if isinstance(v, TimeoutError)
+                            else FAILED, TELEMETRY_SOURCE.get(short, "?") if isinstance(
+                                v, TimeoutError) else f"{type(v).__name__}: {v}")
+            else:
+                self.report("telemetry", short, OK, " ".join(str(v).split())[:90])
+
+    async def _speed(self) -> float:
+        fw = await first(self.tel.subscribe_fixedwing_metrics())
+        return max(fw.groundspeed_m_s, 15.0)
+
+    async def _goto(self) -> None:
+        here = await first(self.tel.subscribe_position())
+        pv = await first(self.tel.subscribe_position_velocity_ned())
+        v = await self._speed()
+        course = math.atan2(pv.velocity.east_m_s, pv.velocity.north_m_s)
+        d = max(600.0, 30.0 * v)  # ahead, and 60 degrees to the right
+        goal = Point(*offset(here, d * math.cos(course + 1.0), d * math.sin(course + 1.0)))
+        mark = self.wire.mark()
+        if not await self.act("goto_location", self.action.goto_location(
+                goal.latitude_deg, goal.longitude_deg, here.absolute_altitude_m, 0.0)):
+            return
+        d0 = metres(here, goal)
+        near = await until(self.tel.subscribe_position(),
+                           lambda q: metres(q, goal) < max(150.0, 0.25 * d0), 120)
+        self.check("goto_location", near is not None, f"{d0:.0f} m to go -> "
+                   f"{metres(near, goal):.0f} m" if near
+                   else f"did not get there; vehicle: {self.wire.since(mark)}")
+
+    def _is_offboard(self, mode) -> bool:
+        return getattr(mode, "name", str(mode)) == "OFFBOARD"
+
+    async def _offboard(self) -> None:
+        from mavsdk.plugins.offboard import PositionNedYaw, VelocityNedYaw
+
+        pv = await first(self.tel.subscribe_position_velocity_ned())
+        v = await self._speed()
+        d = max(800.0, 40.0 * v)  # south of it
+        start = pv.position.north_m
+        await self.off.set_position_ned(PositionNedYaw(
+            start - d, pv.position.east_m, pv.position.down_m, 180.0))
+        if not await self.act("offboard position", self.off.start()):
+            return
+        await asyncio.sleep(1.0)
+        mode = await first(self.tel.subscribe_flight_mode())
+        moved = await until(self.tel.subscribe_position_velocity_ned(),
+                            lambda q: q.position.north_m < start - 0.4 * d, 150)
+        self.check("offboard position", self._is_offboard(mode) and moved is not None,
+                   f"mode {mode.name}: " + (f"flew {start - moved.position.north_m:.0f} m "
+                                            f"south of {d:.0f}" if moved
+                                            else "did not go south"))
+        await self.off.set_velocity_ned(VelocityNedYaw(0.0, v, 0.0, 90.0))
+        east = await until(self.tel.subscribe_position_velocity_ned(),
+                           lambda q: q.velocity.east_m_s > 0.8 * v
+                           and abs(q.velocity.north_m_s) < 0.25 * v, 120)
+        mode = await first(self.tel.subscribe_flight_mode())
+        self.check("offboard velocity", self._is_offboard(mode) and east is not None,
+                   f"mode {mode.name}: " + (f"v east {east.velocity.east_m_s:.1f} m/s, north "
+                                            f"{east.velocity.north_m_s:.1f} (asked {v:.1f} "
+                                            "east)" if east else "not flying east"))
+        if await self.act("offboard stop", self.off.stop()):
+            mode = await first(self.tel.subscribe_flight_mode())
+            self.check("offboard stop", not self._is_offboard(mode), f"mode {mode.name}")
+
+    async def _orbit(self) -> None:
+        from mavsdk.plugins.action import OrbitYawBehavior
+
+        here = await first(self.tel.subscribe_position())
+        v = await self._speed()
+        radius = max(150.0, 1.5 * v * v / 9.8)  # a bank of about 34 degrees
+        centre = Point(*offset(here, radius, 0.0))
+        mark = self.wire.mark()
+        if not await self.act("do_orbit", self.action.do_orbit(
+                radius, v, OrbitYawBehavior.HOLD_FRONT_TANGENT_TO_CIRCLE,
+                centre.latitude_deg, centre.longitude_deg, here.absolute_altitude_m)):
+            return
+        lap = 2 * math.pi * radius / v
+        await asyncio.sleep(min(0.5 * lap, 60.0))
+        seen = []
+        end = time.monotonic() + min(0.5 * lap, 40.0)
+        while time.monotonic() < end:
+            seen.append(metres(await first(self.tel.subscribe_position()), centre))
+            await asyncio.sleep(1.0)
+        mode = await first(self.tel.subscribe_flight_mode())
+        ok = bool(seen) and all(abs(r - radius) < 0.3 * radius for r in seen)
+        self.check("do_orbit", ok, f"mode {mode.name}: {min(seen):.0f}-{max(seen):.0f} m from "
+                   f"the centre, radius {radius:.0f}" if seen
+                   else f"no position; vehicle: {self.wire.since(mark)}")
+
+    async def _rtl_and_land(self) -> None:
+        home = await first(self.tel.subscribe_home())
+        here = await first(self.tel.subscribe_position())
+        d_home = metres(here, home)
+        if await self.act("return_to_launch", self.action.return_to_launch()):
+            rtl = await until(self.tel.subscribe_position(),
+                              lambda q: metres(q, home) < max(250.0, 0.6 * d_home), 150)
+            mode = await first(self.tel.subscribe_flight_mode())
+            self.check("return_to_launch", rtl is not None, f"mode {mode.name}: "
+                       f"{d_home:.0f} m from home -> {metres(rtl, home):.0f} m" if rtl
+                       else f"mode {mode.name}: not homing from {d_home:.0f} m")
+        if not await self.act("land", self.action.land()):
+            return
+        down = await until(self.tel.subscribe_in_air(), lambda a: not a, 150)
+        disarmed = down is not None and await until(self.tel.subscribe_armed(),
+                                                    lambda a: not a, 15) is not None
+        self.check("land", down is not None, "landed, " + ("disarmed" if disarmed
+                                                           else "still armed")
+                   if down is not None else "still in the air")
+
+
+def mavsdk_child(url: str, flavour: str) -> int:
+    """The MAVSDK side (run under the ground stations' Python)."""
+    flight = Flight(flavour)
+    try:
+        asyncio.run(asyncio.wait_for(flight.run(url), 900))
+    except Exception as e:  # reported, whatever it was
+        flight.report("step", "run", FAILED, f"{type(e).__name__}: {e}")
+        return 1
+    return 0
+
+
+# -- the parent: simulator, ground stations, summary ----------------------------------------
 def sim(mission: str, port_base: int, *extra: str) -> subprocess.Popen:
     proc = subprocess.Popen([sys.executable, "-m", "mission.cli", "sim", mission,
                              "--vehicles", "U1", "--port-base", str(port_base), *extra],
@@ -164,12 +447,14 @@ def stop(proc: subprocess.Popen) -> None:
         proc.wait(5)
     except subprocess.TimeoutExpired:
         proc.kill()
+        proc.wait()
 
 
-def mavproxy(python: str, port_base: int) -> bool:
-    print("== MAVProxy against `phantom sim paper` (ardupilot flavour, U1 in the air)")
+def mavproxy(python: str, port_base: int) -> list[tuple[str, str, str]]:
+    """MAVProxy's commands against paper's U1: (command, status, what it printed)."""
     vehicle = sim("paper", port_base)
     out: list[tuple[float, str]] = []
+    marks: list[tuple[float, str]] = []
     try:
         with tempfile.TemporaryDirectory() as tmp:
             mp = subprocess.Popen(
@@ -180,8 +465,7 @@ def mavproxy(python: str, port_base: int) -> bool:
             reader = threading.Thread(target=lambda: out.extend(
                 (time.monotonic(), line.rstrip()) for line in mp.stdout), daemon=True)
             reader.start()
-            time.sleep(4)
-            marks = []
+            time.sleep(6)
             for wait, command in MAVPROXY_COMMANDS:
                 command = command.format(lat=47.42, lon=8.60)
                 marks.append((time.monotonic(), command))
@@ -193,59 +477,88 @@ def mavproxy(python: str, port_base: int) -> bool:
                 mp.wait(10)
             except subprocess.TimeoutExpired:
                 mp.kill()
+                mp.wait()
             reader.join(2)
     finally:
         stop(vehicle)
-    clean = True
+    results = []
     for k, (t0, command) in enumerate(marks):
-        t1 = marks[k + 1][0] if k + 1 < len(marks) else float("inf")
+        t1 = marks[k + 1][0] if k + 1 < len(marks) else math.inf
         lines = [line for t, line in out if t0 <= t < t1 and line.strip()]
         bad = [line for line in lines if FAILURE.search(line)]
-        clean &= not bad
-        print(f"-- {command}: {'ERROR' if bad else 'ok'}")
-        for line in lines[:12]:
-            print("   " + line)
-    return clean
+        want = MAVPROXY_EXPECT[command.split()[0] if command.startswith("guided")
+                               else command]
+        shown = any(re.search(want, line) for line in lines)
+        status = OK if not bad and shown else FAILED
+        detail = " | ".join(bad or ([] if shown else [f"nothing matching {want!r}"]))
+        results.append((command, status, detail + ("\n" if detail else "") + "\n".join(
+            "      " + line for line in lines[:14])))
+    return results
 
 
-def mavsdk(python: str, port_base: int) -> bool:
-    print("== MAVSDK-Python against `phantom sim plane --flavour px4` (U1 on the ground)")
-    vehicle = sim("plane", port_base, "--flavour", "px4")
-    clean = True
+def mavsdk(python: str, port_base: int, flavour: str) -> list[dict]:
+    """The MAVSDK flight of one flavour: its steps and subscriptions, as reported."""
+    vehicle = sim(FLIGHTS[flavour], port_base, "--flavour", flavour)
     try:
-        with tempfile.NamedTemporaryFile("w", suffix=".py", delete=False) as f:
-            f.write(MAVSDK_SCRIPT)
-        res = subprocess.run([python, f.name, f"udpin://127.0.0.1:{port_base}"],
-                             capture_output=True, text=True, timeout=600)
-        Path(f.name).unlink()
+        res = subprocess.run([python, __file__, "--mavsdk-child",
+                              f"udpin://127.0.0.1:{port_base}", "--flavour", flavour],
+                             capture_output=True, text=True, timeout=1200)
     finally:
         stop(vehicle)
-    steps = []
+    rows = []
     for line in res.stdout.splitlines():
         try:
-            steps.append(json.loads(line))
+            rows.append(json.loads(line))
         except ValueError:
             continue
-    for s in steps:
-        clean &= s["ok"]
-        print(f"-- {s['step']}: {'ok' if s['ok'] else 'FAILED'}: {s['detail']}")
-    if not steps or res.returncode != 0:
-        clean = False
-        print(res.stderr[-2000:])
-    return clean
+    if not rows or res.returncode != 0:
+        rows.append({"kind": "step", "name": "mavsdk process", "status": FAILED,
+                     "detail": f"exit {res.returncode}: " + res.stderr[-1500:]})
+    return rows
+
+
+def summary(title: str, rows: list[dict]) -> bool:
+    print(f"== {title}")
+    for r in (r for r in rows if r["kind"] == "step"):
+        print(f"  {r['name']:<26} {r['status']:<18} {r['detail']}")
+    tel = [r for r in rows if r["kind"] == "telemetry"]
+    if tel:
+        late = [r for r in tel if r["status"] != OK]
+        print(f"  telemetry: {len(tel) - len(late)} of {len(tel)} subscriptions gave a value "
+              f"in {TELEMETRY_WAIT:.0f} s")
+        for r in tel:
+            print(f"    {r['name']:<32} {r['status']:<8} "
+                  + (f"needs {r['detail']}" if r["status"] == TIMEOUT else r["detail"]))
+    return all(r["status"] in (OK, REFUSED) for r in rows)
 
 
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--gcs-python", required=True, metavar="PY",
+    p.add_argument("--gcs-python", metavar="PY",
                    help="a Python with MAVProxy and mavsdk installed")
     p.add_argument("--port-base", type=int, default=55540)
+    p.add_argument("--flavour", choices=sorted(FLIGHTS), action="append",
+                   help="the MAVSDK flights to fly (default both)")
+    p.add_argument("--no-mavproxy", action="store_true", help="skip the MAVProxy part")
+    p.add_argument("--mavsdk-child", metavar="URL", help=argparse.SUPPRESS)
     args = p.parse_args()
-    ok_mp = mavproxy(args.gcs_python, args.port_base)
-    ok_sdk = mavsdk(args.gcs_python, args.port_base + 100)
-    print(f"MAVProxy {'clean' if ok_mp else 'NOT clean'}; "
-          f"MAVSDK {'clean' if ok_sdk else 'NOT clean'}")
-    return 0 if ok_mp and ok_sdk else 1
+    if args.mavsdk_child:
+        return mavsdk_child(args.mavsdk_child, args.flavour[0])
+    if not args.gcs_python:
+        p.error("--gcs-python is required")
+    clean = {}
+    if not args.no_mavproxy:
+        print("== MAVProxy against `phantom sim paper` (ardupilot flavour, U1 in the air)")
+        steps = mavproxy(args.gcs_python, args.port_base)
+        for command, status, detail in steps:
+            print(f"  {command:<26} {status:<18} {detail}")
+        clean["MAVProxy"] = bool(steps) and all(s == OK for _, s, _ in steps)
+    for k, flavour in enumerate(args.flavour or sorted(FLIGHTS)):
+        title = f"MAVSDK against `phantom sim {FLIGHTS[flavour]} --flavour {flavour}`"
+        rows = mavsdk(args.gcs_python, args.port_base + 100 * (k + 1), flavour)
+        clean[f"MAVSDK {flavour}"] = summary(title, rows)
+    print("; ".join(f"{name} {'clean' if ok else 'NOT clean'}" for name, ok in clean.items()))
+    return 0 if clean and all(clean.values()) else 1
 
 
 if __name__ == "__main__":

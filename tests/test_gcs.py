@@ -135,7 +135,7 @@ def test_altitudes_agree_and_a_relative_reposition_is_above_home(gcs):
     _command(gcs, M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
     target = pos.relative_alt / 1000 + 20.0
     gcs.mav.command_int_send(1, 1, M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_CMD_DO_REPOSITION,
-                             0, 0, -1, 0, 0, 0, pos.lat + 50000, pos.lon, target)
+                             0, 0, -1, 1, 0, 0, pos.lat + 50000, pos.lon, target)
     ack = gcs.recv_match(type="COMMAND_ACK", blocking=True, timeout=3,
                          condition=f"COMMAND_ACK.command == {M.MAV_CMD_DO_REPOSITION}")
     assert ack.result == 0
@@ -255,7 +255,7 @@ def test_a_bank_limit_parameter_bounds_the_turns():
         assert _command(conn, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == 0
         pos = conn.recv_match(type="GLOBAL_POSITION_INT", blocking=True, timeout=3)
         conn.mav.command_int_send(1, 1, M.MAV_FRAME_GLOBAL, M.MAV_CMD_DO_REPOSITION, 0, 0,
-                                  -1, 0, 0, 0, pos.lat + 20000, pos.lon - 40000, pos.alt / 1e3)
+                                  -1, 1, 0, 0, pos.lat + 20000, pos.lon - 40000, pos.alt / 1e3)
         rolls = []
         deadline = time.monotonic() + 4
         while time.monotonic() < deadline:
@@ -312,7 +312,7 @@ def test_arduplane_modes_without_a_pilot_fly_straight():
         assert _command(conn, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == 0
         pos = conn.recv_match(type="GLOBAL_POSITION_INT", blocking=True, timeout=3)
         conn.mav.command_int_send(1, 1, M.MAV_FRAME_GLOBAL, M.MAV_CMD_DO_REPOSITION, 0, 0,
-                                  -1, 0, 0, 0, pos.lat + 20000, pos.lon - 40000, pos.alt / 1e3)
+                                  -1, 1, 0, 0, pos.lat + 20000, pos.lon - 40000, pos.alt / 1e3)
         time.sleep(0.5)
         for mode in (5, 7):
             assert _command(conn, M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
@@ -350,7 +350,7 @@ def test_the_battery_drains_while_flying():
         assert _command(conn, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == 0
         pos = conn.recv_match(type="GLOBAL_POSITION_INT", blocking=True, timeout=3)
         conn.mav.command_int_send(1, 1, M.MAV_FRAME_GLOBAL, M.MAV_CMD_DO_REPOSITION, 0, 0,
-                                  -1, 0, 0, 0, pos.lat + 20000, pos.lon, pos.alt / 1e3)
+                                  -1, 1, 0, 0, pos.lat + 20000, pos.lon, pos.alt / 1e3)
         later = _latest(conn, "BATTERY_STATUS", 4.0)  # some 40 s of flight at 10 A
         assert later.current_consumed > first.current_consumed + 80
         assert later.battery_remaining < first.battery_remaining

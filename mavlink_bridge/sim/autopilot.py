@@ -547,7 +547,18 @@ class Autopilot:
         if c == mavlink.MAV_CMD_GET_HOME_POSITION:
             self.pending_requests.append(mavlink.MAVLINK_MSG_ID_HOME_POSITION)
             return mavlink.MAV_RESULT_ACCEPTED
+        if c == mavlink.MAV_CMD_NAV_TAKEOFF:
+            # ArduPlane takes off only as a QuadPlane (FAILED here); a COMMAND_INT's frame
+            # must be LOCAL_OFFSET_NED, where it converts a COMMAND_LONG's (else DENIED)
+            return mavlink.MAV_RESULT_DENIED if is_int and m.frame \
+                != mavlink.MAV_FRAME_LOCAL_OFFSET_NED else mavlink.MAV_RESULT_FAILED
+        if c == mavlink.MAV_CMD_NAV_LOITER_UNLIM and self.flavour == "ardupilot":
+            return mavlink.MAV_RESULT_ACCEPTED if self._set_mode(ARDUPLANE_LOITER, s, cmd) \
+                else mavlink.MAV_RESULT_FAILED
         if c == mavlink.MAV_CMD_DO_CHANGE_SPEED:
+            if self.flavour == "ardupilot" and self.custom_mode not in (ARDUPLANE_GUIDED,
+                                                                        ARDUPLANE_AUTO):
+                return mavlink.MAV_RESULT_FAILED  # ArduPlane: only in GUIDED or AUTO
             # speed -1 or 0: unchanged
             return self._set_airspeed(m.param2, cmd) if m.param2 > 0 \
                 else mavlink.MAV_RESULT_ACCEPTED
@@ -558,6 +569,8 @@ class Autopilot:
         if c == mavlink.MAV_CMD_DO_ORBIT and self.flavour == "px4":
             return self._orbit(m, is_int, s, cmd)
         if c == mavlink.MAV_CMD_MISSION_START:
+            if self.flavour == "ardupilot" and (m.param1 != 0 or m.param2 != 0):
+                return mavlink.MAV_RESULT_DENIED  # ArduPlane: first/last item unsupported
             if not self.missions[0]:
                 return mavlink.MAV_RESULT_DENIED
             self.mission_current = int(m.param1) if m.param1 > 0 else self.mission_current
@@ -580,7 +593,10 @@ class Autopilot:
                                             mavlink.MAV_FRAME_GLOBAL_INT):
                 return mavlink.MAV_RESULT_DENIED  # terrain frames: no terrain here
             x, y, alt = self.geo.to_enu(lat, lon, z)
-            if int(m.param2) & mavlink.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE:
+            change = int(m.param2) & mavlink.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE
+            if self.flavour == "ardupilot" and not change and not self.guided:
+                return mavlink.MAV_RESULT_FAILED  # ArduPlane: in GUIDED, or told to enter it
+            if change:
                 # ArduPlane: GUIDED to the point; PX4: Hold (AUTO.LOITER) at the point
                 self._set_mode(ARDUPLANE_GUIDED if self.flavour == "ardupilot"
                                else PX4_HOLD, s, cmd)
