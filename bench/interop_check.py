@@ -64,6 +64,7 @@ REFUSALS = {"COMMAND_DENIED", "COMMAND_DENIED_NOT_LANDED", "FAILED", "UNSUPPORTE
 INTENDED = {"ardupilot": {"takeoff", "land", "do_orbit", "disarm in flight"},
             "px4": {"disarm in flight"}}
 FLIGHTS = {"ardupilot": "paper", "px4": "plane"}  # the mission each flavour flies
+SKIPPABLE = ("goto", "offboard", "orbit", "rtl", "disarm", "land")  # in the order flown
 TELEMETRY_WAIT = 8.0  # s for a subscription's first value
 # what MAVSDK's telemetry plugin makes each subscription from (telemetry_impl.cpp)
 TELEMETRY_SOURCE = {
@@ -177,8 +178,8 @@ class Wire:
 class Flight:
     """One MAVSDK session: every step reported as a JSON line on stdout."""
 
-    def __init__(self, flavour: str) -> None:
-        self.flavour = flavour
+    def __init__(self, flavour: str, skip: set[str]) -> None:
+        self.flavour, self.skip = flavour, skip
         self.wire: Wire | None = None
 
     def report(self, kind: str, name: str, status: str, detail: str) -> None:
@@ -231,13 +232,26 @@ class Flight:
         self.par, self.mission = ParamAsync(system), MissionRawAsync(system)
         self.off = OffboardAsync(system)
         await self._preflight()
-        if not await self._arm_and_takeoff():
+        if not await self._arm():
             return
-        await self._telemetry_and_disarm()
-        await self._goto()
-        await self._offboard()
-        await self._orbit()
-        await self._rtl_and_land()
+        # every subscription from just before the take-off: its STATUSTEXT comes in time
+        sweep = asyncio.create_task(self._telemetry())
+        await asyncio.sleep(0.5)
+        flying = await self._takeoff()
+        await sweep
+        if not flying:
+            return
+        for step in (self._goto, self._offboard, self._orbit, self._rtl, self._disarm,
+                     self._land):
+            name = step.__name__.lstrip("_")
+            if name in self.skip:
+                continue
+            try:
+                await step()
+            except Exception as e:  # the link is gone, most likely: nothing more to fly
+                self.report("step", name, FAILED, f"{type(e).__name__}: {e}; vehicle: "
+                            f"{self.wire.since(0)[-300:]}")
+                return
 
     async def _preflight(self) -> None:
         from mavsdk.plugins.mission_raw import MissionItem
@@ -269,11 +283,15 @@ class Flight:
     async def _download(self) -> None:
         self._mission_got = await self.mission.download_mission()
 
-    async def _arm_and_takeoff(self) -> bool:
+    async def _arm(self) -> bool:
         if not await self.act("arm", self.action.arm()):
             return False
         armed = await until(self.tel.subscribe_armed(), bool, 5)
         self.check("arm", armed, "armed" if armed else "ACCEPTED but not armed in 5 s")
+        return bool(armed)
+
+    async def _takeoff(self) -> bool:
+        """Take off (True when in the air after it)."""
         alt = await self.action.get_takeoff_altitude()
         in_air = await first(self.tel.subscribe_in_air())
         mark = self.wire.mark()
@@ -283,38 +301,32 @@ class Flight:
             self.check("takeoff", up is not None,
                        f"climbed to {up.relative_altitude_m:.0f} m of {alt:.0f}" if up
                        else f"did not climb; vehicle: {self.wire.since(mark)}")
-        elif not in_air:
-            return False  # on the ground and not taking off: nothing more to fly
+        else:
+            return in_air  # refused: an air start flies on, a ground start is done
         return True
 
-    async def _telemetry_and_disarm(self) -> None:
-        """Every telemetry subscription's first value, while (1 s in) a disarm is sent that
-        the autopilot must refuse in flight (and the STATUSTEXT it says it in arrives)."""
+    async def _telemetry(self) -> None:
+        """Every telemetry subscription's first value (or its time-out)."""
         from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 
         names = sorted(n for n in dir(TelemetryAsync) if n.startswith("subscribe_"))
-
-        async def one(name: str):
-            return await first(getattr(self.tel, name)(), TELEMETRY_WAIT)
-
-        async def disarm() -> None:
-            await asyncio.sleep(1.0)
-            if await self.act("disarm in flight", self.action.disarm(), 15):
-                self.check("disarm in flight", False, "ACCEPTED: disarmed in the air")
-            armed = await first(self.tel.subscribe_armed())
-            if not armed:
-                self.check("still armed after disarm", False, "disarmed in the air")
-
-        *values, _ = await asyncio.gather(*(one(n) for n in names), disarm(),
-                                          return_exceptions=True)
+        values = await asyncio.gather(*(first(getattr(self.tel, n)(), TELEMETRY_WAIT)
+                                        for n in names), return_exceptions=True)
         for name, v in zip(names, values, strict=True):
             short = name.removeprefix("subscribe_")
-            if isinstance(v, BaseException):
-                self.report("telemetry", short, TIMEOUT if isinstance(v, TimeoutError)
-                            else FAILED, TELEMETRY_SOURCE.get(short, "?") if isinstance(
-                                v, TimeoutError) else f"{type(v).__name__}: {v}")
+            if isinstance(v, TimeoutError):
+                self.report("telemetry", short, TIMEOUT, TELEMETRY_SOURCE.get(short, "?"))
+            elif isinstance(v, BaseException):
+                self.report("telemetry", short, FAILED, f"{type(v).__name__}: {v}")
             else:
                 self.report("telemetry", short, OK, " ".join(str(v).split())[:90])
+
+    async def _disarm(self) -> None:
+        """A disarm in flight, which the autopilot must refuse (a forced one it would take)."""
+        if await self.act("disarm in flight", self.action.disarm(), 15):
+            self.check("disarm in flight", False, "ACCEPTED: disarmed in the air")
+        elif not await first(self.tel.subscribe_armed()):
+            self.check("disarm in flight", False, "refused, but disarmed in the air")
 
     async def _speed(self) -> float:
         fw = await first(self.tel.subscribe_fixedwing_metrics())
@@ -398,7 +410,7 @@ class Flight:
                    f"the centre, radius {radius:.0f}" if seen
                    else f"no position; vehicle: {self.wire.since(mark)}")
 
-    async def _rtl_and_land(self) -> None:
+    async def _rtl(self) -> None:
         home = await first(self.tel.subscribe_home())
         here = await first(self.tel.subscribe_position())
         d_home = metres(here, home)
@@ -409,6 +421,8 @@ class Flight:
             self.check("return_to_launch", rtl is not None, f"mode {mode.name}: "
                        f"{d_home:.0f} m from home -> {metres(rtl, home):.0f} m" if rtl
                        else f"mode {mode.name}: not homing from {d_home:.0f} m")
+
+    async def _land(self) -> None:
         if not await self.act("land", self.action.land()):
             return
         down = await until(self.tel.subscribe_in_air(), lambda a: not a, 150)
@@ -419,9 +433,9 @@ class Flight:
                    if down is not None else "still in the air")
 
 
-def mavsdk_child(url: str, flavour: str) -> int:
+def mavsdk_child(url: str, flavour: str, skip: set[str]) -> int:
     """The MAVSDK side (run under the ground stations' Python)."""
-    flight = Flight(flavour)
+    flight = Flight(flavour, skip)
     try:
         asyncio.run(asyncio.wait_for(flight.run(url), 900))
     except Exception as e:  # reported, whatever it was
@@ -496,16 +510,23 @@ def mavproxy(python: str, port_base: int) -> list[tuple[str, str, str]]:
     return results
 
 
-def mavsdk(python: str, port_base: int, flavour: str) -> list[dict]:
+def mavsdk(python: str, port_base: int, flavour: str, skip: list[str]) -> list[dict]:
     """The MAVSDK flight of one flavour: its steps and subscriptions, as reported."""
     vehicle = sim(FLIGHTS[flavour], port_base, "--flavour", flavour)
     try:
         res = subprocess.run([python, __file__, "--mavsdk-child",
-                              f"udpin://127.0.0.1:{port_base}", "--flavour", flavour],
+                              f"udpin://127.0.0.1:{port_base}", "--flavour", flavour,
+                              *(f"--skip={x}" for x in skip)],
                              capture_output=True, text=True, timeout=1200)
+        crashed = vehicle.poll() is not None
     finally:
         stop(vehicle)
     rows = []
+    if crashed:  # the simulator died under the ground station: its last words
+        err = [x for x in vehicle.stderr.read().splitlines() if x.strip()]
+        rows.append({"kind": "step", "name": "simulator", "status": FAILED,
+                     "detail": f"exited {vehicle.returncode} during the flight: "
+                     + " / ".join(err[-4:])})
     for line in res.stdout.splitlines():
         try:
             rows.append(json.loads(line))
@@ -540,10 +561,12 @@ def main() -> int:
     p.add_argument("--flavour", choices=sorted(FLIGHTS), action="append",
                    help="the MAVSDK flights to fly (default both)")
     p.add_argument("--no-mavproxy", action="store_true", help="skip the MAVProxy part")
+    p.add_argument("--skip", action="append", default=[], choices=SKIPPABLE,
+                   help="leave out a MAVSDK step (repeatable)")
     p.add_argument("--mavsdk-child", metavar="URL", help=argparse.SUPPRESS)
     args = p.parse_args()
     if args.mavsdk_child:
-        return mavsdk_child(args.mavsdk_child, args.flavour[0])
+        return mavsdk_child(args.mavsdk_child, args.flavour[0], set(args.skip))
     if not args.gcs_python:
         p.error("--gcs-python is required")
     clean = {}
@@ -555,7 +578,7 @@ def main() -> int:
         clean["MAVProxy"] = bool(steps) and all(s == OK for _, s, _ in steps)
     for k, flavour in enumerate(args.flavour or sorted(FLIGHTS)):
         title = f"MAVSDK against `phantom sim {FLIGHTS[flavour]} --flavour {flavour}`"
-        rows = mavsdk(args.gcs_python, args.port_base + 100 * (k + 1), flavour)
+        rows = mavsdk(args.gcs_python, args.port_base + 100 * (k + 1), flavour, args.skip)
         clean[f"MAVSDK {flavour}"] = summary(title, rows)
     print("; ".join(f"{name} {'clean' if ok else 'NOT clean'}" for name, ok in clean.items()))
     return 0 if clean and all(clean.values()) else 1

@@ -320,8 +320,8 @@ def test_arduplane_modes_without_a_pilot_fly_straight():
             a = _latest(conn, "ATTITUDE", 0.6)  # 6 s of flight: the turn's rate decays
             assert abs(a.yawspeed) < 0.01 and abs(a.roll) < 0.05
         assert _command(conn, M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
-                        99) == M.MAV_RESULT_DENIED
-        assert _until(conn, "STATUSTEXT", lambda m: "mode change failed" in m.text, 3)
+                        99) == M.MAV_RESULT_FAILED
+        assert _until(conn, "STATUSTEXT", lambda m: "No such mode 99" in m.text, 3)
         conn.close()
 
 
@@ -361,13 +361,13 @@ def test_the_battery_drains_while_flying():
 
 
 def test_what_a_ground_station_asks_for_comes_from_the_model(gcs):
-    """MAVSDK's telemetry subscriptions: attitude as a quaternion, altitudes, IMU, wind,
-    home, landed state, each by SET_MESSAGE_INTERVAL and by REQUEST_MESSAGE, and each
-    agreeing with the rest of the telemetry: the quaternion is ATTITUDE's angles, the
-    accelerometer feels the coordinated turn's load factor and no side force, the gyros
-    turn at ATTITUDE's yaw rate, ALTITUDE's AMSL is the position's."""
+    """MAVSDK's telemetry subscriptions that ArduPlane serves: attitude as a quaternion,
+    IMU, wind, home, landed state, each by SET_MESSAGE_INTERVAL and by REQUEST_MESSAGE,
+    and each agreeing with the rest of the telemetry: the quaternion is ATTITUDE's angles,
+    the accelerometer feels the coordinated turn's load factor and no side force, the gyros
+    turn at ATTITUDE's yaw rate, the pressure altitude is the position's."""
     names = {M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: "ATTITUDE_QUATERNION",
-             M.MAVLINK_MSG_ID_ALTITUDE: "ALTITUDE", M.MAVLINK_MSG_ID_SCALED_IMU: "SCALED_IMU",
+             M.MAVLINK_MSG_ID_SCALED_IMU: "SCALED_IMU",
              M.MAVLINK_MSG_ID_HIGHRES_IMU: "HIGHRES_IMU", M.MAVLINK_MSG_ID_WIND: "WIND",
              M.MAVLINK_MSG_ID_HOME_POSITION: "HOME_POSITION",
              M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: "EXTENDED_SYS_STATE"}
@@ -377,7 +377,7 @@ def test_what_a_ground_station_asks_for_comes_from_the_model(gcs):
         assert gcs.recv_match(type=name, blocking=True, timeout=3) is not None, name
         assert _command(gcs, M.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e5) == 0, name
     latest = {name: _latest(gcs, name, 1.0) for name in
-              ("ATTITUDE_QUATERNION", "ATTITUDE", "HIGHRES_IMU", "SCALED_IMU", "ALTITUDE",
+              ("ATTITUDE_QUATERNION", "ATTITUDE", "HIGHRES_IMU", "SCALED_IMU",
                "GLOBAL_POSITION_INT")}
     q, att = latest["ATTITUDE_QUATERNION"], latest["ATTITUDE"]
     assert abs(q.q1 ** 2 + q.q2 ** 2 + q.q3 ** 2 + q.q4 ** 2 - 1.0) < 1e-6
@@ -390,17 +390,78 @@ def test_what_a_ground_station_asks_for_comes_from_the_model(gcs):
     assert abs(math.hypot(imu.xgyro, imu.ygyro, imu.zgyro) - abs(att.yawspeed)) < 0.01
     assert abs(latest["SCALED_IMU"].zacc - imu.zacc / 9.80665 * 1000) < 60  # mG, later
     amsl = latest["GLOBAL_POSITION_INT"].alt / 1000
-    assert abs(latest["ALTITUDE"].altitude_amsl - amsl) < 5.0
     assert abs(imu.pressure_alt - amsl) < 5.0 and 500 < imu.abs_pressure < 1013.25
     for msg_id in names:  # back to the defaults
         assert _command(gcs, M.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 0) == 0
 
 
-def test_messages_it_cannot_send_are_refused_as_unsupported(gcs):
-    for msg_id in (M.MAVLINK_MSG_ID_SCALED_PRESSURE3, M.MAVLINK_MSG_ID_DISTANCE_SENSOR, 9000):
-        assert _command(gcs, M.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e5) \
-            == M.MAV_RESULT_UNSUPPORTED
-        assert _command(gcs, M.MAV_CMD_REQUEST_MESSAGE, msg_id) == M.MAV_RESULT_UNSUPPORTED
+ACC, TEMP, DENIED, UNSUP, FAILED = (M.MAV_RESULT_ACCEPTED, M.MAV_RESULT_TEMPORARILY_REJECTED,
+                                    M.MAV_RESULT_DENIED, M.MAV_RESULT_UNSUPPORTED,
+                                    M.MAV_RESULT_FAILED)
+NAN = math.nan
+# (command, params 1-7, ArduPlane's answer, PX4's), on the ground, disarmed, in this order:
+# as measured on ArduPlane 4.7.0-dev SITL and PX4 1.16.0-dev SIH (fixed wing); None: not
+# measured there
+GROUND_ANSWERS = [
+    (M.MAV_CMD_NAV_TAKEOFF, (0, 0, 0, NAN, NAN, NAN, NAN), FAILED, ACC),
+    (M.MAV_CMD_NAV_LAND, (0, 0, 0, NAN, NAN, NAN, NAN), UNSUP, ACC),
+    (M.MAV_CMD_DO_ORBIT, (100, NAN, 0, NAN, NAN, NAN, NAN), UNSUP, ACC),
+    (M.MAV_CMD_NAV_LOITER_UNLIM, (0,) * 7, ACC, UNSUP),
+    (M.MAV_CMD_NAV_RETURN_TO_LAUNCH, (0,) * 7, ACC, ACC),
+    (M.MAV_CMD_MISSION_START, (0,) * 7, ACC, DENIED),  # no mission
+    (M.MAV_CMD_DO_SET_MODE, (1, 99, 99, 0, 0, 0, 0), FAILED, ACC),
+    (M.MAV_CMD_DO_SET_MODE, (1, 4, 99, 0, 0, 0, 0), None, TEMP),  # PX4: AUTO, sub-mode 99
+    (M.MAV_CMD_DO_CHANGE_SPEED, (0, 20, -1, 0, 0, 0, 0), FAILED, ACC),
+    (M.MAV_CMD_GUIDED_CHANGE_SPEED, (0, 20, 0, 0, 0, 0, 0), FAILED, UNSUP),
+    (M.MAV_CMD_SET_MESSAGE_INTERVAL, (M.MAVLINK_MSG_ID_ALTITUDE, 2e5, 0, 0, 0, 0, 0),
+     DENIED, ACC),
+    (M.MAV_CMD_SET_MESSAGE_INTERVAL, (M.MAVLINK_MSG_ID_WIND_COV, 2e5, 0, 0, 0, 0, 0),
+     DENIED, ACC),
+    (M.MAV_CMD_SET_MESSAGE_INTERVAL, (M.MAVLINK_MSG_ID_WIND, 2e5, 0, 0, 0, 0, 0), ACC,
+     FAILED),
+    (M.MAV_CMD_SET_MESSAGE_INTERVAL, (9000, 2e5, 0, 0, 0, 0, 0), DENIED, FAILED),
+    (M.MAV_CMD_SET_MESSAGE_INTERVAL, (M.MAVLINK_MSG_ID_HIGHRES_IMU, 2e5, 0, 0, 0, 0, 0),
+     ACC, ACC),
+    (M.MAV_CMD_REQUEST_MESSAGE, (M.MAVLINK_MSG_ID_ALTITUDE,) + (0,) * 6, FAILED, ACC),
+    (M.MAV_CMD_REQUEST_MESSAGE, (M.MAVLINK_MSG_ID_WIND,) + (0,) * 6, ACC, DENIED),
+    (M.MAV_CMD_REQUEST_MESSAGE, (M.MAVLINK_MSG_ID_WIND_COV,) + (0,) * 6, FAILED, DENIED),
+    (M.MAV_CMD_REQUEST_MESSAGE, (9000,) + (0,) * 6, FAILED, DENIED),
+    (M.MAV_CMD_REQUEST_MESSAGE, (M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,) + (0,) * 6, ACC, ACC),
+    (M.MAV_CMD_PREFLIGHT_CALIBRATION, (0,) * 7, UNSUP, ACC),
+    (M.MAV_CMD_DO_FLIGHTTERMINATION, (0,) * 7, FAILED, DENIED),
+    (M.MAV_CMD_DO_PAUSE_CONTINUE, (0,) * 7, UNSUP, UNSUP),
+    (M.MAV_CMD_DO_MOTOR_TEST, (1, 0, 5, 1, 0, 0, 0), FAILED, UNSUP),
+    (M.MAV_CMD_DO_SET_SERVO, (10, 1500, 0, 0, 0, 0, 0), ACC, UNSUP),
+    (M.MAV_CMD_DO_SET_HOME, (1, 0, 0, 0, 0, 0, 0), ACC, ACC),
+    (M.MAV_CMD_GET_HOME_POSITION, (0,) * 7, ACC, ACC),
+    (M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, (1,) + (0,) * 6, ACC, ACC),
+    (31999, (0,) * 7, UNSUP, UNSUP),
+]
+
+
+@pytest.mark.parametrize("flavour", ["ardupilot", "px4"])
+def test_commands_are_answered_as_the_real_autopilots_answer(flavour):
+    """Each answer as ArduPlane SITL or PX4 SIH gave it, on the ground disarmed; and a
+    disarm in flight: ArduPlane FAILED, PX4 TEMPORARILY_REJECTED (`Disarming denied: not
+    landed`), both obeying a forced one."""
+    column = 2 if flavour == "ardupilot" else 3
+    base = port_base()
+    with Sim("--port-base", str(base), "--vehicles", "U1", "--flavour", flavour,
+             mission="plane"):
+        conn = _connect(base)
+        rows = [row for row in GROUND_ANSWERS if row[column] is not None]
+        got = [(row[0], row[1][:2], _command(conn, row[0], *row[1])) for row in rows]
+        conn.close()
+    want = [(row[0], row[1][:2], row[column]) for row in rows]
+    assert got == want
+    base = port_base()
+    with Sim("--port-base", str(base), "--vehicles", "U1", "--flavour", flavour):
+        conn = _connect(base)  # paper: an air start, in the air
+        assert _command(conn, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == ACC
+        refused = _command(conn, M.MAV_CMD_COMPONENT_ARM_DISARM, 0)
+        assert refused == (FAILED if flavour == "ardupilot" else TEMP)
+        assert _command(conn, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 21196) == ACC
+        conn.close()
 
 
 def _every_command() -> list[int]:

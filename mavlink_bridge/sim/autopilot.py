@@ -149,7 +149,17 @@ WIND_INTERVAL = 1.0
 # the attitude as a quaternion, the altitudes, and the IMU, from the model's state and rates
 ON_ASKING = {mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, mavlink.MAVLINK_MSG_ID_ALTITUDE,
              mavlink.MAVLINK_MSG_ID_SCALED_IMU, mavlink.MAVLINK_MSG_ID_HIGHRES_IMU}
-STREAMABLE = set(DEFAULT_INTERVALS) | set(WIND_MESSAGE.values()) | ON_ASKING
+# what each autopilot streams when asked, as measured on ArduPlane 4.7 SITL and PX4 1.16 SIH:
+# ArduPlane has no ALTITUDE and no WIND_COV; PX4 no WIND
+STREAMABLE = {
+    "ardupilot": set(DEFAULT_INTERVALS) | ON_ASKING - {mavlink.MAVLINK_MSG_ID_ALTITUDE}
+    | {mavlink.MAVLINK_MSG_ID_WIND},
+    "px4": set(DEFAULT_INTERVALS) | ON_ASKING | {mavlink.MAVLINK_MSG_ID_WIND_COV},
+}
+# how each refuses a message it has not got: (SET_MESSAGE_INTERVAL, REQUEST_MESSAGE)
+NO_SUCH_MESSAGE = {"ardupilot": (mavlink.MAV_RESULT_DENIED, mavlink.MAV_RESULT_FAILED),
+                   "px4": (mavlink.MAV_RESULT_FAILED, mavlink.MAV_RESULT_DENIED)}
+PX4_MAIN_MODES = range(1, 9)  # MANUAL .. RATTITUDE: another main mode is ignored (ACCEPTED)
 
 
 def default_intervals(flavour: str) -> dict[int, float]:
@@ -488,7 +498,9 @@ class Autopilot:
         if c == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
             arm = m.param1 >= 0.5
             if not arm and self.armed and s.airborne[i] and round(m.param2) != FORCE:
-                self.text(mavlink.MAV_SEVERITY_CRITICAL, "Disarm: refused, flying")
+                if self.flavour == "px4":
+                    self.text(mavlink.MAV_SEVERITY_CRITICAL, "Disarming denied: not landed")
+                    return mavlink.MAV_RESULT_TEMPORARILY_REJECTED
                 return mavlink.MAV_RESULT_FAILED  # ArduPlane: only forced (21196) in flight
             if arm and not self.armed and (t < self.ready_after or self.refuse_arm):
                 self.text(mavlink.MAV_SEVERITY_CRITICAL, f"Arm: {self.refuse_arm}"
@@ -504,26 +516,28 @@ class Autopilot:
                 self._takeoff(s, cmd)
             return mavlink.MAV_RESULT_ACCEPTED
         if c == mavlink.MAV_CMD_NAV_TAKEOFF and self.flavour == "px4":
-            if not self.armed:
-                self.text(mavlink.MAV_SEVERITY_CRITICAL, "Takeoff denied: disarmed")
-                return mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+            # AUTO.TAKEOFF, armed or not (PX4: it takes off once armed)
             alt = m.z if is_int else m.param7
             if math.isfinite(alt):
                 self.params["MIS_TAKEOFF_ALT"] = alt - self.home_amsl
+            else:
+                self.text(mavlink.MAV_SEVERITY_INFO, "Using default takeoff altitude: "
+                          f"{self.takeoff_alt:.1f} m")
             self.custom_mode = PX4_TAKEOFF
-            self._takeoff(s, cmd)
+            if self.armed:
+                self._takeoff(s, cmd)
             return mavlink.MAV_RESULT_ACCEPTED
         if c == mavlink.MAV_CMD_DO_SET_MODE:
             if not int(m.param1) & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
                 return mavlink.MAV_RESULT_DENIED
-            custom = int(m.param2) if self.flavour == "ardupilot" else (
-                (int(m.param2) << 16) | (int(m.param3) << 24))
-            return mavlink.MAV_RESULT_ACCEPTED if self._set_mode(custom, s, cmd) \
-                else mavlink.MAV_RESULT_DENIED
+            return self._do_set_mode(m, s, cmd)
         if c == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
             msg_id, interval = int(m.param1), m.param2
-            if msg_id not in STREAMABLE:
-                return mavlink.MAV_RESULT_UNSUPPORTED  # nothing here could send it
+            if msg_id not in STREAMABLE[self.flavour]:
+                if self.flavour == "ardupilot":
+                    self.text(mavlink.MAV_SEVERITY_INFO,
+                              f"No ap_message for mavlink id ({msg_id})")
+                return NO_SUCH_MESSAGE[self.flavour][0]
             if interval == 0:
                 self.intervals[msg_id] = default_intervals(self.flavour).get(msg_id, math.inf)
             elif interval < 0:
@@ -537,8 +551,10 @@ class Autopilot:
             return mavlink.MAV_RESULT_ACCEPTED
         if c == mavlink.MAV_CMD_REQUEST_MESSAGE:
             msg_id = int(m.param1)
-            if msg_id not in STREAMABLE and msg_id not in ON_REQUEST:
-                return mavlink.MAV_RESULT_UNSUPPORTED
+            if msg_id not in STREAMABLE[self.flavour] and msg_id not in ON_REQUEST:
+                return NO_SUCH_MESSAGE[self.flavour][1]
+            if msg_id == mavlink.MAVLINK_MSG_ID_WIND_COV and not s.airborne[i]:
+                return mavlink.MAV_RESULT_DENIED  # PX4: no wind estimate on the ground
             self.pending_requests.append(msg_id)
             return mavlink.MAV_RESULT_ACCEPTED
         if c == mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
@@ -564,23 +580,38 @@ class Autopilot:
                 else mavlink.MAV_RESULT_ACCEPTED
         if c == mavlink.MAV_CMD_NAV_LAND and self.flavour == "px4":
             # PX4's AUTO.LAND (ArduPlane lands only from a mission: UNSUPPORTED, below)
-            return mavlink.MAV_RESULT_ACCEPTED if self._set_mode(PX4_LAND, s, cmd) \
-                else mavlink.MAV_RESULT_DENIED
+            if not self._set_mode(PX4_LAND, s, cmd):
+                return mavlink.MAV_RESULT_DENIED
+            self.text(mavlink.MAV_SEVERITY_INFO, "Landing at current position")
+            return mavlink.MAV_RESULT_ACCEPTED
         if c == mavlink.MAV_CMD_DO_ORBIT and self.flavour == "px4":
             return self._orbit(m, is_int, s, cmd)
         if c == mavlink.MAV_CMD_MISSION_START:
             if self.flavour == "ardupilot" and (m.param1 != 0 or m.param2 != 0):
                 return mavlink.MAV_RESULT_DENIED  # ArduPlane: first/last item unsupported
             if not self.missions[0]:
-                return mavlink.MAV_RESULT_DENIED
+                if self.flavour == "px4":
+                    self.text(mavlink.MAV_SEVERITY_CRITICAL,
+                              "Mission start denied! No valid mission")
+                    return mavlink.MAV_RESULT_DENIED
+                # ArduPlane: AUTO, at once done, and RTL
+                self.text(mavlink.MAV_SEVERITY_INFO, "Mission complete, changing mode to RTL")
+                return mavlink.MAV_RESULT_ACCEPTED if self._set_mode(ARDUPLANE_RTL, s, cmd) \
+                    else mavlink.MAV_RESULT_FAILED
             self.mission_current = int(m.param1) if m.param1 > 0 else self.mission_current
             auto = ARDUPLANE_AUTO if self.flavour == "ardupilot" else PX4_MISSION
             return mavlink.MAV_RESULT_ACCEPTED if self._set_mode(auto, s, cmd) \
                 else mavlink.MAV_RESULT_DENIED
         if c == mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH:
-            return mavlink.MAV_RESULT_ACCEPTED if self._set_mode(self._modes[1], s, cmd) \
-                else mavlink.MAV_RESULT_DENIED
+            if not self._set_mode(self._modes[1], s, cmd):
+                return mavlink.MAV_RESULT_DENIED
+            if self.flavour == "px4":
+                self.text(mavlink.MAV_SEVERITY_INFO, "Returning to launch")
+            return mavlink.MAV_RESULT_ACCEPTED
         if c == mavlink.MAV_CMD_DO_REPOSITION:
+            if not is_int and self.flavour == "ardupilot":
+                self.stats.unsupported_commands += 1
+                return mavlink.MAV_RESULT_UNSUPPORTED  # ArduPlane: COMMAND_INT only
             if is_int:
                 lat, lon = m.x * 1e-7, m.y * 1e-7
             else:
@@ -605,10 +636,73 @@ class Autopilot:
             self._go(V.GOTO, t, cmd, px=x, py=y, alt=alt)
             return mavlink.MAV_RESULT_ACCEPTED
         if c in (mavlink.MAV_CMD_GUIDED_CHANGE_SPEED, mavlink.MAV_CMD_GUIDED_CHANGE_HEADING,
-                 mavlink.MAV_CMD_GUIDED_CHANGE_ALTITUDE):
+                 mavlink.MAV_CMD_GUIDED_CHANGE_ALTITUDE) and self.flavour == "ardupilot":
             return self._slew(m, is_int, s, cmd)
-        self.stats.unsupported_commands += 1
-        return mavlink.MAV_RESULT_UNSUPPORTED
+        if c == mavlink.MAV_CMD_DO_SET_HOME:
+            return self._set_home(m, is_int, s)
+        answer = self._refusal(c, s)
+        if answer is None:
+            self.stats.unsupported_commands += 1
+            return mavlink.MAV_RESULT_UNSUPPORTED
+        return answer
+
+    def _do_set_mode(self, m: Message, s: V.VehicleState, cmd: V.Command) -> int:
+        """DO_SET_MODE as each autopilot answers it: ArduPlane refuses a mode it has not
+        got (FAILED, "No such mode N"); PX4 ignores an unknown main mode (ACCEPTED, no
+        change) and refuses an unknown AUTO sub-mode (TEMPORARILY_REJECTED)."""
+        if self.flavour == "ardupilot":
+            custom = int(m.param2)
+            if not self._mode_ok(custom):
+                self.text(mavlink.MAV_SEVERITY_WARNING, f"No such mode {custom}")
+                return mavlink.MAV_RESULT_FAILED
+        else:
+            main, sub = int(m.param2), int(m.param3)
+            custom = (main << 16) | (sub << 24)
+            if main not in PX4_MAIN_MODES:
+                return mavlink.MAV_RESULT_ACCEPTED
+            if main == PX4_AUTO_MAIN and not self._mode_ok(custom):
+                self.text(mavlink.MAV_SEVERITY_CRITICAL, "Unsupported auto mode")
+                return mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+        return mavlink.MAV_RESULT_ACCEPTED if self._set_mode(custom, s, cmd) \
+            else mavlink.MAV_RESULT_DENIED
+
+    def _set_home(self, m: Message, is_int: bool, s: V.VehicleState) -> int:
+        """DO_SET_HOME: here (param1 1), or the given point (AMSL); ACCEPTED, as both
+        autopilots answer. RTL, HOME_POSITION and the altitude above home follow it."""
+        i = self.index
+        if m.param1 >= 0.5:
+            self.home = (float(s.x[i]), float(s.y[i]), float(s.alt[i]))
+        else:
+            lat, lon = (m.x * 1e-7, m.y * 1e-7) if is_int else (m.param5, m.param6)
+            z = m.z if is_int else m.param7
+            if not all(math.isfinite(v) for v in (lat, lon, z)) or not (
+                    -90 <= lat <= 90 and -180 <= lon <= 180):
+                return mavlink.MAV_RESULT_DENIED
+            self.home = self.geo.to_enu(lat, lon, z)
+        return mavlink.MAV_RESULT_ACCEPTED
+
+    def _refusal(self, c: int, s: V.VehicleState) -> int | None:
+        """How each autopilot turns down what it parses but this simulator does not fly
+        (as measured on ArduPlane 4.7 SITL and PX4 1.16 SIH); None: unsupported."""
+        ardupilot = self.flavour == "ardupilot"
+        if c == mavlink.MAV_CMD_PREFLIGHT_CALIBRATION:
+            if self.armed:
+                if ardupilot:
+                    self.text(mavlink.MAV_SEVERITY_CRITICAL, "Disarm to allow calibration")
+                    return mavlink.MAV_RESULT_FAILED
+                return mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+            return None if ardupilot else mavlink.MAV_RESULT_ACCEPTED  # nothing to do
+        if c == mavlink.MAV_CMD_DO_FLIGHTTERMINATION:
+            if ardupilot:
+                self.text(mavlink.MAV_SEVERITY_CRITICAL,
+                          "AFS not enabled, can't terminate the vehicle")
+                return mavlink.MAV_RESULT_FAILED
+            return mavlink.MAV_RESULT_DENIED
+        if ardupilot and c == mavlink.MAV_CMD_DO_MOTOR_TEST:
+            return mavlink.MAV_RESULT_FAILED  # no motors to test on a plane without Q
+        if ardupilot and c == mavlink.MAV_CMD_DO_SET_SERVO:
+            return mavlink.MAV_RESULT_ACCEPTED  # a servo output no one reads here
+        return None
 
     def _slew(self, m: Message, is_int: bool, s: V.VehicleState, cmd: V.Command) -> int:
         """ArduPlane's GUIDED slew commands: airspeed, altitude, course."""
@@ -798,7 +892,7 @@ class Autopilot:
         alt = self._up_here(s, z) if math.isfinite(z) and z != 0 else float(s.alt[i])
         radius = m.param1 if math.isfinite(m.param1) and m.param1 != 0 else self.loiter_radius
         if not self.armed or not s.airborne[i]:
-            return mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+            return mavlink.MAV_RESULT_ACCEPTED  # PX4 on the ground: accepted, nothing done
         self.custom_mode, self.auto = PX4_HOLD, None
         cmd.mode[i], cmd.cx[i], cmd.cy[i], cmd.alt_ref[i] = V.LOITER, x, y, alt
         cmd.radius[i], cmd.turn[i] = abs(radius), -1.0 if radius > 0 else 1.0
