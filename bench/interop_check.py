@@ -170,6 +170,9 @@ class Wire:
     def mark(self) -> int:
         return len(self.log)
 
+    def tail(self, n: int = 4) -> str:
+        return "; ".join(self.log[-n:]) or "nothing"
+
     def since(self, mark: int) -> str:
         seen = [x for x in self.log[mark:] if not x.startswith("ACK 511:")]  # rates asked
         return "; ".join(seen[:6]) or "no COMMAND_ACK or STATUSTEXT"
@@ -249,8 +252,8 @@ class Flight:
             try:
                 await step()
             except Exception as e:  # the link is gone, most likely: nothing more to fly
-                self.report("step", name, FAILED, f"{type(e).__name__}: {e}; vehicle: "
-                            f"{self.wire.since(0)[-300:]}")
+                self.report("step", name, FAILED, f"{type(e).__name__}: {e}; the vehicle's "
+                            f"last: {self.wire.tail()}")
                 return
 
     async def _preflight(self) -> None:
@@ -312,14 +315,38 @@ class Flight:
         names = sorted(n for n in dir(TelemetryAsync) if n.startswith("subscribe_"))
         values = await asyncio.gather(*(first(getattr(self.tel, n)(), TELEMETRY_WAIT)
                                         for n in names), return_exceptions=True)
+        late = [n.removeprefix("subscribe_") for n, v in zip(names, values, strict=True)
+                if isinstance(v, TimeoutError)]
+        asked = dict(zip(late, await asyncio.gather(*(self._ask(n) for n in late)),
+                         strict=True))
         for name, v in zip(names, values, strict=True):
             short = name.removeprefix("subscribe_")
             if isinstance(v, TimeoutError):
-                self.report("telemetry", short, TIMEOUT, TELEMETRY_SOURCE.get(short, "?"))
+                self.report("telemetry", short, TIMEOUT,
+                            f"{TELEMETRY_SOURCE.get(short, '?')}; {asked[short]}")
             elif isinstance(v, BaseException):
                 self.report("telemetry", short, FAILED, f"{type(v).__name__}: {v}")
             else:
                 self.report("telemetry", short, OK, " ".join(str(v).split())[:90])
+
+    async def _ask(self, name: str) -> str:
+        """Ask for a subscription's message at 2 Hz (its set_rate_*) and wait again: whether
+        the vehicle has it at all."""
+        from mavsdk.asyncio import MavsdkError
+
+        set_rate = getattr(self.tel, f"set_rate_{name}", None)
+        if set_rate is None:
+            return "no set_rate_ to ask for it"
+        try:
+            await asyncio.wait_for(set_rate(2.0), 10)
+        except (MavsdkError, TimeoutError) as e:
+            return f"set_rate_{name}: " + getattr(getattr(e, "result", None), "name",
+                                                   "no answer")
+        try:
+            await first(getattr(self.tel, f"subscribe_{name}")(), TELEMETRY_WAIT)
+        except TimeoutError:
+            return f"set_rate_{name} ACCEPTED, still nothing"
+        return f"comes once asked (set_rate_{name})"
 
     async def _disarm(self) -> None:
         """A disarm in flight, which the autopilot must refuse (a forced one it would take)."""
@@ -389,16 +416,19 @@ class Flight:
         from mavsdk.plugins.action import OrbitYawBehavior
 
         here = await first(self.tel.subscribe_position())
+        pv = await first(self.tel.subscribe_position_velocity_ned())
         v = await self._speed()
         radius = max(150.0, 1.5 * v * v / 9.8)  # a bank of about 34 degrees
-        centre = Point(*offset(here, radius, 0.0))
+        # clockwise (radius > 0), the centre on the right: the vehicle is on the circle
+        right = math.atan2(pv.velocity.east_m_s, pv.velocity.north_m_s) + math.pi / 2
+        centre = Point(*offset(here, radius * math.cos(right), radius * math.sin(right)))
         mark = self.wire.mark()
         if not await self.act("do_orbit", self.action.do_orbit(
                 radius, v, OrbitYawBehavior.HOLD_FRONT_TANGENT_TO_CIRCLE,
                 centre.latitude_deg, centre.longitude_deg, here.absolute_altitude_m)):
             return
         lap = 2 * math.pi * radius / v
-        await asyncio.sleep(min(0.5 * lap, 60.0))
+        await asyncio.sleep(min(0.25 * lap, 30.0))
         seen = []
         end = time.monotonic() + min(0.5 * lap, 40.0)
         while time.monotonic() < end:

@@ -21,6 +21,30 @@ PROFILE = ""  # no ROS profile: plain JSON
 _encode = json.JSONEncoder(separators=(",", ":"), allow_nan=False).encode
 
 
+class _Interrupt:
+    """An interrupt that arrived while a record was half written: an MCAP chunk cut in the
+    middle of a record is a corrupt file, so it is raised once the record is whole."""
+
+    writing = False
+    pending = False
+
+
+def interrupt(signum: int, frame: object) -> None:
+    """A SIGINT / SIGTERM handler for a process that records: KeyboardInterrupt now, or,
+    in the middle of a write, as soon as that write is done."""
+    if _Interrupt.writing:
+        _Interrupt.pending = True
+    else:
+        raise KeyboardInterrupt
+
+
+def _interrupted() -> None:
+    _Interrupt.writing = False
+    if _Interrupt.pending:
+        _Interrupt.pending = False
+        raise KeyboardInterrupt
+
+
 class Recorder:
     """``with Recorder(path) as rec: rec.write(topic, schema, t_ns, message)``.
 
@@ -80,23 +104,29 @@ class Recorder:
         if self.failed is not None:
             return
         data = _encode(message).encode()
+        _Interrupt.writing = True
         try:
             cid = self.channel(topic, schema_name, schema)
             self._writer.add_message(cid, log_time_ns, data, log_time_ns)
         except OSError as exc:
             self._fail(exc)
             return
+        finally:
+            _interrupted()
         self.count += 1
 
     def flush(self) -> None:
         """Close the open chunk and push it to the file (bounds what a crash can lose)."""
         if self.failed is not None:
             return
+        _Interrupt.writing = True
         try:
             self._writer.flush()
             self._file.flush()
         except OSError as exc:
             self._fail(exc)
+        finally:
+            _interrupted()
 
     def close(self) -> None:
         """Finish the file (summary and footer). After a failed write the file is closed
@@ -104,6 +134,7 @@ class Recorder:
         if self._closed:
             return
         self._closed = True
+        _Interrupt.writing = True  # a second Ctrl-C does not cut the summary short
         try:
             if self.failed is None:
                 self._writer.finish()
@@ -115,3 +146,5 @@ class Recorder:
             except OSError as exc:  # the last buffered bytes did not fit either
                 if self.failed is None:
                     self._fail(exc)
+            finally:
+                _Interrupt.writing = _Interrupt.pending = False

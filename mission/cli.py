@@ -319,10 +319,6 @@ def _sitl(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-def _terminate(signum: int, frame: object) -> None:
-    raise KeyboardInterrupt  # SIGTERM closes logs the way Ctrl-C does
-
-
 ERROR_CHARS = 300  # an error line keeps its start and end within this many characters
 
 
@@ -346,7 +342,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     # wrong, in one line): an error says what, once
     warnings.filterwarnings("ignore", category=RuntimeWarning, module=r"(numpy|planner)")
     if args.command in ("fly", "demo", "sitl"):
-        signal.signal(signal.SIGTERM, _terminate)
+        from logs.recorder import interrupt
+
+        # Ctrl-C and SIGTERM close the log as they interrupt: never in mid-record
+        signal.signal(signal.SIGINT, interrupt)
+        signal.signal(signal.SIGTERM, interrupt)
     from logs.errors import LogError
     from mavlink_bridge.errors import BridgeError
     from mission.sitl import SitlError

@@ -198,7 +198,14 @@ def test_the_px4_sim_disarms_when_idle_and_takes_off_on_nav_takeoff():
             return ack.result
 
         nan = float("nan")
-        assert command(22, 0, 0, 0, nan, nan, nan, 600.0) == 1  # disarmed: rejected
+        # disarmed: accepted, AUTO.TAKEOFF, waiting for the arm (as PX4 SIH answers); then
+        # back to Hold, where an arm without a take-off times out
+        assert command(22, 0, 0, 0, nan, nan, nan, 600.0) == 0
+        hb = gcs.recv_match(type="HEARTBEAT", blocking=True, timeout=3,
+                            condition="HEARTBEAT.get_srcSystem() == 1")
+        assert (hb.custom_mode >> 16 & 0xFF, hb.custom_mode >> 24) == (4, 2)
+        assert not gcs.motors_armed()
+        assert command(176, 1, 4, 3, 0, 0, 0, 0) == 0
         assert command(400, 1, 0, 0, 0, 0, 0, 0) == 0
         text = gcs.recv_match(type="STATUSTEXT", blocking=True, timeout=3,
                               condition="'auto preflight' in STATUSTEXT.text")

@@ -528,3 +528,30 @@ def test_a_calm_flight_keeps_every_echo_within_a_milliradian(flight_log):
     pt, pz = np.array(plan).T
     err = [abs(s["alt"] - np.interp(s["t"], pt, pz)) for s in states if s["t"] > 2.0]
     assert np.ptp(pz) > 100.0 and max(err) < 5.0  # m: the climb of the line of sight, flown
+
+
+def test_an_interrupt_in_mid_record_waits_for_the_record(tmp_path, monkeypatch):
+    """Ctrl-C lands wherever the main thread is, often inside a write: the record being
+    written is finished first, then KeyboardInterrupt, and the log reads back whole."""
+    from logs import recorder as R
+
+    previous = signal.signal(signal.SIGINT, R.interrupt)
+    path = tmp_path / "i.mcap"
+    try:
+        rec = R.Recorder(path)
+        add = rec._writer.add_message
+
+        def interrupted_add(*args, **kwargs):
+            signal.raise_signal(signal.SIGINT)  # the handler runs here, mid-record
+            return add(*args, **kwargs)
+
+        rec.write("/a", "t.A", {"type": "object"}, 0, {"k": 0})
+        monkeypatch.setattr(rec._writer, "add_message", interrupted_add)
+        with pytest.raises(KeyboardInterrupt):
+            rec.write("/a", "t.A", {"type": "object"}, 1, {"k": 1})
+        monkeypatch.setattr(rec._writer, "add_message", add)
+        rec.close()
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    log = LogReader(path)
+    assert log.complete and [m["k"] for _, _, m in log.messages(["/a"])] == [0, 1]
