@@ -17,8 +17,9 @@ do_orbit, return_to_launch and land, each checked to move the vehicle as asked; 
 while in the air. Each step is OK, refused(intended) (an autopilot's own refusal the real
 one gives too: the COMMAND_ACK it answered is shown), or FAILED; each subscription OK or
 TIMEOUT, with the MAVLink message MAVSDK makes it from. The MAVSDK side runs this same file
-under the ground stations' Python (``--mavsdk-child``). Exit status 0 when nothing failed
-and nothing timed out.
+under the ground stations' Python (``--mavsdk-child``). ``--flavour`` flies one flavour
+only, ``--skip STEP`` leaves a step out, ``--no-mavproxy`` the MAVProxy part. Exit status 0
+when nothing failed and nothing timed out.
 """
 
 from __future__ import annotations
@@ -102,6 +103,7 @@ TELEMETRY_SOURCE = {
     "vtol_state": "EXTENDED_SYS_STATE",
     "wind": "WIND_COV",
 }
+ARDUPLANE_GUIDED = 15
 MAV_RESULT = {0: "ACCEPTED", 1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "UNSUPPORTED",
               4: "FAILED", 5: "IN_PROGRESS", 6: "CANCELLED"}
 
@@ -153,15 +155,19 @@ class Wire:
 
     def __init__(self, direct) -> None:
         self.direct, self.log, self.tasks = direct, [], []
+        self.custom_mode: int | None = None  # the heartbeat's
 
     def start(self) -> None:
-        for name in ("COMMAND_ACK", "STATUSTEXT"):
+        for name in ("COMMAND_ACK", "STATUSTEXT", "HEARTBEAT"):
             self.tasks.append(asyncio.create_task(self._listen(name)))
 
     async def _listen(self, name: str) -> None:
         async for m in self.direct.subscribe_message(name):
             f = json.loads(m.fields_json)
-            if name == "COMMAND_ACK":
+            if name == "HEARTBEAT":
+                if m.component_id == 1:
+                    self.custom_mode = f.get("custom_mode")
+            elif name == "COMMAND_ACK":
                 self.log.append(f"ACK {f.get('command')}: "
                                 f"{MAV_RESULT.get(f.get('result'), f.get('result'))}")
             else:
@@ -378,7 +384,14 @@ class Flight:
                    else f"did not get there; vehicle: {self.wire.since(mark)}")
 
     def _is_offboard(self, mode) -> bool:
+        """PX4's OFFBOARD, or ArduPlane's GUIDED (which MAVSDK's telemetry, having no GUIDED,
+        shows as UNKNOWN: its heartbeat's custom mode tells)."""
+        if self.flavour == "ardupilot":
+            return self.wire.custom_mode == ARDUPLANE_GUIDED
         return getattr(mode, "name", str(mode)) == "OFFBOARD"
+
+    def _mode(self, mode) -> str:
+        return f"{mode.name} (custom {self.wire.custom_mode})"
 
     async def _offboard(self) -> None:
         from mavsdk.plugins.offboard import PositionNedYaw, VelocityNedYaw
@@ -396,7 +409,7 @@ class Flight:
         moved = await until(self.tel.subscribe_position_velocity_ned(),
                             lambda q: q.position.north_m < start - 0.4 * d, 150)
         self.check("offboard position", self._is_offboard(mode) and moved is not None,
-                   f"mode {mode.name}: " + (f"flew {start - moved.position.north_m:.0f} m "
+                   f"mode {self._mode(mode)}: " + (f"flew {start - moved.position.north_m:.0f} m "
                                             f"south of {d:.0f}" if moved
                                             else "did not go south"))
         await self.off.set_velocity_ned(VelocityNedYaw(0.0, v, 0.0, 90.0))
@@ -405,9 +418,10 @@ class Flight:
                            and abs(q.velocity.north_m_s) < 0.25 * v, 120)
         mode = await first(self.tel.subscribe_flight_mode())
         self.check("offboard velocity", self._is_offboard(mode) and east is not None,
-                   f"mode {mode.name}: " + (f"v east {east.velocity.east_m_s:.1f} m/s, north "
-                                            f"{east.velocity.north_m_s:.1f} (asked {v:.1f} "
-                                            "east)" if east else "not flying east"))
+                   f"mode {self._mode(mode)}: " + (
+                       f"v east {east.velocity.east_m_s:.1f} m/s, north "
+                       f"{east.velocity.north_m_s:.1f} (asked {v:.1f} east)" if east
+                       else "not flying east"))
         if await self.act("offboard stop", self.off.stop()):
             mode = await first(self.tel.subscribe_flight_mode())
             self.check("offboard stop", not self._is_offboard(mode), f"mode {mode.name}")
@@ -428,16 +442,16 @@ class Flight:
                 centre.latitude_deg, centre.longitude_deg, here.absolute_altitude_m)):
             return
         lap = 2 * math.pi * radius / v
-        await asyncio.sleep(min(0.25 * lap, 30.0))
-        seen = []
-        end = time.monotonic() + min(0.5 * lap, 40.0)
+        seen = []  # the distance from the centre every 2 s for a lap and a quarter
+        end = time.monotonic() + min(1.25 * lap, 90.0)
         while time.monotonic() < end:
             seen.append(metres(await first(self.tel.subscribe_position()), centre))
-            await asyncio.sleep(1.0)
+            await asyncio.sleep(2.0)
         mode = await first(self.tel.subscribe_flight_mode())
-        ok = bool(seen) and all(abs(r - radius) < 0.3 * radius for r in seen)
-        self.check("do_orbit", ok, f"mode {mode.name}: {min(seen):.0f}-{max(seen):.0f} m from "
-                   f"the centre, radius {radius:.0f}" if seen
+        held = seen[len(seen) // 5:]  # after the first quarter lap
+        ok = bool(held) and all(abs(r - radius) < 0.3 * radius for r in held)
+        self.check("do_orbit", ok, f"mode {self._mode(mode)}: radius {radius:.0f} m, from the "
+                   "centre every 2 s: " + " ".join(f"{r:.0f}" for r in seen) if seen
                    else f"no position; vehicle: {self.wire.since(mark)}")
 
     async def _rtl(self) -> None:
