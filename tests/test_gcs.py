@@ -3,6 +3,7 @@ QGroundControl holds with a vehicle, played with pymavlink over loopback UDP."""
 
 from __future__ import annotations
 
+import itertools
 import math
 import time
 
@@ -472,32 +473,34 @@ def _every_command() -> list[int]:
 @pytest.mark.parametrize("flavour", ["ardupilot", "px4"])
 def test_every_command_is_answered_in_every_state(flavour):
     """Each MAV_CMD of the dialect (the ones the simulator acts on and the rest), as
-    COMMAND_LONG and as COMMAND_INT, on the ground disarmed, armed, and after everything
-    else sent: exactly one COMMAND_ACK each, with a MAV_RESULT, and the vehicle still
-    talking."""
+    COMMAND_LONG and as COMMAND_INT, with zero, NaN (MAVSDK's "unused" for PX4) and
+    infinite parameters: on the ground disarmed and armed, and in the air armed: exactly
+    one COMMAND_ACK each, with a MAV_RESULT, and the vehicle still talking."""
     results = {M.MAV_RESULT_ACCEPTED, M.MAV_RESULT_TEMPORARILY_REJECTED, M.MAV_RESULT_DENIED,
                M.MAV_RESULT_UNSUPPORTED, M.MAV_RESULT_FAILED}
     commands = _every_command()
     assert len(commands) > 150
-    base = port_base()
-    with Sim("--port-base", str(base), "--vehicles", "U1", "--flavour", flavour,
-             "--speedup", "5", mission="plane"):
-        conn = _connect(base)
-        for state in ("disarmed", "armed", "after"):
-            if state == "armed":
-                assert _command(conn, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) in (0, 4)
-            _latest(conn, "HEARTBEAT", 0.3)
-            for cmd in commands:
-                if cmd == M.MAV_CMD_COMPONENT_ARM_DISARM:
-                    continue  # the states' own
-                for as_int in (False, True):
+    for mission, states in (("plane", ("disarmed", "armed")), ("paper", ("armed",))):
+        base = port_base()
+        with Sim("--port-base", str(base), "--vehicles", "U1", "--flavour", flavour,
+                 "--speedup", "5", mission=mission):
+            conn = _connect(base)
+            for state in states:
+                if state == "armed":
+                    assert _command(conn, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) in (0, 4)
+                _latest(conn, "HEARTBEAT", 0.3)
+                for cmd, value, as_int in itertools.product(
+                        commands, (0.0, NAN, math.inf), (False, True)):
+                    if cmd == M.MAV_CMD_COMPONENT_ARM_DISARM and value == 0:
+                        continue  # a disarm: the states' own
                     if as_int:
-                        conn.mav.command_int_send(1, 1, M.MAV_FRAME_GLOBAL, cmd, 0, 0, 0, 0,
-                                                  0, 0, 0, 0, 0)
+                        conn.mav.command_int_send(1, 1, M.MAV_FRAME_GLOBAL, cmd, 0, 0, value,
+                                                  value, value, value, 0, 0, value)
                     else:
-                        conn.mav.command_long_send(1, 1, cmd, 0, 0, 0, 0, 0, 0, 0, 0)
+                        conn.mav.command_long_send(1, 1, cmd, 0, *[value] * 7)
                     ack = conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=3)
-                    assert ack is not None, (state, cmd, as_int)
-                    assert ack.command == cmd and ack.result in results, (state, cmd, ack)
-        assert _latest(conn, "HEARTBEAT", 1.5) is not None
-        conn.close()
+                    where = (mission, state, cmd, value, as_int)
+                    assert ack is not None, where
+                    assert ack.command == cmd and ack.result in results, (where, ack)
+            assert _latest(conn, "HEARTBEAT", 1.5) is not None
+            conn.close()

@@ -355,7 +355,10 @@ class Autopilot:
             self.stats.ignored_commands += 1  # not the ground station, or not for us
             return
         if name == "COMMAND_LONG" or name == "COMMAND_INT":
-            result = self._command(msg, name == "COMMAND_INT", t, s, cmd)
+            try:
+                result = self._command(msg, name == "COMMAND_INT", t, s, cmd)
+            except (ValueError, OverflowError):  # NaN or infinite where a number is due
+                result = mavlink.MAV_RESULT_DENIED  # "supported, invalid parameters"
             self.ch.send(mavlink.MAVLink_command_ack_message(
                 msg.command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()))
         elif name == "SET_MODE":
@@ -497,7 +500,7 @@ class Autopilot:
         i = self.index
         if c == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
             arm = m.param1 >= 0.5
-            if not arm and self.armed and s.airborne[i] and round(m.param2) != FORCE:
+            if not arm and self.armed and s.airborne[i] and m.param2 != FORCE:
                 if self.flavour == "px4":
                     self.text(mavlink.MAV_SEVERITY_CRITICAL, "Disarming denied: not landed")
                     return mavlink.MAV_RESULT_TEMPORARILY_REJECTED
