@@ -504,3 +504,37 @@ def test_every_command_is_answered_in_every_state(flavour):
                     assert ack.command == cmd and ack.result in results, (where, ack)
             assert _latest(conn, "HEARTBEAT", 1.5) is not None
             conn.close()
+
+
+@pytest.mark.parametrize("flavour", ["ardupilot", "px4"])
+def test_each_flavour_streams_what_its_autopilot_streams(flavour):
+    """Unasked, as ArduPlane SITL and PX4 SIH do: ArduPlane RAW_IMU and SCALED_PRESSURE
+    (and WIND); PX4 ATTITUDE_QUATERNION, ALTITUDE, HIGHRES_IMU, ODOMETRY, SCALED_PRESSURE
+    (and WIND_COV). PX4's ODOMETRY agrees with LOCAL_POSITION_NED, and its body-frame
+    velocity is as fast as the NED one."""
+    wanted = {"ardupilot": {"RAW_IMU", "SCALED_PRESSURE", "WIND"},
+              "px4": {"ATTITUDE_QUATERNION", "ALTITUDE", "HIGHRES_IMU", "ODOMETRY",
+                      "SCALED_PRESSURE", "WIND_COV"}}[flavour]
+    absent = {"ardupilot": {"ALTITUDE", "ODOMETRY", "WIND_COV", "HIGHRES_IMU"},
+              "px4": {"WIND", "RAW_IMU"}}[flavour]
+    base = port_base()
+    with Sim("--port-base", str(base), "--vehicles", "U1", "--flavour", flavour,
+             "--speedup", "5"):
+        conn = _connect(base)
+        assert _command(conn, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == 0
+        latest: dict = {}
+        deadline = time.monotonic() + 1.5  # 7.5 s of flight
+        while time.monotonic() < deadline:
+            m = conn.recv_match(blocking=True, timeout=0.1)
+            if m is not None:
+                latest[m.get_type()] = m
+                if m.get_type() == "ODOMETRY":
+                    latest["LOCAL_AT_ODOMETRY"] = latest.get("LOCAL_POSITION_NED")
+        conn.close()
+    assert wanted <= set(latest) and not absent & set(latest), sorted(latest)
+    if flavour == "px4":
+        odo, local = latest["ODOMETRY"], latest["LOCAL_AT_ODOMETRY"]
+        assert math.dist((odo.x, odo.y, odo.z), (local.x, local.y, local.z)) < 60.0
+        assert abs(math.hypot(odo.vx, odo.vy, odo.vz)
+                   - math.hypot(local.vx, local.vy, local.vz)) < 1.0
+        assert odo.vx > 0.9 * math.hypot(odo.vx, odo.vy, odo.vz)  # flying nose first

@@ -148,13 +148,26 @@ WIND_INTERVAL = 1.0
 # sent when a ground station asks (SET_MESSAGE_INTERVAL, REQUEST_MESSAGE, a data stream):
 # the attitude as a quaternion, the altitudes, and the IMU, from the model's state and rates
 ON_ASKING = {mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, mavlink.MAVLINK_MSG_ID_ALTITUDE,
-             mavlink.MAVLINK_MSG_ID_SCALED_IMU, mavlink.MAVLINK_MSG_ID_HIGHRES_IMU}
-# what each autopilot streams when asked, as measured on ArduPlane 4.7 SITL and PX4 1.16 SIH:
-# ArduPlane has no ALTITUDE and no WIND_COV; PX4 no WIND
+             mavlink.MAVLINK_MSG_ID_SCALED_IMU, mavlink.MAVLINK_MSG_ID_HIGHRES_IMU,
+             mavlink.MAVLINK_MSG_ID_RAW_IMU, mavlink.MAVLINK_MSG_ID_SCALED_PRESSURE,
+             mavlink.MAVLINK_MSG_ID_ODOMETRY}
+# streamed unasked besides the common ones, as ArduPlane 4.7 SITL and PX4 1.16 SIH stream
+# them (here at a second or a quarter of one: theirs are 1 Hz and 10-50 Hz)
+FLAVOUR_INTERVALS = {
+    "ardupilot": {mavlink.MAVLINK_MSG_ID_WIND: 1.0, mavlink.MAVLINK_MSG_ID_RAW_IMU: 1.0,
+                  mavlink.MAVLINK_MSG_ID_SCALED_PRESSURE: 1.0},
+    "px4": {mavlink.MAVLINK_MSG_ID_WIND_COV: 1.0,
+            mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 0.25,
+            mavlink.MAVLINK_MSG_ID_HIGHRES_IMU: 0.25, mavlink.MAVLINK_MSG_ID_ODOMETRY: 0.25,
+            mavlink.MAVLINK_MSG_ID_ALTITUDE: 1.0, mavlink.MAVLINK_MSG_ID_SCALED_PRESSURE: 1.0},
+}
+# what each streams when asked (measured there): ArduPlane has no ALTITUDE, WIND_COV or
+# ODOMETRY; PX4 no WIND and no RAW_IMU
 STREAMABLE = {
-    "ardupilot": set(DEFAULT_INTERVALS) | ON_ASKING - {mavlink.MAVLINK_MSG_ID_ALTITUDE}
-    | {mavlink.MAVLINK_MSG_ID_WIND},
-    "px4": set(DEFAULT_INTERVALS) | ON_ASKING | {mavlink.MAVLINK_MSG_ID_WIND_COV},
+    "ardupilot": set(DEFAULT_INTERVALS) | {mavlink.MAVLINK_MSG_ID_WIND} | ON_ASKING - {
+        mavlink.MAVLINK_MSG_ID_ALTITUDE, mavlink.MAVLINK_MSG_ID_ODOMETRY},
+    "px4": set(DEFAULT_INTERVALS) | {mavlink.MAVLINK_MSG_ID_WIND_COV} | ON_ASKING - {
+        mavlink.MAVLINK_MSG_ID_RAW_IMU},
 }
 # how each refuses a message it has not got: (SET_MESSAGE_INTERVAL, REQUEST_MESSAGE)
 NO_SUCH_MESSAGE = {"ardupilot": (mavlink.MAV_RESULT_DENIED, mavlink.MAV_RESULT_FAILED),
@@ -163,7 +176,7 @@ PX4_MAIN_MODES = range(1, 9)  # MANUAL .. RATTITUDE: another main mode is ignore
 
 
 def default_intervals(flavour: str) -> dict[int, float]:
-    return DEFAULT_INTERVALS | {WIND_MESSAGE[flavour]: WIND_INTERVAL}
+    return DEFAULT_INTERVALS | FLAVOUR_INTERVALS[flavour]
 ON_REQUEST = {mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION}  # sent when asked, not streamed
 # what this simulator does, as AUTOPILOT_VERSION's capability bits say it
 CAPABILITIES = (mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
@@ -177,7 +190,8 @@ CAPABILITIES = (mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
 # ArduPilot's streams (REQUEST_DATA_STREAM ids), with the messages of each this simulator
 # sends; MAV_DATA_STREAM_ALL (0) is all of them
 DATA_STREAMS = {
-    mavlink.MAV_DATA_STREAM_RAW_SENSORS: (mavlink.MAVLINK_MSG_ID_SCALED_IMU,),
+    mavlink.MAV_DATA_STREAM_RAW_SENSORS: (mavlink.MAVLINK_MSG_ID_RAW_IMU,
+                                          mavlink.MAVLINK_MSG_ID_SCALED_PRESSURE),
     mavlink.MAV_DATA_STREAM_EXTENDED_STATUS: (
         mavlink.MAVLINK_MSG_ID_SYS_STATUS, mavlink.MAVLINK_MSG_ID_MISSION_CURRENT,
         mavlink.MAVLINK_MSG_ID_GPS_RAW_INT),
@@ -1138,7 +1152,7 @@ class Autopilot:
         """Message ``msg_id`` of the state ``s`` at ``t`` (``dv``: the vehicle's airspeed
         rate, m/s^2, for the IMU)."""
         if msg_id in ON_ASKING:
-            return self._asked_for(msg_id, t, boot_ms, s, dv)
+            return self._asked_for(msg_id, boot_ms, s, dv, wind)
         i = self.index
         x, y = s.x[i] + rng_noise[0], s.y[i] + rng_noise[1]
         alt, th, v, w = s.alt[i], s.th[i], s.v[i], s.w[i]
@@ -1238,8 +1252,8 @@ class Autopilot:
         return mavlink.MAVLink_gps_global_origin_message(lat, lon, round(home_amsl * 1000),
                                                          boot_ms * 1000)
 
-    def _asked_for(self, msg_id: int, t: float, boot_ms: int, s: V.VehicleState,
-                   dv: float) -> Message:
+    def _asked_for(self, msg_id: int, boot_ms: int, s: V.VehicleState, dv: float,
+                   wind: tuple[float, float]) -> Message:
         """What a ground station may ask for beside the streams the bridge uses, from the
         model: a coordinated turn at the pitch ATTITUDE reports (level), so the body's
         rates are the turn's and the accelerometer reads the tangential acceleration and
@@ -1249,6 +1263,8 @@ class Autopilot:
         yaw = yaw_from_heading(th)
         roll = -math.atan(v * w / GRAVITY)  # NED: right wing down positive; w > 0 left
         amsl = self.geo.to_geodetic(s.x[i], s.y[i], alt)[2]
+        if msg_id == mavlink.MAVLINK_MSG_ID_ODOMETRY:
+            return self._odometry(boot_ms, s, roll, yaw, wind)
         if msg_id == mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION:
             return mavlink.MAVLink_attitude_quaternion_message(
                 boot_ms, *quaternion(roll, 0.0, yaw), 0.0, 0.0, -w, [0.0] * 4)
@@ -1260,12 +1276,41 @@ class Autopilot:
         gyro = (0.0, yaw_rate * math.sin(roll), yaw_rate * math.cos(roll))
         lift = -math.hypot(GRAVITY, v * w) if s.airborne[i] else -GRAVITY
         acc = (dv, 0.0, lift)
-        if msg_id == mavlink.MAVLINK_MSG_ID_SCALED_IMU:
+        if msg_id in (mavlink.MAVLINK_MSG_ID_SCALED_IMU, mavlink.MAVLINK_MSG_ID_RAW_IMU):
             mg = [round(a / GRAVITY * 1000) for a in acc]
             mrad = [round(g * 1000) for g in gyro]
+            if msg_id == mavlink.MAVLINK_MSG_ID_RAW_IMU:  # as ArduPilot's: mG, mrad/s
+                return mavlink.MAVLink_raw_imu_message(boot_ms * 1000, *mg, *mrad, 0, 0, 0,
+                                                       0, 0)
             return mavlink.MAVLink_scaled_imu_message(boot_ms, *mg, *mrad, 0, 0, 0, 0)
         pressure, rho, temp = isa(amsl)
         dynamic = 0.5 * rho * v * v  # the pitot's: true airspeed v in the air at amsl
+        if msg_id == mavlink.MAVLINK_MSG_ID_SCALED_PRESSURE:
+            return mavlink.MAVLink_scaled_pressure_message(
+                boot_ms, pressure / 100.0, dynamic / 100.0, round((temp - 273.15) * 100), 0)
         return mavlink.MAVLink_highres_imu_message(
             boot_ms * 1000, *acc, *gyro, 0.0, 0.0, 0.0, pressure / 100.0, dynamic / 100.0,
             amsl, temp - 273.15, HIGHRES_FIELDS, 0)
+
+    def _odometry(self, boot_ms: int, s: V.VehicleState, roll: float, yaw: float,
+                  wind: tuple[float, float]) -> Message:
+        """PX4's ODOMETRY: position NED from home, the attitude, and the velocity and rates
+        in the body frame (FRD); covariances unknown."""
+        i = self.index
+        v, th, w = s.v[i], s.th[i], s.w[i]
+        we, wn = wind if s.airborne[i] else (0.0, 0.0)
+        ve, vn = v * math.cos(th) + we, v * math.sin(th) + wn
+        vd = -self._climb_rate
+        # NED to body: yaw, then roll (level pitch)
+        fwd = vn * math.cos(yaw) + ve * math.sin(yaw)
+        right = -vn * math.sin(yaw) + ve * math.cos(yaw)
+        cr, sr = math.cos(roll), math.sin(roll)
+        yaw_rate = -w
+        nan21 = [math.nan] * 21
+        return mavlink.MAVLink_odometry_message(
+            boot_ms * 1000, mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD,
+            float(s.y[i] - self.home[1]), float(s.x[i] - self.home[0]),
+            float(self.home[2] - s.alt[i]), quaternion(roll, 0.0, yaw),
+            fwd, right * cr + vd * sr, -right * sr + vd * cr,
+            0.0, yaw_rate * sr, yaw_rate * cr, nan21, nan21, 0,
+            mavlink.MAV_ESTIMATOR_TYPE_GPS_INS, 100)
