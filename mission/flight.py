@@ -434,17 +434,10 @@ class Flight:
                 positions: list[tuple[int, float, float, float]]) -> float:
         """Largest distance between the phantoms the radars see from the actual UAVs, in
         the plane (the paper's figure)."""
-        ph = plan.at(t).phantom
-        radars = self.live.problem.radars
-        pts = []
-        for i, x, y, _ in positions:
-            bx, by = radars[i]
-            rng = math.hypot(ph[0] - bx, ph[1] - by)  # the planned phantom range
-            d = math.hypot(x - bx, y - by)
-            pts.append((bx + rng * (x - bx) / d, by + rng * (y - by) / d))
-        p = np.array(pts)
-        return float(np.max(np.hypot(p[:, None, 0] - p[None, :, 0],
-                                     p[:, None, 1] - p[None, :, 1])))
+        ph = np.asarray(plan.at(t).phantom[:2])
+        radars = self.live.problem.radars[[i for i, *_ in positions]]
+        uavs = np.array([(x, y) for _, x, y, _ in positions])
+        return float(echo.planar_spread(radars, ph, uavs))
 
     def _mission_wind(self, s: VehicleSession) -> tuple[float, float]:
         """The mission's wind where ``s`` flies (its layer, with layers)."""

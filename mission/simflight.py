@@ -21,6 +21,7 @@ import numpy as np
 from mavlink_bridge.sim import vehicle as V
 from mission.model import Mission
 from mission.vehicles import sim_config
+from planner.echo import planar_spread
 from planner.model import wind_at
 from planner.plan import Plan
 
@@ -55,15 +56,15 @@ class _LaneWind(V.Wind):
         return e, n
 
 
-def _teams(seen: np.ndarray, starts: np.ndarray, same: bool):
-    """(mission index or indices, its UAVs' seen phantoms): all missions at once when
-    their teams are of one size, else one by one."""
+def _teams(arrays: tuple[np.ndarray, ...], starts: np.ndarray, same: bool):
+    """(mission index or indices, its UAVs' rows of each of ``arrays`` (V, 2)): all
+    missions at once when their teams are of one size, else one by one."""
     if same:
         n = int(starts[1] - starts[0])
-        yield slice(None), seen.reshape(-1, n, 2)
+        yield slice(None), tuple(a.reshape(-1, n, 2) for a in arrays)
         return
     for j in range(len(starts) - 1):
-        yield j, seen[starts[j]:starts[j + 1]]
+        yield j, tuple(a[starts[j]:starts[j + 1]] for a in arrays)
 
 
 def fly(missions: Sequence[Mission], plans: Sequence[Plan], noise: float = 0.0,
@@ -118,14 +119,10 @@ def fly(missions: Sequence[Mission], plans: Sequence[Plan], noise: float = 0.0,
         err = np.hypot(x - ref[:, 0], y - ref[:, 1])
         tracking = np.where(valid[k], np.maximum(tracking, err), tracking)
         ph = phantom[k][owner]  # each vehicle's mission's phantom
-        bx, by = radars[:, 0], radars[:, 1]
-        rng_ph = np.hypot(ph[:, 0] - bx, ph[:, 1] - by)
-        d = np.hypot(x - bx, y - by)
-        seen = np.stack([bx + rng_ph * (x - bx) / d, by + rng_ph * (y - by) / d], 1)
+        flown = np.stack([x, y], 1)
         live = valid[k, starts[:-1]]  # the missions still flying their plan
-        for j, p in _teams(seen, starts, same):
-            gap = np.hypot(p[..., :, None, 0] - p[..., None, :, 0],
-                           p[..., :, None, 1] - p[..., None, :, 1]).max(axis=(-2, -1))
+        for j, (b, p, u) in _teams((radars, ph[:, :2], flown), starts, same):
+            gap = planar_spread(b, p, u)
             spread[j] = np.where(live[j], np.maximum(spread[j], gap), spread[j])
         # the setpoint: the reference here, flown until the next
         cmd.px, cmd.py = ref[:, 0].copy(), ref[:, 1].copy()

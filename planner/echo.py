@@ -35,6 +35,19 @@ class Echoes:
         return float(np.sqrt((d * d).sum(-1)).max())
 
 
+def planar_spread(radars: np.ndarray, phantom: np.ndarray, uavs: np.ndarray) -> np.ndarray:
+    """The paper's coherence figure: the largest distance between the phantoms the radars
+    see from the UAVs, in the plane (each on the ray radar -> UAV at the planned phantom
+    range). Radars and UAVs (..., N, 2), phantom (..., N, 2) or broadcastable; returns the
+    spread over the N of each leading index (...)."""
+    to_p = phantom - radars
+    to_u = uavs - radars
+    rng = np.hypot(to_p[..., 0], to_p[..., 1])
+    seen = radars + (rng / np.hypot(to_u[..., 0], to_u[..., 1]))[..., None] * to_u
+    d = seen[..., :, None, :] - seen[..., None, :, :]
+    return np.hypot(d[..., 0], d[..., 1]).max(axis=(-2, -1))
+
+
 def _az_el(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.arctan2(v[..., 1], v[..., 0]), np.arctan2(v[..., 2], np.hypot(v[..., 0],
                                                                             v[..., 1]))

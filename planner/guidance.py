@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-GRAVITY = 9.80665
+from planner.model import GRAVITY
 
 
 @dataclass(frozen=True)

@@ -62,6 +62,7 @@ from mavlink_bridge.setpoints import (
 from mavlink_bridge.sim import vehicle as V
 from planner.geodesy import Geodetic
 from planner.guidance import eas2tas
+from planner.model import GRAVITY
 
 # ArduPlane mode numbers this simulator flies; PX4 main modes are in bits 16-23.
 ARDUPLANE_MANUAL, ARDUPLANE_CIRCLE, ARDUPLANE_RTL, ARDUPLANE_LOITER = 0, 1, 11, 12
@@ -84,7 +85,6 @@ BATTERY_MAH, CELLS, CELL_FULL, CELL_EMPTY = 5000.0, 3, 4.2, 3.5
 BATTERY_AMPS = (10.0, 3.0, 0.5)
 BATTERY_LOW = 0.2
 PX4_AUTO_DISARM = 10.0  # s armed on the ground without a take-off (PX4's COM_DISARM_PRFLT)
-GRAVITY = 9.80665
 ISA_T0, ISA_P0, ISA_LAPSE, GAS_R = 288.15, 101325.0, 0.0065, 287.053  # K, Pa, K/m, J/(kg K)
 # HIGHRES_IMU's fields_updated: accelerations and rates (bits 0-5), absolute and
 # differential pressure, pressure altitude and temperature (bits 9-12); no magnetometer

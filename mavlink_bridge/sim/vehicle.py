@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from planner.guidance import air_relative, eas2tas
-from planner.model import wind_at
+from planner.model import GRAVITY, wind_at
 
 HOLD, STRAIGHT, TRACK, GOTO, LOITER, TAKEOFF, COURSE = range(7)
 CLIMB_RATE = 5.0  # m/s, up and down
@@ -30,7 +30,6 @@ K_V, K_W = 0.8, 2.0
 K_HEADING = 0.5  # go-to and loiter heading gain (1/s)
 GUIDED_P = 50.0  # COURSE: degrees of bank per radian of course error (ArduPlane's GUIDED_P,
 #                  5000 centidegrees per radian)
-GRAVITY = 9.80665
 
 
 @dataclass
