@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import re
 import signal
 import sys
 import time
@@ -92,8 +93,18 @@ def _version() -> str:
         return "unknown"
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse, with a value that starts with a minus and a digit taken as a value (a
+    negative number, or a list of numbers: ``--wind -10,5``), never as an option: no
+    option of this tool starts with a digit. Subcommands' parsers are of this class too."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self._negative_number_matcher = re.compile(r"^-\.?\d")
+
+
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    p = _Parser(
         prog="phantom", description="Cooperative multi-UAV phantom-track planner "
         "(Maithripala & Jayasuriya). MISSION is a TOML file or a built-in scenario name.")
     p.add_argument("--version", action="version", version=f"%(prog)s {_version()}")

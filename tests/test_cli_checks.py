@@ -144,3 +144,13 @@ def test_error_lines_stay_short_whatever_the_input(tmp_path):
         assert res.code == 2, (args[0], res.err[:300])
         lines = res.err.strip().splitlines()
         assert len(lines) == 1 and len(lines[0]) <= 300 and said in lines[0], lines
+
+
+def test_options_take_negative_numbers(tmp_path):
+    """`--wind -10,5` is the wind, as `--wind=-10,5` is; a negative speed-up is refused by
+    the tool, in its words, not taken for an unknown option."""
+    out = tmp_path / "w.mcap"
+    res = run_cli("plan", "windy", "--wind", "-10,5", "--out", str(out))
+    assert res.code == 0, res.err
+    res = run_cli("sim", "paper", "--speedup", "-2")
+    assert res.code == 2 and "--speedup -2: must be > 0" in res.err, res.err
