@@ -386,9 +386,11 @@ class Flight:
     def _is_offboard(self, mode) -> bool:
         """PX4's OFFBOARD, or ArduPlane's GUIDED (which MAVSDK's telemetry, having no GUIDED,
         shows as UNKNOWN: its heartbeat's custom mode tells)."""
-        if self.flavour == "ardupilot":
-            return self.wire.custom_mode == ARDUPLANE_GUIDED
-        return getattr(mode, "name", str(mode)) == "OFFBOARD"
+        name = getattr(mode, "name", str(mode))
+        if self.flavour == "ardupilot":  # a named mode is not GUIDED (the heartbeat seen
+            # through MavlinkDirect may lag the telemetry plugin's)
+            return name == "UNKNOWN" and self.wire.custom_mode == ARDUPLANE_GUIDED
+        return name == "OFFBOARD"
 
     def _mode(self, mode) -> str:
         return f"{mode.name} (custom {self.wire.custom_mode})"

@@ -1,8 +1,8 @@
 """A MAVLink 2 channel over one transport: encoding, parsing, signing, counters.
 
-Bytes exist only here (STYLE 4). Sequence numbers and signing state live with the channel.
-Malformed input never raises: it is counted (``malformed``, ``bad_signature``) and
-dropped, and valid traffic carries on.
+Bytes exist only here: the rest of the bridge handles messages. Sequence numbers and
+signing state live with the channel. Malformed input never raises: it is counted
+(``malformed``, ``bad_signature``) and dropped, and valid traffic carries on.
 """
 
 from __future__ import annotations

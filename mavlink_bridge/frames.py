@@ -1,4 +1,4 @@
-"""Frames and units at the MAVLink edge (DESIGN §4).
+"""Frames and units at the MAVLink edge.
 
 Planner: ENU metres from the mission's geodetic origin, heading counter-clockwise from
 east. MAVLink: NED, yaw clockwise from north, lat/lon in degE7, altitudes in mm. Global

@@ -1,4 +1,4 @@
-"""Setpoints as plain data, and one encoder per autopilot profile (DESIGN §4-5).
+"""Setpoints as plain data, and one encoder per autopilot profile.
 
 ``generic``    SET_POSITION_TARGET_GLOBAL_INT: position, velocity, yaw and yaw rate
 ``px4``        SET_POSITION_TARGET_GLOBAL_INT: position only (PX4 fixed-wing OFFBOARD)

@@ -1,4 +1,4 @@
-"""Constrained dynamics of the radar-UAV subsystems (DESIGN §2), vectorised.
+"""Constrained dynamics of the radar-UAV subsystems (the paper's Sec. II), vectorised.
 
 State layout, shape ``(5, 2, M)``: quantity ``[x, y, theta, v, w]`` (m, m, rad, m/s,
 rad/s) by vehicle ``[phantom copy, UAV]`` by lane (one lane is one subsystem under one

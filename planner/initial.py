@@ -1,4 +1,4 @@
-"""Initial conditions on the constraint manifold (DESIGN §2)."""
+"""Initial conditions on the constraint manifold (the paper's Sec. II)."""
 
 from __future__ import annotations
 

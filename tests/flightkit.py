@@ -131,9 +131,16 @@ class _Topics(dict):
 
 
 def topics(path: Path) -> dict[str, list[tuple[int, dict]]]:
+    """Every topic of an MCAP the project wrote, read with the mcap reader: each channel
+    JSON with a JSON Schema that parses."""
     out = _Topics()
+    schemas: set[int] = set()
     with open(path, "rb") as f:
-        for _, channel, message in make_reader(f).iter_messages(log_time_order=False):
+        for schema, channel, message in make_reader(f).iter_messages(log_time_order=False):
+            if schema is not None and schema.id not in schemas:
+                assert schema.encoding == "jsonschema" and channel.message_encoding == "json"
+                json.loads(schema.data)
+                schemas.add(schema.id)
             dict.setdefault(out, channel.topic, []).append((message.log_time, message.data))
     for topic in out:
         dict.__getitem__(out, topic).sort(key=lambda m: m[0])  # stable: ties in file order

@@ -2,26 +2,13 @@
 
 from __future__ import annotations
 
-import json
-
 import numpy as np
-from mcap.reader import make_reader
 
 from tests.conftest import run_cli
+from tests.flightkit import topics as read
 
 SAMPLE_FIELDS = {"t", "x", "y", "heading", "speed", "turn_rate", "force", "torque", "alt",
                  "climb_rate"}
-
-
-def read(path):
-    with open(path, "rb") as f:
-        reader = make_reader(f)
-        out: dict[str, list] = {}
-        for schema, channel, message in reader.iter_messages():
-            assert schema.encoding == "jsonschema" and channel.message_encoding == "json"
-            json.loads(schema.data)
-            out.setdefault(channel.topic, []).append((message.log_time, json.loads(message.data)))
-        return out
 
 
 def test_plan_writes_every_topic(tmp_path, paper_plan):

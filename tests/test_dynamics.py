@@ -12,8 +12,8 @@ from planner.controllers import LoopParams, closed_loop
 from planner.dynamics import los_residual, rhs, velocity_residual
 from planner.errors import NoInitialHeading
 from planner.initial import initial_state
-from planner.integrate import rk4
 from planner.model import Gains, Limits, PhantomStart, Problem
+from tests.rk4 import rk4
 
 PHANTOM = Limits(360, 440, 0.7, 0.04, min_turn_radius=5000)
 UAV = Limits(85, 115, 0.7, 0.04, min_turn_radius=1500)

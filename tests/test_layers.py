@@ -1,4 +1,4 @@
-"""The layers of DESIGN §3, enforced on the imports."""
+"""The layers of the README's Architecture section, enforced on the imports."""
 
 from __future__ import annotations
 

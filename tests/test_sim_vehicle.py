@@ -102,7 +102,7 @@ def test_loiter_settles_on_its_circle(wind):
     assert np.abs(last_lap - 1800.0).max() < 30.0
 
 
-def test_wind_drifts_the_ground_track_and_noise_is_seeded():
+def test_wind_drifts_the_ground_track():
     s, lim = fleet(1)
     cmd = V.Command.idle(1, s.alt)
     cmd.mode[:] = V.STRAIGHT
@@ -113,6 +113,34 @@ def test_wind_drifts_the_ground_track_and_noise_is_seeded():
         calm = V.step(calm, cmd, lim, k * 0.02, 0.02)
     np.testing.assert_allclose([s.x[0] - calm.x[0], s.y[0] - calm.y[0]], [50.0, -30.0],
                                atol=1e-6)
-    a = V.Wind(noise=2.0, rng=np.random.default_rng(7)).rng.normal(0, 2.0, 3)
-    b = V.Wind(noise=2.0, rng=np.random.default_rng(7)).rng.normal(0, 2.0, 3)
+
+
+def test_position_noise_has_its_sigma_and_its_seed():
+    """The simulator's reported positions (GLOBAL_POSITION_INT, as sent) scatter about the
+    true one with the --noise sigma each way, the same with the same seed, not with
+    another; the state flown is untouched."""
+    from mavlink_bridge.sim.server import Simulator
+    from planner.geodesy import Geodetic
+    from tests.flightkit import port_base
+
+    m = load("paper")
+
+    def reported(seed: int) -> np.ndarray:
+        sim = Simulator(sim_config(m, base=port_base(), noise=2.0, seed=seed))
+        sent: list = []
+        ap = sim.autopilots[0]
+        ap.ch.send = sent.append
+        try:
+            for _ in range(400):
+                sim._send(ap, 33, 0.0, 0)  # GLOBAL_POSITION_INT, the state unmoved
+        finally:
+            for a in sim.autopilots:
+                a.ch.close()
+        geo = Geodetic(m.origin.lat, m.origin.lon, m.origin.alt)
+        xy = [geo.to_enu(g.lat * 1e-7, g.lon * 1e-7, g.alt * 1e-3)[:2] for g in sent]
+        return np.array(xy) - [sim.state.x[0], sim.state.y[0]]
+
+    a, b, c = reported(7), reported(7), reported(8)
     np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(a, c)
+    assert np.all(np.abs(a.std(axis=0) - 2.0) < 0.3) and np.all(np.abs(a.mean(axis=0)) < 0.4)

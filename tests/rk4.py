@@ -1,4 +1,5 @@
-"""Fixed-step classical Runge-Kutta with every step kept as a sample."""
+"""Fixed-step classical Runge-Kutta with every step kept as a sample: the reference the
+planner's kernel is checked against (tests only)."""
 
 from __future__ import annotations
 

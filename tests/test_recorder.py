@@ -1,0 +1,83 @@
+"""The MCAP recorder and the Rerun view's pieces, in this process: a round trip, an
+interrupt in mid-record, the limit lines' names."""
+
+from __future__ import annotations
+
+import signal
+
+import pytest
+
+from logs.reader import LogReader
+from logs.recorder import Recorder
+
+
+def test_write_read_round_trip(tmp_path):
+    path = tmp_path / "rt.mcap"
+    sent = []
+    with Recorder(path) as rec:
+        for k in range(500):
+            msg = {"t": k * 0.1, "x": float(k), "name": f"n{k % 7}", "nested": {"a": [k, k]}}
+            topic = f"/topic/{k % 3}"
+            rec.write(topic, "test.Msg", {"type": "object"}, k * 100_000_000, msg)
+            sent.append((topic, k * 100_000_000, msg))
+        rec.close()  # safe twice
+    log = LogReader(path)
+    assert log.complete
+    assert sorted(log.messages(), key=lambda m: (m[1], m[0])) == sorted(
+        sent, key=lambda m: (m[1], m[0]))
+    s = log.summary()
+    assert s.messages == 500 and s.topics["/topic/1"] == ("test.Msg", 167)
+
+
+def test_rerun_limit_lines_are_named_by_whose_limit_and_north_is_up():
+    import numpy as np
+
+    from logs.rerun_view import limit_lines, top
+    from mission.loader import load
+
+    class Fake:
+        def __init__(self) -> None:
+            self.names: dict[str, str] = {}
+
+        def log(self, path, archetype, static=False) -> None:
+            names = [b for b in archetype.as_component_batches()
+                     if "name" in str(b.component_descriptor()).lower()]
+            self.names[path] = str(names[0].as_arrow_array()[0]) if names else ""
+
+        def send_columns(self, *a, **k) -> None:
+            pass
+
+    fake = Fake()
+    limit_lines(fake, load("paper").to_dict(), np.array([0.0, 10.0]))
+    assert fake.names["/speed/limit_max/U1"] == "U1-U4 speed max (115 m/s)"
+    assert fake.names["/speed/limit_max/phantom"] == "phantom speed max (440 m/s)"
+    assert any(p.startswith("/turn_rate/limit_bound/") for p in fake.names)
+    # the top-down view draws north up: R2, south of R1, is drawn below it
+    assert top([[0.0, -4000.0]])[0, 1] > top([[0.0, 0.0]])[0, 1]
+
+
+def test_an_interrupt_in_mid_record_waits_for_the_record(tmp_path, monkeypatch):
+    """Ctrl-C lands wherever the main thread is, often inside a write: the record being
+    written is finished first, then KeyboardInterrupt, and the log reads back whole."""
+    from logs import recorder as R
+
+    previous = signal.signal(signal.SIGINT, R.interrupt)
+    path = tmp_path / "i.mcap"
+    try:
+        rec = R.Recorder(path)
+        add = rec._writer.add_message
+
+        def interrupted_add(*args, **kwargs):
+            signal.raise_signal(signal.SIGINT)  # the handler runs here, mid-record
+            return add(*args, **kwargs)
+
+        rec.write("/a", "t.A", {"type": "object"}, 0, {"k": 0})
+        monkeypatch.setattr(rec._writer, "add_message", interrupted_add)
+        with pytest.raises(KeyboardInterrupt):
+            rec.write("/a", "t.A", {"type": "object"}, 1, {"k": 1})
+        monkeypatch.setattr(rec._writer, "add_message", add)
+        rec.close()
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    log = LogReader(path)
+    assert log.complete and [m["k"] for _, _, m in log.messages(["/a"])] == [0, 1]
