@@ -18,12 +18,13 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from mavlink_bridge import lockstep
+from mavlink_bridge import lockstep, profiles
 from mavlink_bridge.channel import Message
 from mavlink_bridge.clock import Clock, SteppedClock
 from mavlink_bridge.errors import BridgeError, CommandRejected, NoHeartbeat
-from mavlink_bridge.session import VehicleSession, profile_hint
-from mavlink_bridge.setpoints import ARDUPLANE_MODES, PX4_MODES, Setpoint, px4_custom
+from mavlink_bridge.profiles import Profile
+from mavlink_bridge.session import VehicleSession
+from mavlink_bridge.setpoints import Setpoint
 
 GCS_SYSID, GCS_COMPID = 255, 190
 LOST_AFTER = 3.0  # mission seconds without heartbeat ...
@@ -42,10 +43,6 @@ TELEMETRY_HZ = {  # requested from every vehicle (mission time)
     mavlink.MAVLINK_MSG_ID_ATTITUDE: 10.0,
     mavlink.MAVLINK_MSG_ID_VFR_HUD: 2.0,
     mavlink.MAVLINK_MSG_ID_SYS_STATUS: 1.0,
-}
-WIND_HZ = {  # the autopilot's own wind estimate, as each profile's autopilot publishes it
-    "ardupilot": (mavlink.MAVLINK_MSG_ID_WIND, 1.0),
-    "px4": (mavlink.MAVLINK_MSG_ID_WIND_COV, 1.0),
 }
 
 Reference = Callable[[int, float], Setpoint]
@@ -76,12 +73,13 @@ def silence_hint(s: VehicleSession) -> str:
 
 class Bridge:
     def __init__(self, sessions: list[VehicleSession], clock: Clock, rate_hz: float = 10.0,
-                 profile: str = "generic", stall: float = 10.0) -> None:
+                 profile: str | Profile = "generic", stall: float = 10.0) -> None:
         """``clock`` a :class:`SteppedClock` flies in lockstep, and a simulator silent for
         ``stall`` wall seconds then ends the flight."""
         if rate_hz < MIN_RATE_HZ:
             raise BridgeError(f"setpoint rate {rate_hz:g} Hz is below {MIN_RATE_HZ:g} Hz")
-        self.sessions, self.clock, self.rate_hz, self.profile = sessions, clock, rate_hz, profile
+        self.sessions, self.clock, self.rate_hz = sessions, clock, rate_hz
+        self.profile = profiles.get(profile)
         self.sel = selectors.DefaultSelector()
         for s in sessions:
             self.sel.register(s.ch.transport.fileno(), selectors.EVENT_READ, s)
@@ -176,7 +174,7 @@ class Bridge:
                 # a profile speaks its autopilot's mode numbers: PX4's OFFBOARD (6) is
                 # ArduPlane's FBWB, so another autopilot is refused before it is commanded
                 for s in self.sessions:
-                    mismatch = profile_hint(s.encoder.profile, s.autopilot or 0)
+                    mismatch = s.encoder.profile.hint(s.autopilot or 0)
                     if mismatch:
                         raise BridgeError(mismatch, s.id, s.url)
                 return
@@ -217,14 +215,14 @@ class Bridge:
                     if result == mavlink.MAV_RESULT_ACCEPTED:
                         del pending[vid]
                     elif result is not None and result != mavlink.MAV_RESULT_IN_PROGRESS:
-                        mismatch = profile_hint(s.encoder.profile, s.autopilot or 0)
+                        mismatch = s.encoder.profile.hint(s.autopilot or 0)
                         raise CommandRejected(f"{what} refused (MAV_RESULT {result})"
                                               + (f"; {mismatch}" if mismatch else ""),
                                               s.id, s.url)
             if pending and self.clock.wall() >= deadline:
                 s = next(iter(pending.values()))
                 hint = ""
-                mismatch = profile_hint(s.encoder.profile, s.autopilot or 0)
+                mismatch = s.encoder.profile.hint(s.autopilot or 0)
                 if mismatch:
                     hint = f"; {mismatch}"
                 elif s.signed_seen and s.ch.mav.signing.secret_key is None:
@@ -255,8 +253,8 @@ class Bridge:
     def request_telemetry(self) -> None:
         """The message intervals the bridge needs, from every vehicle."""
         wanted = dict(TELEMETRY_HZ)
-        if self.profile in WIND_HZ:
-            msg_id, hz = WIND_HZ[self.profile]
+        if self.profile.wind is not None:
+            msg_id, hz = self.profile.wind
             wanted[msg_id] = hz
         for msg_id, hz in wanted.items():
             def interval(s: VehicleSession, m: int = msg_id, h: float = hz
@@ -273,10 +271,10 @@ class Bridge:
             s.target, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0), "arm")
 
     def enter_setpoint_mode(self, reference: Reference) -> None:
-        """GUIDED (ArduPilot numbers) or OFFBOARD (px4). PX4 leaves OFFBOARD unless
-        setpoints already stream (> 2 Hz) when it enters: one second of wall time at 10 Hz
-        of ``reference`` at the clock's time goes first."""
-        if self.profile == "px4":
+        """The profile's setpoint mode (GUIDED, OFFBOARD). PX4 leaves OFFBOARD unless
+        setpoints already stream (> 2 Hz) when it enters: for a profile that primes, one
+        second of wall time at 10 Hz of ``reference`` at the clock's time goes first."""
+        if self.profile.prime_setpoints:
             start = self.clock.wall()
             for k in range(10):
                 for s in self.sessions:
@@ -343,17 +341,15 @@ class Bridge:
     def mode_numbers(self, name: str) -> tuple[int, int, int]:
         """DO_SET_MODE's param2 and param3 for the bridge's mode ``name`` on this profile,
         and the ``custom_mode`` the vehicle then reports."""
-        if self.profile == "px4":
-            main, sub = PX4_MODES[name]
-            return main, sub, px4_custom(main, sub)
-        return ARDUPLANE_MODES[name], 0, ARDUPLANE_MODES[name]
+        p2, p3 = self.profile.modes[name]
+        return p2, p3, self.profile.custom[name]
 
     def set_mode(self, name: str, only: list[VehicleSession] | None = None,
                  timeout: float = COMMAND_TIMEOUT) -> None:
         """DO_SET_MODE to ``name`` (GUIDED, LOITER, RTL, TAKEOFF: see
         :meth:`mode_numbers`) on every vehicle (or ``only``)."""
         p2, p3, _ = self.mode_numbers(name)
-        shown = "OFFBOARD" if self.profile == "px4" and name == "GUIDED" else name
+        shown = self.profile.mode_name(name)
         self.command_all(lambda s: mavlink.MAVLink_command_long_message(
             s.target, 1, mavlink.MAV_CMD_DO_SET_MODE, 0,
             mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, p2, p3, 0, 0, 0, 0),

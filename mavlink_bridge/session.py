@@ -64,17 +64,6 @@ LinkEvent = Callable[["VehicleSession", str, str, str], None]
 MessageTap = Callable[["VehicleSession", str, str, dict], None]
 
 
-def profile_hint(profile: str, autopilot: int) -> str | None:
-    """A warning when the vehicle's HEARTBEAT names another autopilot than the profile
-    was made for."""
-    ardupilot = autopilot == mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
-    if profile == "px4" and ardupilot:
-        return "the vehicle is ArduPilot but the profile is px4: try --profile ardupilot"
-    if profile == "ardupilot" and autopilot == mavlink.MAV_AUTOPILOT_PX4:
-        return "the vehicle is PX4 but the profile is ardupilot: try --profile px4"
-    return None
-
-
 _BEFORE_LOCK = frozenset(("HEARTBEAT", "COMMAND_ACK"))  # taken from every candidate
 REBOOT_BACK = 1.0  # s: time_boot_ms going back this far is a reboot (not reordering)
 CLOCK_JUMP = 1.0  # s: a clock offset this far below the one believed is a jump
@@ -186,7 +175,7 @@ class VehicleSession:
         return data
 
     def send_setpoint(self, sp: Setpoint, time_boot_ms: int) -> None:
-        steer = self.steer(sp) if self.encoder.profile == "ardupilot" else None
+        steer = self.steer(sp) if self.encoder.profile.steers else None
         for msg in self.encoder.encode(sp, time_boot_ms, steer):
             self.send(msg)
         self.stats.setpoints_sent += 1
@@ -253,7 +242,7 @@ class VehicleSession:
             armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
             if first:
                 self.event("info", f"connected (autopilot {msg.autopilot}, type {msg.type})")
-                hint = profile_hint(self.encoder.profile, msg.autopilot)
+                hint = self.encoder.profile.hint(msg.autopilot)
                 if hint:
                     self.event("warn", hint)
             if was_lost:

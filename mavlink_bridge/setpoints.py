@@ -1,12 +1,12 @@
-"""Setpoints as plain data, and one encoder per autopilot profile.
+"""Setpoints as plain data, and their encoding as the vehicle's profile asks
+(:mod:`mavlink_bridge.profiles`):
 
-``generic``    SET_POSITION_TARGET_GLOBAL_INT: position, velocity, yaw and yaw rate
-``px4``        SET_POSITION_TARGET_GLOBAL_INT: position only (PX4 fixed-wing OFFBOARD)
-``ardupilot``  ArduPlane GUIDED has no trajectory input: the bridge closes the loop
-               (:mod:`planner.guidance`) and steers with COMMAND_INT
-               GUIDED_CHANGE_HEADING (course over ground, every setpoint),
-               GUIDED_CHANGE_SPEED (airspeed, when it changes) and
-               GUIDED_CHANGE_ALTITUDE (AMSL, when it changes)
+- a position target: SET_POSITION_TARGET_GLOBAL_INT with the profile's type mask (generic:
+  position, velocity, yaw and yaw rate; px4: position only, PX4 fixed-wing OFFBOARD);
+- steering, for a profile the bridge closes the loop for (ArduPlane GUIDED has no
+  trajectory input: :mod:`planner.guidance`), with COMMAND_INT GUIDED_CHANGE_HEADING
+  (course over ground, every setpoint), GUIDED_CHANGE_SPEED (airspeed, when it changes)
+  and GUIDED_CHANGE_ALTITUDE (AMSL, when it changes).
 
 Global frames (lat/lon degE7, altitude AMSL) are built from the mission's geodetic origin,
 never from a vehicle's own LOCAL_NED origin.
@@ -19,35 +19,10 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from mavlink_bridge import profiles
 from mavlink_bridge.frames import yaw_from_heading
+from mavlink_bridge.profiles import Profile
 from planner.geodesy import Geodetic
-
-# POSITION_TARGET_TYPEMASK bits
-IGNORE_POS = 1 | 2 | 4
-IGNORE_VEL = 8 | 16 | 32
-IGNORE_ACC = 64 | 128 | 256
-IGNORE_YAW, IGNORE_YAW_RATE = 1024, 2048
-MASK_GENERIC = IGNORE_ACC  # position, velocity, yaw, yaw rate
-MASK_POSITION = IGNORE_VEL | IGNORE_ACC | IGNORE_YAW | IGNORE_YAW_RATE
-
-# Custom modes: ArduPlane's numbers; PX4's main mode in bits 16-23 of custom_mode and its
-# sub-mode in bits 24-31 (DO_SET_MODE takes them as param2 and param3).
-ARDUPLANE_GUIDED = 15
-ARDUPLANE_MODES = {"GUIDED": ARDUPLANE_GUIDED, "LOITER": 12, "RTL": 11, "TAKEOFF": 13}
-PX4_OFFBOARD_MAIN = 6
-PX4_OFFBOARD = PX4_OFFBOARD_MAIN << 16
-PX4_AUTO_MAIN = 4
-PX4_TAKEOFF_SUB, PX4_LOITER_SUB, PX4_MISSION_SUB, PX4_RTL_SUB, PX4_LAND_SUB = 2, 3, 4, 5, 6
-# PX4's manual main modes (a fixed-wing with no stick input flies straight and level)
-PX4_MANUAL_MAINS = (1, 2, 3, 5, 7)  # MANUAL, ALTCTL, POSCTL, ACRO, STABILIZED
-# the bridge's mode names on PX4: GUIDED is OFFBOARD, LOITER is AUTO.LOITER (Hold)
-PX4_MODES = {"GUIDED": (PX4_OFFBOARD_MAIN, 0), "LOITER": (PX4_AUTO_MAIN, PX4_LOITER_SUB),
-             "RTL": (PX4_AUTO_MAIN, PX4_RTL_SUB), "TAKEOFF": (PX4_AUTO_MAIN, PX4_TAKEOFF_SUB)}
-
-
-def px4_custom(main: int, sub: int) -> int:
-    """PX4's ``custom_mode`` (as in its HEARTBEAT) for a main mode and sub-mode."""
-    return (main << 16) | (sub << 24)
 
 
 @dataclass(frozen=True)
@@ -117,28 +92,22 @@ class Steer:
 
 
 class Encoder:
-    """Setpoints to MAVLink messages for one vehicle and one profile.
+    """Setpoints to MAVLink messages for one vehicle and its profile."""
 
-    ``lead``: seconds ahead on the reference for the ardupilot profile's reposition point
-    (the caller samples the reference there and passes it as ``ahead``).
-    """
-
-    def __init__(self, profile: str, geo: Geodetic, target: int) -> None:
-        if profile not in PROFILES:
-            raise ValueError(f"unknown profile {profile!r}")
-        self.profile, self.geo, self.target = profile, geo, target
+    def __init__(self, profile: str | Profile, geo: Geodetic, target: int) -> None:
+        self.profile = profiles.get(profile)
+        self.geo, self.target = geo, target
         self._speed_sent: float | None = None
         self._alt_sent: float | None = None
         self._alt_t = -math.inf
 
     def encode(self, sp: Setpoint, time_boot_ms: int, steer: Steer | None = None
                ) -> list[mavlink.MAVLink_message]:
-        """Messages for ``sp``; the ardupilot profile sends ``steer`` (nothing without
-        one: no telemetry yet to close the loop on)."""
-        if self.profile == "generic":
-            return [position_target(sp, self.geo, self.target, time_boot_ms, MASK_GENERIC)]
-        if self.profile == "px4":
-            return [position_target(sp, self.geo, self.target, time_boot_ms, MASK_POSITION)]
+        """Messages for ``sp``; a steered profile sends ``steer`` (nothing without one: no
+        telemetry yet to close the loop on)."""
+        mask = self.profile.mask
+        if mask is not None:
+            return [position_target(sp, self.geo, self.target, time_boot_ms, mask)]
         if steer is None:
             return []
         out: list[mavlink.MAVLink_message] = [
@@ -152,6 +121,3 @@ class Encoder:
             out.append(change_altitude(steer.alt_amsl, self.target))
             self._alt_sent, self._alt_t = steer.alt_amsl, sp.t
         return out
-
-
-PROFILES = ("generic", "px4", "ardupilot")

@@ -694,9 +694,11 @@ def _demo(args: argparse.Namespace) -> int:
         args.port_base = free_port_base(offsets, BASE_PORT)
     if args.arduplane is not None:
         return _demo_sitl(args, m, out)
+    from mavlink_bridge import profiles
+
     cmd = [sys.executable, "-m", "mission.cli", "sim", args.mission, "--speedup",
            str(args.speedup),
-           "--flavour", "px4" if (args.profile or m.link.profile) == "px4" else "ardupilot",
+           "--flavour", profiles.get(args.profile or m.link.profile).flavour,
            "--port-base", str(args.port_base)]
     if args.lockstep:
         cmd.append("--lockstep")

@@ -51,7 +51,6 @@ MIN_UNMEASURED_WALL = 0.25  # ... and never under this many wall seconds (a proc
 # scheduling hiccup at a high speed-up, the simulator's or ours, is not a silent vehicle)
 MIN_RATE_KEPT = 0.9  # a run that kept less of the setpoint rate is not a success
 START_TOLERANCE_S = 5.0  # s of flight: how far from its start state an air start may be
-START_LEAD = 1.0  # mission s: an air start's first setpoints go out this early (jitter)
 SPEED_TOLERANCE = 0.02  # relative, on the flown speed band and turn rate (telemetry noise)
 WIND_EVERY = 1.0  # mission s between wind estimates taken into the plan (and /wind)
 WIND_DEPARTS = 2.0  # m/s: an estimate this far from the mission's wind is on the status line
@@ -748,7 +747,7 @@ class Flight:
                 # there before t = 0 (the references before 0 are the start states, back;
                 # a setpoint's position lets the simulator's gate place the vehicle on it).
                 # ArduPlane's course commands carry no position: one delay early only.
-                lead = START_LEAD if self.opts.profile != "ardupilot" else 0.0
+                lead = bridge.profile.start_lead
                 bridge.restart_clock(-max(s.one_way for s in bridge.sessions) - lead)
             self.phase = "run"
             self.bridge_streaming = True

@@ -27,7 +27,6 @@ from planner import joinup
 TURN_MARGIN = 1.3  # join-up turns at this multiple of the UAV's minimum turn radius
 CLIMB_RATE = 3.0  # m/s assumed for the climb from take-off altitude to mission altitude
 SPEED_BAND = 0.1  # the transit flies within this fraction of the gate speed
-HOLD_LEAD = 3.0  # s: rolling out, each vehicle is sent this far ahead on its course
 ROLL_OUT = 8.0  # s straight on before the join-up is planned
 
 
@@ -68,21 +67,20 @@ class GroundStart:
         self.say("preflight: waiting for every vehicle's pre-arm checks")
         b.wait_for(lambda s: s.prearm_ok is not False, launch.ready_timeout,
                    "ready to arm (pre-arm checks)", self.on_tick)
-        if b.profile == "px4":
-            return  # the take-off command carries its altitude
-        b.set_param("TKOFF_ALT", launch.takeoff_alt)
-        if b.profile == "ardupilot":
-            b.request_param("GUIDED_P")  # the heading controller's gain, for the outer loop
+        if b.profile.takeoff_param is not None:  # (PX4's take-off command carries it)
+            b.set_param(b.profile.takeoff_param, launch.takeoff_alt)
+        if b.profile.heading_gain_param is not None:  # for the outer loop (GUIDED_P)
+            b.request_param(b.profile.heading_gain_param)
 
     def launch(self) -> None:
         """TAKEOFF mode and arm (ArduPlane), or arm and NAV_TAKEOFF (PX4); the arm is
         retried while the autopilot refuses; then the climb to take-off altitude."""
         b, launch = self.bridge, self.m.launch
-        if b.profile != "px4":
+        if not b.profile.takeoff_command:
             b.set_mode("TAKEOFF")
         self.say("launch: arming")
         b.arm(launch.ready_timeout)
-        if b.profile == "px4":
+        if b.profile.takeoff_command:
             b.takeoff(launch.takeoff_alt)  # straight after arming: PX4 disarms if idle
         self.say(f"launch: taking off to {launch.takeoff_alt:g} m")
         climb = launch.takeoff_alt / 1.0 + 120.0  # mission seconds: a slow climb and more
@@ -134,7 +132,7 @@ class GroundStart:
                                   b.sessions[i].url)
             return st
 
-        lead = HOLD_LEAD if b.profile == "px4" else 0.0  # PX4 flies to the point
+        lead = b.profile.hold_lead  # PX4 flies to the point
 
         def on_course(i: int, t: float, line: VehicleState) -> Setpoint:
             """On ``line`` (through a state, on its course) at the gate speed, abreast of

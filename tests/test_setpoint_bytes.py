@@ -98,3 +98,14 @@ def test_encoded_position_decodes_back():
     (msg,) = mav.parse_buffer(packed("generic")[0])
     e, n, u = Geodetic(*ORIGIN).to_enu(msg.lat_int * 1e-7, msg.lon_int * 1e-7, msg.alt)
     assert (e, n, u) == pytest.approx((SP.x, SP.y, SP.alt), abs=0.02)
+
+
+def test_the_profiles_the_cli_and_the_mission_file_offer_are_the_bridge_s():
+    from mavlink_bridge import profiles
+    from mission.cli import _parser
+
+    fly = _parser()._subparsers._group_actions[0].choices["fly"]
+    offered = next(a.choices for a in fly._actions if "--profile" in a.option_strings)
+    assert tuple(offered) == profiles.NAMES
+    assert profiles.get("px4").hint(3) and profiles.get("ardupilot").hint(12)
+    assert profiles.get("generic").hint(3) is None and profiles.get("px4").hint(12) is None

@@ -44,7 +44,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from mavlink_bridge.channel import Channel, Message
 from mavlink_bridge.frames import heading_from_yaw, yaw_from_heading
-from mavlink_bridge.setpoints import (
+from mavlink_bridge.profiles import (
     ARDUPLANE_GUIDED,
     IGNORE_POS,
     IGNORE_VEL,
