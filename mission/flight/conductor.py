@@ -1,0 +1,433 @@
+"""A flight: plan online one horizon ahead, drive the vehicles, measure, record.
+
+The conductor owns the mission clock (so tests fly it faster than real time) and wires
+the planner (:mod:`mission.flight.live`), the bridge, the metrics, the wind loop and the
+log feed, which know nothing of one another; the phases from the ground are
+:mod:`mission.phases`'.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import shutil
+import sys
+import time
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, TextIO
+
+from logs.errors import LogError
+from logs.flight import FlightWriter
+from logs.recorder import Recorder
+from logs.topics import PlanWriter
+from mavlink_bridge.bridge import GCS_COMPID, Bridge
+from mavlink_bridge.channel import Channel, signing_key
+from mavlink_bridge.clock import Clock, SteppedClock
+from mavlink_bridge.errors import BridgeError
+from mavlink_bridge.link import open_transport
+from mavlink_bridge.session import VehicleSession, VehicleState
+from mavlink_bridge.setpoints import Encoder, Setpoint
+from mission.flight.feed import DRAIN_BUDGET_S, LogFeed
+from mission.flight.live import LivePlan
+from mission.flight.metrics import Metrics
+from mission.flight.report import MAX_UNMEASURED, MIN_UNMEASURED_WALL, FlightReport
+from mission.flight.wind import WindLoop
+from mission.model import Mission
+from mission.phases import GroundStart
+from mission.vehicles import BASE_PORT, sysid, vehicle_url
+from planner.geodesy import Geodetic
+from planner.plan import Plan
+
+if TYPE_CHECKING:  # rerun's import is a second's work: only a flight with a viewer pays it
+    from logs.rerun_view import LiveRerun, Served
+
+START_TOLERANCE_S = 5.0  # s of flight: how far from its start state an air start may be
+
+
+@dataclass(frozen=True)
+class FlightOptions:
+    profile: str = "generic"
+    speedup: float = 1.0
+    rate_hz: float = 10.0
+    urls: dict[str, str] = field(default_factory=dict)
+    signing: str | None = None
+    heartbeat_timeout: float = 10.0
+    status: bool = True
+    rerun: str | None = None  # spawn, serve or FILE.rrd
+    track_tolerance: float = 25.0  # m: a vehicle further from its reference is not tracked
+    base_port: int = BASE_PORT
+    end: str | None = None  # loiter or rtl; None: the mission's launch.end
+    served: Served | None = None  # the web viewer for rerun = "serve"
+    lockstep: bool = False  # the built-in simulator steps only when the bridge has answered
+
+
+class Flight:
+    """One flight of ``mission`` against live vehicles."""
+
+    def __init__(self, mission: Mission, opts: FlightOptions, recorder: Recorder | None,
+                 out: TextIO = sys.stdout) -> None:
+        self.m, self.opts, self.out = mission, opts, out
+        self.clock = SteppedClock(opts.speedup) if opts.lockstep else Clock(opts.speedup)
+        self.geo = Geodetic(mission.origin.lat, mission.origin.lon, mission.origin.alt)
+        self.rec = recorder
+        self.plan_writer = PlanWriter(recorder, *self._ids(), geo=self.geo) \
+            if recorder else None
+        self.flight_writer = FlightWriter(recorder) if recorder else None
+        self.live = LivePlan(mission, self.plan_writer)
+        self.metrics = Metrics(mission, self.live)
+        self.wind = WindLoop(mission, self.live, self.flight_writer)
+        self.feed = LogFeed(recorder, self.flight_writer, self.clock, self.geo, opts.lockstep)
+        self.bridge_streaming = False  # positions count once the mission clock runs
+        self._status_wall = 0.0
+        self._run_start: tuple[float, int] | None = None  # (t, setpoints sent) at the run
+        self.bridge: Bridge | None = None
+        self.viewer: LiveRerun | None = None
+        self._next_view = 0.0
+        self.phase = "connect"
+        self.ground: GroundStart | None = None
+        self._tty = bool(getattr(out, "isatty", lambda: False)())
+
+    def _ids(self) -> tuple[tuple[str, ...], tuple[str, ...]]:
+        return tuple(u.id for u in self.m.uavs), tuple(u.radar for u in self.m.uavs)
+
+    # -- events from the bridge -----------------------------------------------------------
+    def _event(self, s: VehicleSession, level: str, text: str) -> None:
+        t = self.clock.now()
+        if self.flight_writer is not None:
+            self.flight_writer.log(max(t, 0.0), level, s.id, text)
+        if level == "error" and s.lost:
+            self.metrics.reports[s.id].lost_at = t
+        if level != "info" and self.opts.status:
+            self.out.write(f"\n{s.id}: {text}\n")
+
+    def _on_state(self, s: VehicleSession, st: VehicleState) -> None:
+        """Every decoded position: recorded, held to the limits and to the reference."""
+        if not self.bridge_streaming or st.t < 0.0:
+            return  # positions from before t = 0 (the handshake) are not part of the mission
+        self.feed.state(s.id, st)
+        self.metrics.position(s)
+
+    def reference(self, i: int, t: float) -> Setpoint:
+        if t < 0.0 and self.ground is not None and self.ground.paths:
+            x, y, th, v, w = self.ground.reference(i, t)
+            return Setpoint(t, x, y, self.m.start_alt(i), v * math.cos(th), v * math.sin(th),
+                            th, w)
+        plan = self.live.plan
+        assert plan is not None
+        x, y, th, v, w, _, _, alt, _ = plan.uav(min(max(t, 0.0), self.live.t_end), i)
+        if t < 0.0:  # an air start's lead: the start state, flown straight back
+            x, y = x + v * math.cos(th) * t, y + v * math.sin(th) * t
+        return Setpoint(t, float(x), float(y), float(alt), float(v * math.cos(th)),
+                        float(v * math.sin(th)), float(th), float(w))
+
+    # -- metrics --------------------------------------------------------------------------
+    def _measure(self, t: float) -> None:
+        if self.bridge is None or self.live.plan is None or not self.bridge_streaming \
+                or t < 0.0:
+            return  # the figures of merit are the run's
+        tracking, spread, view = self.metrics.measure(t, self.bridge.sessions)
+        if self.flight_writer is not None and tracking:
+            self.flight_writer.metrics(t, tracking, spread, view)
+
+    def _view(self, t: float) -> None:
+        """The live Rerun view: each new horizon, and positions twice a mission second."""
+        if self.viewer is None:
+            return
+        ids = self._ids()[0]
+        for h in self.live.fresh:
+            self.viewer.horizon(*Plan(self.live.problem, (h,)).samples(), ids)
+        self.live.fresh.clear()
+        if t < self._next_view or self.live.plan is None:
+            return
+        self._next_view = t + 0.5
+        ph = self.live.plan.at(min(t, self.live.t_end)).phantom
+        uavs = [(s.id, self.m.uavs[s.index].radar, s.state.x, s.state.y)
+                for s in self.bridge.sessions if s.state is not None]
+        tracking = {s.id: e for s in self.bridge.sessions
+                    if (e := self.metrics.tracking_error(s)) is not None}
+        self.viewer.positions(t, (float(ph[0]), float(ph[1])), uavs, tracking,
+                              self.metrics.latest_spread, self.metrics.latest_view)
+
+    def say(self, text: str) -> None:
+        """A phase's news: on the console (its own line) and in the log."""
+        if self.flight_writer is not None:
+            self.flight_writer.log(max(self.clock.now(), 0.0), "info", "flight", text)
+        if self.opts.status:
+            self.out.write(("\n" if self._tty else "") + text + "\n")
+            self.out.flush()
+
+    def _status(self, t: float) -> None:
+        """The live status line: redrawn on a terminal, a line every 5 s otherwise."""
+        wall = time.monotonic()
+        every = 0.25 if self._tty else 5.0
+        if not self.opts.status or wall - self._status_wall < every:
+            return
+        self._status_wall = wall
+        parts = []
+        for s in self.bridge.sessions:
+            link = "LOST" if s.lost else "ok"
+            err = self.metrics.tracking_error(s)
+            shown = "-" if err is None else f"{err:.1f}m"
+            alt = "" if s.rel_alt is None else f" {s.rel_alt:.0f}m agl"
+            parts.append(f"{s.id} {s.mode} {'armed' if s.armed else 'disarmed'}{alt} {link} "
+                         f"{shown}")
+        clock = f" t={t:6.1f}s" if t > -1e5 else ""  # the clock runs from the join-up on
+        rate = self._rate_kept(t)
+        behind = f" SETPOINT RATE {100 * rate:.0f}%" if rate is not None and rate < 0.95 \
+            else ""
+        if self.wind.departs(self.bridge.sessions):
+            w = self.wind.planned()
+            behind += f" WIND EST ({w[0]:.0f},{w[1]:.0f})"
+        view = self.metrics.latest_view
+        if view is not None and self.phase == "run":
+            behind += f" echoes {view['spread']:.0f}m"
+        line = f"{self.phase}{clock}{behind}  " + " | ".join(parts)
+        width = shutil.get_terminal_size((100, 24)).columns if self._tty else 200
+        if len(line) >= width:  # a large team: the summary of it, worst first
+            errs = {s.id: e for s in self.bridge.sessions
+                    if (e := self.metrics.tracking_error(s)) is not None}
+            lost = [s.id for s in self.bridge.sessions if s.lost]
+            worst = max(errs, key=lambda v: errs[v]) if errs else None
+            line = (f"{self.phase}{clock}{behind}  {len(self.bridge.sessions)} vehicles, "
+                    f"{sum(s.armed for s in self.bridge.sessions)} armed, "
+                    f"{len(lost)} lost{' (' + ', '.join(lost[:3]) + ')' if lost else ''}"
+                    + (f", worst {worst} {errs[worst]:.1f}m" if worst else ""))
+        if self._tty:
+            self.out.write("\r" + line[:width - 1].ljust(width - 1))
+        else:
+            self.out.write(line + "\n")
+        self.out.flush()
+
+    def _check_start_states(self, bridge: Bridge) -> None:
+        """An air start flies from where the vehicles are: each must be at its start state
+        (within ``START_TOLERANCE_S`` of flight, or 200 m), or the run would open with a
+        jump (a simulator that already flew, a vehicle elsewhere). Refused in one line."""
+        bridge.wait_for(lambda s: s.state is not None, 5.0, "reporting its position")
+        plan = self.live.plan
+        assert plan is not None
+        for s in bridge.sessions:
+            st = s.state
+            assert st is not None
+            x, y, _, v = plan.uav(0.0, s.index)[:4]
+            off = math.hypot(st.x - float(x), st.y - float(y))
+            if off > max(200.0, START_TOLERANCE_S * float(v)):
+                raise BridgeError(
+                    f"{off / 1000:.1f} km from its start state: an air start needs every "
+                    "vehicle at its start state (restart the simulator, or fly from the "
+                    "ground: launch.start = \"ground\")", s.id, s.url)
+
+    def _check_log(self) -> None:
+        """Raise the recorder's held write error: the flight stops, its vehicles loiter."""
+        if self.rec is not None and self.rec.failed is not None:
+            raise self.rec.failed
+
+    def _rate_kept(self, t: float) -> float | None:
+        """The fraction of the setpoint rate kept since the run began (to vehicles not
+        lost); None before a second of the run."""
+        if self._run_start is None or self.bridge is None:
+            return None
+        t0, sent0 = self._run_start
+        live = sum(not s.lost for s in self.bridge.sessions)
+        span = min(t, self.live.t_end) - t0
+        if span < 1.0 or live == 0:
+            return None
+        return (self.bridge.stream_stats.sent - sent0) / (live * self.bridge.rate_hz * span)
+
+    # -- the flight -----------------------------------------------------------------------
+    def _recover(self, bridge: Bridge) -> None:
+        """Every vehicle still heard to loiter where it is (or RTL), at the end or on
+        abort; never raises, so the log closes whatever happened."""
+        end = self.opts.end or self.m.launch.end
+        self.phase = "recovery"
+        mode = "RTL" if end == "rtl" else "LOITER"
+        missing = bridge.release(mode)
+        live = [s.id for s in bridge.sessions if not s.lost]
+        done = [vid for vid in live if vid not in missing]
+        if done:
+            self.say(f"recovery: {', '.join(done)} in {mode}")
+        for vid in missing:
+            self.say(f"recovery: {vid} did not confirm {mode}")
+
+    def _sessions(self) -> list[VehicleSession]:
+        key = signing_key(self.opts.signing) if self.opts.signing else None
+        unknown = set(self.opts.urls) - {u.id for u in self.m.uavs}
+        if unknown:
+            raise BridgeError(f"--connect names no UAV of the mission: {sorted(unknown)[0]}")
+        sessions = []
+        try:
+            for i, u in enumerate(self.m.uavs):
+                url = self.opts.urls.get(u.id, vehicle_url(i, self.opts.base_port))
+                ch = Channel(open_transport(url), self.m.link.gcs_sysid, GCS_COMPID, key,
+                             tap=self.feed.raw_tap(u.id), peer_sysid=sysid(i))
+                session = VehicleSession(u.id, i, ch, sysid(i), self.geo,
+                                         Encoder(self.opts.profile, self.geo, sysid(i)),
+                                         self._event)
+                if self.flight_writer is not None:
+                    session.on_message = self.feed.on_message
+                    session.on_link = self.feed.on_link
+                session.on_state = self._on_state
+                sessions.append(session)
+        except BridgeError as exc:
+            for s in sessions:
+                s.ch.close()
+            if exc.vehicle is None:
+                exc = BridgeError(exc.reason, u.id, exc.url)
+            raise exc from None
+        return sessions
+
+    def run(self) -> FlightReport:
+        if self.plan_writer is not None:
+            self.plan_writer.mission(self.m.to_dict())
+        if self.opts.rerun:
+            from logs.rerun_view import LiveRerun
+
+            self.viewer = LiveRerun(self.opts.rerun, self.m.to_dict(),
+                                    served=self.opts.served)
+        self.live.ahead(0.0)
+        if self.live.plan is None:
+            raise BridgeError("the planner produced no trajectory: " + (
+                self.live.stop.message if self.live.stop else "no horizon"))
+        self.bridge = bridge = Bridge(self._sessions(), self.clock, self.opts.rate_hz,
+                                      self.opts.profile, stall=self.opts.heartbeat_timeout)
+        bridge.on_setpoint = self.feed.setpoint
+        reason = ""
+        gate_errors = []
+        started = False  # whether any vehicle may be flying: then it is sent to recover
+
+        def tick(t: float) -> None:
+            self._check_log()
+            self.wind.tick(t, bridge.sessions)
+            self.live.ahead(max(t, 0.0))
+            self._measure(t)
+            self._status(t)
+            self.feed.scene(t, self.m, self.live, bridge.sessions)
+            self._view(t)
+            self.feed.drain(DRAIN_BUDGET_S)
+            self.feed.flush()
+
+        def pre_tick() -> None:
+            self._check_log()
+            self._status(self.clock.now())
+            self.feed.drain(DRAIN_BUDGET_S)
+            self.feed.flush()
+
+        g = self.m.link.guidance
+        for s, u in zip(bridge.sessions, self.m.uavs, strict=True):
+            # the ardupilot profile's outer loop: the mission's gains, within the UAV's
+            # limits
+            s.guidance = dataclasses.replace(s.guidance, gains=g.gains, limits=u.limits,
+                                             bank_max=math.radians(g.bank_max))
+        try:
+            self.clock.start(-1e6)  # before t = 0 the clock only paces the handshake
+            bridge.wait_heartbeats(self.opts.heartbeat_timeout)
+            if self.m.launch.start == "ground":
+                self.ground = ground = GroundStart(self.m, bridge, self.say, pre_tick)
+                self.phase = "preflight"
+                ground.preflight()
+                self.phase = "launch"
+                started = True
+                ground.launch()
+                self.phase = "join-up"
+                ground.engage()
+                t_join = ground.join_up()
+                self.feed.drain()
+                bridge.restart_clock(-t_join)
+                bridge.stream(self.reference, lambda t: t >= 0.0 or any(
+                    s.lost for s in bridge.sessions), tick)
+                if any(s.lost for s in bridge.sessions):
+                    lost = next(s for s in bridge.sessions if s.lost)
+                    raise BridgeError("lost during the join-up", lost.id, lost.url)
+                gate_errors = ground.gate_errors(0.0)
+                for ge in gate_errors:
+                    self.say(ge.line())
+            else:
+                bridge.request_telemetry()
+                self._check_start_states(bridge)
+                bridge.engage(self.reference)
+                bridge.measure_delay()
+                started = True
+                self.feed.drain()  # the handshake's traffic, before the clock starts
+                # the vehicles wait at their start states for their first setpoint: start
+                # the clock a link delay and a margin for its jitter early, so that it is
+                # there before t = 0 (the references before 0 are the start states, back;
+                # a setpoint's position lets the simulator's gate place the vehicle on it).
+                # ArduPlane's course commands carry no position: one delay early only.
+                lead = bridge.profile.start_lead
+                bridge.restart_clock(-max(s.one_way for s in bridge.sessions) - lead)
+            self.phase = "run"
+            self.bridge_streaming = True
+            self._run_start = (max(self.clock.now(), 0.0), bridge.stream_stats.sent)
+            if self.flight_writer is not None:
+                # the unix time of mission t = 0 (an air start's clock starts a little before)
+                self.flight_writer.start(self.clock.unix() - self.clock.now() / self.opts.speedup,
+                                         self.opts.speedup, self.opts.profile,
+                                         self.opts.track_tolerance, self.opts.lockstep)
+
+            def done(t: float) -> bool:
+                nonlocal reason
+                faulty = [s for s in bridge.sessions if s.fault is not None]
+                if faulty:
+                    reason = f"vehicle fault: {faulty[0].id} {faulty[0].fault}"
+                    return True
+                if any(s.lost for s in bridge.sessions):
+                    lost = [s.id for s in bridge.sessions if s.lost]
+                    reason = "vehicle lost: " + ", ".join(lost)
+                    return True
+                if t >= self.live.t_end and (self.live.stop is not None):
+                    reason = self.live.stop.message
+                    return True
+                return False
+
+            bridge.stream(self.reference, done, tick)
+            self._measure(self.clock.now())
+        except KeyboardInterrupt:
+            reason = "interrupted"
+        except LogError as exc:  # the disk is full, or the like: land, then report it
+            reason = f"log write failed ({exc.reason})"
+        finally:
+            if self.opts.status:
+                self.out.write("\n")
+            if started:
+                self._recover(bridge)
+            self.feed.drain()
+            if self.plan_writer is not None:
+                self.plan_writer.finish(self.live.stop)
+            if self.viewer is not None:
+                self.viewer.close()
+            bridge.close()
+        if self.bridge_streaming:
+            # the run's last stretch counts too: to the end of the plan, or to the latest
+            # position (a link's delay holds the last ones back; silence is "lost")
+            for sess in bridge.sessions:
+                rep = self.metrics.reports[sess.id]
+                latest = sess.state.t if sess.state is not None else 0.0
+                t_run = min(latest, self.live.t_end)
+                rep.max_gap = max(rep.max_gap, t_run - (rep.last_measured or 0.0))
+        for sess in bridge.sessions:
+            self.metrics.reports[sess.id].fault = sess.fault
+        stop = self.live.stop
+        completed = stop is not None and stop.kind == "reached" and not reason.startswith(
+            ("vehicle lost", "vehicle fault", "interrupted", "log write failed"))
+        stats = [s.stats for s in bridge.sessions]
+        counters = [s.ch.counters for s in bridge.sessions]
+        report = FlightReport(
+            completed=completed, track_tolerance=self.opts.track_tolerance, reason=reason,
+            t_end=self.clock.now(), vehicles=self.metrics.reports,
+            max_coherence_spread=self.metrics.max_spread,
+            setpoints_sent=sum(x.setpoints_sent for x in stats),
+            commands_sent=sum(x.commands_sent for x in stats),
+            commands_acked=sum(x.commands_acked for x in stats),
+            malformed=sum(c.malformed for c in counters),
+            bad_signature=sum(c.bad_signature for c in counters), gates=gate_errors,
+            refusals=[f"{s.id}: {r}" for s in bridge.sessions for r in s.refusal_summary()],
+            impostors=[f"{s.id}: {r}" for s in bridge.sessions
+                       for r in s.impostor_summary()],
+            rate_kept=self._rate_kept(self.clock.now()), rate_hz=bridge.rate_hz,
+            log_dropped=self.feed.dropped,
+            max_gap=max(MAX_UNMEASURED, MIN_UNMEASURED_WALL * self.opts.speedup),
+            wind=self.wind.line(bridge.sessions), radar_view=self.metrics.radar_view)
+        if self.flight_writer is not None:
+            for line in report.lines():
+                self.flight_writer.log(report.t_end, "info" if report.ok else "error",
+                                       "flight", line.strip())
+        return report

@@ -1,0 +1,136 @@
+"""The flight's log feed: what happens on the links, queued where it happens (a list
+append) and written on the next tick, so recording never delays a setpoint on its way
+out; the 3-D scene for Foxglove; the chunk flushes that bound what a crash loses."""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import deque
+
+from logs import foxglove
+from logs.flight import FlightWriter
+from logs.recorder import Recorder
+from mavlink_bridge.clock import Clock
+from mavlink_bridge.session import VehicleSession, VehicleState
+from mavlink_bridge.setpoints import Setpoint
+from mission.flight.live import LivePlan
+from mission.model import Mission
+from planner.geodesy import Geodetic
+
+FLUSH_S = 0.5  # wall seconds between chunk flushes of the flight log
+DRAIN_BUDGET_S = 0.01  # wall seconds of link-traffic writing per tick (10 Hz) at most
+TRAFFIC_MAX = 50_000  # link-traffic records queued for the log at most ...
+TRAFFIC_MAX_AGE = 0.5  # ... and none older than this (wall s): dropped, counted
+
+
+class LogFeed:
+    """States and setpoints (never dropped) and link traffic (raw datagrams, decoded
+    messages: a bounded queue, its drops counted in ``dropped``) for ``writer``; in
+    ``lockstep`` nothing is dropped, the simulator waits for the log."""
+
+    def __init__(self, rec: Recorder | None, writer: FlightWriter | None, clock: Clock,
+                 geo: Geodetic, lockstep: bool) -> None:
+        self.rec, self.writer, self.clock, self.geo = rec, writer, clock, geo
+        self.lockstep = lockstep
+        self.dropped = 0
+        self._queue: list[tuple] = []
+        self._traffic: deque[tuple[float, tuple]] = deque(maxlen=TRAFFIC_MAX)
+        self._flush_wall = time.monotonic()
+        self._next_scene = self._next_tf = 0.0
+
+    def _now(self) -> float:
+        return max(self.clock.now(), 0.0)
+
+    # -- taps, for the sessions and the bridge -------------------------------------------
+    def raw_tap(self, vid: str):
+        """The channel's tap for vehicle ``vid`` (None without a log)."""
+        if self.writer is None:
+            return None
+        return lambda direction, data: self._traffic_in(
+            ("raw", vid, self._now(), direction, data))
+
+    def on_message(self, s: VehicleSession, direction: str, name: str, fields: dict) -> None:
+        self._traffic_in(("msg", s.id, self._now(), direction, name, fields))
+
+    def on_link(self, s: VehicleSession, event: str, source: str, text: str) -> None:
+        if self.writer is not None:
+            self.writer.link(self._now(), s.id, event, source, text)
+
+    def state(self, vid: str, st: VehicleState) -> None:
+        if self.writer is not None:
+            self._queue.append(("state", vid, st))
+
+    def setpoint(self, s: VehicleSession, sp: Setpoint) -> None:
+        # the log's clock starts at the gates: join-up references (t < 0) are not recorded
+        if self.writer is not None and sp.t >= 0.0:
+            self._queue.append(("setpoint", s.id, sp))
+
+    def _traffic_in(self, item: tuple) -> None:
+        q = self._traffic
+        if len(q) == q.maxlen and not self.lockstep:
+            self.dropped += 1
+        elif len(q) == q.maxlen:  # lockstep waits for the log rather than drop from it
+            self.drain()
+        q.append((time.monotonic(), item))
+
+    # -- writing ---------------------------------------------------------------------------
+    def drain(self, budget: float = math.inf) -> None:
+        """Write the queued log: every state and setpoint, then link traffic for what is
+        left of ``budget`` wall seconds. Traffic older than ``TRAFFIC_MAX_AGE`` is dropped
+        (counted) rather than written late: the file keeps up with the flight at any
+        team size, so a crash loses about a flush interval of it."""
+        w = self.writer
+        if w is None:
+            return
+        start = time.monotonic()
+        if self.lockstep:
+            budget = math.inf  # the simulator waits: every record is written, none late
+        queue, self._queue = self._queue, []
+        for kind, vid, *rest in queue:
+            if kind == "setpoint":
+                sp = rest[0]
+                w.setpoint(vid, sp.t, sp.x, sp.y, sp.alt, sp.vx, sp.vy, sp.heading)
+            else:
+                st = rest[0]
+                w.state(vid, st.t, st.x, st.y, st.alt, st.heading, st.speed)
+                w.fix(vid, st.t, *self.geo.to_geodetic(st.x, st.y, st.alt))
+        traffic, end = self._traffic, start + budget
+        stale = time.monotonic() - TRAFFIC_MAX_AGE if budget != math.inf else -math.inf
+        k = 0
+        while traffic:
+            queued, (kind, vid, *rest) = traffic.popleft()
+            if queued < stale:
+                self.dropped += 1
+                continue
+            if kind == "raw":
+                w.raw(vid, *rest)
+            else:
+                w.mavlink(vid, *rest)
+            k += 1
+            if k % 64 == 0 and time.monotonic() > end:
+                break
+
+    def flush(self) -> None:
+        """Close the open chunk every ``FLUSH_S`` wall seconds: a crash loses at most
+        that."""
+        wall = time.monotonic()
+        if self.rec is not None and wall - self._flush_wall >= FLUSH_S:
+            self._flush_wall = wall
+            self.rec.flush()
+
+    def scene(self, t: float, m: Mission, live: LivePlan,
+              sessions: list[VehicleSession]) -> None:
+        """The 3-D scene for Foxglove, twice a mission second."""
+        if self.rec is None or t < self._next_scene or live.plan is None:
+            return
+        self._next_scene = t + 0.5
+        tn = round(t * 1e9)
+        if t >= self._next_tf:
+            foxglove.frame_transform(self.rec, tn)
+            self._next_tf = t + 5.0
+        ph = live.plan.at(min(t, live.t_end)).phantom
+        radars = [(r.id, r.x, r.y) for r in m.radars]
+        uavs = [(s.id, m.uavs[s.index].radar, s.state.x, s.state.y, s.state.alt)
+                for s in sessions if s.state is not None]
+        foxglove.scene(self.rec, tn, radars, (float(ph[0]), float(ph[1]), float(ph[7])), uavs)

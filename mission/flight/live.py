@@ -1,0 +1,45 @@
+"""The live plan: the planner run one horizon ahead of the mission clock, and the recent
+horizons the reference is interpolated from."""
+
+from __future__ import annotations
+
+from logs.topics import PlanWriter
+from mission.model import Mission
+from planner import Planner
+from planner.engine import Horizon, Stop
+from planner.plan import Plan
+
+WINDOW = 4  # horizons kept for interpolation: the live reference never looks further back
+
+
+class LivePlan:
+    """The planner, run ahead of the clock, and the recent horizons for interpolation."""
+
+    def __init__(self, mission: Mission, writer: PlanWriter | None) -> None:
+        self.problem = mission.problem()
+        self.planner = Planner(self.problem)
+        self.writer = writer
+        self.recent: list[Horizon] = []
+        self.fresh: list[Horizon] = []  # planned since the last look (for live views)
+        self.plan: Plan | None = None
+        self.stop: Stop | None = None
+
+    def ahead(self, t: float) -> None:
+        """Plan until the plan covers ``t`` plus one horizon (or planning stops)."""
+        dt = self.problem.settings.dt
+        while self.planner.stop is None and self.planner.t < t + dt + 1e-9:
+            h = self.planner.step()
+            if self.writer is not None:
+                self.writer.horizon(h)
+            if h.times.size:
+                self.fresh.append(h)
+                self.recent = [*self.recent[-(WINDOW - 1):], h]
+                self.plan = Plan(self.problem, tuple(self.recent))
+        self.stop = self.planner.stop
+
+    @property
+    def t_end(self) -> float:
+        """End of the flight: where the plan reached its goal, or ends."""
+        if self.stop is not None and self.stop.kind == "reached":
+            return self.stop.t
+        return self.plan.t_end if self.plan is not None else 0.0

@@ -1,0 +1,142 @@
+"""The run's figures of merit, live from telemetry: each vehicle's tracking error and its
+limits, the planar coherence spread, and coherence as the radars see it."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from mavlink_bridge.session import VehicleSession
+from mission.flight.live import LivePlan
+from mission.flight.report import RadarView, VehicleReport
+from mission.model import Mission
+from planner import echo
+from planner.plan import Plan
+
+MAX_BREAKS = 10  # limit breaks kept per vehicle
+SPEED_TOLERANCE = 0.02  # relative, on the flown speed band and turn rate (telemetry noise)
+
+Positions = list[tuple[int, float, float, float]]  # (UAV index, x, y, alt) at one time
+
+
+class Metrics:
+    """Per vehicle (``reports``) and per team (``max_spread``, ``radar_view``), with the
+    latest of each for live views."""
+
+    def __init__(self, mission: Mission, live: LivePlan) -> None:
+        self.m, self.live = mission, live
+        self.reports = {u.id: VehicleReport() for u in mission.uavs}
+        self.max_spread = 0.0
+        self.radar_view = RadarView()
+        self.latest_spread: float | None = None
+        self.latest_view: dict | None = None  # the radars' view at the last measurement
+
+    def tracking_error(self, s: VehicleSession) -> float | None:
+        """Distance (m) of the vehicle's latest position from its reference at the same
+        time; ``None`` outside the planned span still held for interpolation."""
+        st, plan = s.state, self.live.plan
+        if st is None or plan is None or not (
+                max(0.0, plan.horizons[0].t) <= st.t <= self.live.t_end):
+            return None
+        ref = plan.uav(st.t, s.index)
+        return math.hypot(st.x - ref[0], st.y - ref[1])
+
+    def position(self, s: VehicleSession) -> None:
+        """A position of the run: held to the vehicle's limits and to its reference."""
+        st = s.state
+        assert st is not None
+        self._check_limits(s)
+        err = self.tracking_error(s)
+        if err is not None:
+            rep = self.reports[s.id]
+            rep.max_tracking_error = max(rep.max_tracking_error, err)
+            rep.max_gap = max(rep.max_gap, st.t - (rep.last_measured or 0.0))
+            rep.last_measured = st.t
+
+    def measure(self, t: float, sessions: list[VehicleSession]
+                ) -> tuple[dict[str, float], float | None, dict | None]:
+        """At mission time ``t``: each vehicle's tracking error, and with every vehicle
+        heard (dead-reckoned to ``t``) the planar spread and the radars' view."""
+        plan = self.live.plan
+        assert plan is not None
+        tracking: dict[str, float] = {}
+        positions: Positions = []
+        for s in sessions:
+            st = s.state
+            if st is None or s.lost or st.t < 0.0:
+                continue  # a position from before the run is not dead-reckoned into it
+            err = self.tracking_error(s)
+            if err is not None:
+                tracking[s.id] = err
+            # dead-reckon every vehicle to the common time t for the coherence figure
+            dt = t - st.t
+            positions.append((s.index, st.x + st.vx * dt, st.y + st.vy * dt, st.alt))
+        spread = view = None
+        if len(positions) == len(sessions) and len(positions) > 1 and t <= self.live.t_end:
+            spread = self._spread(plan, t, positions)
+            self.max_spread = max(self.max_spread, spread)
+            self.latest_spread = spread
+            view = self._radar_view(plan, t, positions)
+        return tracking, spread, view
+
+    def _radar_view(self, plan: Plan, t: float, positions: Positions) -> dict:
+        """Coherence as the radars see it (:mod:`planner.echo`): each radar's echo against
+        the planned phantom in azimuth and elevation (mrad) and cross-range (m), the
+        echoes' 3-D spread, and for radars that state their resolution whether every echo
+        stayed in one cell."""
+        ph = plan.at(t).phantom
+        idx = [p[0] for p in positions]
+        radars = np.array([[r.x, r.y, r.alt] for r in
+                           (self.m.radar(self.m.uavs[i].radar) for i in idx)])
+        e = echo.echoes(radars, np.array([ph[0], ph[1], ph[7]]),
+                        np.array([p[1:] for p in positions]))
+        rids = [self.m.uavs[i].radar for i in idx]
+        view: dict = {"spread": e.spread, "radars": {
+            rid: {"azimuth_error": 1e3 * float(e.azimuth_error[k]),
+                  "elevation_error": 1e3 * float(e.elevation_error[k]),
+                  "cross_range": float(e.cross_range[k])} for k, rid in enumerate(rids)}}
+        self.latest_view = view
+        rv = self.radar_view
+        rv.spread = max(rv.spread, e.spread)
+        for k, rid in enumerate(rids):
+            rv.azimuth[rid] = max(rv.azimuth.get(rid, 0.0), abs(1e3 * e.azimuth_error[k]))
+            rv.elevation[rid] = max(rv.elevation.get(rid, 0.0),
+                                    abs(1e3 * e.elevation_error[k]))
+        stated = [self.m.radar(r) for r in rids]
+        if any(r.range_cell or r.beam_width for r in stated):
+            cells = echo.in_cell(
+                radars, np.array([ph[0], ph[1], ph[7]]), e.points,
+                np.array([r.range_cell or np.nan for r in stated]),
+                np.radians([r.beam_width or np.nan for r in stated]))
+            in_cell = {rid: bool(c) for rid, c in zip(rids, cells, strict=True)}
+            view["in_cell"] = in_cell
+            for rid, c in in_cell.items():
+                rv.samples[rid] = rv.samples.get(rid, 0) + 1
+                rv.outside[rid] = rv.outside.get(rid, 0) + (not c)
+        return view
+
+    def _spread(self, plan: Plan, t: float, positions: Positions) -> float:
+        """Largest distance between the phantoms the radars see from the actual UAVs, in
+        the plane (the paper's figure)."""
+        ph = np.asarray(plan.at(t).phantom[:2])
+        radars = self.live.problem.radars[[i for i, *_ in positions]]
+        uavs = np.array([(x, y) for _, x, y, _ in positions])
+        return float(echo.planar_spread(radars, ph, uavs))
+
+    def _check_limits(self, s: VehicleSession) -> None:
+        rep = self.reports[s.id]
+        if len(rep.limit_breaks) >= MAX_BREAKS:
+            return  # enough to report; a sustained break would grow the list for ever
+        st = s.state
+        assert st is not None
+        lim = self.m.uavs[s.index].limits
+        speed = s.airspeed if s.airspeed is not None else st.speed
+        tol = SPEED_TOLERANCE
+        if not lim.speed_min * (1 - tol) <= speed <= lim.speed_max * (1 + tol):
+            rep.limit_breaks.append(f"speed {speed:.1f} m/s at t={st.t:.1f} s")
+        if s.yaw_rate is not None:
+            bound = float(lim.turn_bound(speed))
+            if abs(s.yaw_rate) > bound * (1 + tol) + 1e-3:
+                rep.limit_breaks.append(f"turn rate {s.yaw_rate:.4f} rad/s at "
+                                        f"t={st.t:.1f} s")

@@ -1,0 +1,118 @@
+"""What a flight reports: per vehicle, as the radars see it, and the whole flight's
+summary (its lines, and whether it succeeded)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+MAX_UNMEASURED = 1.0  # mission s: a vehicle unmeasured for longer fails the run ...
+MIN_UNMEASURED_WALL = 0.25  # ... and never under this many wall seconds (a process's
+# scheduling hiccup at a high speed-up is not a silent vehicle)
+MIN_RATE_KEPT = 0.9  # a run that kept less of the setpoint rate is not a success
+
+
+@dataclass
+class VehicleReport:
+    max_tracking_error: float = 0.0
+    lost_at: float | None = None
+    limit_breaks: list[str] = field(default_factory=list)
+    fault: str | None = None  # a reboot or a jumped clock
+    last_measured: float | None = None  # mission time of the last tracking measurement
+    max_gap: float = 0.0  # the longest stretch of the run without one (s)
+
+
+@dataclass
+class RadarView:
+    """The run's worst figures as the radars see it (mrad, m) and, for radars that state
+    their resolution, how many measurements had an echo outside the cell."""
+
+    spread: float = 0.0
+    azimuth: dict[str, float] = field(default_factory=dict)
+    elevation: dict[str, float] = field(default_factory=dict)
+    samples: dict[str, int] = field(default_factory=dict)
+    outside: dict[str, int] = field(default_factory=dict)
+
+    def lines(self) -> list[str]:
+        if not self.azimuth:
+            return []
+        out = [f"max 3-D coherence spread {self.spread:.2f} m (the radars' echoes)",
+               "worst echo angle errors, azimuth/elevation mrad: " + ", ".join(
+                   f"{r} {self.azimuth[r]:.2f}/{self.elevation[r]:.2f}" for r in self.azimuth)]
+        if self.samples:
+            bad = {r: n for r, n in self.outside.items() if n}
+            out.append("one resolution cell for every radar: " + (
+                "yes, throughout" if not bad else "NO: " + ", ".join(
+                    f"{r} {n} of {self.samples[r]} measurements outside" for r, n in
+                    bad.items())))
+        return out
+
+
+@dataclass
+class FlightReport:
+    completed: bool
+    track_tolerance: float
+    reason: str
+    t_end: float
+    vehicles: dict[str, VehicleReport]
+    max_coherence_spread: float
+    setpoints_sent: int
+    commands_sent: int
+    commands_acked: int
+    malformed: int
+    bad_signature: int
+    gates: list = field(default_factory=list)  # GateError per UAV, for a ground start
+    refusals: list[str] = field(default_factory=list)
+    impostors: list[str] = field(default_factory=list)  # per vehicle and source address
+    rate_kept: float | None = None  # fraction of the setpoint rate kept over the run
+    rate_hz: float = 10.0
+    log_dropped: int = 0  # link-traffic records the log writer dropped (it fell behind)
+    max_gap: float = MAX_UNMEASURED  # mission s a vehicle may go without a measurement
+    wind: str | None = None  # the wind the run was planned in, when estimated
+    radar_view: RadarView = field(default_factory=RadarView)
+
+    @property
+    def ok(self) -> bool:
+        if self.rate_kept is not None and self.rate_kept < MIN_RATE_KEPT:
+            return False
+        return self.completed and all(
+            not v.limit_breaks and v.lost_at is None and v.fault is None
+            and v.max_gap <= self.max_gap
+            and v.max_tracking_error <= self.track_tolerance for v in self.vehicles.values())
+
+    def lines(self) -> list[str]:
+        out = [f"flight: {self.reason} (t = {self.t_end:.1f} s)"]
+        out += ["  " + g.line() for g in self.gates]
+        if self.gates:
+            timing = [g.timing for g in self.gates]
+            out.append(f"  gate timing spread {max(timing) - min(timing):.2f} s")
+        for vid, v in self.vehicles.items():
+            tail = f", lost at t={v.lost_at:.1f} s" if v.lost_at is not None else ""
+            limits = "limits respected" if not v.limit_breaks else \
+                "limits broken: " + "; ".join(v.limit_breaks[:3])
+            tracked = "" if v.max_tracking_error <= self.track_tolerance else \
+                f" (NOT TRACKED: over {self.track_tolerance:g} m)"
+            if v.max_gap > self.max_gap:
+                tracked += (f" (NOT MEASURED for {v.max_gap:.1f} s: no position over "
+                            f"{self.max_gap:g} s)")
+            if v.fault is not None:
+                tail += f", {v.fault}"
+            out.append(f"  {vid}: max tracking error {v.max_tracking_error:.2f} m{tracked}, "
+                       f"{limits}{tail}")
+        out.append(f"  max coherence spread {self.max_coherence_spread:.2f} m")
+        out += ["  " + line for line in self.radar_view.lines()]
+        if self.wind:
+            out.append("  " + self.wind)
+        out.append(f"  setpoints sent {self.setpoints_sent}; commands sent "
+                   f"{self.commands_sent}, acknowledged {self.commands_acked}; "
+                   f"malformed {self.malformed}, bad signature {self.bad_signature}")
+        out += ["  " + r for r in self.refusals]
+        out += ["  " + r for r in self.impostors]
+        if self.rate_kept is not None:
+            slow = (f" (NOT KEPT: under {100 * MIN_RATE_KEPT:.0f} %)"
+                    if self.rate_kept < MIN_RATE_KEPT else "")
+            out.append(f"  setpoint rate kept {100 * min(self.rate_kept, 1.0):.0f} % of "
+                       f"{self.rate_hz:g} Hz{slow}")
+        if self.log_dropped:
+            out.append(f"  log: {self.log_dropped} link-traffic records dropped (the writer "
+                       "fell behind; states and setpoints are all there)")
+        return out
