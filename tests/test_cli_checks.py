@@ -110,7 +110,7 @@ def test_progress_bar_on_a_terminal_only(tmp_path):
 def test_a_counted_progress_bar_shows_its_rate_and_time_left(monkeypatch):
     import io
 
-    from mission import cli
+    from mission.cli import common as cli
 
     class Tty(io.StringIO):
         def isatty(self) -> bool:

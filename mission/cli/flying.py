@@ -1,0 +1,395 @@
+"""Flying: the built-in simulator, ArduPlane SITL, fly and demo."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+import time
+from datetime import datetime
+from pathlib import Path
+
+from mission.cli.common import (
+    EXIT_ERROR,
+    EXIT_NOT_REACHED,
+    EXIT_OK,
+    SIGNING_ENV,
+    CliError,
+    _error,
+    _lockstep_arg,
+    _make_parent,
+    _mission,
+    _signing,
+    _signing_args,
+    _wind_arg,
+    default_run_path,
+)
+from mission.errors import shown
+from mission.model import Mission
+
+
+def _sitl_args(p: argparse.ArgumentParser, demo: bool = False) -> None:
+    p.add_argument("--arduplane", metavar="PATH", required=False,
+                   help=("fly ArduPlane SITL instead of the built-in simulator: " if demo
+                         else "") + "the SITL binary (default: $PHANTOM_ARDUPLANE)")
+    p.add_argument("--defaults", metavar="FILE[,FILE]",
+                   help="SITL parameter files (default: plane.parm beside the binary)")
+    p.add_argument("--instance-base", type=int, default=0, metavar="N",
+                   help="SITL instance numbers from N (each opens TCP 5760+10*(N+i)...)")
+    p.add_argument("--sitl-wind", metavar="SPEED,FROM",
+                   help="SITL wind: m/s and the direction it comes from, degrees")
+    if not demo:
+        p.add_argument("--speedup", type=float, default=1.0, metavar="S",
+                       help="SITL clock rate (default 1; fly at the same --speedup)")
+
+def _sitl_options(args: argparse.Namespace, m, workdir: Path):
+    import numpy as np
+
+    from mission.sitl import SitlOptions, default_parm, find_binary
+
+    binary = find_binary(args.arduplane)
+    if args.defaults:
+        defaults = tuple(Path(p) for p in args.defaults.split(","))
+        missing = [p for p in defaults if not p.is_file()]
+        if missing:
+            raise CliError(f"--defaults: {missing[0]}: no such file")
+    else:
+        defaults = default_parm(binary)
+    # the mission's wind (m/s east, north) as SITL gives it: speed and where it comes from
+    # (SITL's is one wind: with layers, the one at the team's mean start altitude)
+    e, n = m.problem().wind_at(float(np.mean([m.start_alt(i) for i in range(len(m.uavs))])))
+    speed = math.hypot(e, n)
+    direction = math.degrees(math.atan2(-e, -n)) % 360.0 if speed else 0.0
+    if args.sitl_wind:
+        try:
+            speed, direction = (float(v) for v in args.sitl_wind.split(","))
+        except ValueError:
+            raise CliError(f"--sitl-wind {args.sitl_wind!r}: expected SPEED,FROM "
+                           "(m/s, degrees)") from None
+    if not args.speedup > 0:
+        raise CliError(f"--speedup {args.speedup:g}: must be > 0")
+    return SitlOptions(binary, args.speedup, args.port_base, args.instance_base, defaults,
+                       speed, direction, workdir)
+
+def _sitl(args: argparse.Namespace) -> int:
+    from mission.sitl import Sitl
+
+    m = _mission(args)
+    stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
+    opts = _sitl_options(args, m, Path("runs") / f"sitl-{m.name}-{stamp}")
+    with Sitl(m, opts) as sitl:
+        for vid, wd, cmd in sitl.commands():
+            print(f"sitl: {vid} in {wd}: {' '.join(cmd)}", flush=True)
+        print(f"sitl: running {len(sitl.procs)} ArduPlane instances at {opts.speedup:g}x "
+              "(Ctrl-C to stop)", flush=True)
+        try:
+            while all(p.poll() is None for _, p in sitl.procs):
+                time.sleep(0.5)
+        except KeyboardInterrupt:
+            pass
+        dead = [(vid, p.returncode) for vid, p in sitl.procs if p.poll() is not None]
+    if dead:
+        _error(f"SITL for {dead[0][0]} exited (status {dead[0][1]})")
+        return EXIT_ERROR
+    return EXIT_OK
+
+def _sim(args: argparse.Namespace) -> int:
+    from mavlink_bridge.errors import BridgeError
+    from mavlink_bridge.sim.server import serve
+    from mission.vehicles import sim_config
+
+    m = _mission(args)
+    only = None
+    if args.vehicles:
+        only = tuple(v.strip() for v in args.vehicles.split(",") if v.strip())
+        unknown = set(only) - {u.id for u in m.uavs}
+        if unknown:
+            raise CliError(f"--vehicles: no UAV {shown(sorted(unknown)[0])} in {m.source}")
+    if not args.speedup > 0:
+        raise CliError(f"--speedup {args.speedup:g}: must be > 0")
+    cfg = sim_config(m, args.speedup, only, args.port_base, gcs_sysid=args.gcs_sysid,
+                     signing=_signing(args, m), timeout=args.timeout,
+                     flavour=args.flavour,
+                     wind=m.wind, wind_layers=m.wind_layers, noise=args.noise,
+                     seed=args.seed,
+                     duration=args.duration or float("inf"), ready_after=args.ready_after,
+                     refuse_arm=args.refuse_arm, reboots=_reboots(args.reboot, m),
+                     lockstep=args.lockstep)
+    try:
+        return serve(cfg)
+    except BridgeError as exc:
+        raise CliError(str(exc)) from None
+
+def _flight(args: argparse.Namespace, m, out: Path, urls: dict[str, str],
+            heartbeat_timeout: float) -> int:
+    import dataclasses
+
+    from logs.errors import LogError
+    from logs.recorder import Recorder
+    from mission.flight import Flight, FlightOptions
+
+    if not args.speedup > 0:
+        raise CliError(f"--speedup {args.speedup:g}: must be > 0")
+    if args.rate is not None and not args.rate >= 2.0:
+        raise CliError(f"--rate {args.rate:g}: setpoints must stream at 2 Hz or more")
+    if out.exists():
+        raise CliError(f"{out}: exists; a flight log is never overwritten (choose another "
+                       "--out or remove it)")
+    if args.rerun:  # before the log is opened
+        from logs.rerun_view import check_mode
+
+        try:
+            check_mode(args.rerun)
+        except LogError as exc:
+            raise CliError(f"--rerun {args.rerun}: {exc.reason}") from None
+        if args.rerun not in ("spawn", "serve") and not Path(
+                args.rerun).resolve().parent.is_dir():
+            raise CliError(f"--rerun {args.rerun}: no folder {Path(args.rerun).parent}")
+    profile = args.profile or m.link.profile
+    opts = FlightOptions(profile=profile, speedup=args.speedup,
+                         rate_hz=args.rate or m.link.setpoint_rate, urls=urls,
+                         signing=_signing(args, m),
+                         heartbeat_timeout=heartbeat_timeout, status=not args.quiet,
+                         rerun=args.rerun, track_tolerance=args.track_tolerance,
+                         base_port=args.port_base, end=args.end, lockstep=args.lockstep)
+    from mavlink_bridge.errors import BadUrl, short
+    from mavlink_bridge.link import parse_url
+
+    ids = {u.id for u in m.uavs}
+    for vid, url in urls.items():  # checked before the log is opened: a retry finds no file
+        if vid not in ids:
+            raise CliError(f"--connect {short(vid, 40)}={short(url)}: no UAV {shown(vid)} in "
+                           f"{m.source}")
+        try:
+            parse_url(url)
+        except BadUrl as exc:
+            raise CliError(f"--connect {short(vid, 40)}={short(url)}: {exc.reason}") from None
+    _make_parent(out)
+    served = None
+    if args.rerun == "serve":
+        from logs.rerun_view import Served
+        from mavlink_bridge.link import free_tcp_port, tcp_listening
+
+        grpc, web = free_tcp_port(args.bind, 9876), free_tcp_port(args.bind, 9090)
+        probe = "127.0.0.1" if args.bind in ("0.0.0.0", "::") else args.bind
+        served = Served(args.bind, grpc, web, lambda: tcp_listening(probe, grpc))
+        opts = dataclasses.replace(opts, served=served)
+        print(f"rerun: open {served.url}", flush=True)
+    try:
+        with Recorder(out, hold_errors=True) as rec:
+            report = Flight(m, opts, rec).run()
+    except BaseException:
+        if served is not None:
+            served.stop()
+        raise
+    for line in report.lines():
+        print(line)
+    if rec.failed is not None:  # the vehicles are loitering and the summary is out
+        _error(f"{rec.failed} (the log holds the flight up to then)")
+        return EXIT_ERROR
+    print(f"wrote {out}")
+    if args.rerun and args.rerun.endswith(".rrd"):
+        print(f"wrote {args.rerun} (Rerun: rerun {args.rerun})")
+    if served is not None:
+        _serve_on(served)
+    if report.reason == "interrupted":
+        print("phantom: interrupted; the log is closed", file=sys.stderr)
+        return 130
+    lost = [vid for vid, v in report.vehicles.items() if v.lost_at is not None]
+    if lost:
+        _error(f"vehicle {lost[0]} lost: {report.reason}")
+        return EXIT_ERROR
+    faulty = [(vid, v.fault) for vid, v in report.vehicles.items() if v.fault is not None]
+    if faulty:
+        _error(f"vehicle {faulty[0][0]}: {faulty[0][1]}")
+        return EXIT_ERROR
+    return EXIT_OK if report.ok else EXIT_NOT_REACHED
+
+def _serve_on(served) -> None:
+    """After the flight, the served viewer stays up (the recording is in its memory) until
+    Ctrl-C or SIGTERM."""
+    print(f"rerun: serving the flight at {served.url} until Ctrl-C", flush=True)
+    try:
+        while served.proc.poll() is None:
+            time.sleep(0.5)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        served.stop()
+
+def _reboots(items: list[str], m: Mission) -> tuple[tuple[str, float], ...]:
+    out = []
+    ids = {u.id for u in m.uavs}
+    for item in items:
+        vid, sep, when = item.partition("@")
+        try:
+            t = float(when)
+        except ValueError:
+            t = math.nan
+        if not sep or vid not in ids or not t >= 0:
+            raise CliError(f"--reboot {item!r}: expected ID@T, a UAV of {m.source} and a "
+                           "time >= 0 s")
+        out.append((vid, t))
+    return tuple(out)
+
+def _parse_connect(items: list[str]) -> dict[str, str]:
+    urls = {}
+    for item in items:
+        vid, sep, url = item.partition("=")
+        if not sep or not vid or not url:
+            raise CliError(f"--connect {shown(item)}: expected ID=URL")
+        urls[vid] = url
+    return urls
+
+def _fly(args: argparse.Namespace) -> int:
+    m = _mission(args)
+    out = Path(args.out) if args.out else default_run_path(m.name, "flight")
+    return _flight(args, m, out, _parse_connect(args.connect), args.heartbeat_timeout)
+
+def _demo(args: argparse.Namespace) -> int:
+    import subprocess
+
+    from mavlink_bridge.link import free_port_base
+    from mission.vehicles import BASE_PORT, listen_offset
+
+    m = _mission(args)
+    out = Path(args.out) if args.out else default_run_path(m.name, "flight")
+    if args.port_base is None:  # demo's two sides agree on their ports: take free ones
+        n = len(m.uavs)
+        offsets = [*range(n), *(listen_offset(n) + i for i in range(n))]
+        args.port_base = free_port_base(offsets, BASE_PORT)
+    if args.arduplane is not None:
+        return _demo_sitl(args, m, out)
+    from mavlink_bridge import profiles
+
+    cmd = [sys.executable, "-m", "mission.cli", "sim", args.mission, "--speedup",
+           str(args.speedup),
+           "--flavour", profiles.get(args.profile or m.link.profile).flavour,
+           "--port-base", str(args.port_base)]
+    if args.lockstep:
+        cmd.append("--lockstep")
+    if args.wind:  # else the simulator takes the mission's own (with its layers)
+        cmd.append(f"--wind={args.wind}")
+    env = dict(os.environ)
+    key = _signing(args, m)
+    if key:  # to the child by its environment, not its command line (visible in ps)
+        env[SIGNING_ENV] = key
+    from mission.sitl import child_kwargs
+
+    sim = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                           env=env, **child_kwargs())
+    try:
+        for line in sim.stdout:
+            if line.startswith("sim: running"):
+                break
+        else:
+            raise CliError("the simulator did not start: " + sim.stderr.read().strip()[-300:])
+        return _flight(args, m, out, {}, 10.0)
+    finally:
+        sim.terminate()
+        try:
+            sim.wait(5)
+        except subprocess.TimeoutExpired:
+            sim.kill()
+
+def _demo_sitl(args: argparse.Namespace, m, out: Path) -> int:
+    """``demo --arduplane``: SITL instances, then the flight with the ardupilot profile."""
+    import dataclasses
+
+    from mission.sitl import Sitl
+
+    if args.profile not in (None, "ardupilot"):
+        raise CliError("--arduplane flies the ardupilot profile (drop --profile)")
+    if args.lockstep:
+        raise CliError("--lockstep is the built-in simulator's: SITL runs on its own clock "
+                       "(drop --lockstep)")
+    args.profile = "ardupilot"
+    if m.launch.start != "ground":
+        m = dataclasses.replace(m, launch=dataclasses.replace(m.launch, start="ground"))
+    opts = _sitl_options(args, m, out.with_suffix("").with_name(out.stem + "-sitl"))
+    with Sitl(m, opts):
+        return _flight(args, m, out, {}, 30.0)
+
+
+def add_parsers(sub) -> None:
+    """sim, sitl, fly and demo."""
+    sim = sub.add_parser("sim", help="run one simulated autopilot endpoint per UAV")
+    sim.add_argument("mission", metavar="MISSION")
+    sim.add_argument("--speedup", type=float, default=1.0, metavar="S",
+                     help="simulated seconds per wall second (default 1)")
+    sim.add_argument("--vehicles", metavar="IDS", help="comma-separated UAV ids (default all)")
+    sim.add_argument("--flavour", choices=("ardupilot", "px4"), default="ardupilot",
+                     help="heartbeat autopilot and mode numbering (default ardupilot)")
+    _signing_args(sim)
+    sim.add_argument("--gcs-sysid", type=int, metavar="N", help="obey commands from "
+                     "system N only (as ArduPilot's SYSID_ENFORCE; default: any system)")
+    _wind_arg(sim)
+    sim.add_argument("--noise", type=float, default=0.0, metavar="M",
+                     help="reported-position noise, m (1 sigma)")
+    sim.add_argument("--seed", type=int, default=0)
+    sim.add_argument("--timeout", type=float, default=1.5, metavar="S",
+                     help="seconds without setpoints before loitering (default 1.5)")
+    sim.add_argument("--duration", type=float, metavar="S", help="stop after S sim seconds")
+    sim.add_argument("--port-base", type=int, default=14540, metavar="P",
+                     help="vehicle i sends to P+i and listens on P+40+i (default 14540)")
+    sim.add_argument("--ready-after", type=float, default=0.0, metavar="S",
+                     help="seconds after boot before the pre-arm checks pass (default 0)")
+    sim.add_argument("--refuse-arm", metavar="REASON",
+                     help="fault injection: refuse every arm, saying 'Arm: REASON'")
+    sim.add_argument("--reboot", metavar="ID@T", action="append", default=[],
+                     help="fault injection: vehicle ID reboots at simulated time T s (silent "
+                          "2 s, then up disarmed with its clock restarted); repeatable")
+    _lockstep_arg(sim, "step in lockstep with the bridge")
+    st = sub.add_parser("sitl", help="run one ArduPlane SITL instance per UAV (real "
+                        "autopilots), until Ctrl-C")
+    st.add_argument("mission", metavar="MISSION")
+    _sitl_args(st)
+    st.add_argument("--port-base", type=int, default=14540, metavar="P",
+                    help="instance i sends MAVLink to udp 127.0.0.1:P+i (default 14540)")
+    for name, helptext in (("fly", "plan online and fly a mission on MAVLink vehicles"),
+                           ("demo", "sim + fly in one command, log to runs/<timestamp>.mcap")):
+        f = sub.add_parser(name, help=helptext)
+        f.add_argument("mission", metavar="MISSION", nargs="?" if name == "demo" else None,
+                       default="paper" if name == "demo" else None)
+        f.add_argument("--profile", choices=("generic", "px4", "ardupilot"),
+                       help="autopilot profile (default: the mission's link.profile, generic)")
+        f.add_argument("--speedup", type=float, default=1.0 if name == "fly" else 10.0,
+                       metavar="S", help="mission seconds per wall second")
+        f.add_argument("--rate", type=float, metavar="HZ", help="setpoint rate per vehicle, "
+                       ">= 2 (default: the mission's link.setpoint_rate, 10)")
+        f.add_argument("--out", metavar="FILE.mcap", help="flight log (default: "
+                       "runs/<mission>-<timestamp>-flight.mcap; never overwritten)")
+        _signing_args(f)
+        _wind_arg(f)
+        f.add_argument("--quiet", action="store_true", help="no live status line")
+        f.add_argument("--track-tolerance", type=float, default=25.0, metavar="M",
+                       help="a vehicle further than M metres from its reference is not "
+                            "tracked: the run fails (default 25)")
+        f.add_argument("--rerun", metavar="spawn|serve|FILE.rrd",
+                       help="live Rerun view: a local viewer, a web viewer served at a URL "
+                            "(kept serving after the flight until Ctrl-C), or a file")
+        f.add_argument("--bind", default="127.0.0.1", metavar="IP",
+                       help="address the served Rerun viewer listens on (default 127.0.0.1;"
+                            " 0.0.0.0 for every interface)")
+        f.add_argument("--port-base", type=int, default=14540 if name == "fly" else None,
+                       metavar="P", help="listen for vehicle i on udpin:127.0.0.1:P+i "
+                       "(default 14540" + (", or a free block when that is taken)"
+                                          if name == "demo" else ")"))
+        f.add_argument("--end", choices=("loiter", "rtl"),
+                       help="after the run (or on abort): loiter where the vehicles are, or "
+                       "return to launch (default: the mission's launch.end, loiter)")
+        _lockstep_arg(f, "fly in lockstep with " + (
+            "the simulator" if name == "demo" else "a simulator started with --lockstep"))
+        if name == "fly":
+            f.add_argument("--connect", action="append", default=[], metavar="ID=URL",
+                           help="vehicle address (default udpin:127.0.0.1:<14540+i>)")
+            f.add_argument("--heartbeat-timeout", type=float, default=10.0, metavar="S",
+                           help="seconds to wait for every vehicle's first heartbeat, and in "
+                           "lockstep the longest a simulator may go without a step "
+                           "(default 10)")
+        else:
+            _sitl_args(f, demo=True)
+
+
+COMMANDS = {"sim": _sim, "sitl": _sitl, "fly": _fly, "demo": _demo}
