@@ -102,6 +102,27 @@ def test_loiter_settles_on_its_circle(wind):
     assert np.abs(last_lap - 1800.0).max() < 30.0
 
 
+@pytest.mark.parametrize("heading,turn_rate,speed", [(0.0, 0.0, 22.0), (1.5, 0.0, 22.0),
+                                                     (-1.0, 0.2, 26.0), (3.0, -0.2, 30.0)])
+def test_a_tight_orbit_settles_whatever_the_entry(heading, turn_rate, speed):
+    """PX4's DO_ORBIT of 150 m for the plane mission's UAV (turn acceleration at most
+    0.05 rad/s^2): from any heading, turning or not, it settles on the circle within two
+    minutes and stays there (a proportional heading law, saturating, orbited it in a limit
+    cycle 100-330 m from the centre, as MAVSDK's orbit showed)."""
+    v = sim_config(load("plane")).vehicles[0]
+    lim = V.VehicleLimits(*(np.array([getattr(v, n)]) for n in (
+        "v_min", "v_max", "w_max", "r_min", "f_max", "decel", "tau_max", "g_tan_bank")))
+    s = V.VehicleState(*(np.array([a]) for a in (0.0, 0.0, heading, speed, turn_rate, 100.0)))
+    cmd = V.Command.idle(1, s.alt)
+    cmd.mode[:] = V.LOITER
+    cmd.cx[:], cmd.cy[:], cmd.radius[:], cmd.turn[:] = 0.0, -150.0, 150.0, -1.0
+    dist = []
+    for k in range(int(180 / 0.02)):
+        s = V.step(s, cmd, lim, k * 0.02, 0.02)
+        dist.append(float(np.hypot(s.x - cmd.cx, s.y - cmd.cy)[0]))
+    assert np.abs(np.array(dist[int(120 / 0.02):]) - 150.0).max() < 3.0
+
+
 def test_wind_drifts_the_ground_track():
     s, lim = fleet(1)
     cmd = V.Command.idle(1, s.alt)

@@ -28,6 +28,7 @@ CLIMB_RATE = 5.0  # m/s, up and down
 K_X, K_Y, K_TH = 0.5, 4e-5, 0.012
 K_V, K_W = 0.8, 2.0
 K_HEADING = 0.5  # go-to and loiter heading gain (1/s)
+LOITER_APPROACH_S = 6.0  # s of flight over which a loiter's cross-track error is taken out
 GUIDED_P = 50.0  # COURSE: degrees of bank per radian of course error (ArduPlane's GUIDED_P,
 #                  5000 centidegrees per radian)
 
@@ -184,14 +185,22 @@ def step(s: VehicleState, cmd: Command, lim: VehicleLimits, t: float, dt: float,
         rel_x, rel_y = s.x - cmd.cx, s.y - cmd.cy
         dist = np.hypot(rel_x, rel_y)
         tangent = np.arctan2(rel_y, rel_x) + cmd.turn * np.pi / 2
-        course = tangent + cmd.turn * np.arctan(2.0 * (dist - cmd.radius) / cmd.radius)
+        # onto the circle over about LOITER_APPROACH_S of flight, or twice the radius: a
+        # steeper field than the turn's acceleration can follow would orbit it
+        gain = np.minimum(2.0 / cmd.radius, 1.0 / (LOITER_APPROACH_S * np.maximum(s.v, 1.0)))
+        course = tangent + cmd.turn * np.arctan(gain * (dist - cmd.radius))
         # the circle is over the ground: its course turns at v_g / R, which the air heading
         # follows at the air-relative rate; the heading held is the course's, crabbed
         along = we * np.cos(tangent) + wn * np.sin(tangent)
         cross = -we * np.sin(tangent) + wn * np.cos(tangent)
         v_g = along + np.sqrt(np.maximum(s.v * s.v - cross * cross, 0.0))
         _, _, w_ff = air_relative(tangent, v_g, cmd.turn * v_g / cmd.radius, (we, wn))
-        w_loiter = w_ff + K_HEADING * _wrap(_air_heading(course, s.v, we, wn) - s.th)
+        # the heading error closed no faster than the turn's acceleration limit can stop it
+        # (sqrt(2 tau e)): a proportional law alone, saturating on a tight circle, would
+        # overshoot into a limit cycle about it
+        err = _wrap(_air_heading(course, s.v, we, wn) - s.th)
+        stop = np.sqrt(2.0 * np.minimum(lim.tau_max, 1e6) * np.abs(err))
+        w_loiter = w_ff + np.sign(err) * np.minimum(K_HEADING * np.abs(err), stop)
         v_cmd = np.where(loiter, s.v, v_cmd)
         w_cmd = np.where(loiter, w_loiter, w_cmd)
     course = mode == COURSE
