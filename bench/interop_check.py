@@ -444,14 +444,16 @@ class Flight:
                 centre.latitude_deg, centre.longitude_deg, here.absolute_altitude_m)):
             return
         lap = 2 * math.pi * radius / v
-        seen = []  # the distance from the centre every 2 s for a lap and a quarter
-        end = time.monotonic() + min(1.25 * lap, 90.0)
+        seen = []  # the distance from the centre every 2 s for two laps
+        end = time.monotonic() + min(2 * lap, 150.0)
         while time.monotonic() < end:
             seen.append(metres(await first(self.tel.subscribe_position()), centre))
             await asyncio.sleep(2.0)
         mode = await first(self.tel.subscribe_flight_mode())
-        held = seen[len(seen) // 5:]  # after the first quarter lap
-        ok = bool(held) and all(abs(r - radius) < 0.3 * radius for r in held)
+        # the second lap (the first enters it: a vehicle turning the other way in Hold
+        # reverses its turn within its turn-acceleration limit, as an airframe does)
+        held = seen[len(seen) // 2:]
+        ok = bool(held) and all(abs(r - radius) < 0.1 * radius for r in held)
         self.check("do_orbit", ok, f"mode {self._mode(mode)}: radius {radius:.0f} m, from the "
                    "centre every 2 s: " + " ".join(f"{r:.0f}" for r in seen) if seen
                    else f"no position; vehicle: {self.wire.since(mark)}")

@@ -514,8 +514,9 @@ def test_each_flavour_streams_what_its_autopilot_streams(flavour):
     velocity is as fast as the NED one."""
     wanted = {"ardupilot": {"RAW_IMU", "SCALED_PRESSURE", "WIND"},
               "px4": {"ATTITUDE_QUATERNION", "ALTITUDE", "HIGHRES_IMU", "ODOMETRY",
-                      "SCALED_PRESSURE", "WIND_COV"}}[flavour]
-    absent = {"ardupilot": {"ALTITUDE", "ODOMETRY", "WIND_COV", "HIGHRES_IMU"},
+                      "SCALED_PRESSURE", "WIND_COV", "DISTANCE_SENSOR"}}[flavour]
+    absent = {"ardupilot": {"ALTITUDE", "ODOMETRY", "WIND_COV", "HIGHRES_IMU",
+                            "DISTANCE_SENSOR"},
               "px4": {"WIND", "RAW_IMU"}}[flavour]
     base = port_base()
     with Sim("--port-base", str(base), "--vehicles", "U1", "--flavour", flavour,
@@ -538,3 +539,5 @@ def test_each_flavour_streams_what_its_autopilot_streams(flavour):
         assert abs(math.hypot(odo.vx, odo.vy, odo.vz)
                    - math.hypot(local.vx, local.vy, local.vz)) < 1.0
         assert odo.vx > 0.9 * math.hypot(odo.vx, odo.vy, odo.vz)  # flying nose first
+        rng = latest["DISTANCE_SENSOR"]  # paper flies 1,000 m up: beyond its 100 m
+        assert rng.current_distance == rng.max_distance + 1

@@ -89,6 +89,7 @@ ISA_T0, ISA_P0, ISA_LAPSE, GAS_R = 288.15, 101325.0, 0.0065, 287.053  # K, Pa, K
 # HIGHRES_IMU's fields_updated: accelerations and rates (bits 0-5), absolute and
 # differential pressure, pressure altitude and temperature (bits 9-12); no magnetometer
 HIGHRES_FIELDS = 0b1_1110_0011_1111
+RANGE_CM = (0, 10000)  # the rangefinder's span (SIH's: 0-100 m); beyond it, max + 1 cm
 
 
 def isa(amsl: float) -> tuple[float, float, float]:
@@ -150,7 +151,7 @@ WIND_INTERVAL = 1.0
 ON_ASKING = {mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, mavlink.MAVLINK_MSG_ID_ALTITUDE,
              mavlink.MAVLINK_MSG_ID_SCALED_IMU, mavlink.MAVLINK_MSG_ID_HIGHRES_IMU,
              mavlink.MAVLINK_MSG_ID_RAW_IMU, mavlink.MAVLINK_MSG_ID_SCALED_PRESSURE,
-             mavlink.MAVLINK_MSG_ID_ODOMETRY}
+             mavlink.MAVLINK_MSG_ID_ODOMETRY, mavlink.MAVLINK_MSG_ID_DISTANCE_SENSOR}
 # streamed unasked besides the common ones, as ArduPlane 4.7 SITL and PX4 1.16 SIH stream
 # them (here at a second or a quarter of one: theirs are 1 Hz and 10-50 Hz)
 FLAVOUR_INTERVALS = {
@@ -159,13 +160,15 @@ FLAVOUR_INTERVALS = {
     "px4": {mavlink.MAVLINK_MSG_ID_WIND_COV: 1.0,
             mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 0.25,
             mavlink.MAVLINK_MSG_ID_HIGHRES_IMU: 0.25, mavlink.MAVLINK_MSG_ID_ODOMETRY: 0.25,
-            mavlink.MAVLINK_MSG_ID_ALTITUDE: 1.0, mavlink.MAVLINK_MSG_ID_SCALED_PRESSURE: 1.0},
+            mavlink.MAVLINK_MSG_ID_ALTITUDE: 1.0, mavlink.MAVLINK_MSG_ID_SCALED_PRESSURE: 1.0,
+            mavlink.MAVLINK_MSG_ID_DISTANCE_SENSOR: 1.0},
 }
-# what each streams when asked (measured there): ArduPlane has no ALTITUDE, WIND_COV or
-# ODOMETRY; PX4 no WIND and no RAW_IMU
+# what each streams when asked (measured there): ArduPlane has no ALTITUDE, WIND_COV,
+# ODOMETRY or rangefinder (DISTANCE_SENSOR: SIH has one); PX4 no WIND and no RAW_IMU
 STREAMABLE = {
     "ardupilot": set(DEFAULT_INTERVALS) | {mavlink.MAVLINK_MSG_ID_WIND} | ON_ASKING - {
-        mavlink.MAVLINK_MSG_ID_ALTITUDE, mavlink.MAVLINK_MSG_ID_ODOMETRY},
+        mavlink.MAVLINK_MSG_ID_ALTITUDE, mavlink.MAVLINK_MSG_ID_ODOMETRY,
+        mavlink.MAVLINK_MSG_ID_DISTANCE_SENSOR},
     "px4": set(DEFAULT_INTERVALS) | {mavlink.MAVLINK_MSG_ID_WIND_COV} | ON_ASKING - {
         mavlink.MAVLINK_MSG_ID_RAW_IMU},
 }
@@ -1265,6 +1268,13 @@ class Autopilot:
         amsl = self.geo.to_geodetic(s.x[i], s.y[i], alt)[2]
         if msg_id == mavlink.MAVLINK_MSG_ID_ODOMETRY:
             return self._odometry(boot_ms, s, roll, yaw, wind)
+        if msg_id == mavlink.MAVLINK_MSG_ID_DISTANCE_SENSOR:  # SIH's downward rangefinder
+            agl = max(0.0, amsl - self.home_amsl)  # flat ground at home's altitude
+            slant = agl / max(math.cos(roll), 0.1)
+            return mavlink.MAVLink_distance_sensor_message(
+                boot_ms, RANGE_CM[0], RANGE_CM[1], min(round(slant * 100), RANGE_CM[1] + 1),
+                mavlink.MAV_DISTANCE_SENSOR_LASER, 0, mavlink.MAV_SENSOR_ROTATION_PITCH_270,
+                255)
         if msg_id == mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION:
             return mavlink.MAVLink_attitude_quaternion_message(
                 boot_ms, *quaternion(roll, 0.0, yaw), 0.0, 0.0, -w, [0.0] * 4)
