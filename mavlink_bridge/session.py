@@ -10,26 +10,12 @@ from dataclasses import dataclass, field
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from mavlink_bridge import steering
 from mavlink_bridge.channel import Channel, Message
-from mavlink_bridge.frames import heading_from_yaw, yaw_from_heading
+from mavlink_bridge.frames import heading_from_yaw
 from mavlink_bridge.setpoints import Encoder, Setpoint, Steer
 from planner import guidance
 from planner.geodesy import Geodetic
-from planner.model import Limits
-
-
-@dataclass(frozen=True)
-class GuidanceSettings:
-    """The ardupilot profile's outer loop: tracking gains, the vehicle's limits (its
-    speed band as the airspeeds it may be asked for, and its turn-rate bound; ``None``:
-    unbounded), the largest bank (rad), and the autopilot's heading-controller gain
-    (``GUIDED_P``, centidegrees of bank per radian of course error) to assume when the
-    vehicle does not report it."""
-
-    gains: guidance.TrackingGains = field(default_factory=guidance.TrackingGains)
-    limits: Limits | None = None
-    bank_max: float = math.radians(45.0)
-    heading_p: float = 5000.0
 
 
 @dataclass(frozen=True)
@@ -107,7 +93,7 @@ class VehicleSession:
         self.wind: tuple[float, float] | None = None  # estimated wind (m/s east, north)
         # "autopilot" once it reports its own (WIND, WIND_COV), else "estimated" by us
         self.wind_source = "estimated"
-        self.guidance = GuidanceSettings()
+        self.guidance = steering.GuidanceSettings()
         self.heard_wall: float | None = None  # wall time of the last valid message
         self.last_boot: float | None = None  # the latest time_boot_ms seen (s)
         self.fault: str | None = None  # a reboot or a jumped clock: the flight fails
@@ -181,40 +167,15 @@ class VehicleSession:
         self.stats.setpoints_sent += 1
 
     def steer(self, sp: Setpoint) -> Steer | None:
-        """Close the loop for an autopilot that takes no trajectory (ArduPlane GUIDED): the
-        tracking law's turn rate becomes a course ahead of the measured one by the error
-        that makes the autopilot's heading controller bank for that turn (its gain
-        ``GUIDED_P``, centidegrees of bank per radian); the ground speed becomes an
-        airspeed through the estimated wind."""
+        """The outer loop's course, airspeed and altitude for ``sp``, from the latest
+        telemetry (:mod:`mavlink_bridge.steering`); None before the first position."""
         st = self.state
         if st is None:
             return None
-        g = self.guidance
-        course = math.atan2(st.vy, st.vx) if st.speed > 3.0 else st.heading
-        # the state dead-reckoned from its telemetry time to the setpoint's
-        dt = min(max(sp.t - st.t, 0.0), 1.0)
-        x, y = st.x + st.vx * dt, st.y + st.vy * dt
-        if self.yaw_rate is not None:
-            course += self.yaw_rate * dt
-        cmd = guidance.track((sp.x, sp.y, sp.heading, sp.speed, sp.turn_rate), x, y, course,
-                             st.speed, g.gains)
-        wind = self.wind or (0.0, 0.0)
-        air = guidance.airspeed_for(cmd.ground_speed, course, wind)
-        turn = cmd.turn_rate
-        if g.limits is not None:  # within the vehicle's band and its turn bound there
-            air = min(max(air, g.limits.speed_min), g.limits.speed_max)
-            bound = float(g.limits.turn_bound(air))
-            turn = min(max(turn, -bound), bound)
-        bank = guidance.bank_for(turn, air)
-        bank = min(max(bank, -g.bank_max), g.bank_max)
-        p = self.params.get("GUIDED_P") or g.heading_p
-        target = course + math.degrees(bank) * 100.0 / p
-        compass = math.degrees(yaw_from_heading(target)) % 360.0
-        _, _, alt_amsl = self.geo.to_geodetic(sp.x, sp.y, sp.alt)
-        # asked for as the autopilot flies it: equivalent airspeed at its altitude
-        eas = air / float(guidance.eas2tas(self.amsl if self.amsl is not None else alt_amsl))
-        return Steer(compass, eas, alt_amsl,
-                     guidance.GRAVITY * math.tan(g.bank_max))
+        measured = steering.Measured(st.t, st.x, st.y, st.vx, st.vy, st.heading, st.speed,
+                                     self.yaw_rate, self.wind or (0.0, 0.0), self.amsl,
+                                     self.params.get("GUIDED_P"))
+        return steering.steer(sp, measured, self.guidance, self.geo)
 
     def handle(self, msg: Message, t: float, wall: float) -> None:
         """Take one message received at mission time ``t``."""

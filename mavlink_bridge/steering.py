@@ -1,0 +1,76 @@
+"""The outer loop for an autopilot that takes no trajectory (ArduPlane GUIDED): the
+bridge closes the loop itself, from the vehicle's telemetry, and asks for a course, an
+airspeed and an altitude (:class:`~mavlink_bridge.setpoints.Steer`)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from mavlink_bridge.frames import yaw_from_heading
+from mavlink_bridge.setpoints import Setpoint, Steer
+from planner import guidance
+from planner.geodesy import Geodetic
+from planner.model import GRAVITY, Limits
+
+
+@dataclass(frozen=True)
+class GuidanceSettings:
+    """Tracking gains, the vehicle's limits (its speed band as the airspeeds it may be
+    asked for, and its turn-rate bound; ``None``: unbounded), the largest bank (rad), and
+    the autopilot's heading-controller gain (``GUIDED_P``, centidegrees of bank per radian
+    of course error) to assume when the vehicle does not report it."""
+
+    gains: guidance.TrackingGains = field(default_factory=guidance.TrackingGains)
+    limits: Limits | None = None
+    bank_max: float = math.radians(45.0)
+    heading_p: float = 5000.0
+
+
+@dataclass(frozen=True)
+class Measured:
+    """What the loop closes on, from one vehicle's telemetry: its latest state (ENU m,
+    m/s, mission s), its yaw rate (rad/s, ENU; None: not reported), its wind estimate
+    (m/s east, north), its AMSL altitude (m) and its reported GUIDED_P (None: not)."""
+
+    t: float
+    x: float
+    y: float
+    vx: float
+    vy: float
+    heading: float
+    speed: float
+    yaw_rate: float | None
+    wind: tuple[float, float]
+    amsl: float | None
+    heading_p: float | None
+
+
+def steer(sp: Setpoint, m: Measured, g: GuidanceSettings, geo: Geodetic) -> Steer:
+    """The tracking law's turn rate becomes a course ahead of the measured one by the
+    error that makes the autopilot's heading controller bank for that turn (its gain
+    ``GUIDED_P``, centidegrees of bank per radian); the ground speed becomes an airspeed
+    through the estimated wind."""
+    course = math.atan2(m.vy, m.vx) if m.speed > 3.0 else m.heading
+    # the state dead-reckoned from its telemetry time to the setpoint's
+    dt = min(max(sp.t - m.t, 0.0), 1.0)
+    x, y = m.x + m.vx * dt, m.y + m.vy * dt
+    if m.yaw_rate is not None:
+        course += m.yaw_rate * dt
+    cmd = guidance.track((sp.x, sp.y, sp.heading, sp.speed, sp.turn_rate), x, y, course,
+                         m.speed, g.gains)
+    air = guidance.airspeed_for(cmd.ground_speed, course, m.wind)
+    turn = cmd.turn_rate
+    if g.limits is not None:  # within the vehicle's band and its turn bound there
+        air = min(max(air, g.limits.speed_min), g.limits.speed_max)
+        bound = float(g.limits.turn_bound(air))
+        turn = min(max(turn, -bound), bound)
+    bank = guidance.bank_for(turn, air)
+    bank = min(max(bank, -g.bank_max), g.bank_max)
+    p = m.heading_p or g.heading_p
+    target = course + math.degrees(bank) * 100.0 / p
+    compass = math.degrees(yaw_from_heading(target)) % 360.0
+    _, _, alt_amsl = geo.to_geodetic(sp.x, sp.y, sp.alt)
+    # asked for as the autopilot flies it: equivalent airspeed at its altitude
+    eas = air / float(guidance.eas2tas(m.amsl if m.amsl is not None else alt_amsl))
+    return Steer(compass, eas, alt_amsl, GRAVITY * math.tan(g.bank_max))
