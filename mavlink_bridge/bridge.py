@@ -422,6 +422,8 @@ class Bridge:
         n = len(self.sessions)
         t0 = self.clock.now()
         self.streaming = True
+        for s in self.sessions:
+            s.ch.probing = False  # the flight is under way: another sender is an impostor
         # the first round goes to everyone at once (the vehicles start on it, together);
         # after it, phases are staggered across the period (a real link's load spread; in
         # lockstep the simulator waits for the round, so one round a period is the least)

@@ -26,6 +26,9 @@ Address = tuple[str, int]
 HANDSHAKE_S = 2.0  # wall s after the lock: another sender answering the same commands is
 # a second vehicle on the system id (it got them too), not an impostor
 _COMMANDS = (mavlink.MAVLINK_MSG_ID_COMMAND_LONG, mavlink.MAVLINK_MSG_ID_COMMAND_INT)
+PROBE = mavlink.MAV_CMD_REQUEST_MESSAGE  # asked of a new sender before the flight ...
+PROBE_MESSAGE = mavlink.MAVLINK_MSG_ID_HEARTBEAT  # ... for its heartbeat (the bridge never
+# asks it otherwise): a vehicle answers it, a spoofer or a replay cannot
 
 
 class _MAVLink(mavlink.MAVLink):
@@ -104,9 +107,10 @@ class Channel:
     each), and dropped. On a signed link only verified frames count at all, and an
     acknowledgement completes the handshake only if it is signed after the command it
     answers: a replay or an unsigned frame is never the vehicle, nor a second sender. One
-    exception: another sender that answers the handshake's commands within
-    ``HANDSHAKE_S`` of the lock got them too: a second vehicle on the same system id,
-    kept in ``conflict``.
+    exception, while ``probing`` (before the flight): each new sender is asked for its
+    heartbeat (REQUEST_MESSAGE, sent to it alone), and one that answers it, or that
+    answers the handshake's commands within ``HANDSHAKE_S`` of the lock, is a vehicle: a
+    second one on the same system id, kept in ``conflict``.
     """
 
     def __init__(self, transport: Transport, sysid: int, compid: int,
@@ -127,6 +131,8 @@ class Channel:
         # commands sent before the lock -> the signing timestamp of their first sending
         self._asked: dict[int, int] = {}
         self.on_lock: Callable[[Address], None] | None = None
+        self.probing = True  # new senders are asked whether they are vehicles
+        self._probes: dict[Address, int] = {}  # address -> signing timestamp of its probe
         self._locked_wall = -float("inf")
         if key is not None:
             s = self.mav.signing
@@ -259,12 +265,29 @@ class Channel:
             return True
         if answers and time.monotonic() - self._locked_wall < HANDSHAKE_S:
             self.conflict = (self.source, addr)
+        elif name == "COMMAND_ACK" and m.command == PROBE and addr in self._probes and (
+                self.mav.signing.secret_key is None
+                or (m.signed_at is not None and m.signed_at >= self._probes[addr])):
+            self.conflict = (self.source, addr)  # it answered: a vehicle
+        elif self.probing and addr not in self._probes:
+            self._probe(addr)
         n = self.impostors.get(addr, 0)
         self.impostors[addr] = n + 1
         self.counters.impostor += 1
         if n == 0 and self.on_impostor is not None:
             self.on_impostor(addr)
         return False
+
+    def _probe(self, addr: Address) -> None:
+        """Ask ``addr`` alone for its heartbeat, as the vehicle's ground station."""
+        msg = mavlink.MAVLink_command_long_message(self.peer_sysid or 0, 1, PROBE, 0,
+                                                   PROBE_MESSAGE, 0, 0, 0, 0, 0, 0)
+        data = self.pack(msg)
+        self._probes[addr] = self.mav.signing.timestamp - 1  # the probe's own (signed)
+        if self.transport.send_to(data, addr):
+            self.counters.sent += 1
+        if self.tap is not None:
+            self.tap("out", data)
 
     def _reset_parser(self) -> None:
         m = self.mav

@@ -39,6 +39,9 @@ class Transport(Protocol):
     def lock(self, addr: tuple[str, int]) -> None:
         """The vehicle is at ``addr``: a listening endpoint sends there only, from now on."""
 
+    def send_to(self, data: bytes, addr: tuple[str, int]) -> bool:
+        """``data`` to ``addr`` only (a probe of another sender)."""
+
     def fileno(self) -> int: ...
 
     def close(self) -> None: ...
@@ -161,13 +164,13 @@ class UdpTransport:
 
     def send(self, data: bytes) -> bool:
         if self.locked or len(self._candidates) < 2:
-            return self._send_to(data, self.peer)
+            return self.send_to(data, self.peer)
         sent = False
         for addr in self._candidates:
-            sent = self._send_to(data, addr) or sent
+            sent = self.send_to(data, addr) or sent
         return sent
 
-    def _send_to(self, data: bytes, addr: tuple[str, int] | None) -> bool:
+    def send_to(self, data: bytes, addr: tuple[str, int] | None) -> bool:
         if addr is None:
             self.dropped += 1
             return False
@@ -261,6 +264,9 @@ class TcpTransport:
     def lock(self, addr: tuple[str, int]) -> None:
         pass
 
+    def send_to(self, data: bytes, addr: tuple[str, int]) -> bool:
+        return self.send(data)  # one peer
+
     def fileno(self) -> int:
         return self.sock.fileno()
 
@@ -297,6 +303,9 @@ class MemoryTransport:
 
     def lock(self, addr: tuple[str, int]) -> None:
         pass
+
+    def send_to(self, data: bytes, addr: tuple[str, int]) -> bool:
+        return self.send(data)  # one peer
 
     def fileno(self) -> int:
         raise OSError("a memory transport has no file descriptor")

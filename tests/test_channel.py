@@ -215,6 +215,7 @@ def test_the_first_sender_to_answer_the_handshake_is_the_vehicle_and_others_are_
     import time
 
     time.sleep(0.01)
+    ch.probing = False  # the flight is under way: nobody is asked any more
     for _ in range(3):
         other.send(heartbeat())
     vehicle.send(heartbeat())
@@ -260,4 +261,39 @@ def test_a_replay_on_a_signed_link_is_never_a_sender():
     assert [m.get_type() for m in _drain(ch)] == ["HEARTBEAT"]
     assert ch.counters.bad_signature == 2 and ch.impostors == {}
     for c in (ch, vehicle, replayer):
+        c.close()
+
+
+def test_a_sender_that_answers_the_probe_is_a_second_vehicle_a_silent_one_an_impostor():
+    """A sender heard only after the lock, before the flight, is asked for its heartbeat
+    (REQUEST_MESSAGE to it alone): a vehicle answers (a second vehicle on the id), a
+    spoofer does not (an impostor); once the flight is under way nobody is asked."""
+    ch, vehicle, late = _udp_link()
+    vehicle.send(heartbeat())
+    _drain(ch)
+    ch.send(_command())
+    _drain(vehicle)
+    vehicle.send(_ack())
+    _drain(ch)
+    late.send(heartbeat())
+    _drain(ch, 1)
+    probe = _drain(late)
+    assert [m.get_type() for m in probe] == ["COMMAND_LONG"]
+    assert probe[0].command == mavlink.MAV_CMD_REQUEST_MESSAGE and probe[0].param1 == 0
+    assert not _drain(vehicle, 1) and ch.conflict is None  # asked of it alone
+    late.send(mavlink.MAVLink_command_ack_message(mavlink.MAV_CMD_REQUEST_MESSAGE, 0, 0, 0,
+                                                  255, 190))
+    _drain(ch, 1)
+    assert ch.conflict == (vehicle.transport.local_address, late.transport.local_address)
+    ch2, vehicle2, spoofer = _udp_link()
+    vehicle2.send(heartbeat())
+    _drain(ch2)
+    ch2.send(_command())
+    vehicle2.send(_ack())
+    _drain(ch2)
+    ch2.probing = False  # streaming
+    spoofer.send(heartbeat())
+    _drain(ch2, 1)
+    assert not _drain(spoofer, 1) and ch2.impostors and ch2.conflict is None
+    for c in (ch, vehicle, late, ch2, vehicle2, spoofer):
         c.close()
