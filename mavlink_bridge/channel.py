@@ -247,12 +247,8 @@ class Channel:
     def _from_vehicle(self, m: Message, name: str, addr: Address) -> bool:
         """Whether a valid frame claiming the peer's system id, from ``addr``, is the
         vehicle's (see the class docstring); an impostor's is counted."""
-        answers = name == "COMMAND_ACK" and m.command in self._asked and (
-            # signed: an answer is not older than its question (a system raises its
-            # signing clock to every verified timestamp: the vehicle's ACK is dated after
-            # our command; a replayed one was signed before it existed)
-            self.mav.signing.secret_key is None
-            or (m.signed_at is not None and m.signed_at >= self._asked[m.command]))
+        answers = name == "COMMAND_ACK" and m.command in self._asked \
+            and self._after(m, self._asked[m.command])
         if self.source is None:
             self.transport.offer(addr)
             if answers:  # the handshake: it got a command, and answered
@@ -265,9 +261,8 @@ class Channel:
             return True
         if answers and time.monotonic() - self._locked_wall < HANDSHAKE_S:
             self.conflict = (self.source, addr)
-        elif name == "COMMAND_ACK" and m.command == PROBE and addr in self._probes and (
-                self.mav.signing.secret_key is None
-                or (m.signed_at is not None and m.signed_at >= self._probes[addr])):
+        elif name == "COMMAND_ACK" and m.command == PROBE and addr in self._probes \
+                and self._after(m, self._probes[addr]):
             self.conflict = (self.source, addr)  # it answered: a vehicle
         elif self.probing and addr not in self._probes:
             self._probe(addr)
@@ -277,6 +272,14 @@ class Channel:
         if n == 0 and self.on_impostor is not None:
             self.on_impostor(addr)
         return False
+
+    def _after(self, answer: Message, asked: int) -> bool:
+        """Whether ``answer`` can answer a question signed at ``asked``: always on an
+        unsigned link; signed, it is not older than its question (a system raises its
+        signing clock to every verified timestamp, so the vehicle's answer is dated after
+        our question; a replayed one was signed before the question existed)."""
+        return self.mav.signing.secret_key is None or (
+            answer.signed_at is not None and answer.signed_at >= asked)
 
     def _probe(self, addr: Address) -> None:
         """Ask ``addr`` alone for its heartbeat, as the vehicle's ground station."""
