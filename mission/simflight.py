@@ -73,7 +73,7 @@ def fly(missions: Sequence[Mission], plans: Sequence[Plan], noise: float = 0.0,
     configs = [sim_config(m) for m in missions]
     vehicles = [v for c in configs for v in c.vehicles]
     arr = lambda name: np.array([getattr(v, name) for v in vehicles], float)  # noqa: E731
-    state = V.VehicleState(arr("x"), arr("y"), arr("heading"), arr("speed"),
+    state = V.FleetState(arr("x"), arr("y"), arr("heading"), arr("speed"),
                            arr("turn_rate"), arr("alt"))
     limits = V.VehicleLimits(arr("v_min"), arr("v_max"), arr("w_max"), arr("r_min"),
                              arr("f_max"), arr("decel"), arr("tau_max"), arr("g_tan_bank"))
@@ -101,7 +101,7 @@ def fly(missions: Sequence[Mission], plans: Sequence[Plan], noise: float = 0.0,
     radars = np.concatenate([p.problem.radars for p in plans])  # (N, 2)
     owner = np.repeat(np.arange(len(missions)), sizes)
     same = len(set(sizes)) == 1
-    cmd = V.Command.idle(len(vehicles), state.alt)
+    cmd = V.FleetCommand.idle(len(vehicles), state.alt)
     cmd.mode[:] = V.TRACK
     rng = np.random.default_rng(seed)
     tracking = np.zeros(len(vehicles))

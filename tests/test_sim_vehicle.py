@@ -17,7 +17,7 @@ def fleet(n: int = 4):
     cfg = sim_config(load("paper"))
     vs = cfg.vehicles[:n]
     arr = lambda k: np.array([getattr(v, k) for v in vs], float)  # noqa: E731
-    state = V.VehicleState(arr("x"), arr("y"), arr("heading"), arr("speed"),
+    state = V.FleetState(arr("x"), arr("y"), arr("heading"), arr("speed"),
                            arr("turn_rate"), arr("alt"))
     lim = V.VehicleLimits(arr("v_min"), arr("v_max"), arr("w_max"), arr("r_min"),
                           arr("f_max"), arr("decel"), arr("tau_max"))
@@ -29,7 +29,7 @@ def fleet(n: int = 4):
 def test_limits_hold_under_any_command(seed):
     rng = np.random.default_rng(seed)
     s, lim = fleet()
-    cmd = V.Command.idle(4, s.alt)
+    cmd = V.FleetCommand.idle(4, s.alt)
     dt = 0.02
     for k in range(500):
         if k % 50 == 0:  # a new random command every second
@@ -52,7 +52,7 @@ def test_limits_hold_under_any_command(seed):
 
 def test_hold_does_not_move():
     s, lim = fleet()
-    cmd = V.Command.idle(4, s.alt)
+    cmd = V.FleetCommand.idle(4, s.alt)
     new = V.step(s, cmd, lim, 0.0, 0.5)
     np.testing.assert_array_equal(new.x, s.x)
     np.testing.assert_array_equal(new.th, s.th)
@@ -71,7 +71,7 @@ def test_tracks_the_paper_plan_within_a_metre_or_two(wind):
     s.v[:] = [v.speed for v in cfg.vehicles]
     s.w[:] = [v.turn_rate for v in cfg.vehicles]
     air = V.Wind(*wind)
-    cmd = V.Command.idle(4, s.alt)
+    cmd = V.FleetCommand.idle(4, s.alt)
     cmd.mode[:] = V.TRACK
     dt, t, worst = 0.02, 0.0, 0.0
     for k in range(int(plan.t_end / dt) - 1):
@@ -91,7 +91,7 @@ def test_tracks_the_paper_plan_within_a_metre_or_two(wind):
 def test_loiter_settles_on_its_circle(wind):
     """On its circle over the ground, in wind too (it crabs, not drifts downwind)."""
     s, lim = fleet(1)
-    cmd = V.Command.idle(1, s.alt)
+    cmd = V.FleetCommand.idle(1, s.alt)
     cmd.mode[:] = V.LOITER
     cmd.cx[:], cmd.cy[:], cmd.radius[:], cmd.turn[:] = s.x + 2500, s.y, 1800.0, 1.0
     dist = []
@@ -112,8 +112,8 @@ def test_a_tight_orbit_settles_whatever_the_entry(heading, turn_rate, speed):
     v = sim_config(load("plane")).vehicles[0]
     lim = V.VehicleLimits(*(np.array([getattr(v, n)]) for n in (
         "v_min", "v_max", "w_max", "r_min", "f_max", "decel", "tau_max", "g_tan_bank")))
-    s = V.VehicleState(*(np.array([a]) for a in (0.0, 0.0, heading, speed, turn_rate, 100.0)))
-    cmd = V.Command.idle(1, s.alt)
+    s = V.FleetState(*(np.array([a]) for a in (0.0, 0.0, heading, speed, turn_rate, 100.0)))
+    cmd = V.FleetCommand.idle(1, s.alt)
     cmd.mode[:] = V.LOITER
     cmd.cx[:], cmd.cy[:], cmd.radius[:], cmd.turn[:] = 0.0, -150.0, 150.0, -1.0
     dist = []
@@ -125,7 +125,7 @@ def test_a_tight_orbit_settles_whatever_the_entry(heading, turn_rate, speed):
 
 def test_wind_drifts_the_ground_track():
     s, lim = fleet(1)
-    cmd = V.Command.idle(1, s.alt)
+    cmd = V.FleetCommand.idle(1, s.alt)
     cmd.mode[:] = V.STRAIGHT
     wind = V.Wind(east=5.0, north=-3.0)
     calm = s
@@ -165,3 +165,17 @@ def test_position_noise_has_its_sigma_and_its_seed():
     np.testing.assert_array_equal(a, b)
     assert not np.array_equal(a, c)
     assert np.all(np.abs(a.std(axis=0) - 2.0) < 0.3) and np.all(np.abs(a.mean(axis=0)) < 0.4)
+
+
+def test_the_cli_offers_every_flavour_and_each_flavour_names_every_mode_it_boots_in():
+    """`phantom sim --flavour` lists the flavours without loading pymavlink; the list is
+    the simulator's own, and each flavour's boot, take-off, return and auto modes are
+    modes it accepts."""
+    from mavlink_bridge.sim import flavours
+    from mission.cli.flying import FLAVOURS
+
+    assert tuple(flavours.FLAVOURS) == FLAVOURS
+    for f in flavours.FLAVOURS.values():
+        for mode in (f.boot_mode, f.takeoff_mode, f.rtl_mode, f.auto_mode, f.reposition_mode):
+            assert f.mode_ok(mode), (f.name, mode)
+        assert not f.guided(f.boot_mode)

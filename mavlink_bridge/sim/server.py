@@ -23,6 +23,7 @@ from mavlink_bridge.channel import Channel, signing_key
 from mavlink_bridge.clock import Clock, SteppedClock
 from mavlink_bridge.link import UdpTransport
 from mavlink_bridge.lockstep import RESEND, SimLockstep
+from mavlink_bridge.sim import flavours
 from mavlink_bridge.sim import vehicle as V
 from mavlink_bridge.sim.autopilot import Autopilot
 from planner.geodesy import Geodetic
@@ -93,16 +94,17 @@ class Simulator:
         self.clock = SteppedClock(c.speedup) if c.lockstep else Clock(c.speedup)
         self.geo = Geodetic(*c.origin)
         arr = lambda name: np.array([getattr(v, name) for v in vs], float)  # noqa: E731
-        self.state = V.VehicleState(arr("x"), arr("y"), arr("heading"), arr("speed"),
+        self.state = V.FleetState(arr("x"), arr("y"), arr("heading"), arr("speed"),
                                     arr("turn_rate"), arr("alt"), ~arr("on_ground").astype(bool))
         self.limits = V.VehicleLimits(arr("v_min"), arr("v_max"), arr("w_max"), arr("r_min"),
                                       arr("f_max"), arr("decel"), arr("tau_max"),
                                       arr("g_tan_bank"))
-        self.cmd = V.Command.idle(len(vs), self.state.alt)
+        self.cmd = V.FleetCommand.idle(len(vs), self.state.alt)
         self.wind = V.Wind(*c.wind, noise=c.noise, rng=np.random.default_rng(c.seed),
                            layers=np.array(c.wind_layers, float) if c.wind_layers else None)
         key = signing_key(c.signing) if c.signing else None
         self.autopilots: list[Autopilot] = []
+        flavour = flavours.get(c.flavour)
         for i, v in enumerate(vs):
             ch = Channel(UdpTransport(v.url, v.local_port), v.sysid, AUTOPILOT_COMPID, key)
             # home: where it stands (a ground start), or the ground below where it booted
@@ -110,9 +112,9 @@ class Simulator:
             home = (v.x, v.y, v.alt if v.on_ground else 0.0)
             # the autopilot's bank limit: the airframe's, else the flavour's default
             bank = (math.degrees(math.atan(v.g_tan_bank / V.GRAVITY)) if math.isfinite(
-                v.g_tan_bank) else 45.0 if c.flavour == "ardupilot" else 50.0)
+                v.g_tan_bank) else flavour.bank_default)
             self.autopilots.append(Autopilot(
-                i, v.id, v.sysid, ch, self.geo, c.gcs_sysid, c.flavour, home,
+                i, v.id, v.sysid, ch, self.geo, c.gcs_sysid, flavour, home,
                 c.timeout, 1.2 * v.r_min, takeoff_alt=c.takeoff_alt, ready_after=c.ready_after,
                 refuse_arm=c.refuse_arm,
                 airspeeds=(v.v_min, 0.5 * (v.v_min + v.v_max), v.v_max), bank_max=bank))

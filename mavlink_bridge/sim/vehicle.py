@@ -34,7 +34,7 @@ GUIDED_P = 50.0  # COURSE: degrees of bank per radian of course error (ArduPlane
 
 
 @dataclass
-class VehicleState:
+class FleetState:
     """Positions (m), heading (rad), speed (m/s), turn rate (rad/s), altitude (m above
     the mission origin), all (N,)."""
 
@@ -50,8 +50,8 @@ class VehicleState:
         if self.airborne is None:
             self.airborne = np.ones(self.x.shape, bool)
 
-    def copy(self) -> VehicleState:
-        return VehicleState(*(a.copy() for a in (self.x, self.y, self.th, self.v, self.w,
+    def copy(self) -> FleetState:
+        return FleetState(*(a.copy() for a in (self.x, self.y, self.th, self.v, self.w,
                                                  self.alt, self.airborne)))
 
 
@@ -75,7 +75,7 @@ class VehicleLimits:
 
 
 @dataclass
-class Command:
+class FleetCommand:
     """What each vehicle is asked to do, (N,) arrays.
 
     TRACK: reference ``(px, py)`` at ``t_ref`` moving at ``(vx, vy)``, turning at ``w_ref``,
@@ -103,7 +103,7 @@ class Command:
     accel: np.ndarray  # COURSE: lateral acceleration limit, m/s^2
 
     @classmethod
-    def idle(cls, n: int, alt: np.ndarray) -> Command:
+    def idle(cls, n: int, alt: np.ndarray) -> FleetCommand:
         z = np.zeros(n)
         return cls(np.full(n, HOLD), z.copy(), z.copy(), z.copy(), z.copy(), z.copy(),
                    z.copy(), alt.copy(), z.copy(), z.copy(), z.copy(), np.ones(n), np.ones(n),
@@ -143,7 +143,7 @@ def _air_heading(course: np.ndarray, v: np.ndarray, we: float, wn: float) -> np.
     return course - np.arcsin(_clip(cross / np.maximum(v, 1e-6), -1.0, 1.0))
 
 
-def reference_at(cmd: Command, t: float) -> tuple[np.ndarray, ...]:
+def reference_at(cmd: FleetCommand, t: float) -> tuple[np.ndarray, ...]:
     """The TRACK reference extrapolated to ``t``: position, heading and speed (N,)."""
     tau = t - cmd.t_ref
     speed = np.hypot(cmd.vx, cmd.vy)
@@ -153,8 +153,8 @@ def reference_at(cmd: Command, t: float) -> tuple[np.ndarray, ...]:
             th0 + cmd.w_ref * tau, speed)
 
 
-def step(s: VehicleState, cmd: Command, lim: VehicleLimits, t: float, dt: float,
-         wind: Wind | None = None, origin_amsl: float = 0.0) -> VehicleState:
+def step(s: FleetState, cmd: FleetCommand, lim: VehicleLimits, t: float, dt: float,
+         wind: Wind | None = None, origin_amsl: float = 0.0) -> FleetState:
     """Advance every vehicle by ``dt`` from time ``t``; HOLD vehicles do not move.
     Commanded speeds (``cmd.speed``) are equivalent airspeeds, as an autopilot takes them:
     flown as true airspeed at the vehicle's altitude (``origin_amsl`` + ``alt``)."""
@@ -239,6 +239,6 @@ def step(s: VehicleState, cmd: Command, lim: VehicleLimits, t: float, dt: float,
     alt_target = np.where((mode == HOLD) | ~lift, s.alt, cmd.alt_ref)
     alt = s.alt + _clip(alt_target - s.alt, -CLIMB_RATE * dt, CLIMB_RATE * dt)
     moving = (mode != HOLD) & (airborne | rolling)
-    return VehicleState(
+    return FleetState(
         np.where(moving, x, s.x), np.where(moving, y, s.y), np.where(moving, th, s.th),
         np.where(moving, v, s.v), np.where(moving, w, s.w), alt, lift)

@@ -28,6 +28,10 @@ from mission.cli.common import (
 from mission.errors import shown
 from mission.model import Mission
 
+# the built-in simulator's flavours (mavlink_bridge.sim.flavours.FLAVOURS, not imported here:
+# the parser must not load pymavlink)
+FLAVOURS = ("ardupilot", "px4")
+
 
 def _sitl_args(p: argparse.ArgumentParser, demo: bool = False) -> None:
     p.add_argument("--arduplane", metavar="PATH", required=False,
@@ -319,7 +323,7 @@ def add_parsers(sub) -> None:
     sim.add_argument("--speedup", type=float, default=1.0, metavar="S",
                      help="simulated seconds per wall second (default 1)")
     sim.add_argument("--vehicles", metavar="IDS", help="comma-separated UAV ids (default all)")
-    sim.add_argument("--flavour", choices=("ardupilot", "px4"), default="ardupilot",
+    sim.add_argument("--flavour", choices=FLAVOURS, default="ardupilot",
                      help="heartbeat autopilot and mode numbering (default ardupilot)")
     _signing_args(sim)
     sim.add_argument("--gcs-sysid", type=int, metavar="N", help="obey commands from "
