@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -13,6 +12,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from mavlink_bridge import steering
 from mavlink_bridge.channel import Channel, Message
 from mavlink_bridge.frames import heading_from_yaw
+from mavlink_bridge.linkclock import LinkClock
 from mavlink_bridge.setpoints import Encoder, Setpoint, Steer
 from planner import guidance
 from planner.geodesy import Geodetic
@@ -51,12 +51,6 @@ MessageTap = Callable[["VehicleSession", str, str, dict], None]
 
 
 _BEFORE_LOCK = frozenset(("HEARTBEAT", "COMMAND_ACK"))  # taken from every candidate
-REBOOT_BACK = 1.0  # s: time_boot_ms going back this far is a reboot (not reordering)
-CLOCK_JUMP = 1.0  # s: a clock offset this far below the one believed is a jump
-RATE_WINDOW = 1.5  # mission s of dated messages before the clocks' rates are compared
-RATE_BAND = (0.5, 2.0)  # the vehicle's clock rate / the mission's, outside: a fault
-MAX_RTT = 10.0  # wall s: a longer "round trip" is not one
-SYNC_PENDING = 32  # TIMESYNC requests remembered while unanswered
 
 
 class VehicleSession:
@@ -82,7 +76,7 @@ class VehicleSession:
         self.state: VehicleState | None = None
         self.airspeed: float | None = None
         self.yaw_rate: float | None = None
-        self.offset: float | None = None  # mission time - vehicle boot time (s)
+        self.clock = LinkClock()  # the vehicle's clock, the link's delay, their faults
         self.stats = SessionStats()
         self.rel_alt: float | None = None  # m above home (GLOBAL_POSITION_INT)
         self.amsl: float | None = None  # m above mean sea level (GLOBAL_POSITION_INT)
@@ -95,29 +89,17 @@ class VehicleSession:
         self.wind_source = "estimated"
         self.guidance = steering.GuidanceSettings()
         self.heard_wall: float | None = None  # wall time of the last valid message
-        self.last_boot: float | None = None  # the latest time_boot_ms seen (s)
-        self.fault: str | None = None  # a reboot or a jumped clock: the flight fails
         self.signed_seen = False
-        self._rate_ref: tuple[float, float] | None = None  # (mission t, boot) first seen
-        self._rate_checked = False
-        self.speedup = 1.0  # mission seconds per wall second (the bridge sets it)
-        self.rtt: float | None = None  # the least command round trip (wall s)
-        self._cmd_sent: dict[int, float | None] = {}  # command -> wall time it went out
-        self._sync_sent: dict[int, float] = {}  # unanswered TIMESYNC: ts1 -> wall sent
-        self.uplink: float | None = None  # least (vehicle clock - mission time), TIMESYNC
-        self.wall: Callable[[], float] = time.monotonic  # the bridge's clock's wall time
 
     @property
     def one_way(self) -> float:
-        """The link's one-way delay in mission seconds. With TIMESYNC answers: half the
-        sum of the least uplink offset (vehicle clock - mission time, from TIMESYNC) and
-        the least downlink offset (mission time - vehicle clock, from every dated
-        message): the least delay each way, each taken over its own samples, the clock
-        difference cancelling. Else half the least round trip of a command and its
-        acknowledgement; 0 until either is measured."""
-        if self.uplink is not None and self.offset is not None:
-            return max(0.0, 0.5 * (self.uplink + self.offset))
-        return 0.0 if self.rtt is None else 0.5 * self.rtt * self.speedup
+        """The link's one-way delay in mission seconds (:attr:`LinkClock.one_way`)."""
+        return self.clock.one_way
+
+    @property
+    def fault(self) -> str | None:
+        """A reboot, a jumped clock or another speed-up: the flight fails."""
+        return self.clock.fault
 
     @property
     def url(self) -> str:
@@ -131,10 +113,8 @@ class VehicleSession:
         """The handshake found the vehicle: what every candidate sent before it (a replay,
         a spoofer) may have set the clock estimates and the state; they start again from
         the vehicle's own messages."""
-        self.offset = self.uplink = self.rtt = self.last_boot = None
+        self.clock.reset()
         self.state = None
-        self._rate_ref, self._rate_checked = None, False
-        self._sync_sent.clear()
 
     def _impostor(self, addr: tuple[str, int]) -> None:
         source = f"{addr[0]}:{addr[1]}"
@@ -152,9 +132,7 @@ class VehicleSession:
     def send(self, msg: Message) -> bytes:
         if msg.get_type() in ("COMMAND_LONG", "COMMAND_INT"):
             self.stats.commands_sent += 1
-            # a command sent again makes its acknowledgement's round trip ambiguous
-            c = msg.command
-            self._cmd_sent[c] = None if c in self._cmd_sent else self.wall()
+            self.clock.command_sent(msg.command)
         data = self.ch.send(msg)
         if self.on_message is not None:
             self.on_message(self, "out", msg.get_type(), msg.to_dict())
@@ -191,9 +169,12 @@ class VehicleSession:
         if getattr(msg.get_header(), "incompat_flags", 0) & mavlink.MAVLINK_IFLAG_SIGNED:
             self.signed_seen = True  # the vehicle signs (verified or not, if we have no key)
         boot_ms = getattr(msg, "time_boot_ms", None)
-        if boot_ms is not None and msg.get_srcComponent() == 1 \
-                and not self._check_boot(boot_ms * 1e-3, t):
-            return  # from before a reboot's detection, or a jumped clock: not believed
+        if boot_ms is not None and msg.get_srcComponent() == 1:
+            believed, fault = self.clock.believe(boot_ms * 1e-3, t)
+            if fault is not None:
+                self.event("error", fault)
+            if not believed:
+                return  # from before a reboot's detection, or a jumped clock
         if name == "HEARTBEAT":
             if msg.get_srcComponent() != 1 and self.heartbeat_t is not None:
                 return
@@ -217,19 +198,12 @@ class VehicleSession:
             self.custom_mode, self.armed, self.autopilot = msg.custom_mode, armed, msg.autopilot
             self.mode = mode
         elif name == "GLOBAL_POSITION_INT":
-            boot = msg.time_boot_ms * 1e-3
-            sample = t - boot
-            if self.offset is None or sample < self.offset:
-                self.offset = sample  # least latency seen: the best clock estimate
-            assert self.offset is not None
+            when = self.clock.dated(msg.time_boot_ms * 1e-3, t)
             x, y, up = self.geo.to_enu(msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3)
             vx, vy = msg.vy * 0.01, msg.vx * 0.01  # NED cm/s to ENU m/s
             heading = (heading_from_yaw(math.radians(msg.hdg * 0.01)) if msg.hdg != 65535
                        else math.atan2(vy, vx))
-            # the least offset still holds the least downlink delay: take off the link's
-            # one-way delay (:attr:`one_way`) to date the position when it was
-            self.state = VehicleState(boot + self.offset - self.one_way, x, y, up, heading,
-                                      math.hypot(vx, vy), vx, vy)
+            self.state = VehicleState(when, x, y, up, heading, math.hypot(vx, vy), vx, vy)
             self.rel_alt = msg.relative_alt * 1e-3
             self.amsl = msg.alt * 1e-3
             if self.on_state is not None:
@@ -265,19 +239,9 @@ class VehicleSession:
         elif name == "ATTITUDE":
             self.yaw_rate = -msg.yawspeed  # NED yaw rate to ENU turn rate
         elif name == "TIMESYNC":
-            # an answer to ours: tc1 is the vehicle's time, ts1 our send time echoed
-            sent = self._sync_sent.pop(msg.ts1, None) if msg.tc1 != 0 else None
-            if sent is not None:
-                self._round_trip(wall - sent)
-                # the uplink's offset: the vehicle's clock when our request arrived, less
-                # the mission time when it left (its least: plus the least uplink delay)
-                up = msg.tc1 * 1e-9 - (t - (wall - sent) * self.speedup)
-                if self.uplink is None or up < self.uplink:
-                    self.uplink = up
+            self.clock.timesync_answered(msg.tc1, msg.ts1, t, wall)
         elif name == "COMMAND_ACK":
-            sent = self._cmd_sent.pop(msg.command, None)
-            if sent is not None:
-                self._round_trip(wall - sent)
+            self.clock.command_acked(msg.command, wall)
             self.stats.acks[msg.command] = msg.result
             if msg.result == mavlink.MAV_RESULT_ACCEPTED:
                 self.stats.commands_acked += 1
@@ -305,58 +269,11 @@ class VehicleSession:
             self.wind = (self.wind[0] + a * (we - self.wind[0]),
                          self.wind[1] + a * (wn - self.wind[1]))
 
-    def _round_trip(self, rtt: float) -> None:
-        if 0.0 <= rtt < MAX_RTT:
-            self.rtt = rtt if self.rtt is None else min(self.rtt, rtt)
-
     def send_timesync(self, ts1: int) -> None:
         """A TIMESYNC request (tc1 = 0; ``ts1``: the bridge's clock in ns, on the same
-        base as its setpoints' ``time_boot_ms``); the answer gives a round trip. At most
-        ``SYNC_PENDING`` are outstanding (the oldest unanswered is forgotten)."""
-        if len(self._sync_sent) >= SYNC_PENDING:
-            del self._sync_sent[next(iter(self._sync_sent))]
-        self._sync_sent[ts1] = self.wall()
+        base as its setpoints' ``time_boot_ms``); the answer gives a round trip."""
+        self.clock.timesync_sent(ts1)
         self.send(mavlink.MAVLink_timesync_message(0, ts1))
-
-    def _check_boot(self, boot: float, t: float) -> bool:
-        """Watch the vehicle's ``time_boot_ms`` (``boot`` s, received at mission time
-        ``t``): going back by more than ``REBOOT_BACK`` is a reboot; an offset from the
-        mission clock ``CLOCK_JUMP`` below the one believed so far (the vehicle's clock
-        ran ahead of the link) is a jumped clock. Either is a fault (an event and
-        ``fault`` set; the flight fails): the vehicle's state and clock are no longer
-        those of the mission. Returns whether the message can be believed."""
-        if self.fault is not None:
-            return False
-        last = self.last_boot
-        if last is not None and boot < last - REBOOT_BACK:
-            self.fault = (f"rebooted (time_boot_ms went back from {last:.1f} s to "
-                          f"{boot:.1f} s)")
-        elif self.offset is not None and t - boot < self.offset - CLOCK_JUMP:
-            self.fault = (f"clock jumped {self.offset - (t - boot):.1f} s ahead "
-                          "(time_boot_ms no longer matches the link)")
-        if self.fault is None:
-            self._check_rate(boot, t)
-        if self.fault is not None:
-            self.event("error", self.fault)
-            return False
-        self.last_boot = boot if last is None else max(last, boot)
-        return True
-
-    def _check_rate(self, boot: float, t: float) -> None:
-        """Once, ``RATE_WINDOW`` mission seconds after the first dated message: the
-        vehicle's clock against the mission's. Outside ``RATE_BAND`` they run at different
-        speed-ups (a simulator started at another --speedup): a fault."""
-        if self._rate_ref is None:
-            self._rate_ref = (t, boot)
-            return
-        t0, b0 = self._rate_ref
-        if self._rate_checked or t - t0 < RATE_WINDOW:
-            return
-        self._rate_checked = True
-        ratio = (boot - b0) / (t - t0)
-        if not RATE_BAND[0] <= ratio <= RATE_BAND[1]:
-            self.fault = (f"clock runs at {ratio:.2f}x the mission's: is it at another "
-                          f"--speedup than this flight ({self.speedup:g})?")
 
     def refusal_summary(self) -> list[str]:
         """One line per kind of refused command: command, result, how often."""
@@ -377,12 +294,7 @@ class VehicleSession:
 
     def shift_clock(self, jump: float) -> None:
         """The mission clock jumped by ``jump`` seconds: move every time estimate along."""
-        if self.offset is not None:
-            self.offset += jump
-        if self.uplink is not None:
-            self.uplink -= jump
-        if self._rate_ref is not None:
-            self._rate_ref = (self._rate_ref[0] + jump, self._rate_ref[1])
+        self.clock.shift(jump)
         if self.heartbeat_t is not None:
             self.heartbeat_t += jump
         self.state = None  # positions from before the mission are not part of it

@@ -1,0 +1,144 @@
+"""One vehicle's clock as the bridge estimates it from its link: the offset between the
+vehicle's ``time_boot_ms`` and the mission clock, the one-way delay (TIMESYNC, or command
+round trips), and the faults of that clock (a reboot, a jump, another speed-up).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+
+REBOOT_BACK = 1.0  # s: time_boot_ms going back this far is a reboot (not reordering)
+CLOCK_JUMP = 1.0  # s: a clock offset this far below the one believed is a jump
+RATE_WINDOW = 1.5  # mission s of dated messages before the clocks' rates are compared
+RATE_BAND = (0.5, 2.0)  # the vehicle's clock rate / the mission's, outside: a fault
+MAX_RTT = 10.0  # wall s: a longer "round trip" is not one
+SYNC_PENDING = 32  # TIMESYNC requests remembered while unanswered
+
+
+class LinkClock:
+    """The vehicle's clock against the mission's (``wall``: the bridge's clock's wall
+    time; ``speedup``: mission seconds per wall second, set by the bridge)."""
+
+    def __init__(self) -> None:
+        self.offset: float | None = None  # least (mission time - vehicle boot time), s
+        self.uplink: float | None = None  # least (vehicle clock - mission time), TIMESYNC
+        self.rtt: float | None = None  # the least command round trip (wall s)
+        self.last_boot: float | None = None  # the latest time_boot_ms seen (s)
+        self.fault: str | None = None  # a reboot or a jumped clock: the flight fails
+        self.speedup = 1.0
+        self.wall: Callable[[], float] = time.monotonic
+        self._rate_ref: tuple[float, float] | None = None  # (mission t, boot) first seen
+        self._rate_checked = False
+        self._cmd_sent: dict[int, float | None] = {}  # command -> wall time it went out
+        self._sync_sent: dict[int, float] = {}  # unanswered TIMESYNC: ts1 -> wall sent
+
+    @property
+    def one_way(self) -> float:
+        """The link's one-way delay in mission seconds. With TIMESYNC answers: half the
+        sum of the least uplink offset (vehicle clock - mission time, from TIMESYNC) and
+        the least downlink offset (mission time - vehicle clock, from every dated
+        message): the least delay each way, each taken over its own samples, the clock
+        difference cancelling. Else half the least round trip of a command and its
+        acknowledgement; 0 until either is measured."""
+        if self.uplink is not None and self.offset is not None:
+            return max(0.0, 0.5 * (self.uplink + self.offset))
+        return 0.0 if self.rtt is None else 0.5 * self.rtt * self.speedup
+
+    def reset(self) -> None:
+        """Start the estimates again (the handshake found the vehicle: what every
+        candidate sent before it may have set them)."""
+        self.offset = self.uplink = self.rtt = self.last_boot = None
+        self._rate_ref, self._rate_checked = None, False
+        self._sync_sent.clear()
+
+    def dated(self, boot: float, t: float) -> float:
+        """A position dated ``boot`` on the vehicle's clock, received at mission time
+        ``t``: the least offset is the best clock estimate; returns the mission time the
+        position held at (the least offset still holds the least downlink delay: the
+        one-way delay is taken off)."""
+        sample = t - boot
+        if self.offset is None or sample < self.offset:
+            self.offset = sample
+        return boot + self.offset - self.one_way
+
+    def command_sent(self, command: int) -> None:
+        # a command sent again makes its acknowledgement's round trip ambiguous
+        self._cmd_sent[command] = None if command in self._cmd_sent else self.wall()
+
+    def command_acked(self, command: int, wall: float) -> None:
+        sent = self._cmd_sent.pop(command, None)
+        if sent is not None:
+            self._round_trip(wall - sent)
+
+    def timesync_sent(self, ts1: int) -> None:
+        """A TIMESYNC request left (``ts1``: the bridge's clock in ns). At most
+        ``SYNC_PENDING`` are outstanding (the oldest unanswered is forgotten)."""
+        if len(self._sync_sent) >= SYNC_PENDING:
+            del self._sync_sent[next(iter(self._sync_sent))]
+        self._sync_sent[ts1] = self.wall()
+
+    def timesync_answered(self, tc1: int, ts1: int, t: float, wall: float) -> None:
+        """An answer to ours: ``tc1`` is the vehicle's time, ``ts1`` our send time echoed."""
+        sent = self._sync_sent.pop(ts1, None) if tc1 != 0 else None
+        if sent is None:
+            return
+        self._round_trip(wall - sent)
+        # the uplink's offset: the vehicle's clock when our request arrived, less the
+        # mission time when it left (its least: plus the least uplink delay)
+        up = tc1 * 1e-9 - (t - (wall - sent) * self.speedup)
+        if self.uplink is None or up < self.uplink:
+            self.uplink = up
+
+    def _round_trip(self, rtt: float) -> None:
+        if 0.0 <= rtt < MAX_RTT:
+            self.rtt = rtt if self.rtt is None else min(self.rtt, rtt)
+
+    def believe(self, boot: float, t: float) -> tuple[bool, str | None]:
+        """Watch the vehicle's ``time_boot_ms`` (``boot`` s, received at mission time
+        ``t``): going back by more than ``REBOOT_BACK`` is a reboot; an offset from the
+        mission clock ``CLOCK_JUMP`` below the one believed so far (the vehicle's clock
+        ran ahead of the link) is a jumped clock; a rate outside ``RATE_BAND`` another
+        speed-up. Either is a fault (``fault`` set; the flight fails): the vehicle's state
+        and clock are no longer those of the mission. Returns whether the message can be
+        believed, and the fault when it has just been found."""
+        if self.fault is not None:
+            return False, None
+        last = self.last_boot
+        if last is not None and boot < last - REBOOT_BACK:
+            self.fault = (f"rebooted (time_boot_ms went back from {last:.1f} s to "
+                          f"{boot:.1f} s)")
+        elif self.offset is not None and t - boot < self.offset - CLOCK_JUMP:
+            self.fault = (f"clock jumped {self.offset - (t - boot):.1f} s ahead "
+                          "(time_boot_ms no longer matches the link)")
+        if self.fault is None:
+            self._check_rate(boot, t)
+        if self.fault is not None:
+            return False, self.fault
+        self.last_boot = boot if last is None else max(last, boot)
+        return True, None
+
+    def _check_rate(self, boot: float, t: float) -> None:
+        """Once, ``RATE_WINDOW`` mission seconds after the first dated message: the
+        vehicle's clock against the mission's. Outside ``RATE_BAND`` they run at different
+        speed-ups (a simulator started at another --speedup): a fault."""
+        if self._rate_ref is None:
+            self._rate_ref = (t, boot)
+            return
+        t0, b0 = self._rate_ref
+        if self._rate_checked or t - t0 < RATE_WINDOW:
+            return
+        self._rate_checked = True
+        ratio = (boot - b0) / (t - t0)
+        if not RATE_BAND[0] <= ratio <= RATE_BAND[1]:
+            self.fault = (f"clock runs at {ratio:.2f}x the mission's: is it at another "
+                          f"--speedup than this flight ({self.speedup:g})?")
+
+    def shift(self, jump: float) -> None:
+        """The mission clock jumped by ``jump`` seconds: move every estimate along."""
+        if self.offset is not None:
+            self.offset += jump
+        if self.uplink is not None:
+            self.uplink -= jump
+        if self._rate_ref is not None:
+            self._rate_ref = (self._rate_ref[0] + jump, self._rate_ref[1])
