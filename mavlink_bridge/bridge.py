@@ -9,9 +9,7 @@ Every wait is on the clock's ``wall()``: the machine's, or in lockstep the simul
 
 from __future__ import annotations
 
-import contextlib
 import heapq
-import math
 import selectors
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -19,20 +17,17 @@ from dataclasses import dataclass
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from mavlink_bridge import lockstep, profiles
+from mavlink_bridge.acknowledged import MIN_LOST_WALL, AcknowledgedCommands
 from mavlink_bridge.channel import Message
 from mavlink_bridge.clock import Clock, SteppedClock
-from mavlink_bridge.errors import BridgeError, CommandRejected, NoHeartbeat
+from mavlink_bridge.errors import BridgeError, NoHeartbeat
 from mavlink_bridge.profiles import Profile
 from mavlink_bridge.session import VehicleSession
 from mavlink_bridge.setpoints import Setpoint
 
 GCS_SYSID, GCS_COMPID = 255, 190
-LOST_AFTER = 3.0  # mission seconds without heartbeat ...
-MIN_LOST_WALL = 0.3  # ... and never under this many wall seconds
+LOST_AFTER = 3.0  # mission seconds without heartbeat (never under MIN_LOST_WALL wall s)
 MIN_RATE_HZ = 2.0
-COMMAND_TIMEOUT = 5.0  # wall s for every vehicle to accept a command ...
-RETRY_FIRST, RETRY_MAX = 0.25, 0.5  # ... resent after these waits (wall s), growing 1.5x:
-# 11 tries in the 5 s, so a link losing 20 % each way fails one in 10^5 commands
 SYNC_EVERY = 0.1  # wall s between TIMESYNC requests to each vehicle (MAVROS: 10 Hz): the
 # least uplink delay is taken over as many samples as the vehicle's least over setpoints
 DUE_EPS = 1e-6  # mission s: what is due this close to now is due now (lockstep's clock
@@ -71,7 +66,9 @@ def silence_hint(s: VehicleSession) -> str:
             "--port-base P, phantom sitl MISSION, or SITL with --out to this port)")
 
 
-class Bridge:
+class Bridge(AcknowledgedCommands):
+    """The vehicles' sessions on one selector loop (commands: :mod:`.acknowledged`)."""
+
     def __init__(self, sessions: list[VehicleSession], clock: Clock, rate_hz: float = 10.0,
                  profile: str | Profile = "generic", stall: float = 10.0) -> None:
         """``clock`` a :class:`SteppedClock` flies in lockstep, and a simulator silent for
@@ -83,8 +80,8 @@ class Bridge:
         self.sel = selectors.DefaultSelector()
         for s in sessions:
             self.sel.register(s.ch.transport.fileno(), selectors.EVENT_READ, s)
-            s.speedup = clock.speedup
-            s.wall = clock.wall
+            s.clock.speedup = clock.speedup
+            s.clock.wall = clock.wall
         self.lockstep = lockstep.GroundLockstep(sessions, clock, self.sel, stall,
                                                 silence_hint) \
             if isinstance(clock, SteppedClock) else None
@@ -185,52 +182,6 @@ class Bridge:
                                   s.id, s.url)
             self.poll(min(left, 0.05))
 
-    def command_all(self, make: Callable[[VehicleSession], mavlink.MAVLink_message],
-                    what: str, timeout: float = COMMAND_TIMEOUT,
-                    sessions: list[VehicleSession] | None = None) -> None:
-        """Send a command to every vehicle (or ``sessions``) and wait for each one's
-        acceptance, resending to those that have not answered with back-off (from
-        ``RETRY_FIRST`` wall seconds, times 1.5, at most ``RETRY_MAX``) until ``timeout``
-        wall seconds: a lossy link loses commands and acknowledgements."""
-        pending = {s.id: s for s in (self.sessions if sessions is None else sessions)}
-        start = self.clock.wall()
-        deadline, wait = start + timeout, RETRY_FIRST
-        cmd_id = None
-        sent = 0
-        while pending:
-            for s in pending.values():
-                msg = make(s)
-                cmd_id = msg.command
-                if sent == 0:
-                    s.stats.acks.pop(cmd_id, None)
-                s.send(msg)
-            sent += 1
-            until = min(self.clock.wall() + wait, deadline)
-            wait = min(wait * 1.5, RETRY_MAX)
-            while pending and self.clock.wall() < until:
-                self.poll(0.01)
-                self.heartbeat()
-                for vid, s in list(pending.items()):
-                    result = s.stats.acks.get(cmd_id)
-                    if result == mavlink.MAV_RESULT_ACCEPTED:
-                        del pending[vid]
-                    elif result is not None and result != mavlink.MAV_RESULT_IN_PROGRESS:
-                        mismatch = s.encoder.profile.hint(s.autopilot or 0)
-                        raise CommandRejected(f"{what} refused (MAV_RESULT {result})"
-                                              + (f"; {mismatch}" if mismatch else ""),
-                                              s.id, s.url)
-            if pending and self.clock.wall() >= deadline:
-                s = next(iter(pending.values()))
-                hint = ""
-                mismatch = s.encoder.profile.hint(s.autopilot or 0)
-                if mismatch:
-                    hint = f"; {mismatch}"
-                elif s.signed_seen and s.ch.mav.signing.secret_key is None:
-                    hint = ("; the vehicle signs its messages and ignores unsigned commands: "
-                            "give its signing key")
-                raise CommandRejected(f"{what} not acknowledged within {timeout:g} s "
-                                      f"({sent} tries){hint}", s.id, s.url)
-
     def configure(self, reference: Reference) -> None:
         """Message intervals, then mode and arming as the profile requires (an air start:
         the vehicles are flying, or waiting in the air, at their start states); then the
@@ -283,128 +234,6 @@ class Bridge:
                     self.poll(left)
                 self.heartbeat()
         self.set_mode("GUIDED")
-
-        # -- the phases of a flight from the ground ------------------------------------------
-    def wait_for(self, done: Callable[[VehicleSession], bool], timeout: float, what: str,
-                 on_tick: Callable[[], None] | None = None) -> None:
-        """Poll until ``done(s)`` holds for every vehicle, for at most ``timeout`` mission
-        seconds; :class:`BridgeError` names the first vehicle that did not get there (with
-        the autopilot's latest warning) or that was lost."""
-        deadline = self.clock.wall() + max(timeout / self.clock.speedup, MIN_LOST_WALL)
-        while True:
-            pending = [s for s in self.sessions if not done(s)]
-            if not pending:
-                return
-            self.check_lost()
-            lost = next((s for s in self.sessions if s.lost), None)
-            if lost is not None:
-                raise BridgeError(f"lost while waiting: {what}", lost.id, lost.url)
-            if self.clock.wall() > deadline:
-                s = pending[0]
-                said = f" (autopilot: {s.last_text})" if s.last_text else ""
-                raise BridgeError(f"not {what} within {timeout:g} s{said}", s.id, s.url)
-            self.poll(0.05)
-            self.heartbeat()
-            if on_tick is not None:
-                on_tick()
-
-    def set_param(self, name: str, value: float, timeout: float = COMMAND_TIMEOUT) -> None:
-        """PARAM_SET on every vehicle, each confirmed by its PARAM_VALUE echo."""
-        for s in self.sessions:
-            s.params.pop(name, None)
-        pid = name.encode()
-        sent_wall = -math.inf
-        deadline = self.clock.wall() + timeout
-        while True:
-            pending = [s for s in self.sessions
-                       if s.params.get(name) is None or abs(s.params[name] - value) > 1e-3]
-            if not pending:
-                return
-            if self.clock.wall() > deadline:
-                s = pending[0]
-                raise CommandRejected(f"parameter {name} = {value:g} not confirmed within "
-                                      f"{timeout:g} s", s.id, s.url)
-            if self.clock.wall() - sent_wall > RETRY_MAX / 2:
-                sent_wall = self.clock.wall()
-                for s in pending:
-                    s.send(mavlink.MAVLink_param_set_message(
-                        s.target, 1, pid, value, mavlink.MAV_PARAM_TYPE_REAL32))
-            self.poll(0.02)
-            self.heartbeat()
-
-    def request_param(self, name: str) -> None:
-        """PARAM_REQUEST_READ of ``name`` from every vehicle; the answers land in each
-        session's ``params`` (an autopilot without it stays silent)."""
-        for s in self.sessions:
-            s.send(mavlink.MAVLink_param_request_read_message(s.target, 1, name.encode(), -1))
-
-    def mode_numbers(self, name: str) -> tuple[int, int, int]:
-        """DO_SET_MODE's param2 and param3 for the bridge's mode ``name`` on this profile,
-        and the ``custom_mode`` the vehicle then reports."""
-        p2, p3 = self.profile.modes[name]
-        return p2, p3, self.profile.custom[name]
-
-    def set_mode(self, name: str, only: list[VehicleSession] | None = None,
-                 timeout: float = COMMAND_TIMEOUT) -> None:
-        """DO_SET_MODE to ``name`` (GUIDED, LOITER, RTL, TAKEOFF: see
-        :meth:`mode_numbers`) on every vehicle (or ``only``)."""
-        p2, p3, _ = self.mode_numbers(name)
-        shown = self.profile.mode_name(name)
-        self.command_all(lambda s: mavlink.MAVLink_command_long_message(
-            s.target, 1, mavlink.MAV_CMD_DO_SET_MODE, 0,
-            mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, p2, p3, 0, 0, 0, 0),
-            f"DO_SET_MODE {shown}", timeout, sessions=only)
-
-    def takeoff(self, alt: float) -> None:
-        """MAV_CMD_NAV_TAKEOFF to ``alt`` metres above each vehicle's home (PX4's take-off:
-        AUTO.TAKEOFF, then AUTO.LOITER at the altitude). param7 is AMSL: the vehicle's
-        altitude less its height above home, plus ``alt``."""
-        def make(s: VehicleSession) -> mavlink.MAVLink_message:
-            if s.amsl is None or s.rel_alt is None:
-                raise BridgeError("no position for the take-off", s.id, s.url)
-            amsl = s.amsl - s.rel_alt + alt
-            nan = math.nan
-            return mavlink.MAVLink_command_long_message(
-                s.target, 1, mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, nan, nan, nan, amsl)
-        self.command_all(make, "NAV_TAKEOFF")
-
-    def arm(self, timeout: float, retry: float = 2.0) -> None:
-        """Arm every vehicle, retrying a refused arm every ``retry`` mission seconds until
-        ``timeout``; then fail with the autopilot's own reason (its STATUSTEXT)."""
-        deadline = self.clock.wall() + max(timeout / self.clock.speedup, 1.0)
-        every = max(retry / self.clock.speedup, 0.5)
-        pending = {s.id: s for s in self.sessions if not s.armed}
-        arm = mavlink.MAV_CMD_COMPONENT_ARM_DISARM
-        while pending:
-            for s in pending.values():
-                s.stats.acks.pop(arm, None)
-                s.send(mavlink.MAVLink_command_long_message(s.target, 1, arm, 0, 1, 0, 0, 0,
-                                                            0, 0, 0))
-            until = min(self.clock.wall() + every, deadline)
-            while pending and self.clock.wall() < until:
-                self.poll(0.02)
-                self.heartbeat()
-                for vid, s in list(pending.items()):
-                    if s.stats.acks.get(arm) == mavlink.MAV_RESULT_ACCEPTED:
-                        del pending[vid]
-            if pending and self.clock.wall() >= deadline:
-                s = next(iter(pending.values()))
-                result = s.stats.acks.get(arm)
-                why = f"autopilot: {s.last_text}" if s.last_text else (
-                    "no answer" if result is None else f"MAV_RESULT {result}")
-                raise CommandRejected(f"arming refused for {timeout:g} s ({why})", s.id,
-                                      s.url)
-
-    def release(self, name: str) -> list[str]:
-        """Best effort at the end or on abort: every vehicle still heard to mode ``name``
-        (LOITER, RTL). Returns the ids that did not confirm; never raises."""
-        live = [s for s in self.sessions if not s.lost]
-        custom = self.mode_numbers(name)[2]
-        with contextlib.suppress(BridgeError):
-            self.set_mode(name, only=live)
-        return [s.id for s in live if s.custom_mode != custom
-                and s.stats.acks.get(mavlink.MAV_CMD_DO_SET_MODE)
-                != mavlink.MAV_RESULT_ACCEPTED]
 
     def _boot_ms(self) -> int:
         """The bridge's own ``time_boot_ms``: monotonic, on the (scaled) mission clock's
