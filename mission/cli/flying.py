@@ -141,7 +141,7 @@ def _flight(args: argparse.Namespace, m, out: Path, urls: dict[str, str],
         raise CliError(f"{out}: exists; a flight log is never overwritten (choose another "
                        "--out or remove it)")
     if args.rerun:  # before the log is opened
-        from logs.rerun_view import check_mode
+        from logs.viewer import check_mode
 
         try:
             check_mode(args.rerun)
@@ -172,7 +172,7 @@ def _flight(args: argparse.Namespace, m, out: Path, urls: dict[str, str],
     _make_parent(out)
     served = None
     if args.rerun == "serve":
-        from logs.rerun_view import Served
+        from logs.viewer import Served
         from mavlink_bridge.link import free_tcp_port, tcp_listening
 
         grpc, web = free_tcp_port(args.bind, 9876), free_tcp_port(args.bind, 9090)

@@ -39,7 +39,8 @@ from planner.geodesy import Geodetic
 from planner.plan import Plan
 
 if TYPE_CHECKING:  # rerun's import is a second's work: only a flight with a viewer pays it
-    from logs.rerun_view import LiveRerun, Served
+    from logs.rerun_view import LiveRerun
+    from logs.viewer import Served
 
 START_TOLERANCE_S = 5.0  # s of flight: how far from its start state an air start may be
 
