@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import fcntl
 import os
-import subprocess
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -14,6 +12,7 @@ from hypothesis import settings
 
 from mission import scenarios
 from mission.loader import load
+from tests.flightkit import phantom
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -26,9 +25,8 @@ class CliResult:
 
 
 def run_cli(*args: str, cwd: Path | None = None, timeout: float = 120) -> CliResult:
-    """``phantom ARGS`` as a user runs it, in its own process."""
-    proc = subprocess.run([sys.executable, "-m", "mission.cli", *args], capture_output=True,
-                          text=True, cwd=cwd or ROOT, timeout=timeout)
+    """``phantom ARGS`` as a user runs it, in its own process (:func:`flightkit.phantom`)."""
+    proc = phantom(*args, cwd=cwd, timeout=timeout)
     return CliResult(proc.returncode, proc.stdout, proc.stderr)
 
 

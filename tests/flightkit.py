@@ -81,12 +81,20 @@ class Sim:
             self.proc.wait(5)
 
 
+def phantom(*args: str, cwd: Path | None = None, timeout: float = 120.0
+            ) -> subprocess.CompletedProcess:
+    """``phantom ARGS`` as a user runs it, in its own process (unbuffered: what it printed
+    before an end it did not choose is there)."""
+    return subprocess.run([sys.executable, "-m", "mission.cli", *args], capture_output=True,
+                          text=True, cwd=cwd or ROOT, timeout=timeout,
+                          env={**os.environ, "PYTHONUNBUFFERED": "1"})
+
+
 def fly(*args: str, mission: str = "paper", timeout: float = 120.0, lockstep: bool = False
         ) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "mission.cli", "fly", mission, "--quiet",
-                           *args, *(["--lockstep"] if lockstep else [])],
-                          capture_output=True, text=True, cwd=ROOT, timeout=timeout,
-                          env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    """``phantom fly MISSION --quiet ARGS`` (in lockstep: with ``--lockstep``)."""
+    return phantom("fly", mission, "--quiet", *args, *(["--lockstep"] if lockstep else []),
+                   timeout=timeout)
 
 
 def lockstep_flight(*fly_args: str, mission: str = "paper", sim_args: tuple[str, ...] = (),
@@ -102,6 +110,18 @@ def lockstep_flight(*fly_args: str, mission: str = "paper", sim_args: tuple[str,
                   lockstep=True)
         lines = sim.stop()
     return res, lines
+
+
+def run_time(out: Path) -> float:
+    """How far a running flight is: its log's latest U1 state (mission s; 0 before)."""
+    from logs.errors import LogError
+    from logs.reader import LogReader
+
+    try:
+        return max((m["t"] for _, _, m in LogReader(out).messages(
+            ["/vehicle/U1/state"], ordered=False)), default=0.0)
+    except LogError:
+        return 0.0  # not written yet
 
 
 def summary_value(stdout: str, vid: str, what: str = "max tracking error") -> float:

@@ -3,7 +3,6 @@ QGroundControl holds with a vehicle, played with pymavlink over loopback UDP."""
 
 from __future__ import annotations
 
-import itertools
 import math
 import time
 
@@ -11,6 +10,7 @@ import pytest
 from pymavlink import mavutil
 
 from tests.flightkit import Sim, port_base
+from tests.gcskit import command, connect, last_heard, until, upload
 
 # A ground station's waits are in wall time, with a margin that holds on a shared machine:
 # one simulated vehicle at 1x or 10x takes under a tenth of a core here, and every wait is
@@ -31,26 +31,18 @@ def gcs():
         conn.close()
 
 
-def _command(gcs, cmd: int, *params: float) -> int:
-    gcs.mav.command_long_send(1, 1, cmd, 0, *(list(params) + [0.0] * 7)[:7])
-    ack = gcs.recv_match(type="COMMAND_ACK", blocking=True, timeout=3,
-                         condition=f"COMMAND_ACK.command == {cmd}")
-    assert ack is not None, f"no COMMAND_ACK for {cmd}"
-    return ack.result
-
-
 def test_any_ground_station_is_answered(gcs):
-    assert _command(gcs, M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_HOME_POSITION) == 0
+    assert command(gcs, M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_HOME_POSITION) == 0
     home = gcs.recv_match(type="HOME_POSITION", blocking=True, timeout=3)
     assert home is not None
 
 
 def test_autopilot_version_with_its_capabilities(gcs):
-    assert _command(gcs, M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION) == 0
+    assert command(gcs, M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION) == 0
     v = gcs.recv_match(type="AUTOPILOT_VERSION", blocking=True, timeout=3)
     assert v is not None and v.capabilities & M.MAV_PROTOCOL_CAPABILITY_MAVLINK2
     assert v.capabilities & M.MAV_PROTOCOL_CAPABILITY_MISSION_INT
-    assert _command(gcs, M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, 1) == 0
+    assert command(gcs, M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, 1) == 0
 
 
 def test_parameter_list_is_whole_with_index_and_count(gcs):
@@ -106,7 +98,7 @@ def test_telemetry_a_ground_station_waits_for(gcs):
 
 def test_disarm_in_flight_needs_force_and_relative_altitude_is_above_home(gcs):
     gcs.set_mode("GUIDED")
-    assert _command(gcs, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == 0
+    assert command(gcs, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == 0
     pos = gcs.recv_match(type="GLOBAL_POSITION_INT", blocking=True, timeout=3)
     # a relative-altitude target (MAVProxy's guided default) 50 m above where it is
     rel = pos.relative_alt / 1000 + 50.0
@@ -122,8 +114,8 @@ def test_disarm_in_flight_needs_force_and_relative_altitude_is_above_home(gcs):
             climbed = p
             break
     assert climbed is not None and climbed.vz < 0  # climbing, NED vz up is negative
-    assert _command(gcs, M.MAV_CMD_COMPONENT_ARM_DISARM, 0) == M.MAV_RESULT_FAILED
-    assert _command(gcs, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 21196) == 0
+    assert command(gcs, M.MAV_CMD_COMPONENT_ARM_DISARM, 0) == M.MAV_RESULT_FAILED
+    assert command(gcs, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 21196) == 0
 
 
 def test_altitudes_agree_and_a_relative_reposition_is_above_home(gcs):
@@ -132,8 +124,8 @@ def test_altitudes_agree_and_a_relative_reposition_is_above_home(gcs):
     pos = gcs.recv_match(type="GLOBAL_POSITION_INT", blocking=True, timeout=3)
     hud = gcs.recv_match(type="VFR_HUD", blocking=True, timeout=3)
     assert abs(hud.alt - pos.alt / 1000) < 1.0, (hud.alt, pos.alt / 1000)
-    assert _command(gcs, M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 15) == 0
-    _command(gcs, M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    assert command(gcs, M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 15) == 0
+    command(gcs, M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
     target = pos.relative_alt / 1000 + 20.0
     gcs.mav.command_int_send(1, 1, M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_CMD_DO_REPOSITION,
                              0, 0, -1, 1, 0, 0, pos.lat + 50000, pos.lon, target)
@@ -183,65 +175,26 @@ def test_isa_density_ratio():
         assert abs(float(eas2tas(h)) - sigma ** -0.5) < 5e-4
 
 
-def _connect(base: int) -> mavutil.mavfile:
-    conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{base}", source_system=245)
-    conn.wait_heartbeat(timeout=5)
-    return conn
-
-
-def _until(conn, what: str, condition, timeout: float):
-    """The first ``what`` message for which ``condition(msg)`` holds, within ``timeout``."""
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        m = conn.recv_match(type=what, blocking=True, timeout=0.5)
-        if m is not None and condition(m):
-            return m
-    return None
-
-
-def _latest(conn, what: str, wait: float):
-    """The last ``what`` message heard in the next ``wait`` seconds (not one queued from
-    before)."""
-    last, deadline = None, time.monotonic() + wait
-    while time.monotonic() < deadline:
-        m = conn.recv_match(type=what, blocking=True, timeout=0.1)
-        last = m or last
-    return last
-
-
-def _upload(conn, items: list[tuple[int, int, float, float, float, float]]) -> None:
-    """Upload (command, frame, param1, lat, lon, alt) items the way MAVProxy's wp load does."""
-    conn.mav.mission_count_send(1, 1, len(items), M.MAV_MISSION_TYPE_MISSION)
-    for _ in items:
-        req = conn.recv_match(type="MISSION_REQUEST_INT", blocking=True, timeout=3)
-        command, frame, p1, lat, lon, alt = items[req.seq]
-        conn.mav.mission_item_int_send(1, 1, req.seq, frame, command, 0, 1, p1, 0, 0, 0,
-                                       round(lat * 1e7), round(lon * 1e7), alt,
-                                       M.MAV_MISSION_TYPE_MISSION)
-    ack = conn.recv_match(type="MISSION_ACK", blocking=True, timeout=3)
-    assert ack is not None and ack.type == M.MAV_MISSION_ACCEPTED
-
-
 def test_auto_flies_the_uploaded_mission_and_reports_each_item_reached():
     """ArduPlane: item 0 is home; AUTO flies a DO_CHANGE_SPEED, a waypoint 1.5 km ahead
     (MISSION_ITEM_REACHED 2, MISSION_CURRENT on), then circles in LOITER_UNLIM."""
     base = port_base()
     with Sim("--port-base", str(base), "--vehicles", "U1", "--speedup", "10"):
-        conn = _connect(base)
+        conn = connect(base)
         pos = conn.recv_match(type="GLOBAL_POSITION_INT", blocking=True, timeout=3)
         lat, lon = pos.lat * 1e-7, pos.lon * 1e-7
         rel = M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
-        _upload(conn, [(M.MAV_CMD_NAV_WAYPOINT, 0, 0, lat, lon, 0),  # home
+        upload(conn, [(M.MAV_CMD_NAV_WAYPOINT, 0, 0, lat, lon, 0),  # home
                        (M.MAV_CMD_DO_CHANGE_SPEED, rel, 0, 0, 0, 0),
                        (M.MAV_CMD_NAV_WAYPOINT, rel, 0, lat, lon + 0.02, pos.relative_alt / 1e3),
                        (M.MAV_CMD_NAV_LOITER_UNLIM, rel, 0, lat, lon + 0.02, 0)])
-        assert _command(conn, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == 0
-        assert _command(conn, M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+        assert command(conn, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == 0
+        assert command(conn, M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
                         10) == 0  # AUTO
-        reached = _until(conn, "MISSION_ITEM_REACHED", lambda m: True, 20)
+        reached = until(conn, "MISSION_ITEM_REACHED", lambda m: True, 20)
         assert reached is not None and reached.seq == 2
-        assert _until(conn, "MISSION_CURRENT", lambda m: m.seq == 3, 5) is not None
-        hb = _until(conn, "HEARTBEAT", lambda m: m.get_srcSystem() == 1, 3)
+        assert until(conn, "MISSION_CURRENT", lambda m: m.seq == 3, 5) is not None
+        hb = until(conn, "HEARTBEAT", lambda m: m.get_srcSystem() == 1, 3)
         assert hb.custom_mode == 10
         conn.close()
 
@@ -250,10 +203,10 @@ def test_a_bank_limit_parameter_bounds_the_turns():
     """ROLL_LIMIT_DEG 10: loitering, the vehicle banks no more than 10 degrees."""
     base = port_base()
     with Sim("--port-base", str(base), "--vehicles", "U1", "--speedup", "10"):
-        conn = _connect(base)
+        conn = connect(base)
         conn.mav.param_set_send(1, 1, b"ROLL_LIMIT_DEG", 10.0, M.MAV_PARAM_TYPE_REAL32)
-        assert _until(conn, "PARAM_VALUE", lambda m: m.param_id == "ROLL_LIMIT_DEG", 3)
-        assert _command(conn, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == 0
+        assert until(conn, "PARAM_VALUE", lambda m: m.param_id == "ROLL_LIMIT_DEG", 3)
+        assert command(conn, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == 0
         pos = conn.recv_match(type="GLOBAL_POSITION_INT", blocking=True, timeout=3)
         conn.mav.command_int_send(1, 1, M.MAV_FRAME_GLOBAL, M.MAV_CMD_DO_REPOSITION, 0, 0,
                                   -1, 1, 0, 0, pos.lat + 20000, pos.lon - 40000, pos.alt / 1e3)
@@ -274,7 +227,7 @@ def test_px4_names_its_parameters_and_takes_off_orbits_and_lands():
     base = port_base()
     with Sim("--port-base", str(base), "--vehicles", "U1", "--speedup", "10", "--flavour",
              "px4", mission="plane"):
-        conn = _connect(base)
+        conn = connect(base)
         conn.mav.param_request_list_send(1, 1)
         names = set()
         deadline = time.monotonic() + 3
@@ -284,22 +237,22 @@ def test_px4_names_its_parameters_and_takes_off_orbits_and_lands():
                 names.add(p.param_id)
         assert {"MIS_TAKEOFF_ALT", "NAV_LOITER_RAD", "FW_AIRSPD_TRIM", "FW_R_LIM",
                 "MAV_SYS_ID"} <= names and "TKOFF_ALT" not in names
-        assert _command(conn, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == 0
+        assert command(conn, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == 0
         nan = math.nan
-        assert _command(conn, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, nan, nan, nan, nan) == 0
-        assert _until(conn, "STATUSTEXT", lambda m: "Takeoff complete" in m.text, 20)
-        assert _command(conn, M.MAV_CMD_DO_ORBIT, 200.0, nan, 0, nan, nan, nan, nan) == 0
+        assert command(conn, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, nan, nan, nan, nan) == 0
+        assert until(conn, "STATUSTEXT", lambda m: "Takeoff complete" in m.text, 20)
+        assert command(conn, M.MAV_CMD_DO_ORBIT, 200.0, nan, 0, nan, nan, nan, nan) == 0
         rates = [a.yawspeed for a in (conn.recv_match(type="ATTITUDE", blocking=True,
                                                       timeout=1) for _ in range(20)) if a]
         assert rates and sum(r > 0 for r in rates) > 0.8 * len(rates)  # clockwise
-        assert _command(conn, M.MAV_CMD_NAV_LAND, 0, 0, 0, nan, nan, nan, nan) == 0
-        hb = _until(conn, "HEARTBEAT", lambda m: m.get_srcSystem() == 1, 3)
+        assert command(conn, M.MAV_CMD_NAV_LAND, 0, 0, 0, nan, nan, nan, nan) == 0
+        hb = until(conn, "HEARTBEAT", lambda m: m.get_srcSystem() == 1, 3)
         assert hb.custom_mode == (4 << 16) | (6 << 24)  # AUTO.LAND
-        assert _until(conn, "STATUSTEXT", lambda m: "Landing detected" in m.text, 20)
-        landed = _until(conn, "HEARTBEAT", lambda m: m.get_srcSystem() == 1 and not (
+        assert until(conn, "STATUSTEXT", lambda m: "Landing detected" in m.text, 20)
+        landed = until(conn, "HEARTBEAT", lambda m: m.get_srcSystem() == 1 and not (
             m.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED), 5)
         assert landed is not None  # disarmed after the landing
-        state = _until(conn, "EXTENDED_SYS_STATE", lambda m: True, 3)
+        state = until(conn, "EXTENDED_SYS_STATE", lambda m: True, 3)
         assert state.landed_state == M.MAV_LANDED_STATE_ON_GROUND
         conn.close()
 
@@ -309,20 +262,20 @@ def test_arduplane_modes_without_a_pilot_fly_straight():
     refused, with ArduPilot's text."""
     base = port_base()
     with Sim("--port-base", str(base), "--vehicles", "U1", "--speedup", "10"):
-        conn = _connect(base)
-        assert _command(conn, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == 0
+        conn = connect(base)
+        assert command(conn, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == 0
         pos = conn.recv_match(type="GLOBAL_POSITION_INT", blocking=True, timeout=3)
         conn.mav.command_int_send(1, 1, M.MAV_FRAME_GLOBAL, M.MAV_CMD_DO_REPOSITION, 0, 0,
                                   -1, 1, 0, 0, pos.lat + 20000, pos.lon - 40000, pos.alt / 1e3)
         time.sleep(0.5)
         for mode in (5, 7):
-            assert _command(conn, M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+            assert command(conn, M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
                             mode) == 0
-            a = _latest(conn, "ATTITUDE", 0.6)  # 6 s of flight: the turn's rate decays
+            a = last_heard(conn, "ATTITUDE", 0.6)  # 6 s of flight: the turn's rate decays
             assert abs(a.yawspeed) < 0.01 and abs(a.roll) < 0.05
-        assert _command(conn, M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+        assert command(conn, M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
                         99) == M.MAV_RESULT_FAILED
-        assert _until(conn, "STATUSTEXT", lambda m: "No such mode 99" in m.text, 3)
+        assert until(conn, "STATUSTEXT", lambda m: "No such mode 99" in m.text, 3)
         conn.close()
 
 
@@ -331,7 +284,7 @@ def test_request_data_stream_sets_arduPilots_stream_rates(gcs):
     brings GLOBAL_POSITION_INT at 20 Hz; stopping EXTRA1 stops ATTITUDE."""
     gcs.mav.request_data_stream_send(1, 1, M.MAV_DATA_STREAM_POSITION, 20, 1)
     gcs.mav.request_data_stream_send(1, 1, M.MAV_DATA_STREAM_EXTRA1, 0, 0)
-    _latest(gcs, "HEARTBEAT", 0.5)  # the change takes effect; what was queued goes
+    last_heard(gcs, "HEARTBEAT", 0.5)  # the change takes effect; what was queued goes
     counts: dict[str, int] = {}
     deadline = time.monotonic() + 2.0
     while time.monotonic() < deadline:
@@ -346,17 +299,17 @@ def test_request_data_stream_sets_arduPilots_stream_rates(gcs):
 def test_the_battery_drains_while_flying():
     base = port_base()
     with Sim("--port-base", str(base), "--vehicles", "U1", "--speedup", "10"):
-        conn = _connect(base)
-        first = _until(conn, "BATTERY_STATUS", lambda m: True, 3)
-        assert _command(conn, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == 0
+        conn = connect(base)
+        first = until(conn, "BATTERY_STATUS", lambda m: True, 3)
+        assert command(conn, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == 0
         pos = conn.recv_match(type="GLOBAL_POSITION_INT", blocking=True, timeout=3)
         conn.mav.command_int_send(1, 1, M.MAV_FRAME_GLOBAL, M.MAV_CMD_DO_REPOSITION, 0, 0,
                                   -1, 1, 0, 0, pos.lat + 20000, pos.lon, pos.alt / 1e3)
-        later = _latest(conn, "BATTERY_STATUS", 4.0)  # some 40 s of flight at 10 A
+        later = last_heard(conn, "BATTERY_STATUS", 4.0)  # some 40 s of flight at 10 A
         assert later.current_consumed > first.current_consumed + 80
         assert later.battery_remaining < first.battery_remaining
         assert later.voltages[0] < first.voltages[0] and later.current_battery == 1000
-        status = _latest(conn, "SYS_STATUS", 1.5)
+        status = last_heard(conn, "SYS_STATUS", 1.5)
         assert 0 <= later.battery_remaining - status.battery_remaining <= 1  # 15 s on
         conn.close()
 
@@ -372,12 +325,12 @@ def test_what_a_ground_station_asks_for_comes_from_the_model(gcs):
              M.MAVLINK_MSG_ID_HIGHRES_IMU: "HIGHRES_IMU", M.MAVLINK_MSG_ID_WIND: "WIND",
              M.MAVLINK_MSG_ID_HOME_POSITION: "HOME_POSITION",
              M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: "EXTENDED_SYS_STATE"}
-    _latest(gcs, "HEARTBEAT", 0.5)  # what queued while other tests ran goes first
+    last_heard(gcs, "HEARTBEAT", 0.5)  # what queued while other tests ran goes first
     for msg_id, name in names.items():
-        assert _command(gcs, M.MAV_CMD_REQUEST_MESSAGE, msg_id) == 0, name
+        assert command(gcs, M.MAV_CMD_REQUEST_MESSAGE, msg_id) == 0, name
         assert gcs.recv_match(type=name, blocking=True, timeout=3) is not None, name
-        assert _command(gcs, M.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e5) == 0, name
-    latest = {name: _latest(gcs, name, 1.0) for name in
+        assert command(gcs, M.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e5) == 0, name
+    latest = {name: last_heard(gcs, name, 1.0) for name in
               ("ATTITUDE_QUATERNION", "ATTITUDE", "HIGHRES_IMU", "SCALED_IMU",
                "GLOBAL_POSITION_INT")}
     q, att = latest["ATTITUDE_QUATERNION"], latest["ATTITUDE"]
@@ -393,151 +346,4 @@ def test_what_a_ground_station_asks_for_comes_from_the_model(gcs):
     amsl = latest["GLOBAL_POSITION_INT"].alt / 1000
     assert abs(imu.pressure_alt - amsl) < 5.0 and 500 < imu.abs_pressure < 1013.25
     for msg_id in names:  # back to the defaults
-        assert _command(gcs, M.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 0) == 0
-
-
-ACC, TEMP, DENIED, UNSUP, FAILED = (M.MAV_RESULT_ACCEPTED, M.MAV_RESULT_TEMPORARILY_REJECTED,
-                                    M.MAV_RESULT_DENIED, M.MAV_RESULT_UNSUPPORTED,
-                                    M.MAV_RESULT_FAILED)
-NAN = math.nan
-# (command, params 1-7, ArduPlane's answer, PX4's), on the ground, disarmed, in this order:
-# as measured on ArduPlane 4.7.0-dev SITL and PX4 1.16.0-dev SIH (fixed wing); None: not
-# measured there
-GROUND_ANSWERS = [
-    (M.MAV_CMD_NAV_TAKEOFF, (0, 0, 0, NAN, NAN, NAN, NAN), FAILED, ACC),
-    (M.MAV_CMD_NAV_LAND, (0, 0, 0, NAN, NAN, NAN, NAN), UNSUP, ACC),
-    (M.MAV_CMD_DO_ORBIT, (100, NAN, 0, NAN, NAN, NAN, NAN), UNSUP, ACC),
-    (M.MAV_CMD_NAV_LOITER_UNLIM, (0,) * 7, ACC, UNSUP),
-    (M.MAV_CMD_NAV_RETURN_TO_LAUNCH, (0,) * 7, ACC, ACC),
-    (M.MAV_CMD_MISSION_START, (0,) * 7, ACC, DENIED),  # no mission
-    (M.MAV_CMD_DO_SET_MODE, (1, 99, 99, 0, 0, 0, 0), FAILED, ACC),
-    (M.MAV_CMD_DO_SET_MODE, (1, 4, 99, 0, 0, 0, 0), None, TEMP),  # PX4: AUTO, sub-mode 99
-    (M.MAV_CMD_DO_CHANGE_SPEED, (0, 20, -1, 0, 0, 0, 0), FAILED, ACC),
-    (M.MAV_CMD_GUIDED_CHANGE_SPEED, (0, 20, 0, 0, 0, 0, 0), FAILED, UNSUP),
-    (M.MAV_CMD_SET_MESSAGE_INTERVAL, (M.MAVLINK_MSG_ID_ALTITUDE, 2e5, 0, 0, 0, 0, 0),
-     DENIED, ACC),
-    (M.MAV_CMD_SET_MESSAGE_INTERVAL, (M.MAVLINK_MSG_ID_WIND_COV, 2e5, 0, 0, 0, 0, 0),
-     DENIED, ACC),
-    (M.MAV_CMD_SET_MESSAGE_INTERVAL, (M.MAVLINK_MSG_ID_WIND, 2e5, 0, 0, 0, 0, 0), ACC,
-     FAILED),
-    (M.MAV_CMD_SET_MESSAGE_INTERVAL, (9000, 2e5, 0, 0, 0, 0, 0), DENIED, FAILED),
-    (M.MAV_CMD_SET_MESSAGE_INTERVAL, (M.MAVLINK_MSG_ID_HIGHRES_IMU, 2e5, 0, 0, 0, 0, 0),
-     ACC, ACC),
-    (M.MAV_CMD_REQUEST_MESSAGE, (M.MAVLINK_MSG_ID_ALTITUDE,) + (0,) * 6, FAILED, ACC),
-    (M.MAV_CMD_REQUEST_MESSAGE, (M.MAVLINK_MSG_ID_WIND,) + (0,) * 6, ACC, DENIED),
-    (M.MAV_CMD_REQUEST_MESSAGE, (M.MAVLINK_MSG_ID_WIND_COV,) + (0,) * 6, FAILED, DENIED),
-    (M.MAV_CMD_REQUEST_MESSAGE, (9000,) + (0,) * 6, FAILED, DENIED),
-    (M.MAV_CMD_REQUEST_MESSAGE, (M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,) + (0,) * 6, ACC, ACC),
-    (M.MAV_CMD_PREFLIGHT_CALIBRATION, (0,) * 7, UNSUP, ACC),
-    (M.MAV_CMD_DO_FLIGHTTERMINATION, (0,) * 7, FAILED, DENIED),
-    (M.MAV_CMD_DO_PAUSE_CONTINUE, (0,) * 7, UNSUP, UNSUP),
-    (M.MAV_CMD_DO_MOTOR_TEST, (1, 0, 5, 1, 0, 0, 0), FAILED, UNSUP),
-    (M.MAV_CMD_DO_SET_SERVO, (10, 1500, 0, 0, 0, 0, 0), ACC, UNSUP),
-    (M.MAV_CMD_DO_SET_HOME, (1, 0, 0, 0, 0, 0, 0), ACC, ACC),
-    (M.MAV_CMD_GET_HOME_POSITION, (0,) * 7, ACC, ACC),
-    (M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, (1,) + (0,) * 6, ACC, ACC),
-    (31999, (0,) * 7, UNSUP, UNSUP),
-]
-
-
-@pytest.mark.parametrize("flavour", ["ardupilot", "px4"])
-def test_commands_are_answered_as_the_real_autopilots_answer(flavour):
-    """Each answer as ArduPlane SITL or PX4 SIH gave it, on the ground disarmed; and a
-    disarm in flight: ArduPlane FAILED, PX4 TEMPORARILY_REJECTED (`Disarming denied: not
-    landed`), both obeying a forced one."""
-    column = 2 if flavour == "ardupilot" else 3
-    base = port_base()
-    with Sim("--port-base", str(base), "--vehicles", "U1", "--flavour", flavour,
-             mission="plane"):
-        conn = _connect(base)
-        rows = [row for row in GROUND_ANSWERS if row[column] is not None]
-        got = [(row[0], row[1][:2], _command(conn, row[0], *row[1])) for row in rows]
-        conn.close()
-    want = [(row[0], row[1][:2], row[column]) for row in rows]
-    assert got == want
-    base = port_base()
-    with Sim("--port-base", str(base), "--vehicles", "U1", "--flavour", flavour):
-        conn = _connect(base)  # paper: an air start, in the air
-        assert _command(conn, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == ACC
-        refused = _command(conn, M.MAV_CMD_COMPONENT_ARM_DISARM, 0)
-        assert refused == (FAILED if flavour == "ardupilot" else TEMP)
-        assert _command(conn, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 21196) == ACC
-        conn.close()
-
-
-def _every_command() -> list[int]:
-    return sorted(k for k, v in M.enums["MAV_CMD"].items() if v.name.startswith("MAV_CMD_")
-                  and not v.name.endswith("_ENUM_END"))
-
-
-@pytest.mark.parametrize("flavour", ["ardupilot", "px4"])
-def test_every_command_is_answered_in_every_state(flavour):
-    """Each MAV_CMD of the dialect (the ones the simulator acts on and the rest), as
-    COMMAND_LONG and as COMMAND_INT, with zero, NaN (MAVSDK's "unused" for PX4) and
-    infinite parameters: on the ground disarmed and armed, and in the air armed: exactly
-    one COMMAND_ACK each, with a MAV_RESULT, and the vehicle still talking."""
-    results = {M.MAV_RESULT_ACCEPTED, M.MAV_RESULT_TEMPORARILY_REJECTED, M.MAV_RESULT_DENIED,
-               M.MAV_RESULT_UNSUPPORTED, M.MAV_RESULT_FAILED}
-    commands = _every_command()
-    assert len(commands) > 150
-    for mission, states in (("plane", ("disarmed", "armed")), ("paper", ("armed",))):
-        base = port_base()
-        with Sim("--port-base", str(base), "--vehicles", "U1", "--flavour", flavour,
-                 "--speedup", "5", mission=mission):
-            conn = _connect(base)
-            for state in states:
-                if state == "armed":
-                    assert _command(conn, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) in (0, 4)
-                _latest(conn, "HEARTBEAT", 0.3)
-                for cmd, value, as_int in itertools.product(
-                        commands, (0.0, NAN, math.inf), (False, True)):
-                    if cmd == M.MAV_CMD_COMPONENT_ARM_DISARM and value == 0:
-                        continue  # a disarm: the states' own
-                    if as_int:
-                        conn.mav.command_int_send(1, 1, M.MAV_FRAME_GLOBAL, cmd, 0, 0, value,
-                                                  value, value, value, 0, 0, value)
-                    else:
-                        conn.mav.command_long_send(1, 1, cmd, 0, *[value] * 7)
-                    ack = conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=3)
-                    where = (mission, state, cmd, value, as_int)
-                    assert ack is not None, where
-                    assert ack.command == cmd and ack.result in results, (where, ack)
-            assert _latest(conn, "HEARTBEAT", 1.5) is not None
-            conn.close()
-
-
-@pytest.mark.parametrize("flavour", ["ardupilot", "px4"])
-def test_each_flavour_streams_what_its_autopilot_streams(flavour):
-    """Unasked, as ArduPlane SITL and PX4 SIH do: ArduPlane RAW_IMU and SCALED_PRESSURE
-    (and WIND); PX4 ATTITUDE_QUATERNION, ALTITUDE, HIGHRES_IMU, ODOMETRY, SCALED_PRESSURE
-    (and WIND_COV). PX4's ODOMETRY agrees with LOCAL_POSITION_NED, and its body-frame
-    velocity is as fast as the NED one."""
-    wanted = {"ardupilot": {"RAW_IMU", "SCALED_PRESSURE", "WIND"},
-              "px4": {"ATTITUDE_QUATERNION", "ALTITUDE", "HIGHRES_IMU", "ODOMETRY",
-                      "SCALED_PRESSURE", "WIND_COV", "DISTANCE_SENSOR"}}[flavour]
-    absent = {"ardupilot": {"ALTITUDE", "ODOMETRY", "WIND_COV", "HIGHRES_IMU",
-                            "DISTANCE_SENSOR"},
-              "px4": {"WIND", "RAW_IMU"}}[flavour]
-    base = port_base()
-    with Sim("--port-base", str(base), "--vehicles", "U1", "--flavour", flavour,
-             "--speedup", "5"):
-        conn = _connect(base)
-        assert _command(conn, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == 0
-        latest: dict = {}
-        deadline = time.monotonic() + 1.5  # 7.5 s of flight
-        while time.monotonic() < deadline:
-            m = conn.recv_match(blocking=True, timeout=0.1)
-            if m is not None:
-                latest[m.get_type()] = m
-                if m.get_type() == "ODOMETRY":
-                    latest["LOCAL_AT_ODOMETRY"] = latest.get("LOCAL_POSITION_NED")
-        conn.close()
-    assert wanted <= set(latest) and not absent & set(latest), sorted(latest)
-    if flavour == "px4":
-        odo, local = latest["ODOMETRY"], latest["LOCAL_AT_ODOMETRY"]
-        assert math.dist((odo.x, odo.y, odo.z), (local.x, local.y, local.z)) < 60.0
-        assert abs(math.hypot(odo.vx, odo.vy, odo.vz)
-                   - math.hypot(local.vx, local.vy, local.vz)) < 1.0
-        assert odo.vx > 0.9 * math.hypot(odo.vx, odo.vy, odo.vz)  # flying nose first
-        rng = latest["DISTANCE_SENSOR"]  # paper flies 1,000 m up: beyond its 100 m
-        assert rng.current_distance == rng.max_distance + 1
+        assert command(gcs, M.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 0) == 0
