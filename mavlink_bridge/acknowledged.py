@@ -19,6 +19,7 @@ from mavlink_bridge.errors import BridgeError, CommandRejected
 from mavlink_bridge.profiles import Profile
 from mavlink_bridge.session import VehicleSession
 
+MODE_HEARD = 2.5  # mission s: heartbeats (1 Hz) that must show a mode before it is asked again
 MIN_LOST_WALL = 0.3  # wall s: the least wait for anything (a scheduling hiccup is not loss)
 COMMAND_TIMEOUT = 5.0  # wall s for every vehicle to accept a command ...
 RETRY_FIRST, RETRY_MAX = 0.25, 0.5  # ... resent after these waits (wall s), growing 1.5x:
@@ -147,15 +148,41 @@ class AcknowledgedCommands:
         return p2, p3, self.profile.custom[name]
 
     def set_mode(self, name: str, only: list[VehicleSession] | None = None,
-                 timeout: float = COMMAND_TIMEOUT) -> None:
+                 timeout: float = COMMAND_TIMEOUT, confirm: bool = True) -> None:
         """DO_SET_MODE to ``name`` (GUIDED, LOITER, RTL, TAKEOFF: see
-        :meth:`mode_numbers`) on every vehicle (or ``only``)."""
-        p2, p3, _ = self.mode_numbers(name)
+        :meth:`mode_numbers`) on every vehicle (or ``only``), each accepted and, with
+        ``confirm``, shown by its heartbeat."""
+        p2, p3, custom = self.mode_numbers(name)
         shown = self.profile.mode_name(name)
-        self.command_all(lambda s: mavlink.MAVLink_command_long_message(
-            s.target, 1, mavlink.MAV_CMD_DO_SET_MODE, 0,
-            mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, p2, p3, 0, 0, 0, 0),
-            f"DO_SET_MODE {shown}", timeout, sessions=only)
+
+        def command(s: VehicleSession) -> mavlink.MAVLink_message:
+            return mavlink.MAVLink_command_long_message(
+                s.target, 1, mavlink.MAV_CMD_DO_SET_MODE, 0,
+                mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, p2, p3, 0, 0, 0, 0)
+        self.command_all(command, f"DO_SET_MODE {shown}", timeout, sessions=only)
+        if not confirm:
+            return
+        # accepted is not entered: PX4 accepts OFFBOARD in AUTO.TAKEOFF, then ends the
+        # take-off in AUTO.LOITER. Each vehicle's heartbeat must show the mode; the command
+        # goes again to one that does not, once a heartbeat period has passed.
+        group = self.sessions if only is None else only
+        deadline = self.clock.wall() + timeout
+        resend = self.clock.wall() + MODE_HEARD / self.clock.speedup
+        while True:
+            off = [s for s in group if s.custom_mode != custom and not s.lost]
+            if not off:
+                return
+            wall = self.clock.wall()
+            if wall > deadline:
+                s = off[0]
+                raise CommandRejected(f"DO_SET_MODE {shown} accepted, but the vehicle stays in"
+                                      f" {s.mode} ({timeout:g} s)", s.id, s.url)
+            if wall > resend:
+                resend = wall + MODE_HEARD / self.clock.speedup
+                for s in off:
+                    s.send(command(s))
+            self.poll(0.02)
+            self.heartbeat()
 
     def takeoff(self, alt: float) -> None:
         """MAV_CMD_NAV_TAKEOFF to ``alt`` metres above each vehicle's home (PX4's take-off:
@@ -203,7 +230,7 @@ class AcknowledgedCommands:
         live = [s for s in self.sessions if not s.lost]
         custom = self.mode_numbers(name)[2]
         with contextlib.suppress(BridgeError):
-            self.set_mode(name, only=live)
+            self.set_mode(name, only=live, confirm=False)
         return [s.id for s in live if s.custom_mode != custom
                 and s.stats.acks.get(mavlink.MAV_CMD_DO_SET_MODE)
                 != mavlink.MAV_RESULT_ACCEPTED]

@@ -9,6 +9,7 @@ Every wait is on the clock's ``wall()``: the machine's, or in lockstep the simul
 
 from __future__ import annotations
 
+import dataclasses
 import heapq
 import selectors
 from collections.abc import Callable
@@ -39,6 +40,21 @@ TELEMETRY_HZ = {  # requested from every vehicle (mission time)
     mavlink.MAVLINK_MSG_ID_VFR_HUD: 2.0,
     mavlink.MAVLINK_MSG_ID_SYS_STATUS: 1.0,
 }
+
+# what the bridge reads or answers, kept whatever a vehicle streams (with TELEMETRY_HZ)
+KEPT = frozenset((mavlink.MAVLINK_MSG_ID_HEARTBEAT, mavlink.MAVLINK_MSG_ID_STATUSTEXT,
+                  mavlink.MAVLINK_MSG_ID_COMMAND_ACK, mavlink.MAVLINK_MSG_ID_PARAM_VALUE,
+                  mavlink.MAVLINK_MSG_ID_TIMESYNC, mavlink.MAVLINK_MSG_ID_WIND,
+                  mavlink.MAVLINK_MSG_ID_WIND_COV, mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
+                  mavlink.MAVLINK_MSG_ID_HOME_POSITION))
+QUIET_LISTEN = 0.5  # wall s of listening for the streams to turn off
+ABREAST_STEPS = 4  # secant steps to the reference's point abreast of the vehicle ...
+ABREAST_TOLERANCE = 0.5  # ... m along track: close enough ...
+ABREAST_SPAN = 60.0  # ... mission s: never further from the reference's time than this
+IDLE_EVERY = 0.1  # wall s between two idle callbacks (the log's drain) outside streaming
+FOLLOW_EVERY = 1.0  # wall s between two corrections of the clock to the vehicles' rate
+FOLLOW_GAIN = 0.3  # the share of the rate difference corrected each time
+FOLLOW_BAND = (0.8, 1.2)  # the most the rate is moved off the asked speed-up
 
 Reference = Callable[[int, float], Setpoint]
 
@@ -72,7 +88,10 @@ class Bridge(AcknowledgedCommands):
     def __init__(self, sessions: list[VehicleSession], clock: Clock, rate_hz: float = 10.0,
                  profile: str | Profile = "generic", stall: float = 10.0) -> None:
         """``clock`` a :class:`SteppedClock` flies in lockstep, and a simulator silent for
-        ``stall`` wall seconds then ends the flight."""
+        ``stall`` wall seconds then ends the flight. For a profile of autopilots that keep
+        their own clock (SITL), the mission clock follows theirs: a SITL that cannot keep
+        its speed-up under load runs slower, and the flight with it
+        (:meth:`follow_vehicles`)."""
         if rate_hz < MIN_RATE_HZ:
             raise BridgeError(f"setpoint rate {rate_hz:g} Hz is below {MIN_RATE_HZ:g} Hz")
         self.sessions, self.clock, self.rate_hz = sessions, clock, rate_hz
@@ -87,11 +106,21 @@ class Bridge(AcknowledgedCommands):
             if isinstance(clock, SteppedClock) else None
         self._next_heartbeat = -float("inf")
         self._next_sync = -float("inf")
-        self._boot_wall = clock.wall()
+        self._boot_wall, self._boot_s = clock.wall(), 0.0
+        self.follow = self.profile.own_clock and not isinstance(clock, SteppedClock)
+        if self.follow:
+            for s in sessions:
+                s.clock.drifting()
+        self._asked_speedup = clock.speedup
+        self._next_follow = -float("inf")
         self.stream_stats = StreamStats([])
         self.streaming = False  # setpoints have gone out: the flight is under way
         # called with every setpoint sent (a recorder hooks in there)
         self.on_setpoint: Callable[[VehicleSession, Setpoint], None] | None = None
+        # called after every poll outside streaming, at most every IDLE_EVERY wall s: the
+        # handshake's and the commands' waits let a recorder keep up with the traffic
+        self.on_idle: Callable[[], None] | None = None
+        self._next_idle = -float("inf")
 
     # -- receiving ---------------------------------------------------------------------
     def poll(self, timeout: float) -> None:
@@ -99,10 +128,15 @@ class Bridge(AcknowledgedCommands):
         lockstep: let the simulator step ``timeout`` ahead, and take what it sent."""
         if self.lockstep is not None:
             self.lockstep.poll(timeout, self._take)  # type: ignore[arg-type]
-            return
-        for key, _ in self.sel.select(max(0.0, timeout)):
-            s: VehicleSession = key.data
-            self._take(s, s.ch.poll())
+        else:
+            for key, _ in self.sel.select(max(0.0, timeout)):
+                s: VehicleSession = key.data
+                self._take(s, s.ch.poll())
+        if self.on_idle is not None and not self.streaming:
+            wall = self.clock.wall()
+            if wall >= self._next_idle:
+                self._next_idle = wall + IDLE_EVERY
+                self.on_idle()
 
     def lead(self, timeout: float) -> None:
         """Lockstep: everything due until ``timeout`` wall seconds from now is sent, so the
@@ -149,6 +183,9 @@ class Bridge(AcknowledgedCommands):
             for s in self.sessions:
                 if not s.lost:
                     s.send_timesync(ts1)
+        if self.follow and wall >= self._next_follow:
+            self._next_follow = wall + FOLLOW_EVERY
+            self.follow_vehicles()
         t = self.clock.now()
         if t + DUE_EPS < self._next_heartbeat:
             return
@@ -158,6 +195,28 @@ class Bridge(AcknowledgedCommands):
                 s.send(mavlink.MAVLink_heartbeat_message(
                     mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
                     mavlink.MAV_STATE_ACTIVE, 3))
+
+    def follow_vehicles(self) -> None:
+        """Move the mission clock's rate towards the median of the vehicles' clock rates
+        (each over its last positions), within ``FOLLOW_BAND`` of the speed-up asked for,
+        once every vehicle's clock has passed the rate check (a simulator at another
+        speed-up is a fault, not something to follow)."""
+        live = [s for s in self.sessions if not s.lost]
+        rates = [s.clock.rate() for s in live]
+        if not live or any(r is None for r in rates) \
+                or not all(s.clock.rate_checked for s in live):
+            return
+        target = sorted(rates)[len(rates) // 2]  # type: ignore[type-var]
+        assert target is not None
+        lo, hi = (b * self._asked_speedup for b in FOLLOW_BAND)
+        rate = self.clock.speedup + FOLLOW_GAIN * (min(max(target, lo), hi)
+                                                   - self.clock.speedup)
+        wall = self.clock.wall()  # the boot clock goes on from where it is, at the new rate
+        self._boot_s += (wall - self._boot_wall) * self.clock.speedup
+        self._boot_wall = wall
+        self.clock.set_rate(rate)
+        for s in self.sessions:
+            s.clock.speedup = rate
 
     # -- connecting and configuring ---------------------------------------------------
     def wait_heartbeats(self, timeout: float) -> None:
@@ -202,7 +261,9 @@ class Bridge(AcknowledgedCommands):
                 self.poll(until - self.clock.wall())
 
     def request_telemetry(self) -> None:
-        """The message intervals the bridge needs, from every vehicle."""
+        """The message intervals the bridge needs, from every vehicle; for a profile that
+        quiets streams (PX4's onboard link streams 30 kinds unasked, 130 a second), every
+        other stream heard is then turned off."""
         wanted = dict(TELEMETRY_HZ)
         if self.profile.wind is not None:
             msg_id, hz = self.profile.wind
@@ -214,6 +275,35 @@ class Bridge(AcknowledgedCommands):
                     s.target, 1, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0, m, 1e6 / h,
                     0, 0, 0, 0, 0)
             self.command_all(interval, f"SET_MESSAGE_INTERVAL {msg_id}")
+        if self.profile.quiet_streams:
+            self.quiet_streams(set(wanted))
+
+    def quiet_streams(self, wanted: set[int], listen: float = QUIET_LISTEN) -> None:
+        """SET_MESSAGE_INTERVAL -1 (off) for every message id each vehicle has sent in
+        ``listen`` wall seconds that is neither ``wanted`` nor one the bridge reads
+        (:data:`KEPT`): a stream nobody asked for. Best effort: sent twice, the answers
+        not waited for (an autopilot may refuse one that is not a stream)."""
+        until = self.clock.wall() + listen
+        while self.clock.wall() < until:
+            self.poll(0.05)
+            self.heartbeat()
+        keep = wanted | KEPT
+        for s in self.sessions:
+            s.tolerated.add(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL)
+            heard = {getattr(mavlink, f"MAVLINK_MSG_ID_{name}", None)
+                     for name in s.ch.counters.by_type} | set(s.ch.counters.unknown_ids)
+            off = sorted(i for i in heard if i is not None and i not in keep)
+            for msg_id in off * 2:
+                s.send(mavlink.MAVLink_command_long_message(
+                    s.target, 1, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0, msg_id, -1,
+                    0, 0, 0, 0, 0))
+            if off:
+                s.event("info", f"streams off: {', '.join(map(str, off))}")
+        until = self.clock.wall() + 0.3
+        while self.clock.wall() < until:
+            self.poll(0.05)
+        for s in self.sessions:
+            s.tolerated.discard(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL)
 
     def engage(self, reference: Reference) -> None:
         """The profile's setpoint mode, then arming."""
@@ -229,7 +319,8 @@ class Bridge(AcknowledgedCommands):
             start = self.clock.wall()
             for k in range(10):
                 for s in self.sessions:
-                    s.send_setpoint(reference(s.index, self.clock.now()), self._boot_ms())
+                    sp = reference(s.index, self.clock.now())
+                    s.send_setpoint(sp, self._boot_ms(), self._abreast(reference, s, sp))
                 while (left := start + 0.1 * (k + 1) - self.clock.wall()) > 0:
                     self.poll(left)
                 self.heartbeat()
@@ -238,7 +329,8 @@ class Bridge(AcknowledgedCommands):
     def _boot_ms(self) -> int:
         """The bridge's own ``time_boot_ms``: monotonic, on the (scaled) mission clock's
         rate, never restarted, so a vehicle can map it onto its own clock."""
-        return int((self.clock.wall() - self._boot_wall) * self.clock.speedup * 1000)
+        return int((self._boot_s + (self.clock.wall() - self._boot_wall)
+                    * self.clock.speedup) * 1000)
 
     # -- streaming ---------------------------------------------------------------------
     def stream(self, reference: Reference, until: Callable[[float], bool],
@@ -273,9 +365,10 @@ class Bridge(AcknowledgedCommands):
                     lateness.append((t - t_due) / self.clock.speedup)
                     # the reference for when it arrives: one link delay ahead
                     sp = reference(i, t + s.one_way)
+                    line = self._abreast(reference, s, sp)
                     # the first, which may open a start gate, goes out thrice against loss
                     for _ in range(FIRST_COPIES if first[i] else 1):
-                        s.send_setpoint(sp, self._boot_ms())
+                        s.send_setpoint(sp, self._boot_ms(), line)
                     self.stream_stats.sent += 1
                     if self.on_setpoint is not None:
                         self.on_setpoint(s, sp)
@@ -302,6 +395,28 @@ class Bridge(AcknowledgedCommands):
                 on_tick(now)
             self.check_lost()
             self.poll(self.clock.wall_until(wake))
+
+    def _abreast(self, reference: Reference, s: VehicleSession, sp: Setpoint
+                 ) -> Setpoint | None:
+        """For a profile whose autopilot follows paths (PX4's NPFG follows the line through
+        the point it is given): the reference's point abreast of the vehicle, found by a
+        few secant steps in time from ``sp``'s, so that the line is the path's tangent
+        where the vehicle is, however far ahead or behind it is (the along-track loop
+        closes on ``sp`` itself). None for other profiles, or with no position yet."""
+        st = s.state
+        if not self.profile.follows_paths or st is None:
+            return None
+        dt = sp.t - st.t
+        px, py = st.x + st.vx * dt, st.y + st.vy * dt  # the vehicle at sp's time
+        tau, line = sp.t, sp
+        for _ in range(ABREAST_STEPS):
+            v = max(line.speed, 1.0)
+            ahead = ((line.x - px) * line.vx + (line.y - py) * line.vy) / v
+            if abs(ahead) < ABREAST_TOLERANCE:
+                break
+            tau = min(max(tau - ahead / v, sp.t - ABREAST_SPAN), sp.t + ABREAST_SPAN)
+            line = reference(s.index, tau)
+        return dataclasses.replace(line, t=sp.t)
 
     def close(self) -> None:
         self.sel.close()

@@ -84,6 +84,8 @@ class Counters:
     received: int = 0
     sent: int = 0
     malformed: int = 0
+    unknown: int = 0  # whole frames of message ids outside the dialect
+    unknown_ids: dict[int, int] = field(default_factory=dict)
     bad_signature: int = 0
     foreign: int = 0  # well-formed, but from a system this side does not talk to
     impostor: int = 0  # valid frames claiming the peer's system id from another address
@@ -226,9 +228,12 @@ class Channel:
             for m in msgs or ():
                 name = m.get_type()
                 if name.startswith("UNKNOWN_"):
-                    # an id outside the dialect: its CRC cannot be checked (no CRC extra),
-                    # so it is as likely noise as a message
-                    c.malformed += 1
+                    # an id outside the dialect (a newer common.xml's, PX4's EVENT): a
+                    # whole frame, but its CRC cannot be checked (no CRC extra), so it is
+                    # not taken; counted by id, apart from the malformed
+                    c.unknown += 1
+                    msg_id = int(name[len("UNKNOWN_"):])
+                    c.unknown_ids[msg_id] = c.unknown_ids.get(msg_id, 0) + 1
                     continue
                 if name == "BAD_DATA":
                     if "signature" in str(getattr(m, "reason", "")):

@@ -40,6 +40,12 @@ class Clock:
         """Wall seconds from now until mission time ``t`` (negative when past)."""
         return (t - self.now()) / self.speedup
 
+    def set_rate(self, speedup: float) -> None:
+        """Run at ``speedup`` from now on, the mission time going on from where it is (the
+        clock following vehicles whose own clocks run slower or faster)."""
+        self._t0, self._wall0 = self.now(), self.wall()
+        self.speedup = speedup
+
 
 class SteppedClock(Clock):
     """A lockstep clock: ``ms`` milliseconds of simulated time (the simulator's step

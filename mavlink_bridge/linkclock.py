@@ -5,7 +5,9 @@ round trips), and the faults of that clock (a reboot, a jump, another speed-up).
 
 from __future__ import annotations
 
+import math
 import time
+from collections import deque
 from collections.abc import Callable
 
 REBOOT_BACK = 1.0  # s: time_boot_ms going back this far is a reboot (not reordering)
@@ -14,15 +16,51 @@ RATE_WINDOW = 1.5  # mission s of dated messages before the clocks' rates are co
 RATE_BAND = (0.5, 2.0)  # the vehicle's clock rate / the mission's, outside: a fault
 MAX_RTT = 10.0  # wall s: a longer "round trip" is not one
 SYNC_PENDING = 32  # TIMESYNC requests remembered while unanswered
+# mission s over which the least offset is taken: a SITL's clock drifts from the mission's
+# (PX4 SIH at --speedup 2 runs at 0.985 of it: 1.5 s of lag in 100 s), so the least of all
+# time would date its positions ever earlier; over 5 s the drift is a few hundredths
+OFFSET_WINDOW = 5.0
+RATE_SPAN = 10.0  # wall s of positions over which the vehicle's clock rate is taken
+
+
+class WindowMin:
+    """The least of the samples of the last ``window`` seconds (a monotonic deque)."""
+
+    def __init__(self, window: float = OFFSET_WINDOW) -> None:
+        self.window = window
+        self._q: deque[tuple[float, float]] = deque()  # (t, value), values increasing
+
+    def add(self, t: float, value: float) -> float:
+        q = self._q
+        while q and q[-1][1] >= value:
+            q.pop()
+        q.append((t, value))
+        while q[0][0] < t - self.window:
+            q.popleft()
+        return q[0][1]
+
+    @property
+    def value(self) -> float | None:
+        return self._q[0][1] if self._q else None
+
+    def shift(self, dt: float, dv: float) -> None:
+        """Move every sample by ``dt`` in time and ``dv`` in value (a clock restart)."""
+        self._q = deque((t + dt, v + dv) for t, v in self._q)
+
+    def clear(self) -> None:
+        self._q.clear()
 
 
 class LinkClock:
     """The vehicle's clock against the mission's (``wall``: the bridge's clock's wall
     time; ``speedup``: mission seconds per wall second, set by the bridge)."""
 
-    def __init__(self) -> None:
-        self.offset: float | None = None  # least (mission time - vehicle boot time), s
-        self.uplink: float | None = None  # least (vehicle clock - mission time), TIMESYNC
+    def __init__(self, window: float = math.inf) -> None:
+        # the least (mission time - vehicle boot time) and (vehicle clock - mission time,
+        # from TIMESYNC) of the last ``window`` mission seconds: of all time for a clock
+        # that cannot drift (the built-in simulator's is the mission's, in lockstep its
+        # steps'), OFFSET_WINDOW for a SITL keeping its own (see drifting())
+        self._down, self._up = WindowMin(window), WindowMin(window)
         self.rtt: float | None = None  # the least command round trip (wall s)
         self.last_boot: float | None = None  # the latest time_boot_ms seen (s)
         self.fault: str | None = None  # a reboot or a jumped clock: the flight fails
@@ -32,6 +70,22 @@ class LinkClock:
         self._rate_checked = False
         self._cmd_sent: dict[int, float | None] = {}  # command -> wall time it went out
         self._sync_sent: dict[int, float] = {}  # unanswered TIMESYNC: ts1 -> wall sent
+        self._rate_samples: deque[tuple[float, float]] = deque()  # (wall, boot) of late
+
+    def drifting(self) -> None:
+        """The vehicle keeps its own clock, which may drift from the mission's: the least
+        offsets are taken over the last OFFSET_WINDOW mission seconds from now on."""
+        self._down.window = self._up.window = OFFSET_WINDOW
+
+    @property
+    def offset(self) -> float | None:
+        """The least (mission time - vehicle boot time) of late, s: the clock estimate."""
+        return self._down.value
+
+    @property
+    def uplink(self) -> float | None:
+        """The least (vehicle clock - mission time) of late, from TIMESYNC, s."""
+        return self._up.value
 
     @property
     def one_way(self) -> float:
@@ -48,19 +102,38 @@ class LinkClock:
     def reset(self) -> None:
         """Start the estimates again (the handshake found the vehicle: what every
         candidate sent before it may have set them)."""
-        self.offset = self.uplink = self.rtt = self.last_boot = None
+        self._down.clear()
+        self._up.clear()
+        self.rtt = self.last_boot = None
         self._rate_ref, self._rate_checked = None, False
         self._sync_sent.clear()
+        self._rate_samples.clear()
 
     def dated(self, boot: float, t: float) -> float:
         """A position dated ``boot`` on the vehicle's clock, received at mission time
         ``t``: the least offset is the best clock estimate; returns the mission time the
         position held at (the least offset still holds the least downlink delay: the
         one-way delay is taken off)."""
-        sample = t - boot
-        if self.offset is None or sample < self.offset:
-            self.offset = sample
-        return boot + self.offset - self.one_way
+        offset = self._down.add(t, t - boot)
+        wall = self.wall()
+        rates = self._rate_samples
+        rates.append((wall, boot))
+        while rates[0][0] < wall - RATE_SPAN:
+            rates.popleft()
+        return boot + offset - self.one_way
+
+    @property
+    def rate_checked(self) -> bool:
+        """Whether the once-only rate check has passed (a wrong speed-up is a fault)."""
+        return self._rate_checked and self.fault is None
+
+    def rate(self) -> float | None:
+        """The vehicle's clock rate, vehicle seconds per wall second, over the last
+        ``RATE_SPAN`` wall seconds of positions (None with less than half of that)."""
+        if not self._rate_samples:
+            return None
+        (w0, b0), (w1, b1) = self._rate_samples[0], self._rate_samples[-1]
+        return (b1 - b0) / (w1 - w0) if w1 - w0 >= 0.5 * RATE_SPAN else None
 
     def command_sent(self, command: int) -> None:
         # a command sent again makes its acknowledgement's round trip ambiguous
@@ -86,9 +159,7 @@ class LinkClock:
         self._round_trip(wall - sent)
         # the uplink's offset: the vehicle's clock when our request arrived, less the
         # mission time when it left (its least: plus the least uplink delay)
-        up = tc1 * 1e-9 - (t - (wall - sent) * self.speedup)
-        if self.uplink is None or up < self.uplink:
-            self.uplink = up
+        self._up.add(t, tc1 * 1e-9 - (t - (wall - sent) * self.speedup))
 
     def _round_trip(self, rtt: float) -> None:
         if 0.0 <= rtt < MAX_RTT:
@@ -136,9 +207,7 @@ class LinkClock:
 
     def shift(self, jump: float) -> None:
         """The mission clock jumped by ``jump`` seconds: move every estimate along."""
-        if self.offset is not None:
-            self.offset += jump
-        if self.uplink is not None:
-            self.uplink -= jump
+        self._down.shift(jump, jump)
+        self._up.shift(jump, -jump)
         if self._rate_ref is not None:
             self._rate_ref = (self._rate_ref[0] + jump, self._rate_ref[1])

@@ -3,9 +3,10 @@ one object that the bridge, the phases and the encoder ask (none of them tests a
 
 ``generic``    SET_POSITION_TARGET_GLOBAL_INT with position, velocity, yaw and yaw rate;
                ArduPilot's mode numbers; the wind estimated from airspeed and ground speed
-``px4``        PX4 fixed-wing OFFBOARD: position-only targets, streamed before OFFBOARD is
-               entered; PX4's modes (main and sub-mode); WIND_COV; take-off by NAV_TAKEOFF
-               after arming; leads on the reference (PX4 flies towards the point)
+``px4``        PX4 fixed-wing OFFBOARD: lines to follow (position, velocity and the normal
+               acceleration of the turn), streamed before OFFBOARD is entered, the
+               along-track loop closed by the bridge through FW_AIRSPD_TRIM; PX4's modes
+               (main and sub-mode); WIND_COV; take-off by NAV_TAKEOFF after arming
 ``ardupilot``  ArduPlane GUIDED: no trajectory input, so the bridge closes the loop
                (:mod:`planner.guidance`) and steers with course, airspeed and altitude
                commands; WIND; take-off in TAKEOFF mode at TKOFF_ALT; GUIDED_P read for the
@@ -29,6 +30,9 @@ IGNORE_ACC = 64 | 128 | 256
 IGNORE_YAW, IGNORE_YAW_RATE = 1024, 2048
 MASK_GENERIC = IGNORE_ACC  # position, velocity, yaw, yaw rate
 MASK_POSITION = IGNORE_VEL | IGNORE_ACC | IGNORE_YAW | IGNORE_YAW_RATE
+# a line to follow: a point on it, its direction (the velocity) and its curvature (the
+# acceleration normal to the velocity); PX4's fixed-wing NPFG follows that line
+MASK_LINE = IGNORE_YAW | IGNORE_YAW_RATE
 
 # Custom modes: ArduPlane's numbers; PX4's main mode in bits 16-23 of custom_mode and its
 # sub-mode in bits 24-31 (DO_SET_MODE takes them as param2 and param3).
@@ -45,7 +49,6 @@ PX4_MODES = {"GUIDED": (PX4_OFFBOARD_MAIN, 0), "LOITER": (PX4_AUTO_MAIN, PX4_LOI
              "RTL": (PX4_AUTO_MAIN, PX4_RTL_SUB), "TAKEOFF": (PX4_AUTO_MAIN, PX4_TAKEOFF_SUB)}
 
 START_LEAD = 1.0  # mission s: an air start's first setpoints go out this early (jitter)
-HOLD_LEAD = 3.0  # s: rolling out, each vehicle is sent this far ahead on its course
 
 
 def px4_custom(main: int, sub: int) -> int:
@@ -76,12 +79,26 @@ class Profile:
     takeoff_param: str | None = "TKOFF_ALT"  # set to the take-off altitude before launch
     heading_gain_param: str | None = None  # read for the outer loop (GUIDED_P)
     start_lead: float = START_LEAD  # an air start's clock lead (mission s)
-    hold_lead: float = 0.0  # the roll-out's lead on the course (mission s)
+    # the airspeed parameter the along-track loop sets (PX4's FW_AIRSPD_TRIM: its
+    # offboard flies at trim airspeed, whatever the setpoint's speed), or None
+    speed_param: str | None = None
+    quiet_streams: bool = False  # turn off every stream the bridge does not read
+    # a real autopilot (SITL) keeps its own clock: the mission clock follows its rate
+    own_clock: bool = False
+    # a path follower (PX4's NPFG): sent the reference where the vehicle is, not where it
+    # should be (the along-track loop makes up the difference)
+    follows_paths: bool = False
 
     @property
     def steers(self) -> bool:
         """Whether the bridge closes the loop itself (course, airspeed, altitude)."""
         return self.mask is None
+
+    @property
+    def closes_loop(self) -> bool:
+        """Whether the bridge computes an outer loop from telemetry: all of it (ArduPlane),
+        or the along-track speed (PX4)."""
+        return self.steers or self.speed_param is not None
 
     def mode_name(self, name: str) -> str:
         return self.shown.get(name, name)
@@ -102,13 +119,14 @@ class Profile:
 _ARDU_MODES = {k: (v, 0) for k, v in ARDUPLANE_MODES.items()}
 GENERIC = Profile("generic", _ARDU_MODES, dict(ARDUPLANE_MODES), MASK_GENERIC, None, None)
 PX4 = Profile("px4", PX4_MODES, {k: px4_custom(*v) for k, v in PX4_MODES.items()},
-              MASK_POSITION, (mavlink.MAVLINK_MSG_ID_WIND_COV, 1.0),
+              MASK_LINE, (mavlink.MAVLINK_MSG_ID_WIND_COV, 1.0),
               mavlink.MAV_AUTOPILOT_PX4, "px4", shown={"GUIDED": "OFFBOARD"},
               prime_setpoints=True, takeoff_command=True, takeoff_param=None,
-              hold_lead=HOLD_LEAD)
+              speed_param="FW_AIRSPD_TRIM", quiet_streams=True, own_clock=True,
+              follows_paths=True)
 ARDUPILOT = Profile("ardupilot", _ARDU_MODES, dict(ARDUPLANE_MODES), None,
                     (mavlink.MAVLINK_MSG_ID_WIND, 1.0), mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA,
-                    heading_gain_param="GUIDED_P", start_lead=0.0)
+                    heading_gain_param="GUIDED_P", start_lead=0.0, own_clock=True)
 PROFILES = {p.name: p for p in (GENERIC, PX4, ARDUPILOT)}
 NAMES = tuple(PROFILES)
 

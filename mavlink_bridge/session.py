@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -84,10 +85,12 @@ class VehicleSession:
         self.last_text: str | None = None  # the latest STATUSTEXT of severity <= WARNING
         self.params: dict[str, float] = {}  # PARAM_VALUE answers
         self.refusals: dict[tuple[int, int], int] = {}  # (command, result) -> count
+        self.tolerated: set[int] = set()  # commands sent best effort: a refusal is no news
         self.wind: tuple[float, float] | None = None  # estimated wind (m/s east, north)
         # "autopilot" once it reports its own (WIND, WIND_COV), else "estimated" by us
         self.wind_source = "estimated"
         self.guidance = steering.GuidanceSettings()
+        self.speed_trim = steering.SpeedTrim()  # the px4 profile's along-track trim
         self.heard_wall: float | None = None  # wall time of the last valid message
         self.signed_seen = False
 
@@ -138,9 +141,13 @@ class VehicleSession:
             self.on_message(self, "out", msg.get_type(), msg.to_dict())
         return data
 
-    def send_setpoint(self, sp: Setpoint, time_boot_ms: int) -> None:
-        steer = self.steer(sp) if self.encoder.profile.steers else None
-        for msg in self.encoder.encode(sp, time_boot_ms, steer):
+    def send_setpoint(self, sp: Setpoint, time_boot_ms: int, line: Setpoint | None = None
+                      ) -> None:
+        """The setpoint ``sp`` (the reference at its time), through the profile's encoder;
+        a path-following profile is sent ``line`` (the path where the vehicle is), the
+        outer loop closing on ``sp``."""
+        steer = self.steer(sp) if self.encoder.profile.closes_loop else None
+        for msg in self.encoder.encode(line or sp, time_boot_ms, steer):
             self.send(msg)
         self.stats.setpoints_sent += 1
 
@@ -153,7 +160,13 @@ class VehicleSession:
         measured = steering.Measured(st.t, st.x, st.y, st.vx, st.vy, st.heading, st.speed,
                                      self.yaw_rate, self.wind or (0.0, 0.0), self.amsl,
                                      self.params.get("GUIDED_P"))
-        return steering.steer(sp, measured, self.guidance, self.geo)
+        steer = steering.steer(sp, measured, self.guidance, self.geo)
+        if self.encoder.profile.speed_param is not None:
+            flown = None if self.airspeed is None or self.amsl is None else \
+                self.airspeed / float(guidance.eas2tas(self.amsl))
+            steer = dataclasses.replace(steer, airspeed=self.speed_trim.trim(
+                steer.airspeed, flown, sp.t))
+        return steer
 
     def handle(self, msg: Message, t: float, wall: float) -> None:
         """Take one message received at mission time ``t``."""
@@ -246,6 +259,9 @@ class VehicleSession:
             if msg.result == mavlink.MAV_RESULT_ACCEPTED:
                 self.stats.commands_acked += 1
                 self.event("info", f"command {msg.command} accepted")
+            elif msg.command in self.tolerated:
+                self.event("info", f"command {msg.command} refused (result {msg.result}; "
+                           "best effort)")
             elif msg.result != mavlink.MAV_RESULT_IN_PROGRESS:
                 self.stats.commands_refused += 1
                 kind = (msg.command, msg.result)

@@ -21,7 +21,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from mavlink_bridge import profiles
 from mavlink_bridge.frames import yaw_from_heading
-from mavlink_bridge.profiles import Profile
+from mavlink_bridge.profiles import IGNORE_ACC, Profile
 from planner.geodesy import Geodetic
 
 
@@ -48,9 +48,12 @@ def position_target(sp: Setpoint, geo: Geodetic, target: int, time_boot_ms: int,
                     type_mask: int) -> mavlink.MAVLink_set_position_target_global_int_message:
     """SET_POSITION_TARGET_GLOBAL_INT in MAV_FRAME_GLOBAL_INT (altitude AMSL)."""
     lat, lon, alt = geo.to_int(sp.x, sp.y, sp.alt)
+    # the turn's acceleration, w x v, NED (north = w vx, east = -w vy), when it is flown
+    w = 0.0 if type_mask & IGNORE_ACC == IGNORE_ACC else sp.turn_rate
     return mavlink.MAVLink_set_position_target_global_int_message(
         time_boot_ms & 0xFFFFFFFF, target, 1, mavlink.MAV_FRAME_GLOBAL_INT, type_mask,
-        lat, lon, alt, sp.vy, sp.vx, 0.0, 0.0, 0.0, 0.0,  # NED: north = y, east = x
+        lat, lon, alt, sp.vy, sp.vx, 0.0,  # NED: north = y, east = x
+        w * sp.vx + 0.0, 0.0 - w * sp.vy, 0.0,
         yaw_from_heading(sp.heading), -sp.turn_rate)
 
 
@@ -80,10 +83,15 @@ def change_altitude(alt_amsl: float, target: int) -> mavlink.MAVLink_command_int
         0.0, 0.0, 0.0, 0.0, 0, 0, alt_amsl)
 
 
+PARAM_EVERY = 0.5  # mission s between two sets of the airspeed parameter
+PARAM_REFRESH = 5.0  # mission s after which an unchanged value is set again
+
+
 @dataclass(frozen=True)
 class Steer:
-    """What the ardupilot profile sends for one setpoint: a course (degrees clockwise
-    from north), an airspeed (m/s) and an altitude (m AMSL)."""
+    """The outer loop's answer for one setpoint: a course (degrees clockwise from north),
+    an airspeed (m/s, equivalent) and an altitude (m AMSL). The ardupilot profile sends
+    all three; the px4 profile the airspeed, as its speed parameter."""
 
     compass_deg: float
     airspeed: float
@@ -100,6 +108,7 @@ class Encoder:
         self._speed_sent: float | None = None
         self._alt_sent: float | None = None
         self._alt_t = -math.inf
+        self._param_sent: tuple[float, float] | None = None  # (value, mission t)
 
     def encode(self, sp: Setpoint, time_boot_ms: int, steer: Steer | None = None
                ) -> list[mavlink.MAVLink_message]:
@@ -107,7 +116,11 @@ class Encoder:
         telemetry yet to close the loop on)."""
         mask = self.profile.mask
         if mask is not None:
-            return [position_target(sp, self.geo, self.target, time_boot_ms, mask)]
+            msgs = [position_target(sp, self.geo, self.target, time_boot_ms, mask)]
+            param = self.profile.speed_param
+            if param is not None and steer is not None:
+                msgs.extend(self._speed_param(param, steer.airspeed, sp.t))
+            return msgs
         if steer is None:
             return []
         out: list[mavlink.MAVLink_message] = [
@@ -121,3 +134,17 @@ class Encoder:
             out.append(change_altitude(steer.alt_amsl, self.target))
             self._alt_sent, self._alt_t = steer.alt_amsl, sp.t
         return out
+
+    def _speed_param(self, name: str, airspeed: float, t: float
+                     ) -> list[mavlink.MAVLink_message]:
+        """PARAM_SET of the airspeed parameter (PX4's FW_AIRSPD_TRIM) to ``airspeed``
+        (EAS, to a tenth): when it has moved by a tenth, at most every ``PARAM_EVERY``
+        mission seconds, and again every ``PARAM_REFRESH`` (a lost PARAM_SET heals)."""
+        value = round(airspeed, 1)
+        last = self._param_sent
+        if last is not None and (t - last[1] < PARAM_EVERY or (
+                value == last[0] and t - last[1] < PARAM_REFRESH)):
+            return []
+        self._param_sent = (value, t)
+        return [mavlink.MAVLink_param_set_message(self.target, 1, name.encode(), value,
+                                                  mavlink.MAV_PARAM_TYPE_REAL32)]

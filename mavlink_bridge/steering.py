@@ -1,6 +1,8 @@
 """The outer loop for an autopilot that takes no trajectory (ArduPlane GUIDED): the
 bridge closes the loop itself, from the vehicle's telemetry, and asks for a course, an
-airspeed and an altitude (:class:`~mavlink_bridge.setpoints.Steer`)."""
+airspeed and an altitude (:class:`~mavlink_bridge.setpoints.Steer`). For one that follows
+lines but flies them at its trim airspeed (PX4), the along-track part alone, with
+integral action on the airspeed flown (:class:`SpeedTrim`)."""
 
 from __future__ import annotations
 
@@ -74,3 +76,29 @@ def steer(sp: Setpoint, m: Measured, g: GuidanceSettings, geo: Geodetic) -> Stee
     # asked for as the autopilot flies it: equivalent airspeed at its altitude
     eas = air / float(guidance.eas2tas(m.amsl if m.amsl is not None else alt_amsl))
     return Steer(compass, eas, alt_amsl, GRAVITY * math.tan(g.bank_max))
+
+
+TRIM_KI = 0.05  # 1/s: the trim's integral gain on the airspeed shortfall
+TRIM_OFFSET = (-2.0, 2.0)  # m/s: the most the integral moves the trim off the ask
+# m/s: a larger shortfall is a transient (an acceleration TECS is still making, a climb),
+# not integrated: winding it up would overshoot the speed band once it is made
+TRIM_WINDOW = 2.0
+
+
+@dataclass
+class SpeedTrim:
+    """The trim airspeed to set (PX4's FW_AIRSPD_TRIM) for an airspeed wanted: PX4's TECS
+    flies short of its trim near full throttle (SIH: trim 14 gives 13.2 m/s), so the
+    shortfall of the airspeed flown (VFR_HUD) is integrated into the trim."""
+
+    offset: float = 0.0
+    t: float | None = None
+
+    def trim(self, wanted: float, flown: float | None, t: float) -> float:
+        """``wanted`` and ``flown``: equivalent airspeeds (m/s); ``t``: mission s."""
+        last, self.t = self.t, t
+        if flown is not None and last is not None and 0.0 < t - last <= 1.0 \
+                and abs(wanted - flown) < TRIM_WINDOW:
+            self.offset = min(max(self.offset + TRIM_KI * (wanted - flown) * (t - last),
+                                  TRIM_OFFSET[0]), TRIM_OFFSET[1])
+        return wanted + self.offset

@@ -26,7 +26,8 @@ from planner import joinup
 
 TURN_MARGIN = 1.3  # join-up turns at this multiple of the UAV's minimum turn radius
 CLIMB_RATE = 3.0  # m/s assumed for the climb from take-off altitude to mission altitude
-SPEED_BAND = 0.1  # the transit flies within this fraction of the gate speed
+SPEED_BAND = 0.1  # the transit flies within this fraction of the gate speed ...
+ALONG_ROOM = 0.1  # ... and this fraction below the top of the UAV's band: room to catch up
 ROLL_OUT = 8.0  # s straight on before the join-up is planned
 
 
@@ -102,7 +103,8 @@ class GroundStart:
             lim = u.limits
             radius = TURN_MARGIN * g.speed / float(lim.turn_bound(g.speed))
             lo = max(lim.speed_min, (1 - SPEED_BAND) * g.speed)
-            hi = min(lim.speed_max, (1 + SPEED_BAND) * g.speed)
+            hi = max(g.speed, min((1 - ALONG_ROOM) * lim.speed_max,
+                                  (1 + SPEED_BAND) * g.speed))
             vehicles.append(joinup.Vehicle(joinup.Pose(st.x, st.y, course),
                                            joinup.Pose(g.x, g.y, g.heading), radius,
                                            lo, hi, g.speed, g.speed))
@@ -132,16 +134,14 @@ class GroundStart:
                                   b.sessions[i].url)
             return st
 
-        lead = b.profile.hold_lead  # PX4 flies to the point
-
         def on_course(i: int, t: float, line: VehicleState) -> Setpoint:
             """On ``line`` (through a state, on its course) at the gate speed, abreast of
-            the vehicle's latest position (plus the lead): cross-track and speed are
+            the vehicle's latest position: cross-track and speed are
             corrected, the along-track position is the vehicle's own."""
             st, v = state(i), self.gates[i].speed
             course = math.atan2(line.vy, line.vx)
             ux, uy = math.cos(course), math.sin(course)
-            along = (st.x - line.x) * ux + (st.y - line.y) * uy + (t - st.t + lead) * v
+            along = (st.x - line.x) * ux + (st.y - line.y) * uy + (t - st.t) * v
             return Setpoint(t, line.x + along * ux, line.y + along * uy, line.alt, v * ux,
                             v * uy, course, 0.0)
         # entering the mode: on each vehicle's latest course; then straight on along the

@@ -1,4 +1,5 @@
-"""ArduPlane SITL instances for a mission: one real autopilot process per UAV.
+"""ArduPlane SITL instances for a mission: one real autopilot process per UAV (PX4's:
+:mod:`mission.px4`, on the same process handling).
 
 Instance ``i`` runs as ``-I (instance_base + i) --sysid i+1`` in its own working directory,
 stands at the UAV's home facing its runway heading, and sends MAVLink to
@@ -73,17 +74,96 @@ def default_parm(binary: Path) -> tuple[Path, ...]:
     return (p,) if p.is_file() else ()
 
 
-class Sitl:
-    """The instances of one mission; a context manager that stops them all."""
+@dataclass(frozen=True)
+class Instance:
+    """One autopilot process: its UAV, working directory, command line, the directory it
+    runs in, its environment's additions, and its log file."""
 
-    def __init__(self, m: Mission, opts: SitlOptions, only: tuple[str, ...] | None = None
-                 ) -> None:
-        self.m, self.opts = m, opts
+    vid: str
+    workdir: Path
+    cmd: list[str]
+    cwd: Path
+    env: dict[str, str]
+    log: Path
+
+
+class Instances:
+    """The autopilot processes of one mission, one per UAV; a context manager that stops
+    them all (each by its PID). Subclasses say what each runs (:meth:`instances`) and
+    write what it needs first (:meth:`prepare`)."""
+
+    name = "SITL"
+
+    def __init__(self, m: Mission, only: tuple[str, ...] | None = None) -> None:
+        self.m = m
         self.procs: list[tuple[str, subprocess.Popen]] = []
         self.only = only
 
+    def instances(self) -> list[Instance]:
+        raise NotImplementedError
+
+    def prepare(self, inst: Instance) -> None:
+        """Write the instance's files before it starts."""
+
     def commands(self) -> list[tuple[str, Path, list[str]]]:
         """Per UAV: id, working directory, command line."""
+        return [(i.vid, i.workdir, i.cmd) for i in self.instances()]
+
+    def start(self) -> None:
+        insts = self.instances()
+        for inst in insts:
+            inst.workdir.mkdir(parents=True, exist_ok=True)
+            self.prepare(inst)
+            log = open(inst.log, "wb")  # noqa: SIM115 - closed with the process
+            try:
+                proc = subprocess.Popen(inst.cmd, cwd=inst.cwd, stdout=log,
+                                        stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                                        env={**os.environ, **inst.env}, **child_kwargs())
+            except OSError as exc:
+                self.stop()
+                raise SitlError(f"{inst.cmd[0]}: cannot start: {exc.strerror}") from None
+            finally:
+                log.close()
+            self.procs.append((inst.vid, proc))
+        time.sleep(0.5)
+        for inst, (vid, proc) in zip(insts, self.procs, strict=True):
+            if proc.poll() is not None:
+                self.stop()
+                tail = inst.log.read_text(errors="replace")[-300:]
+                raise SitlError(f"{self.name} for {vid} exited at once (status "
+                                f"{proc.returncode}): " + " ".join(tail.split()))
+
+    def stop(self) -> None:
+        for _, proc in self.procs:
+            if proc.poll() is None:
+                proc.terminate()
+        for _, proc in self.procs:
+            try:
+                proc.wait(5)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait(5)
+        self.procs.clear()
+
+    def __enter__(self) -> Instances:
+        self.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+
+class Sitl(Instances):
+    """ArduPlane SITL, one instance per UAV."""
+
+    name = "SITL"
+
+    def __init__(self, m: Mission, opts: SitlOptions, only: tuple[str, ...] | None = None
+                 ) -> None:
+        super().__init__(m, only)
+        self.opts = opts
+
+    def instances(self) -> list[Instance]:
         o, m = self.opts, self.m
         geo = Geodetic(m.origin.lat, m.origin.lon, m.origin.alt)
         out = []
@@ -100,49 +180,11 @@ class Sitl:
                    "--sysid", str(sysid(i)),
                    "--home", f"{lat:.7f},{lon:.7f},{m.origin.alt + h.alt:.2f},{runway:.1f}",
                    "--serial0", f"udpclient:127.0.0.1:{o.port_base + i}", "-w"]
-            out.append((u.id, wd, cmd))
+            out.append(Instance(u.id, wd, cmd, wd, {}, wd / "sitl.log"))
         return out
 
-    def start(self) -> None:
+    def prepare(self, inst: Instance) -> None:
         o = self.opts
-        for vid, wd, cmd in self.commands():
-            wd.mkdir(parents=True, exist_ok=True)
-            (wd / "phantom.parm").write_text(
-                f"SIM_WIND_SPD {o.wind_speed:g}\nSIM_WIND_DIR {o.wind_from:g}\n"
-                f"TKOFF_ALT {self.m.launch.takeoff_alt:g}\n")
-            log = open(wd / "sitl.log", "wb")  # noqa: SIM115 - closed with the process
-            try:
-                proc = subprocess.Popen(cmd, cwd=wd, stdout=log, stderr=subprocess.STDOUT,
-                                        stdin=subprocess.DEVNULL, **child_kwargs())
-            except OSError as exc:
-                self.stop()
-                raise SitlError(f"{cmd[0]}: cannot start: {exc.strerror}") from None
-            finally:
-                log.close()
-            self.procs.append((vid, proc))
-        time.sleep(0.5)
-        for vid, proc in self.procs:
-            if proc.poll() is not None:
-                self.stop()
-                tail = (o.workdir / vid / "sitl.log").read_text(errors="replace")[-300:]
-                raise SitlError(f"SITL for {vid} exited at once (status {proc.returncode}): "
-                                + " ".join(tail.split()))
-
-    def stop(self) -> None:
-        for _, proc in self.procs:
-            if proc.poll() is None:
-                proc.terminate()
-        for _, proc in self.procs:
-            try:
-                proc.wait(5)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait(5)
-        self.procs.clear()
-
-    def __enter__(self) -> Sitl:
-        self.start()
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.stop()
+        (inst.workdir / "phantom.parm").write_text(
+            f"SIM_WIND_SPD {o.wind_speed:g}\nSIM_WIND_DIR {o.wind_from:g}\n"
+            f"TKOFF_ALT {self.m.launch.takeoff_alt:g}\n")

@@ -68,12 +68,16 @@ def test_signing_key_forms():
     assert len(signing_key("passphrase")) == 32
 
 
-def test_frames_of_unknown_ids_are_not_trusted():
-    """A frame whose id is outside the dialect has no checkable CRC: noise, not traffic."""
+def test_frames_of_unknown_ids_are_not_trusted_nor_called_malformed():
+    """A frame whose id is outside the dialect (PX4 sends EVENT, 410, and others of a
+    newer common.xml) has no checkable CRC: it is not taken, and counted by its id apart
+    from the malformed."""
     gcs, vehicle = pair()
     frame = bytes([0xFD, 9, 0, 0, 7, 1, 1, 0xEE, 0xEE, 0xEE]) + bytes(9) + b"\x12\x34"
     gcs.transport.send(frame)
-    assert vehicle.poll() == [] and vehicle.counters.malformed == 1
+    c = vehicle.counters
+    assert vehicle.poll() == [] and c.malformed == 0
+    assert c.unknown == 1 and c.unknown_ids == {0xEEEEEE: 1}
 
 
 def test_a_listening_link_follows_only_its_vehicle():

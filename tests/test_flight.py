@@ -17,6 +17,7 @@ import time
 import pytest
 
 from tests.flightkit import (
+    ROOT,
     SHORT,
     LossyLink,
     Sim,
@@ -323,3 +324,54 @@ def test_misconfigurations_are_diagnosed_in_one_line(tmp_path):
         one_line(fly("--speedup", SPEEDUP, "--port-base", base, "--heartbeat-timeout", "2",
                      "--out", str(tmp_path / "f.mcap"), lockstep=True),
                  "start it with phantom sim --lockstep")
+
+
+SIH2 = str(ROOT / "tests" / "missions" / "sih2.toml")
+
+
+def test_px4_from_the_ground_follows_lines_at_trim_and_quiets_the_streams(tmp_path):
+    """The px4 profile against the simulator's PX4 flavour (lockstep), from the ground on
+    a PX4-sized mission: lines followed at trim airspeed, the along-track loop through
+    FW_AIRSPD_TRIM (PARAM_SET, echoed), the gates and the run within the targets, and
+    every stream the flight does not read turned off before the run."""
+    out = tmp_path / "f.mcap"
+    res, _ = lockstep_flight("--speedup", SPEEDUP, "--out", str(out), mission=SIH2,
+                             vehicles=2, timeout=300)
+    assert res.returncode == 0, res.stdout + res.stderr
+    spread = float(res.stdout.split("gate timing spread ")[1].split(" s")[0])
+    assert spread <= 0.5
+    for vid in ("U1", "U2"):
+        assert float(res.stdout.split(f"gate: {vid} off by ")[1].split(" m")[0]) <= 10.0
+        assert summary_value(res.stdout, vid) <= 10.0
+    assert "NOT MEASURED" not in res.stdout
+    log = topics(out)
+    sets = [m for _, m in log["/mavlink/U1/out/PARAM_SET"] if m["param_id"] == "FW_AIRSPD_TRIM"]
+    echoes = [m for _, m in log["/mavlink/U1/in/PARAM_VALUE"]
+              if m["param_id"] == "FW_AIRSPD_TRIM"]
+    assert len(sets) > 20 and len(echoes) >= len(sets) - 2
+    targets = [m for _, m in log["/mavlink/U1/out/SET_POSITION_TARGET_GLOBAL_INT"]]
+    assert all(m["type_mask"] == 1024 | 2048 for m in targets)  # a line: no yaw
+    assert any(abs(m["afx"]) + abs(m["afy"]) > 0.01 for m in targets)  # with its turns
+    # PX4's own streams (its extra ones, streamed unasked) stop before the run starts
+    for name in ("ODOMETRY", "HIGHRES_IMU", "ATTITUDE_QUATERNION", "LOCAL_POSITION_NED"):
+        assert log[f"/mavlink/U1/in/{name}"], name
+        assert all(t == 0 for t, _ in log[f"/mavlink/U1/in/{name}"]), name
+
+
+@pytest.mark.realtime
+def test_a_sitl_that_runs_slow_is_followed_and_measured_throughout(tmp_path):
+    """A PX4 SITL that cannot keep its speed-up (here: the simulator at 4.5x, the flight
+    asked for 5x; PX4 SIH under load ran at 0.87-0.985 of its own): the mission clock
+    follows the vehicles', positions are dated on their clocks (no 'NOT MEASURED'), and
+    they track. Real time at 5x: the 2-vehicle simulator takes under a fifth of a core."""
+    out = tmp_path / "f.mcap"
+    base = str(port_base(2))
+    with Sim("--speedup", "4.5", "--port-base", base, "--flavour", "px4", mission=SIH2):
+        res = fly("--speedup", "5", "--port-base", base, "--out", str(out), mission=SIH2,
+                  timeout=300)
+    assert res.returncode == 0, res.stdout + res.stderr
+    assert "NOT MEASURED" not in res.stdout
+    for vid in ("U1", "U2"):
+        assert summary_value(res.stdout, vid) <= 10.0
+    start = next(m for _, m in topics(out)["/flight"])
+    assert start["speedup"] == 5.0

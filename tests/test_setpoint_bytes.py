@@ -48,12 +48,12 @@ def packed(profile: str, steer: Steer | None = None) -> list[bytes]:
     return theirs.recv()
 
 
-def target_global(mask: int) -> bytes:
+def target_global(mask: int, accel: tuple[float, float] = (0.0, 0.0)) -> bytes:
     lat, lon, alt = degE7(SP.x, SP.y, SP.alt)
     yaw = math.pi / 2 - SP.heading  # NED yaw, clockwise from north
     payload = struct.pack("<IiifffffffffHBBB", 4567, lat, lon, alt,
                           28.0, 96.0, 0.0,  # vx north, vy east, vz down
-                          0.0, 0.0, 0.0, yaw, -0.01, mask, 3, 1,
+                          *accel, 0.0, yaw, -0.01, mask, 3, 1,
                           mavlink.MAV_FRAME_GLOBAL_INT)
     return frame(0, 86, 5, payload)
 
@@ -63,9 +63,15 @@ def test_generic_is_position_velocity_yaw_in_global_int():
     assert packed("generic") == [target_global(mask)]
 
 
-def test_px4_is_position_only():
-    mask = 8 | 16 | 32 | 64 | 128 | 256 | 1024 | 2048
-    assert packed("px4") == [target_global(mask)]
+def test_px4_is_a_line_to_follow_with_its_curvature():
+    """Position, velocity and the turn's normal acceleration (w x v: 0.01 rad/s to the
+    left at 96 m/s east, 28 m/s north is 0.28 m/s^2 west, 0.96 north), no yaw; with a
+    steer, the airspeed as FW_AIRSPD_TRIM (PARAM_SET, EAS to a tenth)."""
+    mask = 1024 | 2048
+    assert packed("px4") == [target_global(mask, (0.96, -0.28))]
+    param = struct.pack("<fBB16sB", 13.4, 3, 1, b"FW_AIRSPD_TRIM", 9)
+    assert packed("px4", Steer(0.0, 13.44, 600.0)) == [
+        target_global(mask, (0.96, -0.28)), frame(1, 23, 168, param)]
 
 
 def _command_int(command: int, p1: float, p2: float, p3: float, z: float) -> bytes:

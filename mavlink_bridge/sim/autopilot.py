@@ -142,7 +142,7 @@ class Autopilot(Core):
                 modes.hold(self, s, cmd)
         elif modes.item_done(self, t, s, cmd):
             modes.auto_next(self, s, cmd, t)
-        elif mode == V.TRACK and self.last_setpoint is not None \
+        elif mode in (V.TRACK, V.LINE) and self.last_setpoint is not None \
                 and t - self.last_setpoint > self.timeout:
             self.text(mavlink.MAV_SEVERITY_WARNING, "Setpoints stopped: loitering")
             modes.loiter_here(self, s, cmd)

@@ -125,6 +125,7 @@ class Flavour:
     rtl_text: str | None = None
     offboard_waits: bool = False  # the setpoint mode waits for setpoints (else circles)
     auto_disarm: bool = False  # armed on the ground too long without a take-off: disarm
+    line_following: bool = False  # offboard setpoints as PX4's NPFG flies them
 
     @property
     def intervals(self) -> dict[int, float]:
@@ -244,7 +245,8 @@ PX4_SIH = PX4(
         mavlink.MAV_CMD_DO_FLIGHTTERMINATION: ((mavlink.MAV_RESULT_DENIED, None),) * 2},
     disarm_in_flight=(mavlink.MAV_RESULT_TEMPORARILY_REJECTED, "Disarming denied: not landed"),
     takeoff_command=True, land_command=True, orbit_command=True,
-    rtl_text="Returning to launch", offboard_waits=True, auto_disarm=True)
+    rtl_text="Returning to launch", offboard_waits=True, auto_disarm=True,
+    line_following=True)
 
 FLAVOURS = {f.name: f for f in (ARDUPILOT, PX4_SIH)}
 

@@ -11,7 +11,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from mavlink_bridge.channel import Message
 from mavlink_bridge.frames import heading_from_yaw
-from mavlink_bridge.profiles import IGNORE_POS, IGNORE_VEL, IGNORE_YAW_RATE
+from mavlink_bridge.profiles import IGNORE_ACC, IGNORE_POS, IGNORE_VEL, IGNORE_YAW_RATE
 from mavlink_bridge.sim import vehicle as V
 from mavlink_bridge.sim.core import Core
 from mavlink_bridge.sim.modes import go, set_airspeed
@@ -74,6 +74,9 @@ def setpoint(ap: Core, m: Message, local: bool, t: float, s: V.FleetState,
     if not ap.started and s.airborne[i]:
         catch_up(ap, t, m.time_boot_ms * 1e-3, x, y, sync, s)
     t = min(t, m.time_boot_ms * 1e-3 + ap.gcs_offset)
+    if ap.fl.line_following:
+        _npfg(ap, m, t, x, y, alt, cmd)
+        return
     w_ref = 0.0 if m.type_mask & IGNORE_YAW_RATE else -m.yaw_rate
     vx: float | None
     vy: float | None
@@ -98,6 +101,25 @@ def setpoint(ap: Core, m: Message, local: bool, t: float, s: V.FleetState,
         go(ap, V.GOTO, t, cmd, px=x, py=y, alt=alt)
         return
     go(ap, V.TRACK, t, cmd, px=x, py=y, alt=alt, vx=vx, vy=vy, w_ref=w_ref)
+
+
+def _npfg(ap: Core, m: Message, t: float, x: float, y: float, alt: float,
+          cmd: V.FleetCommand) -> None:
+    """PX4's fixed-wing offboard (NPFG): a position alone is flown straight at, at trim
+    airspeed, and orbited on arrival; with a velocity, the line through the point along it
+    is followed, curved by the acceleration's normal part (``|v x a| / |v|^3``), at trim
+    airspeed: the velocity's magnitude is not flown."""
+    trim = ap.param("airspeed_cruise")  # FW_AIRSPD_TRIM, read at every setpoint
+    if m.type_mask & IGNORE_VEL == IGNORE_VEL:
+        go(ap, V.GOTO, t, cmd, px=x, py=y, alt=alt)
+    else:
+        vx, vy = m.vy, m.vx  # NED to ENU
+        w_ref = 0.0
+        if m.type_mask & IGNORE_ACC != IGNORE_ACC:
+            ax, ay = m.afy, m.afx
+            w_ref = (vx * ay - vy * ax) / max(vx * vx + vy * vy, 1.0)
+        go(ap, V.LINE, t, cmd, px=x, py=y, alt=alt, vx=vx, vy=vy, w_ref=w_ref)
+    cmd.speed[ap.index] = trim
 
 
 def _velocity_only(ap: Core, m: Message, t: float, s: V.FleetState,

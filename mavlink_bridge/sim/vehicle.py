@@ -3,8 +3,10 @@
 Each vehicle is a unicycle with first-order-controlled speed and turn rate, bounded by
 the mission's limits (speed band, turn rate, force, torque). A trajectory-tracking
 controller (Kanayama-style, with position and velocity feed-forward) follows a moving
-reference; the other modes fly to a point, circle, fly straight, hold a course over the
-ground, take off, or hold still (a vehicle that has not started yet). A vehicle on the
+reference; LINE follows a path (a point, its direction and curvature) at the commanded
+airspeed, as PX4's NPFG does in fixed-wing offboard; the other modes fly to a point,
+circle, fly straight, hold a course over the ground, take off, or hold still (a vehicle
+that has not started yet). A vehicle on the
 ground does not move unless it takes off: it rolls along its heading, accelerating at its
 force limit, lifts off at its minimum speed and climbs straight ahead. Airspeed ``v`` and
 air heading ``th`` are the unicycle's; the wind adds to the ground velocity. Arrays are
@@ -20,7 +22,7 @@ import numpy as np
 from planner.guidance import air_relative, eas2tas
 from planner.model import GRAVITY, wind_at
 
-HOLD, STRAIGHT, TRACK, GOTO, LOITER, TAKEOFF, COURSE = range(7)
+HOLD, STRAIGHT, TRACK, GOTO, LOITER, TAKEOFF, COURSE, LINE = range(8)
 CLIMB_RATE = 5.0  # m/s, up and down
 
 # Tracking gains: along-track (1/s), cross-track (1/m^2 of the unicycle law), heading (1/m);
@@ -28,6 +30,9 @@ CLIMB_RATE = 5.0  # m/s, up and down
 K_X, K_Y, K_TH = 0.5, 4e-5, 0.012
 K_V, K_W = 0.8, 2.0
 K_HEADING = 0.5  # go-to and loiter heading gain (1/s)
+# LINE's cross-track loop, as natural frequency (rad/s) and damping, whatever the speed
+# (PX4's NPFG is set by a period and damping, NPFG_PERIOD, NPFG_DAMPING)
+LINE_OMEGA, LINE_ZETA = 0.12, 0.9
 LOITER_APPROACH_S = 6.0  # s of flight over which a loiter's cross-track error is taken out
 GUIDED_P = 50.0  # COURSE: degrees of bank per radian of course error (ArduPlane's GUIDED_P,
 #                  5000 centidegrees per radian)
@@ -153,6 +158,35 @@ def reference_at(cmd: FleetCommand, t: float) -> tuple[np.ndarray, ...]:
             th0 + cmd.w_ref * tau, speed)
 
 
+def _line(s: FleetState, cmd: FleetCommand, speed: np.ndarray, we, wn, line: np.ndarray,
+          v_cmd: np.ndarray, w_cmd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """LINE: the path through ``(px, py)`` along ``(vx, vy)`` with curvature ``w_ref /
+    |v|`` (the setpoint's normal acceleration over its speed squared), from the point
+    abreast of the vehicle: the tracking law with no along-track term, at the commanded
+    airspeed (the velocity's magnitude is not flown, as PX4's NPFG ignores it)."""
+    v_ref = np.maximum(np.hypot(cmd.vx, cmd.vy), 1.0)
+    th0 = np.arctan2(cmd.vy, cmd.vx)
+    kappa = cmd.w_ref / v_ref
+    along = (s.x - cmd.px) * np.cos(th0) + (s.y - cmd.py) * np.sin(th0)
+    mid = th0 + 0.5 * kappa * along
+    lx, ly = cmd.px + along * np.cos(mid), cmd.py + along * np.sin(mid)
+    lth = th0 + kappa * along
+    # over the ground at the vehicle's ground speed along the path, in the air mass
+    tail = we * np.cos(lth) + wn * np.sin(lth)
+    cross = -we * np.sin(lth) + wn * np.cos(lth)
+    v_g = tail + np.sqrt(np.maximum(s.v * s.v - cross * cross, 0.0))
+    lth_air, rv_air, rw_air = air_relative(lth, v_g, kappa * v_g, (we, wn))
+    c, sn = np.cos(s.th), np.sin(s.th)
+    dx, dy = lx - s.x, ly - s.y
+    ey = -sn * dx + c * dy
+    eth = _wrap(lth_air - s.th)
+    v = np.maximum(rv_air, 1.0)
+    k_y, k_th = (LINE_OMEGA / v) ** 2, 2.0 * LINE_ZETA * LINE_OMEGA / v
+    w_line = rw_air + rv_air * (k_y * ey + k_th * np.sin(eth))
+    return np.where(line, np.where(cmd.speed > 0, speed, s.v), v_cmd), \
+        np.where(line, w_line, w_cmd)
+
+
 def step(s: FleetState, cmd: FleetCommand, lim: VehicleLimits, t: float, dt: float,
          wind: Wind | None = None, origin_amsl: float = 0.0) -> FleetState:
     """Advance every vehicle by ``dt`` from time ``t``; HOLD vehicles do not move.
@@ -173,6 +207,9 @@ def step(s: FleetState, cmd: FleetCommand, lim: VehicleLimits, t: float, dt: flo
     eth = _wrap(rth_air - s.th)
     v_cmd = rv_air * np.cos(eth) + K_X * ex
     w_cmd = rw_air + rv_air * (K_Y * ey + K_TH * np.sin(eth))
+    line = mode == LINE
+    if line.any():
+        v_cmd, w_cmd = _line(s, cmd, speed, we, wn, line, v_cmd, w_cmd)
     # GOTO: pursue the point at the commanded speed
     goto = mode == GOTO
     if goto.any():

@@ -7,9 +7,9 @@ import math
 import os
 import sys
 import time
-from datetime import datetime
 from pathlib import Path
 
+from mission.cli import sitl
 from mission.cli.common import (
     EXIT_ERROR,
     EXIT_NOT_REACHED,
@@ -33,72 +33,8 @@ from mission.model import Mission
 FLAVOURS = ("ardupilot", "px4")
 
 
-def _sitl_args(p: argparse.ArgumentParser, demo: bool = False) -> None:
-    p.add_argument("--arduplane", metavar="PATH", required=False,
-                   help=("fly ArduPlane SITL instead of the built-in simulator: " if demo
-                         else "") + "the SITL binary (default: $PHANTOM_ARDUPLANE)")
-    p.add_argument("--defaults", metavar="FILE[,FILE]",
-                   help="SITL parameter files (default: plane.parm beside the binary)")
-    p.add_argument("--instance-base", type=int, default=0, metavar="N",
-                   help="SITL instance numbers from N (each opens TCP 5760+10*(N+i)...)")
-    p.add_argument("--sitl-wind", metavar="SPEED,FROM",
-                   help="SITL wind: m/s and the direction it comes from, degrees")
-    if not demo:
-        p.add_argument("--speedup", type=float, default=1.0, metavar="S",
-                       help="SITL clock rate (default 1; fly at the same --speedup)")
-
-def _sitl_options(args: argparse.Namespace, m, workdir: Path):
-    import numpy as np
-
-    from mission.sitl import SitlOptions, default_parm, find_binary
-
-    binary = find_binary(args.arduplane)
-    if args.defaults:
-        defaults = tuple(Path(p) for p in args.defaults.split(","))
-        missing = [p for p in defaults if not p.is_file()]
-        if missing:
-            raise CliError(f"--defaults: {missing[0]}: no such file")
-    else:
-        defaults = default_parm(binary)
-    # the mission's wind (m/s east, north) as SITL gives it: speed and where it comes from
-    # (SITL's is one wind: with layers, the one at the team's mean start altitude)
-    e, n = m.problem().wind_at(float(np.mean([m.start_alt(i) for i in range(len(m.uavs))])))
-    speed = math.hypot(e, n)
-    direction = math.degrees(math.atan2(-e, -n)) % 360.0 if speed else 0.0
-    if args.sitl_wind:
-        try:
-            speed, direction = (float(v) for v in args.sitl_wind.split(","))
-        except ValueError:
-            raise CliError(f"--sitl-wind {args.sitl_wind!r}: expected SPEED,FROM "
-                           "(m/s, degrees)") from None
-    if not args.speedup > 0:
-        raise CliError(f"--speedup {args.speedup:g}: must be > 0")
-    return SitlOptions(binary, args.speedup, args.port_base, args.instance_base, defaults,
-                       speed, direction, workdir)
-
-def _sitl(args: argparse.Namespace) -> int:
-    from mission.sitl import Sitl
-
-    m = _mission(args)
-    stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
-    opts = _sitl_options(args, m, Path("runs") / f"sitl-{m.name}-{stamp}")
-    with Sitl(m, opts) as sitl:
-        for vid, wd, cmd in sitl.commands():
-            print(f"sitl: {vid} in {wd}: {' '.join(cmd)}", flush=True)
-        print(f"sitl: running {len(sitl.procs)} ArduPlane instances at {opts.speedup:g}x "
-              "(Ctrl-C to stop)", flush=True)
-        try:
-            while all(p.poll() is None for _, p in sitl.procs):
-                time.sleep(0.5)
-        except KeyboardInterrupt:
-            pass
-        dead = [(vid, p.returncode) for vid, p in sitl.procs if p.poll() is not None]
-    if dead:
-        _error(f"SITL for {dead[0][0]} exited (status {dead[0][1]})")
-        return EXIT_ERROR
-    return EXIT_OK
-
 def _sim(args: argparse.Namespace) -> int:
+    from mavlink_bridge import profiles
     from mavlink_bridge.errors import BridgeError
     from mavlink_bridge.sim.server import serve
     from mission.vehicles import sim_config
@@ -114,7 +50,7 @@ def _sim(args: argparse.Namespace) -> int:
         raise CliError(f"--speedup {args.speedup:g}: must be > 0")
     cfg = sim_config(m, args.speedup, only, args.port_base, gcs_sysid=args.gcs_sysid,
                      signing=_signing(args, m), timeout=args.timeout,
-                     flavour=args.flavour,
+                     flavour=args.flavour or profiles.get(m.link.profile).flavour,
                      wind=m.wind, wind_layers=m.wind_layers, noise=args.noise,
                      seed=args.seed,
                      duration=args.duration or float("inf"), ready_after=args.ready_after,
@@ -263,8 +199,8 @@ def _demo(args: argparse.Namespace) -> int:
         n = len(m.uavs)
         offsets = [*range(n), *(listen_offset(n) + i for i in range(n))]
         args.port_base = free_port_base(offsets, BASE_PORT)
-    if args.arduplane is not None:
-        return _demo_sitl(args, m, out)
+    if args.arduplane is not None or args.px4 is not None:
+        return sitl.demo(args, m, out, _flight)
     from mavlink_bridge import profiles
 
     cmd = [sys.executable, "-m", "mission.cli", "sim", args.mission, "--speedup",
@@ -297,34 +233,16 @@ def _demo(args: argparse.Namespace) -> int:
         except subprocess.TimeoutExpired:
             sim.kill()
 
-def _demo_sitl(args: argparse.Namespace, m, out: Path) -> int:
-    """``demo --arduplane``: SITL instances, then the flight with the ardupilot profile."""
-    import dataclasses
-
-    from mission.sitl import Sitl
-
-    if args.profile not in (None, "ardupilot"):
-        raise CliError("--arduplane flies the ardupilot profile (drop --profile)")
-    if args.lockstep:
-        raise CliError("--lockstep is the built-in simulator's: SITL runs on its own clock "
-                       "(drop --lockstep)")
-    args.profile = "ardupilot"
-    if m.launch.start != "ground":
-        m = dataclasses.replace(m, launch=dataclasses.replace(m.launch, start="ground"))
-    opts = _sitl_options(args, m, out.with_suffix("").with_name(out.stem + "-sitl"))
-    with Sitl(m, opts):
-        return _flight(args, m, out, {}, 30.0)
-
-
 def add_parsers(sub) -> None:
-    """sim, sitl, fly and demo."""
+    """sim, sitl (:mod:`mission.cli.sitl`), fly and demo."""
     sim = sub.add_parser("sim", help="run one simulated autopilot endpoint per UAV")
     sim.add_argument("mission", metavar="MISSION")
     sim.add_argument("--speedup", type=float, default=1.0, metavar="S",
                      help="simulated seconds per wall second (default 1)")
     sim.add_argument("--vehicles", metavar="IDS", help="comma-separated UAV ids (default all)")
-    sim.add_argument("--flavour", choices=FLAVOURS, default="ardupilot",
-                     help="heartbeat autopilot and mode numbering (default ardupilot)")
+    sim.add_argument("--flavour", choices=FLAVOURS,
+                     help="heartbeat autopilot and mode numbering (default: the one of the "
+                          "mission's link.profile: px4 for px4, else ardupilot)")
     _signing_args(sim)
     sim.add_argument("--gcs-sysid", type=int, metavar="N", help="obey commands from "
                      "system N only (as ArduPilot's SYSID_ENFORCE; default: any system)")
@@ -345,12 +263,7 @@ def add_parsers(sub) -> None:
                      help="fault injection: vehicle ID reboots at simulated time T s (silent "
                           "2 s, then up disarmed with its clock restarted); repeatable")
     _lockstep_arg(sim, "step in lockstep with the bridge")
-    st = sub.add_parser("sitl", help="run one ArduPlane SITL instance per UAV (real "
-                        "autopilots), until Ctrl-C")
-    st.add_argument("mission", metavar="MISSION")
-    _sitl_args(st)
-    st.add_argument("--port-base", type=int, default=14540, metavar="P",
-                    help="instance i sends MAVLink to udp 127.0.0.1:P+i (default 14540)")
+    sitl.add_parser(sub)
     for name, helptext in (("fly", "plan online and fly a mission on MAVLink vehicles"),
                            ("demo", "sim + fly in one command, log to runs/<timestamp>.mcap")):
         f = sub.add_parser(name, help=helptext)
@@ -393,7 +306,7 @@ def add_parsers(sub) -> None:
                            "lockstep the longest a simulator may go without a step "
                            "(default 10)")
         else:
-            _sitl_args(f, demo=True)
+            sitl.sitl_args(f, demo=True)
 
 
-COMMANDS = {"sim": _sim, "sitl": _sitl, "fly": _fly, "demo": _demo}
+COMMANDS = {"sim": _sim, "sitl": sitl.run, "fly": _fly, "demo": _demo}

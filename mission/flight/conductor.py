@@ -42,6 +42,7 @@ if TYPE_CHECKING:  # rerun's import is a second's work: only a flight with a vie
     from logs.rerun_view import LiveRerun
     from logs.viewer import Served
 
+IDLE_DRAIN_S = 0.05  # wall s of log writing per idle callback (every 0.1 s) before the run
 START_TOLERANCE_S = 5.0  # s of flight: how far from its start state an air start may be
 
 
@@ -306,12 +307,15 @@ class Flight:
             self.feed.drain(DRAIN_BUDGET_S)
             self.feed.flush()
 
-        def pre_tick() -> None:
+        def pre_tick(budget: float = DRAIN_BUDGET_S) -> None:
             self._check_log()
             self._status(self.clock.now())
-            self.feed.drain(DRAIN_BUDGET_S)
+            self.feed.drain(budget)
             self.feed.flush()
 
+        # between the handshake's and the commands' messages nothing is due: the log may
+        # take half of the wall time (an autopilot's unasked streams come first)
+        bridge.on_idle = lambda: pre_tick(IDLE_DRAIN_S)
         g = self.m.link.guidance
         for s, u in zip(bridge.sessions, self.m.uavs, strict=True):
             # the ardupilot profile's outer loop: the mission's gains, within the UAV's
@@ -419,7 +423,10 @@ class Flight:
             commands_sent=sum(x.commands_sent for x in stats),
             commands_acked=sum(x.commands_acked for x in stats),
             malformed=sum(c.malformed for c in counters),
-            bad_signature=sum(c.bad_signature for c in counters), gates=gate_errors,
+            bad_signature=sum(c.bad_signature for c in counters),
+            unknown=sum(c.unknown for c in counters),
+            unknown_ids=tuple(sorted({i for c in counters for i in c.unknown_ids})),
+            gates=gate_errors,
             refusals=[f"{s.id}: {r}" for s in bridge.sessions for r in s.refusal_summary()],
             impostors=[f"{s.id}: {r}" for s in bridge.sessions
                        for r in s.impostor_summary()],

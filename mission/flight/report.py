@@ -60,6 +60,8 @@ class FlightReport:
     commands_acked: int
     malformed: int
     bad_signature: int
+    unknown: int = 0  # whole frames of message ids outside the dialect
+    unknown_ids: tuple[int, ...] = ()
     gates: list = field(default_factory=list)  # GateError per UAV, for a ground start
     refusals: list[str] = field(default_factory=list)
     impostors: list[str] = field(default_factory=list)  # per vehicle and source address
@@ -104,7 +106,9 @@ class FlightReport:
             out.append("  " + self.wind)
         out.append(f"  setpoints sent {self.setpoints_sent}; commands sent "
                    f"{self.commands_sent}, acknowledged {self.commands_acked}; "
-                   f"malformed {self.malformed}, bad signature {self.bad_signature}")
+                   f"malformed {self.malformed}, bad signature {self.bad_signature}"
+                   + (f"; {self.unknown} of message ids outside the dialect ("
+                      + ", ".join(map(str, self.unknown_ids)) + ")" if self.unknown else ""))
         out += ["  " + r for r in self.refusals]
         out += ["  " + r for r in self.impostors]
         if self.rate_kept is not None:
