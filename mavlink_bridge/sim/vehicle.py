@@ -32,7 +32,7 @@ K_V, K_W = 0.8, 2.0
 K_HEADING = 0.5  # go-to and loiter heading gain (1/s)
 # LINE's cross-track loop, as natural frequency (rad/s) and damping, whatever the speed
 # (PX4's NPFG is set by a period and damping, NPFG_PERIOD, NPFG_DAMPING)
-LINE_OMEGA, LINE_ZETA = 0.12, 0.9
+LINE_OMEGA, LINE_ZETA = 0.25, 0.8
 LOITER_APPROACH_S = 6.0  # s of flight over which a loiter's cross-track error is taken out
 GUIDED_P = 50.0  # COURSE: degrees of bank per radian of course error (ArduPlane's GUIDED_P,
 #                  5000 centidegrees per radian)
