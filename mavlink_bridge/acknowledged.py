@@ -19,6 +19,13 @@ from mavlink_bridge.errors import BridgeError, CommandRejected
 from mavlink_bridge.profiles import Profile
 from mavlink_bridge.session import VehicleSession
 
+# what the bridge reads or answers, kept whatever a vehicle streams (with TELEMETRY_HZ)
+KEPT = frozenset((mavlink.MAVLINK_MSG_ID_HEARTBEAT, mavlink.MAVLINK_MSG_ID_STATUSTEXT,
+                  mavlink.MAVLINK_MSG_ID_COMMAND_ACK, mavlink.MAVLINK_MSG_ID_PARAM_VALUE,
+                  mavlink.MAVLINK_MSG_ID_TIMESYNC, mavlink.MAVLINK_MSG_ID_WIND,
+                  mavlink.MAVLINK_MSG_ID_WIND_COV, mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
+                  mavlink.MAVLINK_MSG_ID_HOME_POSITION))
+QUIET_LISTEN = 0.5  # wall s of listening for the streams to turn off
 MODE_HEARD = 2.5  # mission s: heartbeats (1 Hz) that must show a mode before it is asked again
 MIN_LOST_WALL = 0.3  # wall s: the least wait for anything (a scheduling hiccup is not loss)
 COMMAND_TIMEOUT = 5.0  # wall s for every vehicle to accept a command ...
@@ -160,8 +167,8 @@ class AcknowledgedCommands:
                 s.target, 1, mavlink.MAV_CMD_DO_SET_MODE, 0,
                 mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, p2, p3, 0, 0, 0, 0)
         self.command_all(command, f"DO_SET_MODE {shown}", timeout, sessions=only)
-        if not confirm:
-            return
+        if not confirm or self.clock.stepped:
+            return  # (the built-in simulator in lockstep enters an accepted mode at once)
         # accepted is not entered: PX4 accepts OFFBOARD in AUTO.TAKEOFF, then ends the
         # take-off in AUTO.LOITER. Each vehicle's heartbeat must show the mode; the command
         # goes again to one that does not, once a heartbeat period has passed.
@@ -234,3 +241,30 @@ class AcknowledgedCommands:
         return [s.id for s in live if s.custom_mode != custom
                 and s.stats.acks.get(mavlink.MAV_CMD_DO_SET_MODE)
                 != mavlink.MAV_RESULT_ACCEPTED]
+
+    def quiet_streams(self, wanted: set[int], listen: float = QUIET_LISTEN) -> None:
+        """SET_MESSAGE_INTERVAL -1 (off) for every message id each vehicle has sent in
+        ``listen`` wall seconds that is neither ``wanted`` nor one the bridge reads
+        (:data:`KEPT`): a stream nobody asked for. Best effort: sent twice, the answers
+        not waited for (an autopilot may refuse one that is not a stream)."""
+        until = self.clock.wall() + listen
+        while self.clock.wall() < until:
+            self.poll(0.05)
+            self.heartbeat()
+        keep = wanted | KEPT
+        for s in self.sessions:
+            s.tolerated.add(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL)
+            heard = {getattr(mavlink, f"MAVLINK_MSG_ID_{name}", None)
+                     for name in s.ch.counters.by_type} | set(s.ch.counters.unknown_ids)
+            off = sorted(i for i in heard if i is not None and i not in keep)
+            for msg_id in off * 2:
+                s.send(mavlink.MAVLink_command_long_message(
+                    s.target, 1, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0, msg_id, -1,
+                    0, 0, 0, 0, 0))
+            if off:
+                s.event("info", f"streams off: {', '.join(map(str, off))}")
+        until = self.clock.wall() + 0.3
+        while self.clock.wall() < until:
+            self.poll(0.05)
+        for s in self.sessions:
+            s.tolerated.discard(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL)

@@ -9,7 +9,6 @@ Every wait is on the clock's ``wall()``: the machine's, or in lockstep the simul
 
 from __future__ import annotations
 
-import dataclasses
 import heapq
 import selectors
 from collections.abc import Callable
@@ -17,7 +16,7 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from mavlink_bridge import lockstep, profiles
+from mavlink_bridge import lockstep, profiles, steering
 from mavlink_bridge.acknowledged import MIN_LOST_WALL, AcknowledgedCommands
 from mavlink_bridge.channel import Message
 from mavlink_bridge.clock import Clock, SteppedClock
@@ -41,16 +40,6 @@ TELEMETRY_HZ = {  # requested from every vehicle (mission time)
     mavlink.MAVLINK_MSG_ID_SYS_STATUS: 1.0,
 }
 
-# what the bridge reads or answers, kept whatever a vehicle streams (with TELEMETRY_HZ)
-KEPT = frozenset((mavlink.MAVLINK_MSG_ID_HEARTBEAT, mavlink.MAVLINK_MSG_ID_STATUSTEXT,
-                  mavlink.MAVLINK_MSG_ID_COMMAND_ACK, mavlink.MAVLINK_MSG_ID_PARAM_VALUE,
-                  mavlink.MAVLINK_MSG_ID_TIMESYNC, mavlink.MAVLINK_MSG_ID_WIND,
-                  mavlink.MAVLINK_MSG_ID_WIND_COV, mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
-                  mavlink.MAVLINK_MSG_ID_HOME_POSITION))
-QUIET_LISTEN = 0.5  # wall s of listening for the streams to turn off
-ABREAST_STEPS = 4  # secant steps to the reference's point abreast of the vehicle ...
-ABREAST_TOLERANCE = 0.5  # ... m along track: close enough ...
-ABREAST_SPAN = 60.0  # ... mission s: never further from the reference's time than this
 IDLE_EVERY = 0.1  # wall s between two idle callbacks (the log's drain) outside streaming
 FOLLOW_EVERY = 1.0  # wall s between two corrections of the clock to the vehicles' rate
 FOLLOW_GAIN = 0.3  # the share of the rate difference corrected each time
@@ -278,33 +267,6 @@ class Bridge(AcknowledgedCommands):
         if self.profile.quiet_streams:
             self.quiet_streams(set(wanted))
 
-    def quiet_streams(self, wanted: set[int], listen: float = QUIET_LISTEN) -> None:
-        """SET_MESSAGE_INTERVAL -1 (off) for every message id each vehicle has sent in
-        ``listen`` wall seconds that is neither ``wanted`` nor one the bridge reads
-        (:data:`KEPT`): a stream nobody asked for. Best effort: sent twice, the answers
-        not waited for (an autopilot may refuse one that is not a stream)."""
-        until = self.clock.wall() + listen
-        while self.clock.wall() < until:
-            self.poll(0.05)
-            self.heartbeat()
-        keep = wanted | KEPT
-        for s in self.sessions:
-            s.tolerated.add(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL)
-            heard = {getattr(mavlink, f"MAVLINK_MSG_ID_{name}", None)
-                     for name in s.ch.counters.by_type} | set(s.ch.counters.unknown_ids)
-            off = sorted(i for i in heard if i is not None and i not in keep)
-            for msg_id in off * 2:
-                s.send(mavlink.MAVLink_command_long_message(
-                    s.target, 1, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0, msg_id, -1,
-                    0, 0, 0, 0, 0))
-            if off:
-                s.event("info", f"streams off: {', '.join(map(str, off))}")
-        until = self.clock.wall() + 0.3
-        while self.clock.wall() < until:
-            self.poll(0.05)
-        for s in self.sessions:
-            s.tolerated.discard(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL)
-
     def engage(self, reference: Reference) -> None:
         """The profile's setpoint mode, then arming."""
         self.enter_setpoint_mode(reference)
@@ -320,7 +282,8 @@ class Bridge(AcknowledgedCommands):
             for k in range(10):
                 for s in self.sessions:
                     sp = reference(s.index, self.clock.now())
-                    s.send_setpoint(sp, self._boot_ms(), self._abreast(reference, s, sp))
+                    line = steering.abreast(self.profile, reference, s.index, s.state, sp)
+                    s.send_setpoint(sp, self._boot_ms(), line)
                 while (left := start + 0.1 * (k + 1) - self.clock.wall()) > 0:
                     self.poll(left)
                 self.heartbeat()
@@ -365,7 +328,7 @@ class Bridge(AcknowledgedCommands):
                     lateness.append((t - t_due) / self.clock.speedup)
                     # the reference for when it arrives: one link delay ahead
                     sp = reference(i, t + s.one_way)
-                    line = self._abreast(reference, s, sp)
+                    line = steering.abreast(self.profile, reference, s.index, s.state, sp)
                     # the first, which may open a start gate, goes out thrice against loss
                     for _ in range(FIRST_COPIES if first[i] else 1):
                         s.send_setpoint(sp, self._boot_ms(), line)
@@ -395,28 +358,6 @@ class Bridge(AcknowledgedCommands):
                 on_tick(now)
             self.check_lost()
             self.poll(self.clock.wall_until(wake))
-
-    def _abreast(self, reference: Reference, s: VehicleSession, sp: Setpoint
-                 ) -> Setpoint | None:
-        """For a profile whose autopilot follows paths (PX4's NPFG follows the line through
-        the point it is given): the reference's point abreast of the vehicle, found by a
-        few secant steps in time from ``sp``'s, so that the line is the path's tangent
-        where the vehicle is, however far ahead or behind it is (the along-track loop
-        closes on ``sp`` itself). None for other profiles, or with no position yet."""
-        st = s.state
-        if not self.profile.follows_paths or st is None:
-            return None
-        dt = sp.t - st.t
-        px, py = st.x + st.vx * dt, st.y + st.vy * dt  # the vehicle at sp's time
-        tau, line = sp.t, sp
-        for _ in range(ABREAST_STEPS):
-            v = max(line.speed, 1.0)
-            ahead = ((line.x - px) * line.vx + (line.y - py) * line.vy) / v
-            if abs(ahead) < ABREAST_TOLERANCE:
-                break
-            tau = min(max(tau - ahead / v, sp.t - ABREAST_SPAN), sp.t + ABREAST_SPAN)
-            line = reference(s.index, tau)
-        return dataclasses.replace(line, t=sp.t)
 
     def close(self) -> None:
         self.sel.close()

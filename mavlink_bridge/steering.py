@@ -6,10 +6,14 @@ integral action on the airspeed flown (:class:`SpeedTrim`)."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Protocol
 
 from mavlink_bridge.frames import yaw_from_heading
+from mavlink_bridge.profiles import Profile
 from mavlink_bridge.setpoints import Setpoint, Steer
 from planner import guidance
 from planner.geodesy import Geodetic
@@ -102,3 +106,46 @@ class SpeedTrim:
             self.offset = min(max(self.offset + TRIM_KI * (wanted - flown) * (t - last),
                                   TRIM_OFFSET[0]), TRIM_OFFSET[1])
         return wanted + self.offset
+
+
+ABREAST_STEPS = 4  # secant steps to the reference's point abreast of the vehicle ...
+ABREAST_TOLERANCE = 0.5  # ... m along track: close enough ...
+ABREAST_SPAN = 60.0  # ... mission s: never further from the reference's time than this
+
+
+class Position(Protocol):
+    """A dated position and ground velocity (ENU m, m/s, mission s)."""
+
+    @property
+    def t(self) -> float: ...
+    @property
+    def x(self) -> float: ...
+    @property
+    def y(self) -> float: ...
+    @property
+    def vx(self) -> float: ...
+    @property
+    def vy(self) -> float: ...
+
+
+def abreast(profile: Profile, reference: Callable[[int, float], Setpoint], index: int,
+            state: Position | None, sp: Setpoint) -> Setpoint | None:
+    """For a profile whose autopilot follows paths (PX4's NPFG follows the line through
+    the point it is given): the reference's point abreast of the vehicle, found by a
+    few secant steps in time from ``sp``'s, so that the line is the path's tangent
+    where the vehicle is, however far ahead or behind it is (the along-track loop
+    closes on ``sp`` itself). None for other profiles, or with no position yet."""
+    st = state
+    if not profile.follows_paths or st is None:
+        return None
+    dt = sp.t - st.t
+    px, py = st.x + st.vx * dt, st.y + st.vy * dt  # the vehicle at sp's time
+    tau, line = sp.t, sp
+    for _ in range(ABREAST_STEPS):
+        v = max(line.speed, 1.0)
+        ahead = ((line.x - px) * line.vx + (line.y - py) * line.vy) / v
+        if abs(ahead) < ABREAST_TOLERANCE:
+            break
+        tau = min(max(tau - ahead / v, sp.t - ABREAST_SPAN), sp.t + ABREAST_SPAN)
+        line = reference(index, tau)
+    return dataclasses.replace(line, t=sp.t)

@@ -90,21 +90,19 @@ def _line(t: float) -> Setpoint:
 def test_the_line_sent_to_a_path_follower_is_the_path_where_the_vehicle_is():
     """A vehicle 150 m behind its reference on a circle: PX4 is sent the circle's point
     (and tangent) abreast of it, not the tangent 15 s ahead, which would cut the circle."""
-    from mavlink_bridge.bridge import Bridge
+    from mavlink_bridge.profiles import PX4
     from mavlink_bridge.session import VehicleState
+    from mavlink_bridge.steering import abreast
 
-    class Session:
-        index = 0
-        state = VehicleState(10.0, *[_line(-5.0).x, _line(-5.0).y], 100.0, 0.0, 10.0,
-                             *[_line(-5.0).vx, _line(-5.0).vy])
-
-    bridge = Bridge.__new__(Bridge)
-    bridge.profile = __import__("mavlink_bridge.profiles", fromlist=["PX4"]).PX4
+    behind = _line(-5.0)  # 15 s behind the reference's time, on its circle
+    state = VehicleState(10.0, behind.x, behind.y, 100.0, behind.heading, 10.0, behind.vx,
+                         behind.vy)
     sp = _line(10.0)
-    line = bridge._abreast(lambda i, t: _line(t), Session(), sp)  # type: ignore[arg-type]
+    line = abreast(PX4, lambda i, t: _line(t), 0, state, sp)
     assert line is not None and line.t == sp.t
-    assert math.hypot(line.x - Session.state.x, line.y - Session.state.y) < 1.0
-    assert abs(line.heading - _line(-5.0).heading) < 0.01
+    assert math.hypot(line.x - state.x, line.y - state.y) < 1.0
+    assert abs(line.heading - behind.heading) < 0.01
+    assert abreast(PX4, lambda i, t: _line(t), 0, None, sp) is None  # no position yet
 
 
 def test_px4_instances_get_their_ports_id_and_take_off_altitude(tmp_path):
