@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import fcntl
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 from mission.model import Mission
@@ -72,7 +72,6 @@ class Px4Options:
     speedup: float = 1.0
     port_base: int = BASE_PORT
     workdir: Path = Path("runs") / "px4"
-    params: dict[str, float] = field(default_factory=dict)  # set at boot, after the airframe
 
 
 class Px4Sitl(Instances):
@@ -80,10 +79,11 @@ class Px4Sitl(Instances):
 
     name = "PX4"
 
+    opts: Px4Options
+
     def __init__(self, m: Mission, opts: Px4Options, only: tuple[str, ...] | None = None
                  ) -> None:
-        super().__init__(m, only)
-        self.opts = opts
+        super().__init__(m, opts, only)
         self._numbers: list[int] | None = None
 
     def instances(self) -> list[Instance]:
@@ -127,8 +127,7 @@ class Px4Sitl(Instances):
                 link.unlink()
             link.symlink_to(bundle / "bin" / "px4")
         (bin_dir / "px4-alias.sh").write_bytes((bundle / "bin" / "px4-alias.sh").read_bytes())
-        params = {"MAV_SYS_ID": sysid(index), "MIS_TAKEOFF_ALT": self.m.launch.takeoff_alt,
-                  **self.opts.params}
+        params = {"MAV_SYS_ID": sysid(index), "MIS_TAKEOFF_ALT": self.m.launch.takeoff_alt}
         (bin_dir / "px4-rc.params").write_text(
             "#!/bin/sh\n# phantom: this UAV's parameters (after the airframe's)\n"
             "param set-default SDLOG_MODE -1\n"

@@ -94,8 +94,9 @@ class Instances:
 
     name = "SITL"
 
-    def __init__(self, m: Mission, only: tuple[str, ...] | None = None) -> None:
-        self.m = m
+    def __init__(self, m: Mission, opts: object, only: tuple[str, ...] | None = None
+                 ) -> None:
+        self.m, self.opts = m, opts
         self.procs: list[tuple[str, subprocess.Popen]] = []
         self.only = only
 
@@ -157,11 +158,7 @@ class Sitl(Instances):
     """ArduPlane SITL, one instance per UAV."""
 
     name = "SITL"
-
-    def __init__(self, m: Mission, opts: SitlOptions, only: tuple[str, ...] | None = None
-                 ) -> None:
-        super().__init__(m, only)
-        self.opts = opts
+    opts: SitlOptions
 
     def instances(self) -> list[Instance]:
         o, m = self.opts, self.m

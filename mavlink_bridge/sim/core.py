@@ -36,13 +36,12 @@ class Battery:
 
     def __init__(self) -> None:
         self.consumed_mah = 0.0
-        self.amps = BATTERY_AMPS[2]
         self._t: float | None = None
         self.warned = False
 
     def drain(self, t: float, amps: float) -> bool:
         """Draw ``amps`` since the last call; True once, when it has just run low."""
-        last, self._t, self.amps = self._t, t, amps
+        last, self._t = self._t, t
         if last is not None and t > last:
             self.consumed_mah = min(self.consumed_mah + amps * (t - last) / 3.6, BATTERY_MAH)
         if not self.warned and self.remaining < BATTERY_LOW:

@@ -73,13 +73,12 @@ def _arduplane_options(args: argparse.Namespace, m: Mission, workdir: Path):
 def _px4_options(args: argparse.Namespace, m: Mission, workdir: Path):
     from mission.px4 import Px4Options, find_bundle
 
-    for flag, given in (("--defaults", args.defaults), ("--sitl-wind", args.sitl_wind),
-                        ("--instance-base", args.instance_base)):
+    for flag, given, why in (
+            ("--defaults", args.defaults, "PX4 has its own parameters"),
+            ("--sitl-wind", args.sitl_wind, "PX4's SIH has no wind"),
+            ("--instance-base", args.instance_base, "PX4's numbers are chosen free")):
         if given:
-            raise CliError(f"{flag} is ArduPlane SITL's (PX4's SIH has "
-                           + ("no wind" if flag == "--sitl-wind" else "its own parameters"
-                              if flag == "--defaults" else "free instance numbers chosen")
-                           + "): drop it")
+            raise CliError(f"{flag} is ArduPlane SITL's ({why}): drop it")
     return Px4Options(find_bundle(args.px4 or None), args.speedup, args.port_base, workdir)
 
 
