@@ -2,7 +2,7 @@
 
     python bench/log_bench.py [--hours H]
 
-``case=record_json messages_per_s=<m>``: flight-log messages (vehicle states and raw
+``case=record messages_per_s=<m>``: flight-log messages (vehicle states and raw
 MAVLink datagrams, JSON) written through the recorder, chunked and compressed.
 ``case=replay_rrd_1h_4uav seconds=<s>``: a one-hour, four-vehicle flight log (plan,
 states, setpoints, metrics at 10 Hz; raw and decoded MAVLink at flight rates), generated
@@ -19,6 +19,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 import planner
 from logs.flight import FlightWriter
@@ -61,14 +62,15 @@ def hour_log(path: Path, hours: float) -> int:
             for i, u in enumerate(m.uavs):
                 x, y, th, v = (float(a) for a in uavs[k, i, :4])
                 ex, ey = rng.normal(0, 1.0, 2)
-                w.state(u.id, t, x + ex, y + ey, u.alt, th, v)
-                w.setpoint(u.id, t, x, y, u.alt, v * np.cos(th), v * np.sin(th), th)
-                w.fix(u.id, t, 47.4 + y * 1e-5, 8.5 + x * 1e-5, 1700.0)
+                alt = float(uavs[k, i, 7])
+                w.state(u.id, t, x + ex, y + ey, alt, th, v)
+                w.setpoint(u.id, t, x, y, alt, v * np.cos(th), v * np.sin(th), th)
+                if k % 5 == 0:  # the Map's copy, twice a second (as a flight writes it)
+                    w.fix(u.id, t, 47.4 + y * 1e-5, 8.5 + x * 1e-5, 1700.0)
                 for _ in range(3):  # GLOBAL_POSITION_INT, ATTITUDE, setpoint: raw + decoded
                     w.raw(u.id, t, "in", gpi)
-                w.mavlink(u.id, t, "in", "GLOBAL_POSITION_INT", {
-                    "time_boot_ms": int(t * 1000), "lat": 0, "lon": 0, "alt": 0,
-                    "relative_alt": 0, "vx": 0, "vy": 0, "vz": 0, "hdg": 0})
+                w.mavlink(u.id, t, "in", mavlink.MAVLink_global_position_int_message(
+                    int(t * 1000), 474000000, 85000000, 1700000, 1200000, 0, 0, 0, 9000))
                 errs[u.id] = float(np.hypot(ex, ey))
             w.metrics(t, errs, float(rng.uniform(1, 5)))
         count = rec.count
@@ -81,7 +83,7 @@ def main() -> None:
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        print(f"case=record_json messages_per_s={record_rate(tmp / 'r.mcap'):.0f}", flush=True)
+        print(f"case=record messages_per_s={record_rate(tmp / 'r.mcap'):.0f}", flush=True)
         n = hour_log(tmp / "h.mcap", args.hours)
         t0 = time.perf_counter()
         rec = open_recording(str(tmp / "h.rrd"))

@@ -7,27 +7,42 @@
 ``/wind``                   t, mission and planned wind, each vehicle's estimate and its source
 ``/log``                    link events as ``foxglove.Log``
 ``/link``                   t, vehicle, event, source, text: what happened to a link (impostors)
-``/vehicle/<id>/fix``       ``foxglove.LocationFix`` from telemetry
-``/mavlink/<id>/raw``       every datagram, both directions, base64 (a .tlog rebuilds from it)
+``/vehicle/<id>/fix``       ``foxglove.LocationFix`` from telemetry, twice a mission second
+``/mavlink/<id>/raw``       every datagram, both directions (a .tlog rebuilds from it)
 ``/mavlink/<id>/<in|out>/<NAME>``  every MAVLink message, decoded
+
+States, setpoints, raw datagrams and decoded MAVLink are protobuf (:mod:`logs.codec`), the
+rest JSON; logs before 0.2 hold JSON throughout (raw datagrams base64 there).
 """
 
 from __future__ import annotations
 
-import base64
 import math
 
 from logs import foxglove
+from logs.codec import Codec, Field, encode_mavlink
 from logs.recorder import Recorder
 from logs.topics import ns
 
 _NUM = {"type": "number"}
-STATE_SCHEMA = {"title": "phantom.VehicleState", "type": "object", "properties": {
-    k: _NUM for k in ("t", "x", "y", "alt", "heading", "speed")},
-    "required": ["t", "x", "y", "alt", "heading", "speed"]}
-SETPOINT_SCHEMA = {"title": "phantom.Setpoint", "type": "object", "properties": {
-    k: _NUM for k in ("t", "x", "y", "alt", "vx", "vy", "heading")},
-    "required": ["t", "x", "y", "alt", "vx", "vy", "heading"]}
+_T = Field("t", doc="mission time, s")
+STATE = Codec("phantom.VehicleState", [
+    _T, Field("x", doc="east of the mission origin, m"),
+    Field("y", doc="north of the mission origin, m"),
+    Field("alt", doc="altitude above the mission origin, m"),
+    Field("heading", doc="course over the ground, rad counter-clockwise from east"),
+    Field("speed", doc="ground speed, m/s")],
+    "A vehicle's state, decoded from its telemetry (ENU metres, SI units)")
+SETPOINT = Codec("phantom.Setpoint", [
+    _T, Field("x", doc="east, m"), Field("y", doc="north, m"),
+    Field("alt", doc="above the mission origin, m"), Field("vx", doc="east, m/s"),
+    Field("vy", doc="north, m/s"), Field("heading", doc="rad counter-clockwise from east")],
+    "What the bridge sent the vehicle (ENU metres, SI units)")
+RAW = Codec("phantom.MavlinkRaw", [
+    _T, Field("direction", "string", "in: from the vehicle, out: to it"),
+    Field("data", "bytes", "the datagram's bytes, as they crossed the link")],
+    "A datagram of a vehicle's MAVLink link")
+FIX_EVERY = 0.5  # mission seconds between a vehicle's Map fixes (its state holds them all)
 METRICS_SCHEMA = {"title": "phantom.Metrics", "type": "object", "properties": {
     "t": _NUM, "tracking_error": {"type": "object", "additionalProperties": _NUM},
     "coherence_spread": {"type": ["number", "null"]},
@@ -66,69 +81,28 @@ LINK_SCHEMA = {"title": "phantom.LinkEvent", "type": "object", "properties": {
               "address sends as the vehicle's system id (its frames are ignored)"},
     "source": {"type": "string", "description": "the sender, host:port"},
     "text": {"type": "string"}}, "required": ["t", "vehicle", "event", "source"]}
-RAW_SCHEMA = {"title": "phantom.MavlinkRaw", "type": "object", "properties": {
-    "t": _NUM, "direction": {"type": "string", "enum": ["in", "out"]},
-    "data": {"type": "string", "contentEncoding": "base64"}},
-    "required": ["t", "direction", "data"]}
-
-
-def _json_type(v: object) -> dict:
-    if isinstance(v, bool):
-        return {"type": "boolean"}
-    if isinstance(v, int):
-        return {"type": "integer"}
-    if isinstance(v, float):
-        return {"type": "number"}
-    if isinstance(v, list | tuple):
-        return {"type": "array"}
-    return {"type": "string"}
-
-
-def mavlink_schema(name: str, fields: dict) -> dict:
-    return {"title": f"mavlink.{name}", "type": "object",
-            "properties": {k: _json_type(v) for k, v in fields.items()}}
-
-
-def _jsonable(fields: dict) -> dict:
-    """``fields`` as JSON can hold them: as they are when they can (most messages: ints,
-    finite floats and strings), else a copy with NaN and infinities as null and bytes as
-    text."""
-    for v in fields.values():
-        kind = type(v)
-        if not (kind is int or kind is str or (kind is float and v - v == 0.0)):
-            return _converted(fields)
-    return fields
-
-
-def _converted(fields: dict) -> dict:
-    out = {}
-    for k, v in fields.items():
-        if isinstance(v, float) and not math.isfinite(v):
-            v = None  # NaN marks "unused" in MAVLink commands; JSON has no NaN
-        elif isinstance(v, bytes | bytearray):
-            v = v.decode("latin-1")
-        elif isinstance(v, list):
-            v = [None if isinstance(x, float) and not math.isfinite(x) else x for x in v]
-        out[k] = v
-    return out
-
-
 class FlightWriter:
     def __init__(self, rec: Recorder) -> None:
         self.rec = rec
-        self._schemas: dict[str, dict] = {}
+        self._topics: dict[tuple[str, str], str] = {}
+        self._raw_dir = {d: RAW.string("direction", d) for d in ("in", "out")}
+        self._pack_state, self._pack_setpoint = STATE.pack, SETPOINT.pack
+
+    def _topic(self, vid: str, what: str) -> str:
+        topic = self._topics.get((vid, what))
+        if topic is None:
+            topic = self._topics[(vid, what)] = f"/vehicle/{vid}/{what}"
+        return topic
 
     def state(self, vid: str, t: float, x: float, y: float, alt: float, heading: float,
               speed: float) -> None:
-        self.rec.write(f"/vehicle/{vid}/state", "phantom.VehicleState", STATE_SCHEMA, ns(t),
-                       {"t": t, "x": x, "y": y, "alt": alt, "heading": heading,
-                        "speed": speed})
+        self.rec.write_proto(self._topic(vid, "state"), STATE, round(t * 1e9),
+                             self._pack_state(t, x, y, alt, heading, speed))
 
     def setpoint(self, vid: str, t: float, x: float, y: float, alt: float, vx: float,
                  vy: float, heading: float) -> None:
-        self.rec.write(f"/vehicle/{vid}/setpoint", "phantom.Setpoint", SETPOINT_SCHEMA,
-                       ns(t), {"t": t, "x": x, "y": y, "alt": alt, "vx": vx, "vy": vy,
-                               "heading": heading})
+        self.rec.write_proto(self._topic(vid, "setpoint"), SETPOINT, round(t * 1e9),
+                             self._pack_setpoint(t, x, y, alt, vx, vy, heading))
 
     def metrics(self, t: float, tracking: dict[str, float], spread: float | None,
                 view: dict | None = None) -> None:
@@ -174,14 +148,23 @@ class FlightWriter:
 
     def raw(self, vid: str, t: float, direction: str, data: bytes) -> None:
         """A datagram as it crossed the link (``direction`` "in" or "out")."""
-        self.rec.write(f"/mavlink/{vid}/raw", "phantom.MavlinkRaw", RAW_SCHEMA, ns(t),
-                       {"t": t, "direction": direction,
-                        "data": base64.b64encode(data).decode("ascii")})
+        self.rec.write_proto(f"/mavlink/{vid}/raw", RAW, round(t * 1e9),
+                             RAW.pack(t) + self._raw_dir[direction] + _bytes_field(data))
 
-    def mavlink(self, vid: str, t: float, direction: str, name: str, fields: dict) -> None:
-        """One MAVLink message, decoded: ``/mavlink/<id>/<in|out>/<NAME>``."""
-        topic = f"/mavlink/{vid}/{direction}/{name}"
-        schema = self._schemas.get(name)
-        if schema is None:
-            schema = self._schemas[name] = mavlink_schema(name, fields)
-        self.rec.write(topic, f"mavlink.{name}", schema, ns(t), _jsonable(fields))
+    def mavlink(self, vid: str, t: float, direction: str, msg: object) -> None:
+        """One MAVLink message (pymavlink's), decoded: ``/mavlink/<id>/<in|out>/<NAME>``."""
+        codec, data = encode_mavlink(msg)
+        self.rec.write_proto(f"/mavlink/{vid}/{direction}/{codec.name[8:]}", codec,
+                             round(t * 1e9), data)
+
+
+def _bytes_field(data: bytes) -> bytes:
+    """Field 3 of ``phantom.MavlinkRaw`` (bytes): its tag, its length as a varint, the
+    bytes."""
+    n = len(data)
+    head = bytearray(b"\x1a")
+    while n > 0x7F:
+        head.append((n & 0x7F) | 0x80)
+        n >>= 7
+    head.append(n)
+    return bytes(head) + data

@@ -1,4 +1,6 @@
-"""Reading flight and plan logs, finished or not.
+"""Reading flight and plan logs, finished or not, of either encoding: protobuf (this
+project's types and Foxglove's, since 0.2) and JSON (every channel before, the low-rate
+ones now). :meth:`LogReader.messages` gives dicts either way.
 
 A finished MCAP is read through its summary. An unfinished one (the recorder was killed)
 has no footer: the stream reader then yields every message of every complete chunk and
@@ -17,6 +19,7 @@ from mcap.reader import make_reader
 from mcap.records import Channel, Message, Schema
 from mcap.stream_reader import StreamReader
 
+from logs import codec
 from logs.errors import LogError
 
 MAGIC = b"\x89MCAP0\r\n"
@@ -29,6 +32,33 @@ class LogSummary:
     topics: dict[str, tuple[str, int]] = field(default_factory=dict)  # topic -> (schema, n)
     start_ns: int | None = None
     end_ns: int | None = None
+
+
+class Kind:
+    """A channel's encoding and schema, and its decoder (made on first use)."""
+
+    __slots__ = ("_decode", "data", "encoding", "name")
+
+    def __init__(self, name: str, encoding: str, data: bytes) -> None:
+        self.name, self.encoding, self.data = name, encoding, data
+        self._decode: Callable[[bytes], dict] | None = None
+
+    def decode(self, payload: bytes) -> dict:
+        """The message as a dict; ValueError when it is not what its channel says."""
+        if self.encoding == "json":
+            return json.loads(payload)
+        if self.encoding != "protobuf":
+            raise ValueError(f"message encoding {self.encoding!r} is not read here")
+        if self._decode is None:
+            try:
+                self._decode = codec.decoder(self.name, self.data)
+            except Exception as exc:  # a schema that is no FileDescriptorSet
+                raise ValueError(f"its protobuf schema {self.name} is unreadable "
+                                 f"({type(exc).__name__})") from None
+        try:
+            return self._decode(payload)
+        except Exception as exc:  # the library's DecodeError, a torn message
+            raise ValueError(f"not a {self.name} ({type(exc).__name__})") from None
 
 
 def _one_line(text: str) -> str:
@@ -74,11 +104,12 @@ class LogReader:
         return sorted({c.topic for c in summary.channels.values()})
 
     def raw(self, topics: Iterable[str] | None = None, ordered: bool = True
-            ) -> Iterator[tuple[str, int, bytes, str]]:
-        """``(topic, log_time_ns, data bytes, schema name)``, in log-time order when
-        ``ordered`` and the file is finished, else in file order (much faster: no merge)."""
+            ) -> Iterator[tuple[str, int, bytes, Kind]]:
+        """``(topic, log_time_ns, data bytes, kind)``, in log-time order when ``ordered``
+        and the file is finished, else in file order (much faster: no merge)."""
         wanted = None if topics is None else set(topics)
         if self.complete:
+            kinds: dict[int, Kind] = {}
             with open(self.path, "rb") as f:
                 try:
                     for k, (schema, channel, message) in enumerate(
@@ -87,8 +118,12 @@ class LogReader:
                                 log_time_order=ordered)):
                         if self.progress is not None and k % 4096 == 0:
                             self.progress(f.tell() / max(self.size, 1))
-                        yield channel.topic, message.log_time, message.data, \
-                            schema.name if schema else ""
+                        kind = kinds.get(channel.id)
+                        if kind is None:
+                            kind = kinds[channel.id] = Kind(
+                                schema.name if schema else "", channel.message_encoding,
+                                schema.data if schema else b"")
+                        yield channel.topic, message.log_time, message.data, kind
                 except McapError as exc:
                     raise LogError(self.path, _one_line(f"corrupt MCAP: {exc}")) from None
                 except Exception as exc:
@@ -98,10 +133,10 @@ class LogReader:
             return
         yield from self._recover(wanted)
 
-    def _recover(self, wanted: set[str] | None) -> Iterator[tuple[str, int, bytes, str]]:
-        schemas: dict[int, str] = {}
+    def _recover(self, wanted: set[str] | None) -> Iterator[tuple[str, int, bytes, Kind]]:
+        schemas: dict[int, Schema] = {}
         channels: dict[int, str] = {}
-        schema_of: dict[int, str] = {}
+        kind_of: dict[int, Kind] = {}
         with open(self.path, "rb") as f:
             records = StreamReader(f, skip_magic=False).records
             k = 0
@@ -116,28 +151,33 @@ class LogReader:
                 except Exception:  # the torn end of an unfinished file
                     return
                 if isinstance(record, Schema):
-                    schemas[record.id] = record.name
+                    schemas[record.id] = record
                 elif isinstance(record, Channel):
                     channels[record.id] = record.topic
-                    schema_of[record.id] = schemas.get(record.schema_id, "")
+                    schema = schemas.get(record.schema_id)
+                    kind_of[record.id] = Kind(schema.name if schema else "",
+                                              record.message_encoding,
+                                              schema.data if schema else b"")
                 elif isinstance(record, Message):
                     topic = channels.get(record.channel_id)
                     if topic is not None and (wanted is None or topic in wanted):
                         yield topic, record.log_time, record.data, \
-                            schema_of.get(record.channel_id, "")
+                            kind_of[record.channel_id]
 
     def messages(self, topics: Iterable[str] | None = None, ordered: bool = True
                  ) -> Iterator[tuple[str, int, dict]]:
-        for topic, t, data, _ in self.raw(topics, ordered):
+        for topic, t, data, kind in self.raw(topics, ordered):
             try:
-                yield topic, t, json.loads(data)
-            except ValueError:
-                raise LogError(self.path, f"message on {topic} is not JSON") from None
+                yield topic, t, kind.decode(data)
+            except ValueError as exc:
+                what = "not JSON" if kind.encoding == "json" else str(exc)
+                raise LogError(self.path, f"message on {topic} at {t * 1e-9:.3f} s is "
+                               f"{what}") from None
 
     def summary(self) -> LogSummary:
         s = LogSummary(self.complete)
-        for topic, t, _, schema in self.raw(ordered=False):
-            name, n = s.topics.get(topic, (schema, 0))
+        for topic, t, _, kind in self.raw(ordered=False):
+            name, n = s.topics.get(topic, (kind.name, 0))
             s.topics[topic] = (name, n + 1)
             s.messages += 1
             s.start_ns = t if s.start_ns is None else min(s.start_ns, t)

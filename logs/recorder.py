@@ -1,24 +1,39 @@
-"""MCAP recorder for JSON messages (schema encoding ``jsonschema``).
+"""The MCAP recorder: Foxglove's SDK writes the file (its MCAP writer is Rust: about 2 us a
+message, where the pure-Python writer took 10), this module gives it the messages.
+
+Three kinds of channel, each self-describing (its schema is in the file):
+
+- protobuf of this project's own types (:mod:`logs.codec`): the high-rate topics;
+- Foxglove's well-known types (``foxglove.LocationFix``, ``SceneUpdate``, ``Log``,
+  ``FrameTransform``), protobuf, as the SDK encodes them;
+- JSON (schema encoding ``jsonschema``) for what is written a few times a second or less.
 
 The recorder never reads a clock: every message carries the log time it is given (mission
-time in ns for this project). Channels are registered on first use of a topic, with the
-schema registered for that topic's schema name.
+time in ns for this project).
 """
 
 from __future__ import annotations
 
 import json
+import logging
 from pathlib import Path
 from types import TracebackType
-from typing import IO
+from typing import Any
 
-from mcap.writer import CompressionType, Writer
+import foxglove
+from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 
+from logs.codec import Codec
 from logs.errors import LogError
 
-PROFILE = ""  # no ROS profile: plain JSON
+PROFILE = ""  # no ROS profile
 # one encoder for every message (json.dumps would build one a call)
 _encode = json.JSONEncoder(separators=(",", ":"), allow_nan=False).encode
+# the SDK reports a failed write once per message on its logger; the recorder reports it
+# once, as one line, from the OSError it saw
+_sdk_log = logging.getLogger("foxglove")
+_sdk_log.addHandler(logging.NullHandler())
+_sdk_log.propagate = False
 
 
 class _Interrupt:
@@ -45,16 +60,46 @@ def _interrupted() -> None:
         raise KeyboardInterrupt
 
 
+class _File:
+    """The file the SDK writes through: it keeps the first OSError (the SDK's own error
+    names no cause)."""
+
+    def __init__(self, path: str) -> None:
+        self.f = open(path, "wb")  # noqa: SIM115 - closed in Recorder.close()
+        self.error: OSError | None = None
+
+    def write(self, data: bytes) -> int:
+        try:
+            return self.f.write(data)
+        except OSError as exc:
+            self.error = self.error or exc
+            raise
+
+    def seek(self, offset: int, whence: int = 0) -> int:
+        return self.f.seek(offset, whence)
+
+    def tell(self) -> int:
+        return self.f.tell()
+
+    def flush(self) -> None:
+        try:
+            self.f.flush()
+        except OSError as exc:
+            self.error = self.error or exc
+            raise
+
+
 class Recorder:
     """``with Recorder(path) as rec: rec.write(topic, schema, t_ns, message)``.
 
-    ``schemas`` maps a schema name to its JSON Schema (a dict); topics name the schema
-    they use when first written. ``close()`` is safe to call twice.
+    ``write`` takes a dict (a JSON channel, its JSON Schema a dict), ``write_proto`` the
+    bytes a :class:`~logs.codec.Codec` encoded, ``write_foxglove`` one of the SDK's
+    ``foxglove.messages``. A topic's channel is made on its first message. ``close()`` is
+    safe to call twice.
     """
 
     def __init__(self, path: str | Path, chunk_size: int = 1 << 20,
-                 compression: CompressionType = CompressionType.ZSTD,
-                 hold_errors: bool = False) -> None:
+                 compress: bool = True, hold_errors: bool = False) -> None:
         self.path = str(path)
         # a write that fails (disk full, file too large, I/O error) raises LogError; with
         # ``hold_errors`` it is kept in ``failed`` instead and every later write is dropped,
@@ -62,13 +107,16 @@ class Recorder:
         self.hold_errors = hold_errors
         self.failed: LogError | None = None
         try:
-            self._file: IO[bytes] = open(path, "wb")  # noqa: SIM115 - closed in close()
+            self._file = _File(self.path)
         except OSError as exc:
             raise LogError(self.path, f"cannot write: {exc.strerror or exc}") from None
-        self._writer = Writer(self._file, chunk_size=chunk_size, compression=compression)
-        self._writer.start(profile=PROFILE, library="phantom-track")
-        self._schemas: dict[str, int] = {}
-        self._channels: dict[str, int] = {}
+        self._context = foxglove.Context()
+        options = MCAPWriteOptions(
+            compression=MCAPCompression.Zstd if compress else None, profile=PROFILE,
+            chunk_size=chunk_size, compression_threads=0)
+        self._writer = foxglove.open_mcap(self._file, context=self._context,  # type: ignore
+                                          writer_options=options)
+        self._channels: dict[str, Any] = {}
         self._closed = False
         self.count = 0
 
@@ -79,54 +127,82 @@ class Recorder:
                  tb: TracebackType | None) -> None:
         self.close()
 
-    def channel(self, topic: str, schema_name: str, schema: dict) -> int:
-        """The channel id of ``topic``, registering schema and channel on first use."""
-        cid = self._channels.get(topic)
-        if cid is None:
-            sid = self._schemas.get(schema_name)
-            if sid is None:
-                sid = self._writer.register_schema(
-                    schema_name, "jsonschema", json.dumps(schema).encode())
-                self._schemas[schema_name] = sid
-            cid = self._writer.register_channel(topic, "json", sid)
-            self._channels[topic] = cid
-        return cid
+    # -- channels --------------------------------------------------------------------------
+    def _json_channel(self, topic: str, schema_name: str, schema: dict) -> Any:
+        ch = self._channels[topic] = foxglove.Channel(
+            topic, message_encoding="json", context=self._context,
+            schema=foxglove.Schema(name=schema_name, encoding="jsonschema",
+                                   data=json.dumps(schema).encode()))
+        return ch
 
-    def _fail(self, exc: OSError) -> None:
-        self.failed = LogError(self.path, f"write failed: {exc.strerror or exc}")
+    def _proto_channel(self, topic: str, codec: Codec) -> Any:
+        ch = self._channels[topic] = foxglove.Channel(
+            topic, message_encoding="protobuf", context=self._context,
+            schema=foxglove.Schema(name=codec.name, encoding="protobuf", data=codec.schema))
+        return ch
+
+    def _foxglove_channel(self, topic: str, kind: type) -> Any:
+        ch = self._channels[topic] = kind(topic, context=self._context)
+        return ch
+
+    # -- writing -----------------------------------------------------------------------------
+    def _fail(self) -> None:
+        exc = self._file.error
+        cause = (exc.strerror or str(exc)) if exc is not None else "the MCAP writer stopped"
+        self.failed = LogError(self.path, f"write failed: {cause}")
         if not self.hold_errors:
             raise self.failed from None
 
-    def write(self, topic: str, schema_name: str, schema: dict, log_time_ns: int,
-              message: dict) -> None:
+    def _log(self, ch: Any, payload: Any, log_time_ns: int) -> None:
         if log_time_ns < 0:
-            raise ValueError(f"{topic}: log time {log_time_ns} ns is before the log's start")
-        if self.failed is not None:
-            return
-        data = _encode(message).encode()
+            raise ValueError(f"{ch.topic()}: log time {log_time_ns} ns is before the log's "
+                             "start")
         _Interrupt.writing = True
         try:
-            cid = self.channel(topic, schema_name, schema)
-            self._writer.add_message(cid, log_time_ns, data, log_time_ns)
-        except OSError as exc:
-            self._fail(exc)
-            return
+            ch.log(payload, log_time=log_time_ns)
         finally:
             _interrupted()
+        if self._file.error is not None:
+            self._fail()
+            return
         self.count += 1
+
+    def write(self, topic: str, schema_name: str, schema: dict, log_time_ns: int,
+              message: dict) -> None:
+        """A JSON message (``schema``: its JSON Schema)."""
+        if self.failed is not None:
+            return
+        ch = self._channels.get(topic) or self._json_channel(topic, schema_name, schema)
+        self._log(ch, _encode(message).encode(), log_time_ns)
+
+    def write_proto(self, topic: str, codec: Codec, log_time_ns: int, data: bytes) -> None:
+        """A protobuf message that ``codec`` encoded."""
+        if self.failed is not None:
+            return
+        ch = self._channels.get(topic) or self._proto_channel(topic, codec)
+        self._log(ch, data, log_time_ns)
+
+    def write_foxglove(self, topic: str, kind: type, log_time_ns: int, msg: Any) -> None:
+        """A Foxglove well-known message: ``kind`` its SDK channel class (for instance
+        ``foxglove.channels.LocationFixChannel``), ``msg`` a ``foxglove.messages`` object."""
+        if self.failed is not None:
+            return
+        ch = self._channels.get(topic) or self._foxglove_channel(topic, kind)
+        self._log(ch, msg, log_time_ns)
 
     def flush(self) -> None:
         """Close the open chunk and push it to the file (bounds what a crash can lose)."""
-        if self.failed is not None:
+        if self.failed is not None or self._closed:
             return
         _Interrupt.writing = True
         try:
             self._writer.flush()
-            self._file.flush()
-        except OSError as exc:
-            self._fail(exc)
+        except RuntimeError:
+            self._fail()
         finally:
             _interrupted()
+        if self._file.error is not None and self.failed is None:
+            self._fail()
 
     def close(self) -> None:
         """Finish the file (summary and footer). After a failed write the file is closed
@@ -136,15 +212,16 @@ class Recorder:
         self._closed = True
         _Interrupt.writing = True  # a second Ctrl-C does not cut the summary short
         try:
-            if self.failed is None:
-                self._writer.finish()
-        except OSError as exc:
-            self._fail(exc)
-        finally:
             try:
-                self._file.close()
-            except OSError as exc:  # the last buffered bytes did not fit either
+                self._writer.close()
+            except RuntimeError:
                 if self.failed is None:
-                    self._fail(exc)
-            finally:
-                _Interrupt.writing = _Interrupt.pending = False
+                    self._fail()
+            try:
+                self._file.f.close()
+            except OSError as exc:  # the last buffered bytes did not fit either
+                self._file.error = self._file.error or exc
+                if self.failed is None:
+                    self._fail()
+        finally:
+            _Interrupt.writing = _Interrupt.pending = False

@@ -4,7 +4,6 @@ microseconds and the packet's bytes, as MAVProxy, MAVExplorer and QGroundControl
 from __future__ import annotations
 
 import base64
-import json
 import struct
 from pathlib import Path
 
@@ -18,13 +17,15 @@ def raw_frames(log: LogReader, direction: str | None = None) -> list[tuple[int, 
     """Every recorded datagram ``(log time ns, bytes)`` in time order, of one direction
     (``"in"``: from the vehicles) or both."""
     frames = []
-    for topic, t_ns, blob, _ in log.raw():
+    for topic, t_ns, blob, kind in log.raw():
         if topic.startswith("/mavlink/") and topic.endswith("/raw"):
             try:
-                data = json.loads(blob)
+                data = kind.decode(blob)
                 keep = direction is None or data["direction"] == direction
-                frame = base64.b64decode(data["data"], validate=True) if keep else b""
-            except (ValueError, KeyError, TypeError):  # bad UTF-8, JSON or base64
+                frame = data["data"]
+                if keep and isinstance(frame, str):  # a JSON log (before 0.2): base64
+                    frame = base64.b64decode(frame, validate=True)
+            except (ValueError, KeyError, TypeError):  # bad UTF-8, JSON, protobuf, base64
                 raise LogError(log.path, f"a damaged message on {topic} at "
                                f"{t_ns * 1e-9:.3f} s (corrupt MCAP)") from None
             if keep:

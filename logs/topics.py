@@ -4,6 +4,10 @@
 ``/plan/phantom``   t, x, y, heading, speed, turn_rate, force, torque, alt, climb_rate
                     (UAV 0's copy)
 ``/plan/uav/<id>``  the same fields plus ``radar``
+``/phantom/fix``    ``foxglove.LocationFix`` of the phantom, twice a mission second
+
+The samples are protobuf (``phantom.PlanSample``, and ``phantom.UavPlanSample`` with the
+radar, :mod:`logs.codec`), the rest JSON.
 ``/plan/horizon``   t, dt, mode, alpha, votes, failures, margins, copy_spread, waypoint
 ``/plan/stop``      t, kind, message, failure: why planning ended
 """
@@ -15,6 +19,7 @@ import math
 import numpy as np
 
 from logs import foxglove
+from logs.codec import Codec, Field
 from logs.recorder import Recorder
 from planner.engine import Horizon, Stop
 from planner.geodesy import Geodetic
@@ -26,15 +31,17 @@ _FAILURE = {"type": ["object", "null"], "properties": {
     "vehicle": {"type": "string"}, "limit": {"type": "string", "enum": list(LIMITS)},
     "t": _NUM, "value": _NUM, "margin": _NUM}}
 
-SAMPLE_SCHEMA = {
-    "title": "phantom.PlanSample",
-    "description": "Reference sample: SI units, ENU metres, heading rad CCW from east, "
-                   "force m/s^2 and torque rad/s^2 per unit mass and inertia, alt m above "
-                   "the mission origin, climb_rate m/s up.",
-    "type": "object",
-    "properties": {**{f: _NUM for f in FIELDS}, "radar": {"type": "string"}},
-    "required": list(FIELDS),
-}
+_UNITS = {"t": "mission time, s", "x": "east, m", "y": "north, m",
+          "heading": "rad counter-clockwise from east", "speed": "m/s",
+          "turn_rate": "rad/s", "force": "m/s^2 per unit mass",
+          "torque": "rad/s^2 per unit inertia", "alt": "above the mission origin, m",
+          "climb_rate": "m/s up"}
+SAMPLE = Codec("phantom.PlanSample", [Field(f, doc=_UNITS[f]) for f in FIELDS],
+               "Reference sample of the phantom: SI units, ENU metres")
+UAV_SAMPLE = Codec("phantom.UavPlanSample", [*SAMPLE.fields, Field(
+    "radar", "string", "the radar whose line of sight the UAV keeps")],
+    "Reference sample of a UAV: SI units, ENU metres")
+FIX_EVERY = 0.5  # mission seconds between the phantom's Map fixes
 HORIZON_SCHEMA = {
     "title": "phantom.Horizon",
     "type": "object",
@@ -92,12 +99,6 @@ def stop_message(stop: Stop) -> dict:
             "failure": failure_dict(stop.failure)}
 
 
-def sample_message(t: float, row: np.ndarray) -> dict:
-    x, y, th, v, w, f, tau, alt, climb = (float(a) for a in row)
-    return {"t": t, "x": x, "y": y, "heading": wrap(th), "speed": v, "turn_rate": w,
-            "force": f, "torque": tau, "alt": alt, "climb_rate": climb}
-
-
 class PlanWriter:
     """Writes a plan as it grows: the mission, each horizon's samples, the stop.
 
@@ -110,6 +111,9 @@ class PlanWriter:
         self.rec, self.ids, self.radars = rec, uav_ids, radar_ids
         self.geo = geo
         self._last: tuple[float, np.ndarray] | None = None  # the final sample, held back
+        self._radar = [UAV_SAMPLE.string("radar", r) for r in radar_ids]
+        self._topics = [f"/plan/uav/{u}" for u in uav_ids]
+        self._next_fix = -math.inf
 
     def mission(self, mission: dict) -> None:
         self.rec.write("/mission", "phantom.Mission", MISSION_SCHEMA, 0, mission)
@@ -117,16 +121,18 @@ class PlanWriter:
     def _samples(self, t: float, row: np.ndarray) -> None:
         """One sample time: ``row`` (2, N, 9) as :func:`planner.plan.columns` gives it."""
         tn = ns(t)
-        ph = row[0, 0]
-        self.rec.write("/plan/phantom", "phantom.PlanSample", SAMPLE_SCHEMA, tn,
-                       sample_message(t, ph))
-        if self.geo is not None:
-            lat, lon, alt = self.geo.to_geodetic(float(ph[0]), float(ph[1]), float(ph[7]))
+        rows = row.tolist()
+        ph = rows[0][0]
+        pack, write = SAMPLE.pack, self.rec.write_proto
+        ph[2] = wrap(ph[2])
+        write("/plan/phantom", SAMPLE, tn, pack(t, *ph))
+        if self.geo is not None and t >= self._next_fix:
+            self._next_fix = t + FIX_EVERY
+            lat, lon, alt = self.geo.to_geodetic(ph[0], ph[1], ph[7])
             foxglove.location_fix(self.rec, "/phantom/fix", tn, lat, lon, alt, "phantom")
-        for i, uid in enumerate(self.ids):
-            msg = sample_message(t, row[1, i])
-            msg["radar"] = self.radars[i]
-            self.rec.write(f"/plan/uav/{uid}", "phantom.PlanSample", SAMPLE_SCHEMA, tn, msg)
+        for topic, radar, u in zip(self._topics, self._radar, rows[1], strict=True):
+            u[2] = wrap(u[2])
+            write(topic, UAV_SAMPLE, tn, pack(t, *u) + radar)
 
     def horizon(self, h: Horizon) -> None:
         self.rec.write("/plan/horizon", "phantom.Horizon", HORIZON_SCHEMA, ns(h.t),

@@ -48,7 +48,7 @@ Event = Callable[["VehicleSession", str, str], None]  # (session, level, text)
 # (session, event, source address "host:port", text): a link event (an impostor)
 LinkEvent = Callable[["VehicleSession", str, str, str], None]
 # (session, "in" | "out", message name, fields as plain data)
-MessageTap = Callable[["VehicleSession", str, str, dict], None]
+MessageTap = Callable[["VehicleSession", str, Message], None]  # direction, the message
 
 
 _BEFORE_LOCK = frozenset(("HEARTBEAT", "COMMAND_ACK"))  # taken from every candidate
@@ -138,7 +138,7 @@ class VehicleSession:
             self.clock.command_sent(msg.command)
         data = self.ch.send(msg)
         if self.on_message is not None:
-            self.on_message(self, "out", msg.get_type(), msg.to_dict())
+            self.on_message(self, "out", msg)
         return data
 
     def send_setpoint(self, sp: Setpoint, time_boot_ms: int, line: Setpoint | None = None
@@ -175,7 +175,7 @@ class VehicleSession:
             return
         name = msg.get_type()
         if self.on_message is not None:
-            self.on_message(self, "in", name, msg.to_dict())
+            self.on_message(self, "in", msg)
         if name not in _BEFORE_LOCK and not self.ch.locked:
             return  # before the handshake, anyone's: only who is there, and the answers
         self.heard_wall = wall  # any valid message is a sign of life, not only HEARTBEAT

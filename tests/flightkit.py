@@ -15,7 +15,9 @@ import threading
 import time
 from pathlib import Path
 
+from google.protobuf import json_format
 from mcap.reader import make_reader
+from mcap_protobuf.decoder import DecoderFactory as ProtobufDecoders
 
 ROOT = Path(__file__).resolve().parents[1]
 # paper to a nearer waypoint (18 s of run, a turn in it): for flights that test the link
@@ -130,14 +132,15 @@ def summary_value(stdout: str, vid: str, what: str = "max tracking error") -> fl
 
 
 class _Topics(dict):
-    """Topic -> [(log time ns, message)], in log-time order; each topic's JSON decoded
-    when it is first looked at (a flight log holds some 50,000 messages, a test reads a
-    few topics of them)."""
+    """Topic -> [(log time ns, message)], in log-time order; each topic decoded when it is
+    first looked at (a flight log holds some 50,000 messages, a test reads a few topics of
+    them): JSON as JSON, protobuf by the protobuf library from the schema in the file, as
+    ``json_format`` gives it (bytes as base64, like the JSON logs before)."""
 
     def __getitem__(self, topic: str) -> list[tuple[int, dict]]:
         got = super().__getitem__(topic)
-        if got and isinstance(got[0][1], bytes):
-            got[:] = [(t, json.loads(data)) for t, data in got]
+        if got and isinstance(got[0][1], tuple):
+            got[:] = [(t, _decoded(data, decode)) for t, (data, decode) in got]
         return got
 
     def get(self, topic, default=None):
@@ -150,18 +153,33 @@ class _Topics(dict):
         return (self[k] for k in self)
 
 
+def _decoded(data: bytes, decode) -> dict:
+    if decode is None:
+        return json.loads(data)
+    return json_format.MessageToDict(decode(data), preserving_proto_field_name=True,
+                                     always_print_fields_with_no_presence=True)
+
+
 def topics(path: Path) -> dict[str, list[tuple[int, dict]]]:
     """Every topic of an MCAP the project wrote, read with the mcap reader: each channel
-    JSON with a JSON Schema that parses."""
+    JSON with a JSON Schema that parses, or protobuf with its FileDescriptorSet."""
     out = _Topics()
-    schemas: set[int] = set()
+    decoders: dict[int, object] = {}
+    protobuf = ProtobufDecoders()
     with open(path, "rb") as f:
         for schema, channel, message in make_reader(f).iter_messages(log_time_order=False):
-            if schema is not None and schema.id not in schemas:
-                assert schema.encoding == "jsonschema" and channel.message_encoding == "json"
-                json.loads(schema.data)
-                schemas.add(schema.id)
-            dict.setdefault(out, channel.topic, []).append((message.log_time, message.data))
+            if channel.id not in decoders:
+                assert schema is not None, channel.topic
+                if channel.message_encoding == "json":
+                    assert schema.encoding == "jsonschema"
+                    json.loads(schema.data)
+                    decoders[channel.id] = None
+                else:
+                    assert (channel.message_encoding, schema.encoding) == (
+                        "protobuf", "protobuf"), channel.topic
+                    decoders[channel.id] = protobuf.decoder_for("protobuf", schema)
+            dict.setdefault(out, channel.topic, []).append(
+                (message.log_time, (message.data, decoders[channel.id])))
     for topic in out:
         dict.__getitem__(out, topic).sort(key=lambda m: m[0])  # stable: ties in file order
     return out

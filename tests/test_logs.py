@@ -44,13 +44,44 @@ def test_flight_log_holds_everything(flight_log):
     log = LogReader(flight_log)
     fix = next(m for _, _, m in log.messages(["/vehicle/U1/fix"]))
     assert set(fix) >= {"timestamp", "latitude", "longitude", "altitude"}
-    assert set(fix["timestamp"]) == {"sec", "nsec"} and 47 < fix["latitude"] < 48
+    assert set(fix["timestamp"]) == {"seconds", "nanos"} and 47 < fix["latitude"] < 48
     scene = next(m for _, _, m in log.messages(["/scene"]))
     ids = {e["id"] for e in scene["entities"]}
     assert ids == {"radars", "lines_of_sight", "phantom", "uavs"}
     events = [m["message"] for _, _, m in log.messages(["/log"])]
     assert any("connected" in e for e in events) and any("accepted" in e for e in events)
     assert any("mode" in e for e in events) and any(e == "armed" for e in events)
+
+
+def test_every_message_decodes_without_the_project(flight_log):
+    """Self-describing: the mcap and protobuf libraries alone (no code of this project)
+    decode every message from the schemas in the file, with the fields and values the
+    project's own reader gives."""
+    import json
+
+    from mcap.decoder import DecoderFactory
+    from mcap.reader import make_reader
+    from mcap_protobuf.decoder import DecoderFactory as Protobuf
+
+    class Json(DecoderFactory):
+        def decoder_for(self, encoding, schema):
+            return json.loads if encoding == "json" else None
+
+    encodings, states = {}, []
+    with open(flight_log, "rb") as f:
+        for schema, channel, _, decoded in make_reader(
+                f, decoder_factories=[Protobuf(), Json()]).iter_decoded_messages():
+            encodings[schema.name] = (channel.message_encoding, schema.encoding)
+            if channel.topic == "/vehicle/U2/state":
+                states.append((decoded.t, decoded.x, decoded.alt, decoded.speed))
+    for name in ("phantom.VehicleState", "phantom.Setpoint", "phantom.PlanSample",
+                 "phantom.MavlinkRaw", "mavlink.GLOBAL_POSITION_INT", "foxglove.LocationFix",
+                 "foxglove.SceneUpdate", "foxglove.Log"):
+        assert encodings[name] == ("protobuf", "protobuf"), name
+    assert encodings["phantom.Metrics"] == ("json", "jsonschema")
+    ours = [(m["t"], m["x"], m["alt"], m["speed"])
+            for _, _, m in LogReader(flight_log).messages(["/vehicle/U2/state"])]
+    assert states == ours and len(ours) > 100
 
 
 def test_info_describes_the_flight(flight_log):

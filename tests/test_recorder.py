@@ -65,17 +65,18 @@ def test_an_interrupt_in_mid_record_waits_for_the_record(tmp_path, monkeypatch):
     path = tmp_path / "i.mcap"
     try:
         rec = R.Recorder(path)
-        add = rec._writer.add_message
+        write = rec._file.write
 
-        def interrupted_add(*args, **kwargs):
-            signal.raise_signal(signal.SIGINT)  # the handler runs here, mid-record
-            return add(*args, **kwargs)
+        def interrupted_write(data):
+            signal.raise_signal(signal.SIGINT)  # the handler runs here, mid-chunk
+            return write(data)
 
         rec.write("/a", "t.A", {"type": "object"}, 0, {"k": 0})
-        monkeypatch.setattr(rec._writer, "add_message", interrupted_add)
+        rec.write("/a", "t.A", {"type": "object"}, 1, {"k": 1})
+        monkeypatch.setattr(rec._file, "write", interrupted_write)
         with pytest.raises(KeyboardInterrupt):
-            rec.write("/a", "t.A", {"type": "object"}, 1, {"k": 1})
-        monkeypatch.setattr(rec._writer, "add_message", add)
+            rec.flush()  # the chunk is written whole, then the interrupt
+        monkeypatch.setattr(rec._file, "write", write)
         rec.close()
     finally:
         signal.signal(signal.SIGINT, previous)

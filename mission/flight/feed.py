@@ -9,7 +9,7 @@ import time
 from collections import deque
 
 from logs import foxglove
-from logs.flight import FlightWriter
+from logs.flight import FIX_EVERY, FlightWriter
 from logs.recorder import Recorder
 from mavlink_bridge.clock import Clock
 from mavlink_bridge.session import VehicleSession, VehicleState
@@ -38,6 +38,7 @@ class LogFeed:
         self._traffic: deque[tuple[float, tuple]] = deque(maxlen=TRAFFIC_MAX)
         self._flush_wall = time.monotonic()
         self._next_scene = self._next_tf = 0.0
+        self._next_fix: dict[str, float] = {}
 
     def _now(self) -> float:
         return max(self.clock.now(), 0.0)
@@ -50,8 +51,8 @@ class LogFeed:
         return lambda direction, data: self._traffic_in(
             ("raw", vid, self._now(), direction, data))
 
-    def on_message(self, s: VehicleSession, direction: str, name: str, fields: dict) -> None:
-        self._traffic_in(("msg", s.id, self._now(), direction, name, fields))
+    def on_message(self, s: VehicleSession, direction: str, msg: object) -> None:
+        self._traffic_in(("msg", s.id, self._now(), direction, msg))
 
     def on_link(self, s: VehicleSession, event: str, source: str, text: str) -> None:
         if self.writer is not None:
@@ -94,7 +95,9 @@ class LogFeed:
             else:
                 st = rest[0]
                 w.state(vid, st.t, st.x, st.y, st.alt, st.heading, st.speed)
-                w.fix(vid, st.t, *self.geo.to_geodetic(st.x, st.y, st.alt))
+                if st.t >= self._next_fix.get(vid, -math.inf):  # the Map's copy, 2 Hz
+                    self._next_fix[vid] = st.t + FIX_EVERY
+                    w.fix(vid, st.t, *self.geo.to_geodetic(st.x, st.y, st.alt))
         traffic, end = self._traffic, start + budget
         stale = time.monotonic() - TRAFFIC_MAX_AGE if budget != math.inf else -math.inf
         k = 0
