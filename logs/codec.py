@@ -17,6 +17,7 @@ import struct
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
+import numpy as np
 from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 from google.protobuf.descriptor import Descriptor, FieldDescriptor
 from google.protobuf.message import Message
@@ -207,6 +208,45 @@ def _converter(desc: Descriptor) -> Callable[[Message], dict]:
 
     _CONVERTERS[desc.full_name] = convert
     return convert
+
+
+def leading_doubles(schema_name: str, schema_data: bytes) -> tuple[str, ...]:
+    """The names of the fields that lead ``schema_name`` as plain doubles numbered 1..k:
+    the columns :func:`_packer` lays out at 9-byte strides (none for other schemas)."""
+    fds = descriptor_pb2.FileDescriptorSet.FromString(schema_data)
+    for fdp in fds.file:
+        for mt in fdp.message_type:
+            if f"{fdp.package}.{mt.name}".lstrip(".") == schema_name:
+                names = []
+                for k, f in enumerate(mt.field):
+                    if f.number != k + 1 or f.type != _FDP.TYPE_DOUBLE or \
+                            f.label == _FDP.LABEL_REPEATED:
+                        break
+                    names.append(f.name)
+                return tuple(names)
+    return ()
+
+
+def columns(payloads: list[bytes], names: tuple[str, ...], wanted: Sequence[str]
+            ) -> np.ndarray | None:
+    """Messages laid out by :func:`_packer` (``names`` its leading doubles), of one length,
+    as an (n, len(wanted)) array, decoded by numpy at once; None when they are not all
+    laid out so."""
+    if not payloads or any(w not in names for w in wanted):
+        return None
+    size = len(payloads[0])
+    if size < 9 * len(names) or any(len(p) != size for p in payloads):
+        return None
+    dtype = np.dtype({"names": [f"tag{k}" for k in range(len(names))] + list(names),
+                      "formats": ["u1"] * len(names) + ["<f8"] * len(names),
+                      "offsets": [9 * k for k in range(len(names))] +
+                                 [9 * k + 1 for k in range(len(names))],
+                      "itemsize": size})
+    rec = np.frombuffer(b"".join(payloads), dtype=dtype)
+    for k in range(len(names)):
+        if not (rec[f"tag{k}"] == ((k + 1) << 3) | 1).all():
+            return None
+    return np.column_stack([rec[w] for w in wanted])
 
 
 def decoder(schema_name: str, schema_data: bytes) -> Callable[[bytes], dict]:

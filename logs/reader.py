@@ -10,19 +10,26 @@ stops quietly at the torn end, so a crash loses at most the last unflushed chunk
 from __future__ import annotations
 
 import json
+import struct
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
+from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
+from mcap.opcode import Opcode
 from mcap.reader import make_reader
-from mcap.records import Channel, Message, Schema
-from mcap.stream_reader import StreamReader
+from mcap.records import Channel, Chunk, Message, Schema
+from mcap.stream_reader import StreamReader, get_chunk_data_stream
 
 from logs import codec
 from logs.errors import LogError
 
 MAGIC = b"\x89MCAP0\r\n"
+_RECORD = struct.Struct("<BQH")  # opcode, length, and a message's channel id
+_LOG_TIME = struct.Struct("<Q")
+_MESSAGE_DATA = 1 + 8 + 2 + 4 + 8 + 8  # opcode, length, channel, sequence, two times
 
 
 @dataclass
@@ -37,11 +44,27 @@ class LogSummary:
 class Kind:
     """A channel's encoding and schema, and its decoder (made on first use)."""
 
-    __slots__ = ("_decode", "data", "encoding", "name")
+    __slots__ = ("_decode", "_doubles", "data", "encoding", "name")
 
     def __init__(self, name: str, encoding: str, data: bytes) -> None:
         self.name, self.encoding, self.data = name, encoding, data
         self._decode: Callable[[bytes], dict] | None = None
+        self._doubles: tuple[str, ...] | None = None
+
+    def columns(self, payloads: list[bytes], fields: tuple[str, ...]) -> np.ndarray:
+        """Many messages' ``fields`` as an (n, len(fields)) array: numpy decodes them at
+        once when they are laid out as this project writes them, else one by one."""
+        if self.encoding == "protobuf":
+            if self._doubles is None:
+                try:
+                    self._doubles = codec.leading_doubles(self.name, self.data)
+                except Exception:  # an unreadable schema: decode() says so below
+                    self._doubles = ()
+            table = codec.columns(payloads, self._doubles, fields)
+            if table is not None:
+                return table
+        rows = [[m[f] for f in fields] for m in map(self.decode, payloads)]
+        return np.array(rows, dtype=float).reshape(len(rows), len(fields))
 
     def decode(self, payload: bytes) -> dict:
         """The message as a dict; ValueError when it is not what its channel says."""
@@ -64,6 +87,22 @@ class Kind:
 def _one_line(text: str) -> str:
     text = " ".join(text.split())
     return text if len(text) <= 200 else text[:197] + "..."
+
+
+def _messages(data: bytes, topic_of: dict[int, str], kinds: dict[int, Kind]
+              ) -> Iterator[tuple[str, int, bytes, Kind]]:
+    """The messages of an uncompressed chunk whose channel is in ``topic_of``."""
+    head, stamp, end, k = _RECORD.unpack_from, _LOG_TIME.unpack_from, len(data), 0
+    message = Opcode.MESSAGE
+    while k + 11 <= end:
+        opcode, length, cid = head(data, k)
+        nxt = k + 9 + length
+        if opcode == message and cid in topic_of:
+            if nxt > end or length < _MESSAGE_DATA - 9:
+                raise McapError(f"a message record runs past its chunk (offset {k})")
+            yield topic_of[cid], stamp(data, k + 15)[0], data[k + _MESSAGE_DATA:nxt], \
+                kinds[cid]
+        k = nxt
 
 
 class LogReader:
@@ -108,6 +147,9 @@ class LogReader:
         """``(topic, log_time_ns, data bytes, kind)``, in log-time order when ``ordered``
         and the file is finished, else in file order (much faster: no merge)."""
         wanted = None if topics is None else set(topics)
+        if self.complete and not ordered:
+            yield from self._chunked(wanted)
+            return
         if self.complete:
             kinds: dict[int, Kind] = {}
             with open(self.path, "rb") as f:
@@ -132,6 +174,44 @@ class LogReader:
                         f"corrupt MCAP ({type(exc).__name__}: {exc})")) from None
             return
         yield from self._recover(wanted)
+
+    def _chunked(self, wanted: set[str] | None) -> Iterator[tuple[str, int, bytes, Kind]]:
+        """A finished file in file order, fast: the library reads the summary and each
+        chunk record and decompresses it; the chunk's records are then walked here by
+        their headers alone, so a message of a topic not asked for costs one ``struct``
+        call (the library's reader builds an object of every record: ten times more)."""
+        with open(self.path, "rb") as f:
+            try:
+                summary = make_reader(f).get_summary()
+                schemas = summary.schemas
+                topic_of, kinds = {}, {}
+                for cid, ch in summary.channels.items():
+                    if wanted is None or ch.topic in wanted:
+                        sc = schemas.get(ch.schema_id)
+                        topic_of[cid] = ch.topic
+                        kinds[cid] = Kind(sc.name if sc else "", ch.message_encoding,
+                                          sc.data if sc else b"")
+                chunks = sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset)
+                for k, index in enumerate(chunks):
+                    if not topic_of.keys() & index.message_index_offsets.keys():
+                        continue  # nothing asked for in this chunk: not even decompressed
+                    if self.progress is not None:
+                        self.progress(k / max(len(chunks), 1))
+                    f.seek(index.chunk_start_offset)
+                    opcode, _ = struct.unpack("<BQ", f.read(9))
+                    if opcode != Opcode.CHUNK:
+                        raise McapError(f"no chunk at offset {index.chunk_start_offset}")
+                    stream, size = get_chunk_data_stream(
+                        Chunk.read(ReadDataStream(f)), validate_crc=True)
+                    data = stream.read(size)
+                    yield from _messages(data, topic_of, kinds)
+            except McapError as exc:
+                raise LogError(self.path, _one_line(f"corrupt MCAP: {exc}")) from None
+            except LogError:
+                raise
+            except Exception as exc:
+                raise LogError(self.path, _one_line(
+                    f"corrupt MCAP ({type(exc).__name__}: {exc})")) from None
 
     def _recover(self, wanted: set[str] | None) -> Iterator[tuple[str, int, bytes, Kind]]:
         schemas: dict[int, Schema] = {}
@@ -173,6 +253,40 @@ class LogReader:
                 what = "not JSON" if kind.encoding == "json" else str(exc)
                 raise LogError(self.path, f"message on {topic} at {t * 1e-9:.3f} s is "
                                f"{what}") from None
+
+    def table(self, columns: dict[str, tuple[str, ...]], messages: Iterable[str] = ()
+              ) -> tuple[dict[str, np.ndarray], list[tuple[str, int, dict]]]:
+        """One pass over the log: for each topic of ``columns`` (samples, states) the
+        fields it names as an (n, k) float array in the order of the first field (time),
+        and the ``messages`` topics' messages as :meth:`messages` gives them (file
+        order)."""
+        payloads: dict[str, list[bytes]] = {t: [] for t in columns}
+        kinds: dict[str, Kind] = {}
+        others: list[tuple[str, int, dict]] = []
+        for topic, t, data, kind in self.raw([*columns, *messages], ordered=False):
+            got = payloads.get(topic)
+            if got is None:
+                try:
+                    others.append((topic, t, kind.decode(data)))
+                except ValueError as exc:
+                    raise LogError(self.path, f"message on {topic} at {t * 1e-9:.3f} s is "
+                                   f"{exc}") from None
+                continue
+            if not got:
+                kinds[topic] = kind
+            got.append(data)
+        out = {}
+        for topic, blobs in payloads.items():
+            if not blobs:
+                continue
+            fields = columns[topic]
+            try:
+                arr = kinds[topic].columns(blobs, fields)
+            except (ValueError, KeyError, TypeError) as exc:
+                raise LogError(self.path, f"messages on {topic} do not hold "
+                               f"{', '.join(fields)} ({exc})") from None
+            out[topic] = arr[np.argsort(arr[:, 0], kind="stable")]
+        return out, others
 
     def summary(self) -> LogSummary:
         s = LogSummary(self.complete)

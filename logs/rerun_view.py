@@ -14,6 +14,7 @@ import math
 import time
 from collections import defaultdict
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import rerun as rr
@@ -105,8 +106,9 @@ def set_time(rec: rr.RecordingStream, t: float) -> None:
 
 @dataclass
 class _Series:
-    t: list[float] = field(default_factory=list)
-    v: list[float] = field(default_factory=list)
+    # lists while they grow (add), or whole columns (arrays) from LogReader.table
+    t: Any = field(default_factory=list)
+    v: Any = field(default_factory=list)
 
     def add(self, t: float, v: float) -> None:
         self.t.append(t)
@@ -114,36 +116,45 @@ class _Series:
 
 
 def _wanted(topic: str) -> bool:
-    return (topic in ("/mission", "/plan/phantom", "/metrics") or topic.startswith("/plan/uav/")
+    return topic in ("/mission", "/metrics") or _numbers(topic)
+
+
+def _numbers(topic: str) -> bool:
+    """A topic of samples or states: read as columns (:meth:`LogReader.table`)."""
+    return (topic == "/plan/phantom" or topic.startswith("/plan/uav/")
             or (topic.startswith("/vehicle/") and topic.endswith("/state")))
+
+
+_PLAN = ("t", "x", "y", "speed", "turn_rate", "force", "torque")
 
 
 def replay_to_rerun(log: LogReader, rec: rr.RecordingStream) -> int:
     """Convert a plan or flight log; returns the number of messages read."""
     names = log.topic_names()
-    topics = None if names is None else [t for t in names if _wanted(t)]
+    if names is None:  # an unfinished log: every topic is read to learn its names
+        names = sorted({topic for topic, *_ in log.raw(ordered=False)})
     mission = None
     series: dict[str, _Series] = defaultdict(_Series)
-    tracks: dict[str, list[tuple[float, float, float]]] = defaultdict(list)
-    n = 0
-    for topic, _, m in log.messages(topics, ordered=False):  # every series is sorted below
-        if topics is None and not _wanted(topic):
-            continue  # an unfinished log is read whole: count what a finished one gives
-        n += 1
+    tracks: dict[str, np.ndarray] = {}
+    tables, rest = log.table(
+        {t: _PLAN if t.startswith("/plan/") else ("t", "x", "y", "speed")
+         for t in names if _numbers(t)}, ["/mission", "/metrics"])
+    n = sum(len(a) for a in tables.values()) + len(rest)
+    plans = {t: a for t, a in tables.items() if t.startswith("/plan/")}
+    states = {t: a for t, a in tables.items() if not t.startswith("/plan/")}
+    for topic, a in plans.items():
+        who = "phantom" if topic == "/plan/phantom" else topic.rsplit("/", 1)[1]
+        tracks[f"plan/{who}"] = a[:, :3]
+        for k, what in ((3, "/speed"), (4, "/turn_rate"), (5, "/control/force"),
+                        (6, "/control/torque")):
+            series[f"{what}/{who}"] = _Series(a[:, 0], a[:, k])
+    for topic, a in states.items():
+        vid = topic.split("/")[2]
+        tracks[f"flown/{vid}"] = a[:, :3]
+        series[f"/speed/{vid}/flown"] = _Series(a[:, 0], a[:, 3])
+    for topic, _, m in rest:
         if topic == "/mission":
             mission = m
-        elif topic == "/plan/phantom" or topic.startswith("/plan/uav/"):
-            who = "phantom" if topic == "/plan/phantom" else topic.rsplit("/", 1)[1]
-            t = m["t"]
-            tracks[f"plan/{who}"].append((t, m["x"], m["y"]))
-            series[f"/speed/{who}"].add(t, m["speed"])
-            series[f"/turn_rate/{who}"].add(t, m["turn_rate"])
-            series[f"/control/force/{who}"].add(t, m["force"])
-            series[f"/control/torque/{who}"].add(t, m["torque"])
-        elif topic.startswith("/vehicle/") and topic.endswith("/state"):
-            vid = topic.split("/")[2]
-            tracks[f"flown/{vid}"].append((m["t"], m["x"], m["y"]))
-            series[f"/speed/{vid}/flown"].add(m["t"], m["speed"])
         elif topic == "/metrics":
             for vid, err in m["tracking_error"].items():
                 series[f"/metrics/tracking_error/{vid}"].add(m["t"], err)
@@ -169,7 +180,7 @@ def replay_to_rerun(log: LogReader, rec: rr.RecordingStream) -> int:
 
 def _limits(rec: rr.RecordingStream, mission: dict, series: dict[str, _Series]) -> None:
     plan_t = series.get("/speed/phantom")
-    if plan_t is None or not plan_t.t:
+    if plan_t is None or not len(plan_t.t):
         return
     limit_lines(rec, mission, np.array([min(plan_t.t), max(plan_t.t)]))
 
@@ -210,7 +221,8 @@ def _ratios(mission: dict, tracks: dict, series: dict[str, _Series]) -> None:
     if not len(ph):
         return
     radars = {r["id"]: (r["x"], r["y"]) for r in mission["radars"]}
-    ph_speed = dict(zip(series["/speed/phantom"].t, series["/speed/phantom"].v, strict=True))
+    ph_speed = dict(zip(np.asarray(series["/speed/phantom"].t).tolist(),
+                        np.asarray(series["/speed/phantom"].v).tolist(), strict=True))
     for u in mission["uavs"]:
         tr = np.array(tracks.get(f"plan/{u['id']}", []))
         if not len(tr):
@@ -224,7 +236,8 @@ def _ratios(mission: dict, tracks: dict, series: dict[str, _Series]) -> None:
         sp = series[f"/speed/{u['id']}"]
         ratio = series[f"/ratio/v/{u['id']}"]
         ratio.t = sp.t
-        ratio.v = [v / ph_speed.get(t, math.nan) for t, v in zip(sp.t, sp.v, strict=True)]
+        ratio.v = [v / ph_speed.get(t, math.nan) for t, v in zip(
+            np.asarray(sp.t).tolist(), np.asarray(sp.v).tolist(), strict=True)]
 
 
 def _tracks(rec: rr.RecordingStream, mission: dict, geo: Geodetic, tracks: dict) -> None:
@@ -267,11 +280,13 @@ def _tracks(rec: rr.RecordingStream, mission: dict, geo: Geodetic, tracks: dict)
                 colors=COLORS["los"], radii=10.0), static=True)
 
 
-def _per_second(pts: list[tuple[float, float, float]]) -> tuple[np.ndarray, np.ndarray]:
-    """The first sample of every whole mission second: times (S,), positions (S, 2)."""
-    if not pts:
+def _per_second(pts: np.ndarray | list) -> tuple[np.ndarray, np.ndarray]:
+    """The first sample of every whole mission second: times (S,), positions (S, 2), of
+    rows (t, x, y)."""
+    if not len(pts):
         return np.empty(0), np.empty((0, 2))
-    a = np.array(sorted(pts))
+    a = np.asarray(pts, dtype=float)
+    a = a[np.argsort(a[:, 0], kind="stable")]
     _, first = np.unique(np.floor(a[:, 0]), return_index=True)
     return np.floor(a[first, 0]), a[first, 1:]
 
