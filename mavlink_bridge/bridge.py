@@ -28,8 +28,11 @@ from mavlink_bridge.setpoints import Setpoint
 GCS_SYSID, GCS_COMPID = 255, 190
 LOST_AFTER = 3.0  # mission seconds without heartbeat (never under MIN_LOST_WALL wall s)
 MIN_RATE_HZ = 2.0
-SYNC_EVERY = 0.1  # wall s between TIMESYNC requests to each vehicle (MAVROS: 10 Hz): the
-# least uplink delay is taken over as many samples as the vehicle's least over setpoints
+SYNC_EVERY = 0.1  # wall s between TIMESYNC requests to each vehicle (MAVROS: 10 Hz) at
+# the most, and ...
+SYNC_MISSION_EVERY = 0.5  # ... mission s at the least: 2 Hz at 1x (a 256-vehicle team's 10 Hz
+# was 2,560 requests a second each way), 10 Hz from 5x up. The least uplink delay is taken
+# over as many samples as the vehicle's least over setpoints
 DUE_EPS = 1e-6  # mission s: what is due this close to now is due now (lockstep's clock
 # is in whole milliseconds; a schedule's sums of periods miss it by rounding)
 FIRST_COPIES = 3  # the stream's first setpoint to each vehicle, sent this many times
@@ -167,7 +170,7 @@ class Bridge(AcknowledgedCommands):
         TIMESYNC request every ``SYNC_EVERY`` wall seconds (the link's delay)."""
         wall = self.clock.wall()
         if wall >= self._next_sync:
-            self._next_sync = wall + SYNC_EVERY
+            self._next_sync = wall + max(SYNC_EVERY, SYNC_MISSION_EVERY / self.clock.speedup)
             ts1 = self._boot_ms() * 1_000_000
             for s in self.sessions:
                 if not s.lost:
@@ -250,9 +253,9 @@ class Bridge(AcknowledgedCommands):
                 self.poll(until - self.clock.wall())
 
     def request_telemetry(self) -> None:
-        """The message intervals the bridge needs, from every vehicle; for a profile that
-        quiets streams (PX4's onboard link streams 30 kinds unasked, 130 a second), every
-        other stream heard is then turned off."""
+        """The message intervals the bridge needs, from every vehicle; then every other
+        stream heard is turned off (PX4's onboard link streams 30 kinds unasked, 130 a
+        second; ArduPilot a dozen)."""
         wanted = dict(TELEMETRY_HZ)
         if self.profile.wind is not None:
             msg_id, hz = self.profile.wind
@@ -264,7 +267,9 @@ class Bridge(AcknowledgedCommands):
                     s.target, 1, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0, m, 1e6 / h,
                     0, 0, 0, 0, 0)
             self.command_all(interval, f"SET_MESSAGE_INTERVAL {msg_id}")
-        if self.profile.quiet_streams:
+        if self.profile.quiet_streams or self.lockstep is None:
+            # what is not read is not sent: fewer datagrams to parse and log, both ends (in
+            # lockstep the streams stay: what is heard by a wall-clock deadline would vary)
             self.quiet_streams(set(wanted))
 
     def engage(self, reference: Reference) -> None:

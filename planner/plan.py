@@ -135,6 +135,30 @@ class Plan:
         return np.array([h00 * p + h10 * q + h01 * r + h11 * s
                          for p, q, r, s in zip(a, b, c, d, strict=True)])
 
+    def uavs(self, ts: np.ndarray, lanes: np.ndarray) -> np.ndarray:
+        """Many UAVs' references at once: lane ``lanes[j]`` at ``ts[j]``, (n, 9), each row
+        as :meth:`uav` gives it (bit for bit: the same operations in the same order, on
+        arrays). For the measurements of a whole team at one tick."""
+        ts = np.asarray(ts, dtype=float)
+        lanes = np.asarray(lanes, dtype=int)
+        out = np.empty((len(ts), COLUMNS))
+        if not len(ts):
+            return out
+        times = self._stacked[0]  # (H, K+1)
+        t = np.minimum(np.maximum(ts, times[0, 0]), times[-1, -1])
+        hz = np.clip(np.searchsorted(times[:, 0], t, side="right") - 1, 0, len(times) - 1)
+        for h in np.unique(hz):
+            sel = np.nonzero(hz == h)[0]
+            row = times[h]
+            k = np.clip(np.searchsorted(row, t[sel], side="right") - 1, 0, len(row) - 2)
+            u = (t[sel] - row[k]) / (row[k + 1] - row[k])
+            u2, u3 = u * u, u * u * u
+            w = (2 * u3 - 3 * u2 + 1, u3 - 2 * u2 + u, -2 * u3 + 3 * u2, u3 - u2)
+            terms = _hermite_terms(self.horizons[h])[k, 1, lanes[sel]]  # (m, 4, 9)
+            out[sel] = (w[0][:, None] * terms[:, 0] + w[1][:, None] * terms[:, 1]
+                        + w[2][:, None] * terms[:, 2] + w[3][:, None] * terms[:, 3])
+        return out
+
     @cached_property
     def _times(self) -> tuple[list[float], list[list[float]]]:
         """Each horizon's start, and its sample times, as floats (bisected per query)."""

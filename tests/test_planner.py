@@ -215,3 +215,17 @@ def test_the_compiled_calm_margins_equal_the_numpy_ones(paper_plan):
             ref = limits.numpy_margins(ys, h.rates, table, (0.0, 0.0), 0.1, h.climbs)
         got = limits.margins(ys, h.rates, table, (0.0, 0.0), 0.1, h.climbs)
         np.testing.assert_array_equal(got, ref)
+
+
+def test_a_team_s_references_at_once_equal_each_one_s(paper_plan):
+    """Plan.uavs (one call for a whole team's measurements) gives each row bit for bit as
+    Plan.uav, at times inside samples, on sample times, and clamped outside the plan."""
+    rng = np.random.default_rng(7)
+    times, _, _ = paper_plan.samples()
+    ts = np.concatenate([rng.uniform(-2.0, float(times[-1]) + 2.0, 500), times[::37]])
+    lanes = rng.integers(0, 4, len(ts))
+    together = paper_plan.uavs(ts, lanes)
+    one_by_one = np.array([paper_plan.uav(float(t), int(i)) for t, i in zip(ts, lanes,
+                                                                           strict=True)])
+    np.testing.assert_array_equal(together, one_by_one)
+    assert paper_plan.uavs(np.empty(0), np.empty(0, dtype=int)).shape == (0, 9)

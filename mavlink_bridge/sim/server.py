@@ -204,6 +204,8 @@ class Simulator:
         ap = self.autopilots[i]
         now = self.clock.now()
         ls = self.lockstep
+        if ls is None:
+            self.advance(now)  # the state as it is when the message arrives
         if ls is not None:
             ls.mark(i)  # answers are sent at the step the simulator stands at
         for msg in ap.ch.poll():
@@ -243,8 +245,12 @@ class Simulator:
                 now = self.clock.now()
                 self.advance(now)
                 self.send_due()
-                next_t = min(self.t_state + self.config.tick,
-                             self._due[0][0] if self._due else math.inf)
+                # wake for what is due, or a message: the dynamics catch up then (the
+                # same ticks, stepped in a batch rather than one wake each)
+                due = self._due[0][0] if self._due else self.t_state + 1.0
+                tick = self.config.tick  # the first step at or after it: it goes then
+                next_t = self.t_state + tick * max(1, math.ceil((due - self.t_state) / tick
+                                                                - 1e-9))
                 timeout = max(0.0, self.clock.wall_until(next_t))
                 for key, _ in sel.select(timeout):
                     self.receive(key.data)

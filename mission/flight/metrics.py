@@ -62,13 +62,16 @@ class Metrics:
         assert plan is not None
         tracking: dict[str, float] = {}
         positions: Positions = []
-        for s in sessions:
+        heard = [s for s in sessions if s.state is not None and not s.lost and s.state.t >= 0.0]
+        lo, hi = max(0.0, plan.horizons[0].t), self.live.t_end
+        judged = [s for s in heard if lo <= s.state.t <= hi]
+        if judged:  # every vehicle's reference in one call (a team of hundreds: one each)
+            refs = plan.uavs(np.array([s.state.t for s in judged]),
+                             np.array([s.index for s in judged]))
+            for s, ref in zip(judged, refs.tolist(), strict=True):
+                tracking[s.id] = math.hypot(s.state.x - ref[0], s.state.y - ref[1])
+        for s in heard:
             st = s.state
-            if st is None or s.lost or st.t < 0.0:
-                continue  # a position from before the run is not dead-reckoned into it
-            err = self.tracking_error(s)
-            if err is not None:
-                tracking[s.id] = err
             # dead-reckon every vehicle to the common time t for the coherence figure
             dt = t - st.t
             positions.append((s.index, st.x + st.vx * dt, st.y + st.vy * dt, st.alt))
