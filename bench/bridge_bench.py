@@ -34,7 +34,7 @@ from mission.synthetic import mission_text
 from mission.vehicles import sim_config, sysid, vehicle_url
 from planner.geodesy import Geodetic
 
-BASE = 31540
+BASE = 31540  # the vehicles send to BASE + i, listen on BASE + 40 + i
 
 
 def case(n: int, rate: float, seconds: float) -> str:
@@ -59,8 +59,8 @@ def _run(mission, rate: float, seconds: float, n: int) -> str:
     geo = Geodetic(mission.origin.lat, mission.origin.lon, mission.origin.alt)
     cfg = sim_config(mission)
     sessions = [VehicleSession(u.id, i, Channel(open_transport(vehicle_url(i, BASE)), GCS_SYSID,
-                                                GCS_COMPID), sysid(i), geo,
-                               Encoder("generic", geo, sysid(i)))
+                                                GCS_COMPID, peer_sysid=sysid(i)), sysid(i),
+                               geo, Encoder("generic", geo, sysid(i)))
                 for i, u in enumerate(mission.uavs)]
     clock = Clock(1.0)
     bridge = Bridge(sessions, clock, rate)
@@ -72,6 +72,7 @@ def _run(mission, rate: float, seconds: float, n: int) -> str:
         return Setpoint(t, x + v * c * t, y + v * s * t, 1000.0, v * c, v * s, th)
 
     try:
+        clock.start(-1e6)  # as the flight does: before t = 0 the clock paces the handshake
         bridge.wait_heartbeats(30.0)
         bridge.configure(reference)
         bridge.restart_clock(0.0)

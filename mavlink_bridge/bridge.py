@@ -33,6 +33,8 @@ SYNC_EVERY = 0.1  # wall s between TIMESYNC requests to each vehicle (MAVROS: 10
 SYNC_MISSION_EVERY = 0.5  # ... mission s at the least: 2 Hz at 1x (a 256-vehicle team's 10 Hz
 # was 2,560 requests a second each way), 10 Hz from 5x up. The least uplink delay is taken
 # over as many samples as the vehicle's least over setpoints
+SLICE = 8  # vehicles a heartbeat or TIMESYNC round reaches per loop pass while streaming
+CHECK_EVERY = 0.05  # wall s between two looks for lost links while streaming
 DUE_EPS = 1e-6  # mission s: what is due this close to now is due now (lockstep's clock
 # is in whole milliseconds; a schedule's sums of periods miss it by rounding)
 FIRST_COPIES = 3  # the stream's first setpoint to each vehicle, sent this many times
@@ -98,6 +100,8 @@ class Bridge(AcknowledgedCommands):
             if isinstance(clock, SteppedClock) else None
         self._next_heartbeat = -float("inf")
         self._next_sync = -float("inf")
+        self._sync_round: list[VehicleSession] = []  # still to send this round
+        self._beat_round: list[VehicleSession] = []
         self._boot_wall, self._boot_s = clock.wall(), 0.0
         self.follow = self.profile.own_clock and not isinstance(clock, SteppedClock)
         if self.follow:
@@ -115,15 +119,19 @@ class Bridge(AcknowledgedCommands):
         self._next_idle = -float("inf")
 
     # -- receiving ---------------------------------------------------------------------
-    def poll(self, timeout: float) -> None:
-        """Wait up to ``timeout`` wall seconds for input; handle everything waiting. In
-        lockstep: let the simulator step ``timeout`` ahead, and take what it sent."""
+    def poll(self, timeout: float, until: float | None = None) -> None:
+        """Wait up to ``timeout`` wall seconds for input; handle everything waiting (or,
+        with ``until``, what can be handled before that mission time: the rest waits for
+        the next poll, behind the setpoints due). In lockstep: let the simulator step
+        ``timeout`` ahead, and take what it sent."""
         if self.lockstep is not None:
             self.lockstep.poll(timeout, self._take)  # type: ignore[arg-type]
         else:
             for key, _ in self.sel.select(max(0.0, timeout)):
                 s: VehicleSession = key.data
                 self._take(s, s.ch.poll())
+                if until is not None and self.clock.now() >= until:
+                    break
         if self.on_idle is not None and not self.streaming:
             wall = self.clock.wall()
             if wall >= self._next_idle:
@@ -171,22 +179,37 @@ class Bridge(AcknowledgedCommands):
         wall = self.clock.wall()
         if wall >= self._next_sync:
             self._next_sync = wall + max(SYNC_EVERY, SYNC_MISSION_EVERY / self.clock.speedup)
+            self._sync_round = list(self.sessions)
+        if self._sync_round:
+            # a round to a large team goes out SLICE vehicles a call while streaming, so
+            # no setpoint waits behind hundreds of sends (each request carries its own
+            # send time: the round trip is measured from it)
+            batch = self._slice(self._sync_round)
             ts1 = self._boot_ms() * 1_000_000
-            for s in self.sessions:
+            for s in batch:
                 if not s.lost:
                     s.send_timesync(ts1)
         if self.follow and wall >= self._next_follow:
             self._next_follow = wall + FOLLOW_EVERY
             self.follow_vehicles()
         t = self.clock.now()
-        if t + DUE_EPS < self._next_heartbeat:
-            return
-        self._next_heartbeat = t + 1.0
-        for s in self.sessions:
-            if not s.lost:
-                s.send(mavlink.MAVLink_heartbeat_message(
-                    mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
-                    mavlink.MAV_STATE_ACTIVE, 3))
+        if t + DUE_EPS >= self._next_heartbeat:
+            self._next_heartbeat = t + 1.0
+            self._beat_round = list(self.sessions)
+        if self._beat_round:
+            for s in self._slice(self._beat_round):
+                if not s.lost:
+                    s.send(mavlink.MAVLink_heartbeat_message(
+                        mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
+                        mavlink.MAV_STATE_ACTIVE, 3))
+
+    def _slice(self, round_: list[VehicleSession]) -> list[VehicleSession]:
+        """The next part of a round of sends to take now: all of it outside streaming and
+        in lockstep, else ``SLICE`` vehicles (the rest on the next calls)."""
+        k = SLICE if self.streaming and self.lockstep is None else len(round_)
+        batch = round_[:k]
+        del round_[:k]
+        return batch
 
     def follow_vehicles(self) -> None:
         """Move the mission clock's rate towards the median of the vehicles' clock rates
@@ -320,6 +343,7 @@ class Bridge(AcknowledgedCommands):
         heap = [(t0, i) for i in range(n)]
         first = [True] * n
         next_tick = t0
+        next_check = -float("inf")
         lateness = self.stream_stats.lateness
         while True:
             now = self.clock.now()
@@ -361,8 +385,11 @@ class Bridge(AcknowledgedCommands):
             if ticking:
                 assert on_tick is not None
                 on_tick(now)
-            self.check_lost()
-            self.poll(self.clock.wall_until(wake))
+            wall = self.clock.wall()
+            if wall >= next_check:  # a link is lost after 0.3 s at the least: 50 ms will do
+                next_check = wall + CHECK_EVERY
+                self.check_lost()
+            self.poll(self.clock.wall_until(wake), until=wake)
 
     def close(self) -> None:
         self.sel.close()
