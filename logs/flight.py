@@ -84,25 +84,26 @@ LINK_SCHEMA = {"title": "phantom.LinkEvent", "type": "object", "properties": {
 class FlightWriter:
     def __init__(self, rec: Recorder) -> None:
         self.rec = rec
-        self._topics: dict[tuple[str, str], str] = {}
+        # each vehicle's topic names, made once (a team of hundreds writes thousands a
+        # second)
+        self._state_topic: dict[str, str] = {}
+        self._setpoint_topic: dict[str, str] = {}
+        self._raw_topic: dict[str, str] = {}
         self._raw_dir = {d: RAW.string("direction", d) for d in ("in", "out")}
-        self._pack_state, self._pack_setpoint = STATE.pack, SETPOINT.pack
-
-    def _topic(self, vid: str, what: str) -> str:
-        topic = self._topics.get((vid, what))
-        if topic is None:
-            topic = self._topics[(vid, what)] = f"/vehicle/{vid}/{what}"
-        return topic
 
     def state(self, vid: str, t: float, x: float, y: float, alt: float, heading: float,
               speed: float) -> None:
-        self.rec.write_proto(self._topic(vid, "state"), STATE, round(t * 1e9),
-                             self._pack_state(t, x, y, alt, heading, speed))
+        topic = self._state_topic.get(vid) or self._state_topic.setdefault(
+            vid, f"/vehicle/{vid}/state")
+        self.rec.write_proto(topic, STATE, round(t * 1e9),
+                             STATE.pack(t, x, y, alt, heading, speed))
 
     def setpoint(self, vid: str, t: float, x: float, y: float, alt: float, vx: float,
                  vy: float, heading: float) -> None:
-        self.rec.write_proto(self._topic(vid, "setpoint"), SETPOINT, round(t * 1e9),
-                             self._pack_setpoint(t, x, y, alt, vx, vy, heading))
+        topic = self._setpoint_topic.get(vid) or self._setpoint_topic.setdefault(
+            vid, f"/vehicle/{vid}/setpoint")
+        self.rec.write_proto(topic, SETPOINT, round(t * 1e9),
+                             SETPOINT.pack(t, x, y, alt, vx, vy, heading))
 
     def metrics(self, t: float, tracking: dict[str, float], spread: float | None,
                 view: dict | None = None) -> None:
@@ -148,7 +149,9 @@ class FlightWriter:
 
     def raw(self, vid: str, t: float, direction: str, data: bytes) -> None:
         """A datagram as it crossed the link (``direction`` "in" or "out")."""
-        self.rec.write_proto(f"/mavlink/{vid}/raw", RAW, round(t * 1e9),
+        topic = self._raw_topic.get(vid) or self._raw_topic.setdefault(
+            vid, f"/mavlink/{vid}/raw")
+        self.rec.write_proto(topic, RAW, round(t * 1e9),
                              RAW.pack(t) + self._raw_dir[direction] + _bytes_field(data))
 
     def mavlink(self, vid: str, t: float, direction: str, msg: object) -> None:
@@ -158,10 +161,15 @@ class FlightWriter:
                              round(t * 1e9), data)
 
 
+_SHORT = [bytes((0x1A, n)) for n in range(0x80)]
+
+
 def _bytes_field(data: bytes) -> bytes:
     """Field 3 of ``phantom.MavlinkRaw`` (bytes): its tag, its length as a varint, the
     bytes."""
     n = len(data)
+    if n < 0x80:  # a datagram of one short message: a one-byte length
+        return _SHORT[n] + data
     head = bytearray(b"\x1a")
     while n > 0x7F:
         head.append((n & 0x7F) | 0x80)

@@ -400,6 +400,7 @@ class Flight:
             if self.viewer is not None:
                 self.viewer.close()
             bridge.close()
+        self.metrics.settle()
         if self.bridge_streaming:
             # the run's last stretch counts too: to the end of the plan, or to the latest
             # position (a link's delay holds the last ones back; silence is "lost")

@@ -18,7 +18,7 @@ from mission.flight.live import LivePlan
 from mission.model import Mission
 from planner.geodesy import Geodetic
 
-FLUSH_S = 0.5  # wall seconds between chunk flushes of the flight log
+FLUSH_S = 0.3  # wall seconds between chunk flushes of the flight log
 DRAIN_BUDGET_S = 0.01  # wall seconds of link-traffic writing per tick (10 Hz) at most
 TRAFFIC_MAX = 50_000  # link-traffic records queued for the log at most ...
 TRAFFIC_MAX_AGE = 0.5  # ... and none older than this (wall s): dropped, counted

@@ -31,6 +31,9 @@ class Metrics:
         self.radar_view = RadarView()
         self.latest_spread: float | None = None
         self.latest_view: dict | None = None  # the radars' view at the last measurement
+        # positions not yet held to their references: (id, lane, t, x, y)
+        self._pending: list[tuple[str, int, float, float, float]] = []
+        self._radar_of = [mission.radar(u.radar) for u in mission.uavs]  # by UAV index
 
     def tracking_error(self, s: VehicleSession) -> float | None:
         """Distance (m) of the vehicle's latest position from its reference at the same
@@ -43,16 +46,30 @@ class Metrics:
         return math.hypot(st.x - ref[0], st.y - ref[1])
 
     def position(self, s: VehicleSession) -> None:
-        """A position of the run: held to the vehicle's limits and to its reference."""
-        st = s.state
+        """A position of the run: held to the vehicle's limits and to its reference (the
+        distance is taken at the next :meth:`settle`, for every position since in one
+        vectorised call)."""
+        st, plan = s.state, self.live.plan
         assert st is not None
         self._check_limits(s)
-        err = self.tracking_error(s)
-        if err is not None:
-            rep = self.reports[s.id]
-            rep.max_tracking_error = max(rep.max_tracking_error, err)
-            rep.max_gap = max(rep.max_gap, st.t - (rep.last_measured or 0.0))
-            rep.last_measured = st.t
+        if plan is None or not max(0.0, plan.horizons[0].t) <= st.t <= self.live.t_end:
+            return
+        self._pending.append((s.id, s.index, st.t, st.x, st.y))
+        rep = self.reports[s.id]
+        rep.max_gap = max(rep.max_gap, st.t - (rep.last_measured or 0.0))
+        rep.last_measured = st.t
+
+    def settle(self) -> None:
+        """Every pending position's distance from its reference, into its maximum."""
+        pending, self._pending = self._pending, []
+        plan = self.live.plan
+        if not pending or plan is None:
+            return
+        refs = plan.uavs(np.array([p[2] for p in pending]), np.array([p[1] for p in pending]))
+        for (vid, _, _, x, y), ref in zip(pending, refs.tolist(), strict=True):
+            rep = self.reports[vid]
+            rep.max_tracking_error = max(rep.max_tracking_error,
+                                         math.hypot(x - ref[0], y - ref[1]))
 
     def measure(self, t: float, sessions: list[VehicleSession]
                 ) -> tuple[dict[str, float], float | None, dict | None]:
@@ -60,6 +77,7 @@ class Metrics:
         heard (dead-reckoned to ``t``) the planar spread and the radars' view."""
         plan = self.live.plan
         assert plan is not None
+        self.settle()
         tracking: dict[str, float] = {}
         positions: Positions = []
         heard = [s for s in sessions if s.state is not None and not s.lost and s.state.t >= 0.0]
@@ -90,8 +108,7 @@ class Metrics:
         stayed in one cell."""
         ph = plan.at(t).phantom
         idx = [p[0] for p in positions]
-        radars = np.array([[r.x, r.y, r.alt] for r in
-                           (self.m.radar(self.m.uavs[i].radar) for i in idx)])
+        radars = np.array([[r.x, r.y, r.alt] for r in (self._radar_of[i] for i in idx)])
         e = echo.echoes(radars, np.array([ph[0], ph[1], ph[7]]),
                         np.array([p[1:] for p in positions]))
         rids = [self.m.uavs[i].radar for i in idx]
@@ -106,7 +123,7 @@ class Metrics:
             rv.azimuth[rid] = max(rv.azimuth.get(rid, 0.0), abs(1e3 * e.azimuth_error[k]))
             rv.elevation[rid] = max(rv.elevation.get(rid, 0.0),
                                     abs(1e3 * e.elevation_error[k]))
-        stated = [self.m.radar(r) for r in rids]
+        stated = [self._radar_of[i] for i in idx]
         if any(r.range_cell or r.beam_width for r in stated):
             cells = echo.in_cell(
                 radars, np.array([ph[0], ph[1], ph[7]]), e.points,
