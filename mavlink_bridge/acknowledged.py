@@ -51,7 +51,8 @@ class AcknowledgedCommands:
 
     def command_all(self, make: Callable[[VehicleSession], mavlink.MAVLink_message],
                     what: str, timeout: float = COMMAND_TIMEOUT,
-                    sessions: list[VehicleSession] | None = None) -> None:
+                    sessions: list[VehicleSession] | None = None,
+                    keep: Callable[[], None] | None = None) -> None:
         """Send a command to every vehicle (or ``sessions``) and wait for each one's
         acceptance, resending to those that have not answered with back-off (from
         ``RETRY_FIRST`` wall seconds, times 1.5, at most ``RETRY_MAX``) until ``timeout``
@@ -74,6 +75,8 @@ class AcknowledgedCommands:
             while pending and self.clock.wall() < until:
                 self.poll(0.01)
                 self.heartbeat()
+                if keep is not None:
+                    keep()
                 for vid, s in list(pending.items()):
                     result = s.stats.acks.get(cmd_id)
                     if result == mavlink.MAV_RESULT_ACCEPTED:
@@ -155,10 +158,13 @@ class AcknowledgedCommands:
         return p2, p3, self.profile.custom[name]
 
     def set_mode(self, name: str, only: list[VehicleSession] | None = None,
-                 timeout: float = COMMAND_TIMEOUT, confirm: bool = True) -> None:
+                 timeout: float = COMMAND_TIMEOUT, confirm: bool = True,
+                 keep: Callable[[], None] | None = None) -> None:
         """DO_SET_MODE to ``name`` (GUIDED, LOITER, RTL, TAKEOFF: see
         :meth:`mode_numbers`) on every vehicle (or ``only``), each accepted and, with
-        ``confirm``, shown by its heartbeat."""
+        ``confirm``, shown by its heartbeat. ``keep()`` runs on every pass of the waits
+        (PX4 leaves OFFBOARD when its setpoints stop for COM_OF_LOSS_T, 1 s: they must
+        stream while the mode is asked for and confirmed)."""
         p2, p3, custom = self.mode_numbers(name)
         shown = self.profile.mode_name(name)
 
@@ -166,7 +172,7 @@ class AcknowledgedCommands:
             return mavlink.MAVLink_command_long_message(
                 s.target, 1, mavlink.MAV_CMD_DO_SET_MODE, 0,
                 mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, p2, p3, 0, 0, 0, 0)
-        self.command_all(command, f"DO_SET_MODE {shown}", timeout, sessions=only)
+        self.command_all(command, f"DO_SET_MODE {shown}", timeout, sessions=only, keep=keep)
         if not confirm or self.clock.stepped:
             return  # (the built-in simulator in lockstep enters an accepted mode at once)
         # accepted is not entered: PX4 accepts OFFBOARD in AUTO.TAKEOFF, then ends the
@@ -190,6 +196,8 @@ class AcknowledgedCommands:
                     s.send(command(s))
             self.poll(0.02)
             self.heartbeat()
+            if keep is not None:
+                keep()
 
     def takeoff(self, alt: float) -> None:
         """MAV_CMD_NAV_TAKEOFF to ``alt`` metres above each vehicle's home (PX4's take-off:

@@ -304,18 +304,32 @@ class Bridge(AcknowledgedCommands):
     def enter_setpoint_mode(self, reference: Reference) -> None:
         """The profile's setpoint mode (GUIDED, OFFBOARD). PX4 leaves OFFBOARD unless
         setpoints already stream (> 2 Hz) when it enters: for a profile that primes, one
-        second of wall time at 10 Hz of ``reference`` at the clock's time goes first."""
-        if self.profile.prime_setpoints:
-            start = self.clock.wall()
-            for k in range(10):
-                for s in self.sessions:
-                    sp = reference(s.index, self.clock.now())
-                    line = steering.abreast(self.profile, reference, s.index, s.state, sp)
-                    s.send_setpoint(sp, self._boot_ms(), line)
-                while (left := start + 0.1 * (k + 1) - self.clock.wall()) > 0:
-                    self.poll(left)
-                self.heartbeat()
-        self.set_mode("GUIDED")
+        second of wall time at 10 Hz of ``reference`` at the clock's time goes first, and
+        goes on while the mode is asked for and confirmed."""
+        if not self.profile.prime_setpoints:
+            self.set_mode("GUIDED")
+            return
+
+        def send() -> None:
+            for s in self.sessions:
+                sp = reference(s.index, self.clock.now())
+                line = steering.abreast(self.profile, reference, s.index, s.state, sp)
+                s.send_setpoint(sp, self._boot_ms(), line)
+
+        start = self.clock.wall()
+        for k in range(10):
+            send()
+            while (left := start + 0.1 * (k + 1) - self.clock.wall()) > 0:
+                self.poll(left)
+            self.heartbeat()
+        next_send = self.clock.wall() + 0.1
+
+        def keep() -> None:  # on at 10 Hz while the mode is asked for and confirmed
+            nonlocal next_send
+            if self.clock.wall() >= next_send:
+                next_send = self.clock.wall() + 0.1
+                send()
+        self.set_mode("GUIDED", keep=keep)
 
     def _boot_ms(self) -> int:
         """The bridge's own ``time_boot_ms``: monotonic, on the (scaled) mission clock's

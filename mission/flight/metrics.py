@@ -12,7 +12,6 @@ from mission.flight.live import LivePlan
 from mission.flight.report import RadarView, VehicleReport
 from mission.model import Mission
 from planner import echo
-from planner.plan import Plan
 
 MAX_BREAKS = 10  # limit breaks kept per vehicle
 SPEED_TOLERANCE = 0.02  # relative, on the flown speed band and turn rate (telemetry noise)
@@ -95,18 +94,18 @@ class Metrics:
             positions.append((s.index, st.x + st.vx * dt, st.y + st.vy * dt, st.alt))
         spread = view = None
         if len(positions) == len(sessions) and len(positions) > 1 and t <= self.live.t_end:
-            spread = self._spread(plan, t, positions)
+            ph = plan.at(t).phantom  # once for both figures
+            spread = self._spread(ph, positions)
             self.max_spread = max(self.max_spread, spread)
             self.latest_spread = spread
-            view = self._radar_view(plan, t, positions)
+            view = self._radar_view(ph, positions)
         return tracking, spread, view
 
-    def _radar_view(self, plan: Plan, t: float, positions: Positions) -> dict:
+    def _radar_view(self, ph: np.ndarray, positions: Positions) -> dict:
         """Coherence as the radars see it (:mod:`planner.echo`): each radar's echo against
         the planned phantom in azimuth and elevation (mrad) and cross-range (m), the
         echoes' 3-D spread, and for radars that state their resolution whether every echo
         stayed in one cell."""
-        ph = plan.at(t).phantom
         idx = [p[0] for p in positions]
         radars = np.array([[r.x, r.y, r.alt] for r in (self._radar_of[i] for i in idx)])
         e = echo.echoes(radars, np.array([ph[0], ph[1], ph[7]]),
@@ -136,13 +135,12 @@ class Metrics:
                 rv.outside[rid] = rv.outside.get(rid, 0) + (not c)
         return view
 
-    def _spread(self, plan: Plan, t: float, positions: Positions) -> float:
+    def _spread(self, ph: np.ndarray, positions: Positions) -> float:
         """Largest distance between the phantoms the radars see from the actual UAVs, in
-        the plane (the paper's figure)."""
-        ph = np.asarray(plan.at(t).phantom[:2])
+        the plane (the paper's figure); ``ph`` the planned phantom's sample."""
         radars = self.live.problem.radars[[i for i, *_ in positions]]
         uavs = np.array([(x, y) for _, x, y, _ in positions])
-        return float(echo.planar_spread(radars, ph, uavs))
+        return float(echo.planar_spread(radars, np.asarray(ph[:2]), uavs))
 
     def _check_limits(self, s: VehicleSession) -> None:
         rep = self.reports[s.id]
