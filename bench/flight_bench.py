@@ -36,9 +36,9 @@ def cpu_seconds(pid: int) -> float | None:
     return (int(fields[11]) + int(fields[12])) / TICK  # utime + stime
 
 
-def phantom(*args: str, **kw) -> subprocess.Popen:
+def phantom(*args: str, output: int = subprocess.PIPE) -> subprocess.Popen:
     return subprocess.Popen([sys.executable, "-m", "mission.cli", *args], cwd=ROOT,
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, **kw)
+                            stdout=output, stderr=subprocess.STDOUT, text=True)
 
 
 def main() -> int:
@@ -57,7 +57,8 @@ def main() -> int:
             path.write_text(mission_text(int(mission)))
             mission = str(path)
         common = ("--speedup", f"{args.speedup:g}", "--port-base", str(args.port_base))
-        sim = phantom("sim", mission, *common)
+        # the simulator's output is not read: a pipe left full would stop a large team's
+        sim = phantom("sim", mission, *common, output=subprocess.DEVNULL)
         time.sleep(1.0)
         out = Path(tmp) / "flight.mcap"
         start = time.monotonic()

@@ -63,7 +63,6 @@ class Codec:
         self.cls: type[Message] = message_factory.GetMessageClass(desc)
         self.schema: bytes = descriptor_pb2.FileDescriptorSet(file=[fdp]).SerializeToString()
         self.pack = _packer(self.fields)
-        self.unpack = _unpacker(self.fields)
 
     def encode(self, message: dict) -> bytes:
         return self.cls(**message).SerializeToString()
@@ -210,21 +209,26 @@ def _converter(desc: Descriptor) -> Callable[[Message], dict]:
     return convert
 
 
-def leading_doubles(schema_name: str, schema_data: bytes) -> tuple[str, ...]:
-    """The names of the fields that lead ``schema_name`` as plain doubles numbered 1..k:
-    the columns :func:`_packer` lays out at 9-byte strides (none for other schemas)."""
+def schema_fields(schema_name: str, schema_data: bytes) -> list[Field] | None:
+    """The fields of ``schema_name`` in a serialised ``FileDescriptorSet`` as this module
+    lays them out (numbered 1..n; kinds ``double``, ``string`` or ``other``), or None for a
+    message numbered otherwise, or not in it."""
     fds = descriptor_pb2.FileDescriptorSet.FromString(schema_data)
+    kinds = {_FDP.TYPE_DOUBLE: "double", _FDP.TYPE_STRING: "string"}
     for fdp in fds.file:
         for mt in fdp.message_type:
             if f"{fdp.package}.{mt.name}".lstrip(".") == schema_name:
-                names = []
-                for k, f in enumerate(mt.field):
-                    if f.number != k + 1 or f.type != _FDP.TYPE_DOUBLE or \
-                            f.label == _FDP.LABEL_REPEATED:
-                        break
-                    names.append(f.name)
-                return tuple(names)
-    return ()
+                if [f.number for f in mt.field] != list(range(1, len(mt.field) + 1)):
+                    return None  # numbered otherwise: not this module's layout
+                return [Field(f.name, kinds.get(f.type, "other"),
+                              repeated=f.label == _FDP.LABEL_REPEATED) for f in mt.field]
+    return None
+
+
+def leading_doubles(fields: Sequence[Field] | None) -> tuple[str, ...]:
+    """The names of the fields that lead as plain doubles: the columns :func:`_packer`
+    lays out at 9-byte strides."""
+    return tuple(f.name for f in fields[:_doubles(fields)]) if fields else ()
 
 
 def columns(payloads: list[bytes], names: tuple[str, ...], wanted: Sequence[str]
@@ -257,16 +261,7 @@ def decoder(schema_name: str, schema_data: bytes) -> Callable[[bytes], dict]:
     from mcap.records import Schema
     from mcap_protobuf.decoder import DecoderFactory
 
-    fds = descriptor_pb2.FileDescriptorSet.FromString(schema_data)
-    fields = None
-    for fdp in fds.file:
-        for mt in fdp.message_type:
-            if f"{fdp.package}.{mt.name}".lstrip(".") == schema_name:
-                kinds = {_FDP.TYPE_DOUBLE: "double", _FDP.TYPE_STRING: "string"}
-                fields = [Field(f.name, kinds.get(f.type, "other"),
-                                repeated=f.label == _FDP.LABEL_REPEATED) for f in mt.field]
-                if [f.number for f in mt.field] != list(range(1, len(mt.field) + 1)):
-                    fields = None  # numbered otherwise: not this module's layout
+    fields = schema_fields(schema_name, schema_data)
     library = DecoderFactory().decoder_for(
         "protobuf", Schema(id=1, name=schema_name, encoding="protobuf", data=schema_data))
     fast = _unpacker(fields) if fields else None

@@ -42,7 +42,6 @@ RAW = Codec("phantom.MavlinkRaw", [
     _T, Field("direction", "string", "in: from the vehicle, out: to it"),
     Field("data", "bytes", "the datagram's bytes, as they crossed the link")],
     "A datagram of a vehicle's MAVLink link")
-FIX_EVERY = 0.5  # mission seconds between a vehicle's Map fixes (its state holds them all)
 METRICS_SCHEMA = {"title": "phantom.Metrics", "type": "object", "properties": {
     "t": _NUM, "tracking_error": {"type": "object", "additionalProperties": _NUM},
     "coherence_spread": {"type": ["number", "null"]},

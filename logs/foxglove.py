@@ -22,6 +22,7 @@ COLORS = {"radar": (0.9, 0.6, 0.1, 1.0), "los": (0.6, 0.6, 0.6, 0.6),
           "uav": (0.1, 0.5, 0.9, 1.0), "phantom": (0.9, 0.1, 0.2, 1.0)}
 _UNKNOWN = fm.LocationFixPositionCovarianceType.Unknown
 _NO_COVARIANCE = [0.0] * 9
+FIX_EVERY = 0.5  # mission s between a Map fix and the next (the states hold every position)
 
 
 def stamp(tn: int) -> fm.Timestamp:

@@ -51,13 +51,19 @@ class Kind:
         self._decode: Callable[[bytes], dict] | None = None
         self._doubles: tuple[str, ...] | None = None
 
+    @classmethod
+    def of(cls, schema: Schema | None, encoding: str) -> Kind:
+        """The kind of a channel of ``encoding`` with ``schema`` (None: schemaless)."""
+        return cls(schema.name if schema else "", encoding, schema.data if schema else b"")
+
     def columns(self, payloads: list[bytes], fields: tuple[str, ...]) -> np.ndarray:
         """Many messages' ``fields`` as an (n, len(fields)) array: numpy decodes them at
         once when they are laid out as this project writes them, else one by one."""
         if self.encoding == "protobuf":
             if self._doubles is None:
                 try:
-                    self._doubles = codec.leading_doubles(self.name, self.data)
+                    self._doubles = codec.leading_doubles(
+                        codec.schema_fields(self.name, self.data))
                 except Exception:  # an unreadable schema: decode() says so below
                     self._doubles = ()
             table = codec.columns(payloads, self._doubles, fields)
@@ -162,9 +168,8 @@ class LogReader:
                             self.progress(f.tell() / max(self.size, 1))
                         kind = kinds.get(channel.id)
                         if kind is None:
-                            kind = kinds[channel.id] = Kind(
-                                schema.name if schema else "", channel.message_encoding,
-                                schema.data if schema else b"")
+                            kind = kinds[channel.id] = Kind.of(schema,
+                                                               channel.message_encoding)
                         yield channel.topic, message.log_time, message.data, kind
                 except McapError as exc:
                     raise LogError(self.path, _one_line(f"corrupt MCAP: {exc}")) from None
@@ -187,10 +192,8 @@ class LogReader:
                 topic_of, kinds = {}, {}
                 for cid, ch in summary.channels.items():
                     if wanted is None or ch.topic in wanted:
-                        sc = schemas.get(ch.schema_id)
                         topic_of[cid] = ch.topic
-                        kinds[cid] = Kind(sc.name if sc else "", ch.message_encoding,
-                                          sc.data if sc else b"")
+                        kinds[cid] = Kind.of(schemas.get(ch.schema_id), ch.message_encoding)
                 chunks = sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset)
                 for k, index in enumerate(chunks):
                     if not topic_of.keys() & index.message_index_offsets.keys():
@@ -234,10 +237,8 @@ class LogReader:
                     schemas[record.id] = record
                 elif isinstance(record, Channel):
                     channels[record.id] = record.topic
-                    schema = schemas.get(record.schema_id)
-                    kind_of[record.id] = Kind(schema.name if schema else "",
-                                              record.message_encoding,
-                                              schema.data if schema else b"")
+                    kind_of[record.id] = Kind.of(schemas.get(record.schema_id),
+                                                 record.message_encoding)
                 elif isinstance(record, Message):
                     topic = channels.get(record.channel_id)
                     if topic is not None and (wanted is None or topic in wanted):
@@ -247,12 +248,15 @@ class LogReader:
     def messages(self, topics: Iterable[str] | None = None, ordered: bool = True
                  ) -> Iterator[tuple[str, int, dict]]:
         for topic, t, data, kind in self.raw(topics, ordered):
-            try:
-                yield topic, t, kind.decode(data)
-            except ValueError as exc:
-                what = "not JSON" if kind.encoding == "json" else str(exc)
-                raise LogError(self.path, f"message on {topic} at {t * 1e-9:.3f} s is "
-                               f"{what}") from None
+            yield topic, t, self._decoded(topic, t, data, kind)
+
+    def _decoded(self, topic: str, t: int, data: bytes, kind: Kind) -> dict:
+        try:
+            return kind.decode(data)
+        except ValueError as exc:
+            what = "not JSON" if kind.encoding == "json" else str(exc)
+            raise LogError(self.path, f"message on {topic} at {t * 1e-9:.3f} s is "
+                           f"{what}") from None
 
     def table(self, columns: dict[str, tuple[str, ...]], messages: Iterable[str] = ()
               ) -> tuple[dict[str, np.ndarray], list[tuple[str, int, dict]]]:
@@ -266,11 +270,7 @@ class LogReader:
         for topic, t, data, kind in self.raw([*columns, *messages], ordered=False):
             got = payloads.get(topic)
             if got is None:
-                try:
-                    others.append((topic, t, kind.decode(data)))
-                except ValueError as exc:
-                    raise LogError(self.path, f"message on {topic} at {t * 1e-9:.3f} s is "
-                                   f"{exc}") from None
+                others.append((topic, t, self._decoded(topic, t, data, kind)))
                 continue
             if not got:
                 kinds[topic] = kind

@@ -154,6 +154,7 @@ class Recorder:
             raise self.failed from None
 
     def _log(self, ch: Any, payload: Any, log_time_ns: int) -> None:
+        """Every write's one path: the SDK logs ``payload`` on channel ``ch``."""
         if log_time_ns < 0:
             raise ValueError(f"{ch.topic()}: log time {log_time_ns} ns is before the log's "
                              "start")
@@ -176,24 +177,11 @@ class Recorder:
         self._log(ch, _encode(message).encode(), log_time_ns)
 
     def write_proto(self, topic: str, codec: Codec, log_time_ns: int, data: bytes) -> None:
-        """A protobuf message that ``codec`` encoded (the hot path: :meth:`_log` inline)."""
+        """A protobuf message that ``codec`` encoded."""
         if self.failed is not None:
             return
         ch = self._channels.get(topic) or self._proto_channel(topic, codec)
-        if log_time_ns < 0:
-            raise ValueError(f"{topic}: log time {log_time_ns} ns is before the log's start")
-        _Interrupt.writing = True
-        try:
-            ch.log(data, log_time=log_time_ns)
-        finally:
-            _Interrupt.writing = False
-        if _Interrupt.pending:
-            _Interrupt.pending = False
-            raise KeyboardInterrupt
-        if self._file.error is not None:
-            self._fail()
-            return
-        self.count += 1
+        self._log(ch, data, log_time_ns)
 
     def write_foxglove(self, topic: str, kind: type, log_time_ns: int, msg: Any) -> None:
         """A Foxglove well-known message: ``kind`` its SDK channel class (for instance

@@ -115,10 +115,6 @@ class _Series:
         self.v.append(v)
 
 
-def _wanted(topic: str) -> bool:
-    return topic in ("/mission", "/metrics") or _numbers(topic)
-
-
 def _numbers(topic: str) -> bool:
     """A topic of samples or states: read as columns (:meth:`LogReader.table`)."""
     return (topic == "/plan/phantom" or topic.startswith("/plan/uav/")

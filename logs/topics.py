@@ -41,7 +41,6 @@ SAMPLE = Codec("phantom.PlanSample", [Field(f, doc=_UNITS[f]) for f in FIELDS],
 UAV_SAMPLE = Codec("phantom.UavPlanSample", [*SAMPLE.fields, Field(
     "radar", "string", "the radar whose line of sight the UAV keeps")],
     "Reference sample of a UAV: SI units, ENU metres")
-FIX_EVERY = 0.5  # mission seconds between the phantom's Map fixes
 HORIZON_SCHEMA = {
     "title": "phantom.Horizon",
     "type": "object",
@@ -108,7 +107,7 @@ class PlanWriter:
 
     def __init__(self, rec: Recorder, uav_ids: tuple[str, ...], radar_ids: tuple[str, ...],
                  geo: Geodetic | None = None) -> None:
-        self.rec, self.ids, self.radars = rec, uav_ids, radar_ids
+        self.rec, self.ids = rec, uav_ids
         self.geo = geo
         self._last: tuple[float, np.ndarray] | None = None  # the final sample, held back
         self._radar = [UAV_SAMPLE.string("radar", r) for r in radar_ids]
@@ -127,7 +126,7 @@ class PlanWriter:
         ph[2] = wrap(ph[2])
         write("/plan/phantom", SAMPLE, tn, pack(t, *ph))
         if self.geo is not None and t >= self._next_fix:
-            self._next_fix = t + FIX_EVERY
+            self._next_fix = t + foxglove.FIX_EVERY
             lat, lon, alt = self.geo.to_geodetic(ph[0], ph[1], ph[7])
             foxglove.location_fix(self.rec, "/phantom/fix", tn, lat, lon, alt, "phantom")
         for topic, radar, u in zip(self._topics, self._radar, rows[1], strict=True):

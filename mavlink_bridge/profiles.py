@@ -82,7 +82,9 @@ class Profile:
     # the airspeed parameter the along-track loop sets (PX4's FW_AIRSPD_TRIM: its
     # offboard flies at trim airspeed, whatever the setpoint's speed), or None
     speed_param: str | None = None
-    quiet_streams: bool = False  # turn off every stream the bridge does not read
+    # every stream the bridge does not read is turned off on every flight but a lockstep
+    # one; with this, on a lockstep one too (PX4's onboard link floods the log otherwise)
+    quiet_streams: bool = False
     # a real autopilot (SITL) keeps its own clock: the mission clock follows its rate
     own_clock: bool = False
     # a path follower (PX4's NPFG): sent the reference where the vehicle is, not where it

@@ -11,6 +11,7 @@ import bisect
 from collections import OrderedDict
 from dataclasses import dataclass, field
 from functools import cached_property
+from typing import Any
 
 import numpy as np
 
@@ -41,6 +42,12 @@ def columns(states: np.ndarray, rates: np.ndarray, alts: np.ndarray,
 
 _TERMS: OrderedDict[int, tuple[Horizon, np.ndarray]] = OrderedDict()
 _TERMS_KEPT = 16  # horizons whose terms are kept (a live plan looks at its last few)
+
+
+def _weights(u: Any) -> tuple[Any, Any, Any, Any]:  # a float or an array, alike
+    """The four cubic Hermite weights at ``u`` in [0, 1] (h00, h10, h01, h11)."""
+    u2, u3 = u * u, u * u * u
+    return 2 * u3 - 3 * u2 + 1, u3 - 2 * u2 + u, -2 * u3 + 3 * u2, u3 - u2
 
 
 def _hermite_terms(h: Horizon) -> np.ndarray:
@@ -151,9 +158,7 @@ class Plan:
             sel = np.nonzero(hz == h)[0]
             row = times[h]
             k = np.clip(np.searchsorted(row, t[sel], side="right") - 1, 0, len(row) - 2)
-            u = (t[sel] - row[k]) / (row[k + 1] - row[k])
-            u2, u3 = u * u, u * u * u
-            w = (2 * u3 - 3 * u2 + 1, u3 - 2 * u2 + u, -2 * u3 + 3 * u2, u3 - u2)
+            w = _weights((t[sel] - row[k]) / (row[k + 1] - row[k]))
             terms = _hermite_terms(self.horizons[h])[k, 1, lanes[sel]]  # (m, 4, 9)
             out[sel] = (w[0][:, None] * terms[:, 0] + w[1][:, None] * terms[:, 1]
                         + w[2][:, None] * terms[:, 2] + w[3][:, None] * terms[:, 3])
@@ -173,9 +178,7 @@ class Plan:
         hz = min(max(bisect.bisect_right(starts, t) - 1, 0), len(starts) - 1)
         ts = times[hz]
         k = min(max(bisect.bisect_right(ts, t) - 1, 0), len(ts) - 2)
-        u = (t - ts[k]) / (ts[k + 1] - ts[k])
-        u2, u3 = u * u, u * u * u
-        return t, hz, k, (2 * u3 - 3 * u2 + 1, u3 - 2 * u2 + u, -2 * u3 + 3 * u2, u3 - u2)
+        return t, hz, k, _weights((t - ts[k]) / (ts[k + 1] - ts[k]))
 
     # -- figures of merit ----------------------------------------------------------------
     def los_deviation(self) -> float:

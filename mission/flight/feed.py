@@ -9,7 +9,7 @@ import time
 from collections import deque
 
 from logs import foxglove
-from logs.flight import FIX_EVERY, FlightWriter
+from logs.flight import FlightWriter
 from logs.recorder import Recorder
 from mavlink_bridge.clock import Clock
 from mavlink_bridge.session import VehicleSession, VehicleState
@@ -96,7 +96,7 @@ class LogFeed:
                 st = rest[0]
                 w.state(vid, st.t, st.x, st.y, st.alt, st.heading, st.speed)
                 if st.t >= self._next_fix.get(vid, -math.inf):  # the Map's copy, 2 Hz
-                    self._next_fix[vid] = st.t + FIX_EVERY
+                    self._next_fix[vid] = st.t + foxglove.FIX_EVERY
                     w.fix(vid, st.t, *self.geo.to_geodetic(st.x, st.y, st.alt))
         traffic, end = self._traffic, start + budget
         stale = time.monotonic() - TRAFFIC_MAX_AGE if budget != math.inf else -math.inf

@@ -34,12 +34,17 @@ class Metrics:
         self._pending: list[tuple[str, int, float, float, float]] = []
         self._radar_of = [mission.radar(u.radar) for u in mission.uavs]  # by UAV index
 
+    def _judged(self, t: float) -> bool:
+        """Whether a position at ``t`` is held to the plan: in the run, and in the span
+        still held for interpolation."""
+        plan = self.live.plan
+        return plan is not None and max(0.0, plan.horizons[0].t) <= t <= self.live.t_end
+
     def tracking_error(self, s: VehicleSession) -> float | None:
         """Distance (m) of the vehicle's latest position from its reference at the same
         time; ``None`` outside the planned span still held for interpolation."""
         st, plan = s.state, self.live.plan
-        if st is None or plan is None or not (
-                max(0.0, plan.horizons[0].t) <= st.t <= self.live.t_end):
+        if st is None or plan is None or not self._judged(st.t):
             return None
         ref = plan.uav(st.t, s.index)
         return math.hypot(st.x - ref[0], st.y - ref[1])
@@ -48,10 +53,10 @@ class Metrics:
         """A position of the run: held to the vehicle's limits and to its reference (the
         distance is taken at the next :meth:`settle`, for every position since in one
         vectorised call)."""
-        st, plan = s.state, self.live.plan
+        st = s.state
         assert st is not None
         self._check_limits(s)
-        if plan is None or not max(0.0, plan.horizons[0].t) <= st.t <= self.live.t_end:
+        if not self._judged(st.t):
             return
         self._pending.append((s.id, s.index, st.t, st.x, st.y))
         rep = self.reports[s.id]
@@ -80,8 +85,7 @@ class Metrics:
         tracking: dict[str, float] = {}
         positions: Positions = []
         heard = [s for s in sessions if s.state is not None and not s.lost and s.state.t >= 0.0]
-        lo, hi = max(0.0, plan.horizons[0].t), self.live.t_end
-        judged = [s for s in heard if lo <= s.state.t <= hi]
+        judged = [s for s in heard if self._judged(s.state.t)]
         if judged:  # every vehicle's reference in one call (a team of hundreds: one each)
             refs = plan.uavs(np.array([s.state.t for s in judged]),
                              np.array([s.index for s in judged]))
