@@ -36,17 +36,40 @@ def raw_frames(log: LogReader, direction: str | None = None) -> list[tuple[int, 
     return frames
 
 
+def frames_of(datagram: bytes) -> list[bytes]:
+    """The MAVLink frames of one datagram, each whole (an autopilot may send several
+    together; a tlog holds one a record). Bytes that start no frame are skipped; a frame
+    cut off at the end is kept as it is (the reader decides)."""
+    out, i, n = [], 0, len(datagram)
+    while i < n:
+        magic = datagram[i]
+        if magic not in (0xFD, 0xFE) or i + 1 >= n:
+            i += 1
+            continue
+        if magic == 0xFD:
+            size = 12 + datagram[i + 1] + (13 if i + 2 < n and datagram[i + 2] & 1 else 0)
+        else:
+            size = 8 + datagram[i + 1]
+        out.append(datagram[i:i + size])
+        i += size
+    return out
+
+
 def export(log: LogReader, out: str | Path, start_unix: float) -> int:
-    """Write every recorded datagram, both directions, in time order; returns the count.
+    """Write every recorded frame, both directions, in time order; returns the count.
 
     Times are ``start_unix`` plus mission time: a replay of the flight at its own pace.
     """
     frames = raw_frames(log)
     try:
         with open(out, "wb") as f:
-            for t_ns, packet in frames:
-                f.write(_STAMP.pack(int(start_unix * 1e6) + t_ns // 1000))
-                f.write(packet)
+            count = 0
+            for t_ns, datagram in frames:
+                stamp = _STAMP.pack(int(start_unix * 1e6) + t_ns // 1000)
+                for packet in frames_of(datagram):
+                    f.write(stamp)
+                    f.write(packet)
+                    count += 1
     except OSError as exc:
         raise LogError(str(out), f"cannot write: {exc.strerror or exc}") from None
-    return len(frames)
+    return count

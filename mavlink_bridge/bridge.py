@@ -117,6 +117,10 @@ class Bridge(AcknowledgedCommands):
         # handshake's and the commands' waits let a recorder keep up with the traffic
         self.on_idle: Callable[[], None] | None = None
         self._next_idle = -float("inf")
+        # links left unread when a poll stopped for a setpoint due: read first next time
+        # (epoll gives the ready links in the same order every time, so without this an
+        # overloaded bridge would read the first ones only, and lose the others)
+        self._unread: list[VehicleSession] = []
 
     # -- receiving ---------------------------------------------------------------------
     def poll(self, timeout: float, until: float | None = None) -> None:
@@ -127,10 +131,17 @@ class Bridge(AcknowledgedCommands):
         if self.lockstep is not None:
             self.lockstep.poll(timeout, self._take)  # type: ignore[arg-type]
         else:
-            for key, _ in self.sel.select(max(0.0, timeout)):
-                s: VehicleSession = key.data
+            unread = self._unread
+            ready = [key.data for key, _ in
+                     self.sel.select(0.0 if unread else max(0.0, timeout))]
+            if unread:
+                first = set(unread)
+                ready = unread + [s for s in ready if s not in first]
+            self._unread = []
+            for i, s in enumerate(ready):
                 self._take(s, s.ch.poll())
                 if until is not None and self.clock.now() >= until:
+                    self._unread = ready[i + 1:]
                     break
         if self.on_idle is not None and not self.streaming:
             wall = self.clock.wall()

@@ -15,6 +15,7 @@ from typing import TypeAlias
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from mavlink_bridge import wire
 from mavlink_bridge.link import Transport
 
 # Signing timestamps count 10 us units from 2015-01-01 (MAVLink 2 signing spec).
@@ -23,6 +24,7 @@ _SIGNING_EPOCH = 1420070400
 Message: TypeAlias = mavlink.MAVLink_message
 Tap = Callable[[str, bytes], None]
 Address = tuple[str, int]
+DATAGRAM_MAX = 1400  # bytes of frames sent together in one datagram (under an MTU)
 HANDSHAKE_S = 2.0  # wall s after the lock: another sender answering the same commands is
 # a second vehicle on the system id (it got them too), not an impostor
 _COMMANDS = (mavlink.MAVLINK_MSG_ID_COMMAND_LONG, mavlink.MAVLINK_MSG_ID_COMMAND_INT)
@@ -160,7 +162,11 @@ class Channel:
         sign = self.mav.signing
         if sign.sign_outgoing:
             sign.timestamp = max(sign.timestamp, int((time.time() - _SIGNING_EPOCH) * 1e5))
-        data = msg.pack(self.mav)
+        mav = self.mav
+        data = None if sign.sign_outgoing else \
+            wire.pack(msg, mav.seq, mav.srcSystem, mav.srcComponent)
+        if data is None:
+            data = msg.pack(mav)
         self.mav.seq = (self.mav.seq + 1) % 256
         return data
 
@@ -170,6 +176,32 @@ class Channel:
         data = self.pack(msg)
         self.send_bytes(data)
         return data
+
+    def send_many(self, msgs: list[Message]) -> None:
+        """``msgs`` framed back to back, as few datagrams as fit ``DATAGRAM_MAX`` bytes:
+        what an autopilot's UDP port does with the frames one loop queued (ArduPilot's
+        writes them together). ``counters.sent`` counts the messages."""
+        if len(msgs) == 1:
+            self.send(msgs[0])
+            return
+        chunk, count = bytearray(), 0
+        for msg in msgs:
+            if self.source is None and msg.id in _COMMANDS:
+                self._asked.setdefault(msg.command, self.mav.signing.timestamp)
+            data = self.pack(msg)
+            if chunk and len(chunk) + len(data) > DATAGRAM_MAX:
+                self._send_chunk(bytes(chunk), count)
+                chunk, count = bytearray(), 0
+            chunk += data
+            count += 1
+        if chunk:
+            self._send_chunk(bytes(chunk), count)
+
+    def _send_chunk(self, data: bytes, count: int) -> None:
+        if self.transport.send(data):
+            self.counters.sent += count
+        if self.tap is not None:
+            self.tap("out", data)
 
     def send_as(self, msg: Message, compid: int, tap: bool = True) -> bytes:
         """Send ``msg`` from another component of this system (its own sequence numbers):
@@ -190,10 +222,7 @@ class Channel:
         return data
 
     def send_bytes(self, data: bytes) -> None:
-        if self.transport.send(data):
-            self.counters.sent += 1
-        if self.tap is not None:
-            self.tap("out", data)
+        self._send_chunk(data, 1)
 
     def poll(self) -> list[Message]:
         """Every complete, valid message waiting on the transport."""
@@ -209,21 +238,25 @@ class Channel:
         out: list[tuple[bytes, list[Message]]] = []
         c = self.counters
         peer = self.peer_sysid
+        fast = self._datagrams and self.mav.signing.secret_key is None
         for k, data in enumerate(self.transport.recv()):
             if tap and self.tap is not None:
                 self.tap("in", data)
             taken: list[Message] = []
             out.append((data, taken))
-            if self._datagrams:
-                self._reset_parser()  # a datagram is whole: no bytes carry over
-            try:
-                msgs = self.mav.parse_buffer(data)
-            except Exception:  # the parser's own bugs on hostile input: count, carry on
-                self._reset_parser()
-                c.malformed += 1
-                continue
-            if self._datagrams and self.mav.buf_len() > 0:
-                c.malformed += 1  # a datagram ending in a cut-off frame
+            # the common datagram at struct speed; pymavlink decides every other
+            msgs = wire.parse(data) if fast else None
+            if msgs is None:
+                if self._datagrams:
+                    self._reset_parser()  # a datagram is whole: no bytes carry over
+                try:
+                    msgs = self.mav.parse_buffer(data)
+                except Exception:  # the parser's own bugs on hostile input: count, go on
+                    self._reset_parser()
+                    c.malformed += 1
+                    continue
+                if self._datagrams and self.mav.buf_len() > 0:
+                    c.malformed += 1  # a datagram ending in a cut-off frame
             addr = self.transport.sender(k) if peer is not None else None
             for m in msgs or ():
                 name = m.get_type()

@@ -148,12 +148,9 @@ def test_position_noise_has_its_sigma_and_its_seed():
 
     def reported(seed: int) -> np.ndarray:
         sim = Simulator(sim_config(m, base=port_base(), noise=2.0, seed=seed))
-        sent: list = []
         ap = sim.autopilots[0]
-        ap.ch.send = sent.append
-        try:
-            for _ in range(400):
-                sim._send(ap, 33, 0.0, 0)  # GLOBAL_POSITION_INT, the state unmoved
+        try:  # GLOBAL_POSITION_INT as it goes out, the state unmoved
+            sent = [sim._telemetry(ap, 33, 0.0) for _ in range(400)]
         finally:
             for a in sim.autopilots:
                 a.ch.close()

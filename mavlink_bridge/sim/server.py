@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from mavlink_bridge.channel import Channel, signing_key
+from mavlink_bridge.channel import Channel, Message, signing_key
 from mavlink_bridge.clock import Clock, SteppedClock
 from mavlink_bridge.link import UdpTransport
 from mavlink_bridge.lockstep import RESEND, SimLockstep
@@ -158,9 +158,11 @@ class Simulator:
                     ap.wind = self._wind_here(i)
 
     def send_due(self) -> None:
-        """Send every message whose interval has come, at the state's time."""
+        """Send every message whose interval has come, at the state's time: each
+        vehicle's together, in one datagram, as an autopilot's UDP port sends a loop's."""
         t = self.t_state
         due = self._due
+        batches: dict[int, list[Message]] = {}
         while due and due[0][0] <= t:
             t_due, i, msg_id, version = heapq.heappop(due)
             ap = self.autopilots[i]
@@ -169,14 +171,22 @@ class Simulator:
             interval = ap.intervals.get(msg_id, math.inf)
             if math.isfinite(interval):
                 if t >= ap.silent_until:
-                    self._send(ap, msg_id, t, ap.boot_ms(t))
+                    batches.setdefault(i, []).append(self._telemetry(ap, msg_id, t))
                 nxt = t_due + interval
                 if nxt < t:  # fell behind (a stalled process): keep cadence from now
                     nxt = t + interval
                 heapq.heappush(due, (nxt, i, msg_id, version))
         for ap in self.autopilots:
             while ap.pending_requests:
-                self._send(ap, ap.pending_requests.pop(0), t, ap.boot_ms(t))
+                batches.setdefault(ap.index, []).append(
+                    self._telemetry(ap, ap.pending_requests.pop(0), t))
+        for i, msgs in batches.items():
+            ap = self.autopilots[i]
+            if self.lockstep is not None:
+                self.lockstep.mark(i)
+            msgs.extend(ap.outbox)
+            ap.outbox.clear()
+            ap.ch.send_many(msgs)
 
     def _reschedule(self, i: int, msg_id: int) -> None:
         key = (i, msg_id)
@@ -187,18 +197,14 @@ class Simulator:
         e, n = self.wind.at(self.state.alt[i])
         return float(e), float(n)
 
-    def _send(self, ap: Autopilot, msg_id: int, t: float, boot_ms: int) -> None:
-        if self.lockstep is not None:
-            self.lockstep.mark(ap.index)
+    def _telemetry(self, ap: Autopilot, msg_id: int, t: float) -> Message:
         noise = (0.0, 0.0)
         if self.wind.noise > 0:
             noise = tuple(self.wind.rng.normal(0.0, self.wind.noise, 2))
         c = ap.ch.counters
-        msg = ap.telemetry(msg_id, t, boot_ms, self.state, c.malformed + c.bad_signature, noise,
-                           self._wind_here(ap.index), float(self.dv[ap.index]))
-        ap.ch.send(msg)
-        while ap.outbox:
-            ap.ch.send(ap.outbox.pop(0))
+        return ap.telemetry(msg_id, t, ap.boot_ms(t), self.state,
+                            c.malformed + c.bad_signature, noise, self._wind_here(ap.index),
+                            float(self.dv[ap.index]))
 
     def receive(self, i: int) -> None:
         ap = self.autopilots[i]

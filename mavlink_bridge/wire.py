@@ -1,0 +1,118 @@
+"""MAVLink 2 framing at struct speed, for the frames a flight is made of.
+
+pymavlink parses byte by byte through a state machine and packs through generic code:
+9 us a message parsed, 4 us packed, which a team of hundreds pays tens of thousands of
+times a second on each side of every link. Here the common case is done in one pass:
+
+- ``parse(data)``: every frame of a datagram, when each is an unsigned MAVLink 2 frame of a
+  message of plain fields (no arrays, no text) whose checksum holds; the messages are
+  pymavlink's own objects, equal to what its parser makes (header, payload, checksum).
+  Anything else (MAVLink 1, signing, an unknown id, a bad checksum, a cut-off frame, bytes
+  between frames) gives None: the caller hands the datagram to pymavlink, which decides.
+- ``pack(msg, seq, sysid, compid)``: an unsigned frame of such a message, byte for byte
+  pymavlink's (payload truncation included); None for the others.
+
+A test holds both to pymavlink over every message of the dialect.
+"""
+
+from __future__ import annotations
+
+import operator
+import struct
+from collections.abc import Callable
+from typing import Any, TypeAlias
+
+from fastcrc.crc16 import mcrf4xx
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+Message: TypeAlias = mavlink.MAVLink_message
+_MAGIC = mavlink.PROTOCOL_MARKER_V2
+_HEADER = struct.Struct("<BBBBBBBHB")  # magic, len, incompat, compat, seq, sys, comp, id
+_CRC = struct.Struct("<H")
+_Header = mavlink.MAVLink_header
+
+
+class _Kind:
+    """One message type's fast path."""
+
+    __slots__ = ("cls", "extra", "fields", "order", "size", "unpack")
+
+    def __init__(self, cls: Any) -> None:  # a pymavlink message class
+        self.cls = cls
+        self.extra = bytes([cls.crc_extra])
+        self.size = cls.unpacker.size
+        self.unpack = cls.unpacker.unpack
+        order = list(cls.orders)
+        # the wire tuple reordered to the constructor's (declared) order; None: as is
+        self.order = None if order == list(range(len(order))) else order
+        names = cls.ordered_fieldnames
+        get = operator.attrgetter(*names)
+        self.fields: Callable[[Message], tuple] = get if len(names) > 1 else \
+            (lambda m: (get(m),))
+
+
+def _plain(cls: Any) -> bool:
+    return bool(cls.ordered_fieldnames) and all(n == 1 for n in cls.lengths) \
+        and all(a == 0 for a in cls.array_lengths) and "char" not in cls.fieldtypes
+
+
+KINDS: dict[int, _Kind] = {i: _Kind(c) for i, c in mavlink.mavlink_map.items() if _plain(c)}
+_BY_CLASS: dict[Any, _Kind] = {k.cls: k for k in KINDS.values()}
+
+
+def parse(data: bytes) -> list[Message] | None:
+    """Every message of ``data``, a whole datagram of plain, unsigned MAVLink 2 frames;
+    None when any part of it is not that (see the module docstring)."""
+    out: list[Message] = []
+    i, n = 0, len(data)
+    kinds = KINDS
+    while i < n:
+        if n - i < 12 or data[i] != _MAGIC or data[i + 2]:
+            return None  # not MAVLink 2, cut off, or flagged (signed, or unknown flags)
+        plen = data[i + 1]
+        end = i + 12 + plen
+        if end > n:
+            return None
+        _, _, incompat, compat, seq, sysid, compid, low, high = _HEADER.unpack_from(data, i)
+        msg_id = low | high << 16
+        k = kinds.get(msg_id)
+        if k is None:
+            return None
+        crc = mcrf4xx(k.extra, mcrf4xx(data[i + 1:end - 2], 0xFFFF))
+        if crc != data[end - 2] | data[end - 1] << 8:
+            return None
+        payload = data[i + 10:end - 2]
+        size = k.size
+        body = payload + bytes(size - plen) if plen < size else payload[:size]
+        t = k.unpack(body)
+        order = k.order
+        m: Any = k.cls(*t) if order is None else k.cls(*[t[j] for j in order])
+        m._msgbuf = bytearray(data[i:end])
+        m._payload = bytearray(payload)
+        m._crc = crc
+        m._header = _Header(msg_id, incompat, compat, plen, seq, sysid, compid)
+        out.append(m)
+        i = end
+    return out
+
+
+def pack(msg: Message, seq: int, sysid: int, compid: int) -> bytes | None:
+    """``msg`` framed unsigned as pymavlink would (``msg``'s header, payload and checksum
+    set as its ``pack`` sets them); None for a message that is not plain."""
+    k = _BY_CLASS.get(type(msg))
+    if k is None:
+        return None
+    m: Any = msg  # pymavlink's framing attributes are not declared
+    payload = k.cls.unpacker.pack(*k.fields(msg))
+    plen = len(payload)
+    while plen > 1 and payload[plen - 1] == 0:
+        plen -= 1
+    payload = payload[:plen]
+    msg_id = k.cls.id
+    head = _HEADER.pack(_MAGIC, plen, 0, 0, seq, sysid, compid, msg_id & 0xFFFF, msg_id >> 16)
+    crc = mcrf4xx(k.extra, mcrf4xx(head[1:] + payload, 0xFFFF))
+    data = head + payload + _CRC.pack(crc)
+    m._payload, m._crc = payload, crc
+    m._header = _Header(msg_id, 0, 0, plen, seq, sysid, compid)
+    m._msgbuf = bytearray(data)
+    return data
