@@ -80,6 +80,21 @@ LINK_SCHEMA = {"title": "phantom.LinkEvent", "type": "object", "properties": {
               "address sends as the vehicle's system id (its frames are ignored)"},
     "source": {"type": "string", "description": "the sender, host:port"},
     "text": {"type": "string"}}, "required": ["t", "vehicle", "event", "source"]}
+SAFETY_SCHEMA = {"title": "phantom.Safety", "type": "object", "description":
+                 "the safety envelope watched from telemetry: a sample each mission second, "
+                 "and the breach that stops a flight", "properties": {
+    "t": _NUM, "event": {"type": "string", "enum": ["sample", "breach"]},
+    "least_separation": {"type": "number", "description": "m, 3-D, between the closest "
+                         "two airborne vehicles"},
+    "pair": {"type": "array", "items": {"type": "string"}},
+    "least_margin": {"type": "number", "description": "m to the fence or the altitude band"
+                     " (negative: outside)"},
+    "vehicle": {"type": "string"}, "edge": {"type": "string", "description":
+                                            "what the least margin is to"},
+    "text": {"type": "string", "description": "the breach, in one line"}},
+    "required": ["t", "event"]}
+
+
 class FlightWriter:
     def __init__(self, rec: Recorder) -> None:
         self.rec = rec
@@ -142,6 +157,12 @@ class FlightWriter:
         """``/link``: an event on a vehicle's link, once per source (an impostor)."""
         self.rec.write("/link", "phantom.LinkEvent", LINK_SCHEMA, ns(t), {
             "t": t, "vehicle": vid, "event": event, "source": source, "text": text})
+
+    def safety(self, t: float, event: str, sample: dict, text: str = "") -> None:
+        """``/safety``: the envelope's figures now, or a breach (before the gates: at log
+        time 0, ``t`` the mission time)."""
+        self.rec.write("/safety", "phantom.Safety", SAFETY_SCHEMA, ns(max(t, 0.0)), {
+            **sample, "t": t, "event": event, **({"text": text} if text else {})})
 
     def fix(self, vid: str, t: float, lat: float, lon: float, alt: float) -> None:
         foxglove.location_fix(self.rec, f"/vehicle/{vid}/fix", ns(t), lat, lon, alt, vid)

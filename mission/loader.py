@@ -88,9 +88,10 @@ def parse_data(data: dict, file: str) -> Mission:
     link = sections.link(top.table("link", required=False))
     launch = sections.launch(top.table("launch", required=False))
     wind, layers = sections.wind(top.table("wind", required=False))
+    safety = sections.safety(top.table("safety", required=False), origin)
     top.done()
     mission = Mission(name, file, origin, tuple(radars), phantom, tuple(uavs), settings, link,
-                      launch, wind, layers)
+                      launch, wind, layers, safety)
     checks.initial_feasibility(mission, uav_tables)
     checks.initial_airspeeds(mission, "wind")
     return mission

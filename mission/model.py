@@ -8,6 +8,7 @@ import numpy as np
 
 from planner.guidance import TrackingGains
 from planner.model import Limits, PhantomStart, Problem, Settings
+from planner.safety import Envelope
 
 
 @dataclass(frozen=True)
@@ -117,6 +118,7 @@ class Mission:
     wind: tuple[float, float] = (0.0, 0.0)  # m/s east, north: the way the air moves
     # (above, east, north): from ``above`` m over the origin up, ascending; ``wind`` below
     wind_layers: tuple[tuple[float, float, float], ...] = ()
+    safety: Envelope = field(default_factory=Envelope)  # separation, fence, altitude band
 
     def radar(self, radar_id: str) -> Radar:
         return next(r for r in self.radars if r.id == radar_id)

@@ -21,10 +21,11 @@ from mission.model import (
     Radar,
     Uav,
 )
-from mission.toml_table import Table, positive
+from mission.toml_table import MAX_COORDINATE, Table, positive
 from planner.geodesy import Geodetic
 from planner.guidance import TrackingGains
 from planner.model import Gains, Limits, PhantomStart, Settings
+from planner.safety import Envelope
 
 # A UAV given by position must lie this close (m) to its radar-phantom line.
 LOS_TOLERANCE = 1.0
@@ -322,3 +323,69 @@ def settings(t: Table | None) -> Settings:
                      f"samples (max_time / dt * samples; at most {MAX_OUTPUT_SAMPLES:g})",
                      s.max_time)
     return s
+
+
+MAX_SEPARATION = 10_000.0  # m: separation_min at most this
+
+
+def safety(t: Table | None, origin: Origin) -> Envelope:
+    """``[safety]``: ``separation_min`` (m, 3-D, between any two UAVs), ``alt_min`` and
+    ``alt_max`` (m above the origin), and an optional ``[safety.fence]``: an inclusion
+    polygon (``points``, ENU m, or ``latlon``, degrees) and ``[[safety.fence.exclude]]``
+    areas, each a polygon the same way or a circle (``x``, ``y``, ``radius``)."""
+    if t is None:
+        return Envelope()
+    sep = t.number("separation_min", 0.0, check=lambda v: 0.0 <= v <= MAX_SEPARATION,
+                   must=f"in [0, {MAX_SEPARATION:g}] m")
+    band = dict(check=lambda v: abs(v) <= 1e5, must="within 100000 m of the origin's altitude")
+    lo = t.number("alt_min", required=False, **band)  # type: ignore[arg-type]
+    hi = t.number("alt_max", required=False, **band)  # type: ignore[arg-type]
+    if lo is not None and hi is not None and hi <= lo:
+        raise t.fail("alt_max", f"must exceed alt_min ({lo:g} m)", hi)
+    fence = t.table("fence", required=False)
+    inclusion: tuple = ()
+    exclusions: list = []
+    circles: list = []
+    if fence is not None:
+        if fence.has("points") or fence.has("latlon"):
+            inclusion = _polygon(fence, origin)
+        if fence.has("exclude"):
+            for ex in fence.tables("exclude"):
+                if ex.has("radius"):
+                    circles.append((ex.coordinate("x"), ex.coordinate("y"),
+                                    ex.number("radius", check=lambda v: 0.0 < v <= 1e6,
+                                              must="in (0, 1000000] m")))
+                else:
+                    exclusions.append(_polygon(ex, origin))
+                ex.done()
+        fence.done()
+        if not (inclusion or exclusions or circles):
+            raise fence.fail("points", "missing: a fence is a polygon (points or latlon), "
+                             "exclusion areas ([[safety.fence.exclude]]), or both")
+    t.done()
+    return Envelope(float(sep or 0.0), lo, hi, inclusion, tuple(exclusions), tuple(circles))
+
+
+def _polygon(t: Table, origin: Origin) -> tuple[tuple[float, float], ...]:
+    """A polygon: ``points`` (ENU m) or ``latlon`` (degrees), not both; no two
+    consecutive vertices the same and a non-zero area."""
+    if t.has("points") and t.has("latlon"):
+        raise t.fail("latlon", "give either points or latlon, not both")
+    if t.has("latlon"):
+        geo = Geodetic(origin.lat, origin.lon, origin.alt)
+        ll = t.points("latlon", lambda a, b: -90.0 <= a <= 90.0 and -180.0 <= b <= 180.0,
+                      "[lat, lon] in degrees")
+        pts: list[tuple[float, float]] = []
+        for a, b in ll:
+            e, n, _ = geo.to_enu(a, b, origin.alt)
+            pts.append((float(e), float(n)))
+        name = "latlon"
+    else:
+        pts = t.points("points", lambda a, b: max(abs(a), abs(b)) <= MAX_COORDINATE,
+                       f"[x, y] within {MAX_COORDINATE:g} m of the origin")
+        name = "points"
+    p = np.asarray(pts)
+    area = 0.5 * float(np.sum(p[:, 0] * np.roll(p[:, 1], -1) - np.roll(p[:, 0], -1) * p[:, 1]))
+    if abs(area) < 1.0:
+        raise t.fail(name, "encloses no area (its points are in a line or repeated)")
+    return tuple((float(a), float(b)) for a, b in pts)

@@ -100,6 +100,27 @@ class Table:
             raise self.fail(name, "must be letters, digits, '_', '-' or '.'", raw)
         return raw
 
+    def points(self, name: str, check: Callable[[float, float], bool], must: str,
+               least: int = 3, most: int = 1000) -> list[tuple[float, float]]:
+        """An array of ``least``..``most`` pairs of numbers (a polygon's vertices), each
+        pair passing ``check``."""
+        raw = self._get(name, True)
+        if not isinstance(raw, list) or not least <= len(raw) <= most:
+            raise self.fail(name, f"must be an array of {least} to {most} [a, b] pairs", raw)
+        out = []
+        for k, p in enumerate(raw):
+            if not (isinstance(p, list) and len(p) == 2 and all(
+                    isinstance(v, int | float) and not isinstance(v, bool) for v in p)):
+                raise self.fail(f"{name}[{k}]", "must be a pair of numbers [a, b]", p)
+            try:
+                a, b = float(p[0]), float(p[1])
+            except OverflowError:
+                raise self.fail(f"{name}[{k}]", "must be finite", p) from None
+            if not (math.isfinite(a) and math.isfinite(b) and check(a, b)):
+                raise self.fail(f"{name}[{k}]", f"must be {must}", p)
+            out.append((a, b))
+        return out
+
     def table(self, name: str, required: bool = True) -> Table | None:
         raw = self._get(name, required)
         return None if raw is _MISSING else Table(raw, self.key(name), self.file)

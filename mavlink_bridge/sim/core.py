@@ -107,6 +107,7 @@ class Core:
         self.unix = time.time  # the Unix clock its SYSTEM_TIME reports (lockstep: the steps')
         self.boot_t = 0.0  # simulated time of the last (re)boot
         self.silent_until = 0.0  # a rebooting vehicle sends and hears nothing until then
+        self.divert: tuple[float, float, float] | None = None  # fault: (from t, x, y)
 
     @property
     def flavour(self) -> str:

@@ -80,6 +80,9 @@ class SimConfig:
     refuse_arm: str | None = None  # fault injection: every arm refused with this reason
     # fault injection: (vehicle id, simulated time) of reboots; each is silent REBOOT_S
     reboots: tuple[tuple[str, float], ...] = ()
+    # fault injection: (vehicle id, simulated time, x, y): from then on the vehicle flies
+    # to that ENU point (and circles it) whatever its setpoints say, at their altitude
+    diverts: tuple[tuple[str, float, float, float], ...] = ()
     lockstep: bool = False  # step only as far as the bridge grants (mavlink_bridge.lockstep)
 
 
@@ -126,6 +129,10 @@ class Simulator:
                                     c.gcs_sysid) if isinstance(self.clock, SteppedClock) \
             else None
         self._reboots = sorted((t, vid) for vid, t in c.reboots)
+        for vid, t, x, y in c.diverts:
+            for ap in self.autopilots:
+                if ap.id == vid:
+                    ap.divert = (t, x, y)
         self.t_state = 0.0
         self.dv = np.zeros(len(vs))  # each vehicle's airspeed rate over the last step
         self._due: list[tuple[float, int, int, int]] = []

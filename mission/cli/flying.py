@@ -55,6 +55,7 @@ def _sim(args: argparse.Namespace) -> int:
                      seed=args.seed,
                      duration=args.duration or float("inf"), ready_after=args.ready_after,
                      refuse_arm=args.refuse_arm, reboots=_reboots(args.reboot, m),
+                     diverts=_diverts(args.divert, m),
                      lockstep=args.lockstep)
     try:
         return serve(cfg)
@@ -136,6 +137,9 @@ def _flight(args: argparse.Namespace, m, out: Path, urls: dict[str, str],
     if report.reason == "interrupted":
         print("phantom: interrupted; the log is closed", file=sys.stderr)
         return 130
+    if report.reason.startswith("safety:"):  # stopped, the vehicles in recovery
+        _error(report.reason)
+        return EXIT_ERROR
     lost = [vid for vid, v in report.vehicles.items() if v.lost_at is not None]
     if lost:
         _error(f"vehicle {lost[0]} lost: {report.reason}")
@@ -171,6 +175,23 @@ def _reboots(items: list[str], m: Mission) -> tuple[tuple[str, float], ...]:
             raise CliError(f"--reboot {item!r}: expected ID@T, a UAV of {m.source} and a "
                            "time >= 0 s")
         out.append((vid, t))
+    return tuple(out)
+
+def _diverts(items: list[str], m: Mission) -> tuple[tuple[str, float, float, float], ...]:
+    out = []
+    ids = {u.id for u in m.uavs}
+    for item in items:
+        vid, _, rest = item.partition("@")
+        when, _, where = rest.partition(":")
+        try:
+            t = float(when)
+            x, y = (float(v) for v in where.split(","))
+        except ValueError:
+            t = x = y = math.nan
+        if vid not in ids or not t >= 0 or not (math.isfinite(x) and math.isfinite(y)):
+            raise CliError(f"--divert {item!r}: expected ID@T:X,Y, a UAV of {m.source}, a "
+                           "time >= 0 s and an ENU point in metres")
+        out.append((vid, t, x, y))
     return tuple(out)
 
 def _parse_connect(items: list[str]) -> dict[str, str]:
@@ -262,6 +283,9 @@ def add_parsers(sub) -> None:
     sim.add_argument("--reboot", metavar="ID@T", action="append", default=[],
                      help="fault injection: vehicle ID reboots at simulated time T s (silent "
                           "2 s, then up disarmed with its clock restarted); repeatable")
+    sim.add_argument("--divert", metavar="ID@T:X,Y", action="append", default=[],
+                     help="fault injection: from simulated time T s, vehicle ID flies to the "
+                          "ENU point X,Y m (and circles it) whatever it is sent; repeatable")
     _lockstep_arg(sim, "step in lockstep with the bridge")
     sitl.add_parser(sub)
     for name, helptext in (("fly", "plan online and fly a mission on MAVLink vehicles"),

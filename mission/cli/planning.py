@@ -27,10 +27,24 @@ from mission.loader import load
 
 def _check(args: argparse.Namespace) -> int:
     m = _mission(args)
+    if m.safety.active:  # the envelope is kept over the whole plan: plan it
+        import planner
+        from mission.safety import planned
+        from planner import kernel
+
+        kernel.warm()
+        safe = planned(m, planner.plan(m.problem()))
+        breach = safe.breach()
+        if breach is not None:
+            _error(f"{m.source}: {breach}")
+            return EXIT_ERROR
     print(f"{m.source}: ok: mission {m.name!r}, {len(m.radars)} radars, {len(m.uavs)} UAVs, "
           f"{len(m.phantom.waypoints)} waypoint(s), vote {m.settings.vote}, "
           f"dt {m.settings.dt:g} s" + (f", wind ({m.wind[0]:g}, {m.wind[1]:g}) m/s"
                                        if m.wind != (0.0, 0.0) else ""))
+    if m.safety.active:
+        for line in safe.lines():
+            print(line)
     return EXIT_OK
 
 def _scenarios(args: argparse.Namespace) -> int:
@@ -67,6 +81,13 @@ def _plan(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     result = planner.plan(problem)
     wall = time.perf_counter() - t0
+    from mission.safety import planned
+
+    safe = planned(m, result)
+    breach = safe.breach()
+    if breach is not None:  # refused: no plan file
+        _error(f"{m.source}: {breach}")
+        return EXIT_ERROR
     _make_parent(out)
     partial = out.with_name(out.name + ".partial")
     o = m.origin
@@ -80,6 +101,8 @@ def _plan(args: argparse.Namespace) -> int:
             raise
         raise CliError(f"{out}: cannot write: {exc.strerror or exc}") from None
     _summary(m, result, wall, out, rec.count)
+    for line in safe.lines():
+        print(line)
     if args.verify and result.horizons:
         from planner.verify import verify
 

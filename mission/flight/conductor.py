@@ -16,6 +16,8 @@ import time
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, TextIO
 
+import numpy as np
+
 from logs.errors import LogError
 from logs.flight import FlightWriter
 from logs.recorder import Recorder
@@ -31,6 +33,7 @@ from mission.flight.feed import DRAIN_BUDGET_S, LogFeed
 from mission.flight.live import LivePlan
 from mission.flight.metrics import Metrics
 from mission.flight.report import MAX_UNMEASURED, MIN_UNMEASURED_WALL, FlightReport
+from mission.flight.safety import SafetyWatch
 from mission.flight.wind import WindLoop
 from mission.model import Mission
 from mission.phases import GroundStart
@@ -78,6 +81,8 @@ class Flight:
         self.live = LivePlan(mission, self.plan_writer)
         self.metrics = Metrics(mission, self.live)
         self.wind = WindLoop(mission, self.live, self.flight_writer)
+        self.safety = SafetyWatch(mission.safety)
+        self.planned_safety: list[str] = []
         self.feed = LogFeed(recorder, self.flight_writer, self.clock, self.geo, opts.lockstep)
         self.bridge_streaming = False  # positions count once the mission clock runs
         self._status_wall = 0.0
@@ -150,6 +155,41 @@ class Flight:
         self.viewer.positions(t, (float(ph[0]), float(ph[1])), uavs, tracking,
                               self.metrics.latest_spread, self.metrics.latest_view)
 
+    def _watch(self, t: float) -> None:
+        """The safety envelope, from the latest telemetry (a breach stops the flight:
+        ``self.safety.breach``)."""
+        if not self.safety.active or self.bridge is None:
+            return
+        had = self.safety.breach
+        live = [s for s in self.bridge.sessions if s.state is not None and not s.lost]
+        if not live:
+            return
+        pos = np.array([(s.state.x, s.state.y, s.state.alt) for s in live])
+        air = self.m.launch.start == "air"
+        agl = np.array([np.inf if air or s.rel_alt is None else s.rel_alt for s in live])
+        breach = self.safety.watch(t, [s.id for s in live], pos, agl,
+                                   banded=self.phase in ("join-up", "run"))
+        if self.flight_writer is not None:
+            if breach is not None and had is None:
+                self.flight_writer.safety(t, "breach", self.safety.latest or {}, breach)
+                self.say(f"safety: {breach}")
+            elif (sample := self.safety.sample_due(t)) is not None:
+                self.flight_writer.safety(t, "sample", sample)
+
+    def _plan_safety(self) -> None:
+        """The envelope over the whole plan, before anything flies: a plan that breaks it
+        is refused (as `phantom check` refuses it)."""
+        if not self.m.safety.active:
+            return
+        import planner
+        from mission.safety import planned
+
+        safe = planned(self.m, planner.plan(self.live.problem))
+        breach = safe.breach()
+        if breach is not None:
+            raise BridgeError(f"the plan breaks the safety envelope: {breach}")
+        self.planned_safety = safe.lines()
+
     def say(self, text: str) -> None:
         """A phase's news: on the console (its own line) and in the log."""
         if self.flight_writer is not None:
@@ -183,6 +223,7 @@ class Flight:
         view = self.metrics.latest_view
         if view is not None and self.phase == "run":
             behind += f" echoes {view['spread']:.0f}m"
+        behind += self.safety.status()
         line = f"{self.phase}{clock}{behind}  " + " | ".join(parts)
         width = shutil.get_terminal_size((100, 24)).columns if self._tty else 200
         if len(line) >= width:  # a large team: the summary of it, worst first
@@ -285,6 +326,7 @@ class Flight:
 
             self.viewer = LiveRerun(self.opts.rerun, self.m.to_dict(),
                                     served=self.opts.served)
+        self._plan_safety()
         self.live.ahead(0.0)
         if self.live.plan is None:
             raise BridgeError("the planner produced no trajectory: " + (
@@ -301,6 +343,7 @@ class Flight:
             self.wind.tick(t, bridge.sessions)
             self.live.ahead(max(t, 0.0))
             self._measure(t)
+            self._watch(t)
             self._status(t)
             self.feed.scene(t, self.m, self.live, bridge.sessions)
             self._view(t)
@@ -309,6 +352,10 @@ class Flight:
 
         def pre_tick(budget: float = DRAIN_BUDGET_S) -> None:
             self._check_log()
+            if self.phase in ("launch", "join-up"):  # airborne, or getting there
+                self._watch(self.clock.now())
+                if self.safety.breach is not None:
+                    raise BridgeError(f"safety: {self.safety.breach}")
             self._status(self.clock.now())
             self.feed.drain(budget)
             self.feed.flush()
@@ -338,7 +385,9 @@ class Flight:
                 self.feed.drain()
                 bridge.restart_clock(-t_join)
                 bridge.stream(self.reference, lambda t: t >= 0.0 or any(
-                    s.lost for s in bridge.sessions), tick)
+                    s.lost for s in bridge.sessions) or self.safety.breach is not None, tick)
+                if self.safety.breach is not None:
+                    raise BridgeError(f"safety: {self.safety.breach} (join-up)")
                 if any(s.lost for s in bridge.sessions):
                     lost = next(s for s in bridge.sessions if s.lost)
                     raise BridgeError("lost during the join-up", lost.id, lost.url)
@@ -378,6 +427,9 @@ class Flight:
                     lost = [s.id for s in bridge.sessions if s.lost]
                     reason = "vehicle lost: " + ", ".join(lost)
                     return True
+                if self.safety.breach is not None:
+                    reason = f"safety: {self.safety.breach}"
+                    return True
                 if t >= self.live.t_end and (self.live.stop is not None):
                     reason = self.live.stop.message
                     return True
@@ -413,7 +465,7 @@ class Flight:
             self.metrics.reports[sess.id].fault = sess.fault
         stop = self.live.stop
         completed = stop is not None and stop.kind == "reached" and not reason.startswith(
-            ("vehicle lost", "vehicle fault", "interrupted", "log write failed"))
+            ("vehicle lost", "vehicle fault", "interrupted", "log write failed", "safety:"))
         stats = [s.stats for s in bridge.sessions]
         counters = [s.ch.counters for s in bridge.sessions]
         report = FlightReport(
@@ -434,7 +486,8 @@ class Flight:
             rate_kept=self._rate_kept(self.clock.now()), rate_hz=bridge.rate_hz,
             log_dropped=self.feed.dropped,
             max_gap=max(MAX_UNMEASURED, MIN_UNMEASURED_WALL * self.opts.speedup),
-            wind=self.wind.line(bridge.sessions), radar_view=self.metrics.radar_view)
+            wind=self.wind.line(bridge.sessions), radar_view=self.metrics.radar_view,
+            safety=self.safety.lines(self.planned_safety) if self.safety.active else [])
         if self.flight_writer is not None:
             for line in report.lines():
                 self.flight_writer.log(report.t_end, "info" if report.ok else "error",

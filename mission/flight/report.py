@@ -71,6 +71,7 @@ class FlightReport:
     max_gap: float = MAX_UNMEASURED  # mission s a vehicle may go without a measurement
     wind: str | None = None  # the wind the run was planned in, when estimated
     radar_view: RadarView = field(default_factory=RadarView)
+    safety: list[str] = field(default_factory=list)  # the envelope planned and flown
 
     @property
     def ok(self) -> bool:
@@ -101,6 +102,7 @@ class FlightReport:
             out.append(f"  {vid}: max tracking error {v.max_tracking_error:.2f} m{tracked}, "
                        f"{limits}{tail}")
         out.append(f"  max coherence spread {self.max_coherence_spread:.2f} m")
+        out += self.safety
         out += ["  " + line for line in self.radar_view.lines()]
         if self.wind:
             out.append("  " + self.wind)

@@ -1,0 +1,110 @@
+"""The safety envelope watched in flight, from telemetry: the least separation between any
+two airborne vehicles, and each one's margin to the fence (from the launch on) and to the
+altitude band (from the join-up on: a take-off starts below any ``alt_min``).
+
+Pure of I/O: the conductor feeds it the vehicles' latest states at each tick, writes what
+it returns to the log (``/safety``) and stops the flight on a breach.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import numpy as np
+
+from mission.safety import breach_words
+from planner.safety import Envelope, Margin, edge_names, margins
+
+AIRBORNE_AGL = 10.0  # m: a vehicle this high above its home is flying (separation counts)
+SAMPLE_EVERY = 1.0  # mission s between two /safety samples
+
+
+@dataclass
+class Least:
+    """The least of a figure over the flight so far: ``value`` m, who, when."""
+
+    value: float = float("inf")
+    who: str = ""
+    t: float = 0.0
+
+    def take(self, value: float, who: str, t: float) -> None:
+        if value < self.value:
+            self.value, self.who, self.t = value, who, t
+
+
+class SafetyWatch:
+    """``watch(t, ids, pos, agl, banded)`` at each tick: the latest states' separation
+    and margins; a breach line (the flight stops) or None."""
+
+    def __init__(self, env: Envelope) -> None:
+        self.env = env
+        self.separation = Least()
+        self.margin = Least()
+        self.latest: dict | None = None  # the last sample: for the status line and log
+        self._next_sample = -float("inf")
+        self.breach: str | None = None
+
+    @property
+    def active(self) -> bool:
+        return self.env.active
+
+    def watch(self, t: float, ids: list[str], pos: np.ndarray, agl: np.ndarray,
+              banded: bool) -> str | None:
+        """``pos`` (N, 3) ENU m of the vehicles ``ids`` with a position, ``agl`` (N,) m
+        above their homes; ``banded``: whether the altitude band applies yet."""
+        if not self.active or len(ids) == 0 or self.breach is not None:
+            return self.breach
+        sample: dict = {"t": t}
+        env = self.env
+        flying = np.nonzero(agl >= AIRBORNE_AGL)[0]
+        if len(flying) >= 2:
+            p = pos[flying]
+            d = np.linalg.norm(p[:, None] - p[None], axis=-1)
+            d[np.diag_indices(len(p))] = np.inf
+            a, b = np.unravel_index(np.argmin(d), d.shape)
+            dist, pair = float(d[a, b]), (ids[flying[a]], ids[flying[b]])
+            self.separation.take(dist, f"{pair[0]} and {pair[1]}", t)
+            sample.update(least_separation=dist, pair=list(pair))
+            if dist < env.separation_min:
+                self.breach = (f"{pair[0]} and {pair[1]} {dist:.1f} m apart "
+                               f"(separation_min {env.separation_min:g} m) at t={t:.1f} s")
+        bounded = env if banded else dataclasses.replace(env, alt_min=None, alt_max=None)
+        if bounded.fenced or bounded.banded:
+            m, what = margins(bounded, pos)
+            k = int(np.argmin(m))
+            edge = edge_names(bounded)[what[k]]
+            self.margin.take(float(m[k]), f"{ids[k]} to {edge}", t)
+            sample.update(least_margin=float(m[k]), vehicle=ids[k], edge=edge)
+            if m[k] < 0.0 and self.breach is None:
+                words = breach_words(env, Margin(float(m[k]), k, t, edge))
+                self.breach = f"{ids[k]} {words} at t={t:.1f} s"
+        self.latest = sample
+        return self.breach
+
+    def sample_due(self, t: float) -> dict | None:
+        """The latest sample, once every ``SAMPLE_EVERY`` mission s (for the log)."""
+        if self.latest is None or t < self._next_sample:
+            return None
+        self._next_sample = t + SAMPLE_EVERY
+        return self.latest
+
+    def status(self) -> str:
+        """The status line's part: the least separation now."""
+        s = self.latest
+        if s is None or "least_separation" not in s:
+            return ""
+        return f" sep {s['least_separation']:.0f}m"
+
+    def lines(self, planned: list[str]) -> list[str]:
+        """The summary's lines: planned (from the plan) and flown."""
+        out = [f"  planned {line}" for line in planned]
+        if self.separation.value < float("inf"):
+            sep = self.separation
+            out.append(f"  flown separation: least {sep.value:.1f} m, {sep.who} at "
+                       f"t={sep.t:.1f} s")
+        if self.margin.value < float("inf"):
+            mar = self.margin
+            out.append(f"  flown fence and altitude band: least margin {mar.value:.1f} m, "
+                       f"{mar.who} at t={mar.t:.1f} s")
+        return out

@@ -1,0 +1,83 @@
+"""The mission's safety envelope checked on its plan: the least separation between any two
+UAVs, and the least margin to the fence and the altitude band, each with who and when, as
+`phantom check` and `plan` report them, and the one line that refuses a plan breaking one.
+
+The run is checked on the plan's samples (every UAV's reference). The phases before the
+gates of a ground start (take-off, climb-out, join-up) are planned in flight, from where
+the vehicles are; the conductor watches them live (:mod:`mission.flight.safety`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from mission.model import Mission
+from planner.plan import ALT, Plan
+from planner.safety import Closest, Envelope, Margin, closest_pair, least_margin
+
+
+@dataclass(frozen=True)
+class Planned:
+    """What the plan does with the envelope: the least separation and margin (None: not
+    bounded, or fewer than two UAVs), with the UAV ids they name."""
+
+    env: Envelope
+    ids: tuple[str, ...]
+    closest: Closest | None
+    margin: Margin | None
+    phase: str = "run"
+
+    def lines(self) -> list[str]:
+        out = []
+        c = self.closest
+        if c is not None:
+            a, b = self.ids[c.pair[0]], self.ids[c.pair[1]]
+            bound = (f" (separation_min {self.env.separation_min:g} m)"
+                     if self.env.separation_min > 0 else " (no separation_min)")
+            out.append(f"separation: least {c.distance:.1f} m, {a} and {b} at "
+                       f"t={c.t:.1f} s ({self.phase}){bound}")
+        m = self.margin
+        if m is not None:
+            out.append(f"fence and altitude band: least margin {m.margin:.1f} m, "
+                       f"{self.ids[m.index]} to {m.edge} at t={m.t:.1f} s ({self.phase})")
+        return out
+
+    def breach(self) -> str | None:
+        """The one line that refuses the plan, or None."""
+        c, env = self.closest, self.env
+        if c is not None and c.distance < env.separation_min:
+            return (f"{self.ids[c.pair[0]]} and {self.ids[c.pair[1]]} {c.distance:.1f} m "
+                    f"apart (separation_min {env.separation_min:g} m) at t={c.t:.1f} s "
+                    f"({self.phase})")
+        m = self.margin
+        if m is not None and m.margin < 0.0:
+            return f"{self.ids[m.index]} {breach_words(env, m)} at t={m.t:.1f} s ({self.phase})"
+        return None
+
+
+def breach_words(env: Envelope, m: Margin) -> str:
+    """``U1 ...``'s rest: how far out, of what."""
+    if m.edge == "alt_min":
+        return f"{-m.margin:.1f} m below alt_min ({env.alt_min:g} m)"
+    if m.edge == "alt_max":
+        return f"{-m.margin:.1f} m above alt_max ({env.alt_max:g} m)"
+    if m.edge.startswith("fence"):
+        return f"{-m.margin:.1f} m outside the fence ({m.edge})"
+    return f"{-m.margin:.1f} m inside {m.edge.replace('exclusion', 'exclusion area')}"
+
+
+def positions(plan: Plan) -> tuple[np.ndarray, np.ndarray]:
+    """Every sample time (S,) and each UAV's planned position there (S, N, 3)."""
+    t, _, uavs = plan.samples()
+    return t, np.stack([uavs[..., 0], uavs[..., 1], uavs[..., ALT]], axis=-1)
+
+
+def planned(m: Mission, plan: Plan) -> Planned:
+    """The envelope over the plan's run."""
+    ids = tuple(u.id for u in m.uavs)
+    if not plan.horizons:
+        return Planned(m.safety, ids, None, None)
+    t, pos = positions(plan)
+    return Planned(m.safety, ids, closest_pair(t, pos), least_margin(m.safety, t, pos))

@@ -1,0 +1,191 @@
+"""The safety envelope: its geometry against brute force and closed forms, the mission keys
+(each range-checked, one line naming the key), and the planned check in `phantom check`
+and `plan`."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from mission.errors import MissionError
+from mission.loader import parse
+from mission.scenarios import text as scenario_text
+from planner.safety import Envelope, closest_pair, edge_names, least_margin, margins
+from tests.conftest import run_cli
+
+SQUARE = ((0.0, 0.0), (100.0, 0.0), (100.0, 100.0), (0.0, 100.0))
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.integers(0, 2**31 - 1), st.integers(2, 7), st.integers(1, 30))
+def test_the_closest_pair_is_the_brute_force_one(seed, n, s):
+    rng = np.random.default_rng(seed)
+    pos = rng.uniform(-1000, 1000, (s, n, 3))
+    t = np.arange(s) * 0.5
+    got = closest_pair(t, pos)
+    best = min((float(np.linalg.norm(pos[k, a] - pos[k, b])), (a, b), float(t[k]))
+               for k in range(s) for a in range(n) for b in range(a + 1, n))
+    assert got is not None
+    assert got.distance == pytest.approx(best[0], abs=1e-9)
+    assert got.pair == best[1] and got.t == best[2]
+
+
+def test_fence_margins_are_signed_distances_to_the_nearest_edge():
+    env = Envelope(inclusion=SQUARE, circles=((50.0, 50.0, 10.0),), alt_min=0.0,
+                   alt_max=1000.0)
+    pts = np.array([[50.0, 15.0, 500.0],   # inside: 25 m from the circle, 15 from edge 1
+                    [50.0, -5.0, 500.0],   # outside the square by 5
+                    [52.0, 50.0, 500.0],   # inside the circle by 8
+                    [90.0, 90.0, 995.0]])  # 5 m under alt_max
+    m, what = margins(env, pts)
+    np.testing.assert_allclose(m, [15.0, -5.0, -8.0, 5.0])
+    names = edge_names(env)
+    assert [names[k] for k in what] == ["fence edge 1", "fence edge 1", "circle 1", "alt_max"]
+    t = np.array([0.0, 1.0])
+    worst = least_margin(env, t, pts.reshape(2, 2, 3))
+    assert worst is not None
+    assert (worst.margin, worst.index, worst.t, worst.edge) == (-8.0, 0, 1.0, "circle 1")
+
+
+def test_the_inclusion_test_matches_the_exact_square():
+    rng = np.random.default_rng(1)
+    pts = np.c_[rng.uniform(-50, 150, (500, 2)), np.zeros(500)]
+    m, _ = margins(Envelope(inclusion=SQUARE), pts)
+    inside = (pts[:, 0] > 0) & (pts[:, 0] < 100) & (pts[:, 1] > 0) & (pts[:, 1] < 100)
+    assert np.array_equal(m > 0, inside)
+    d_in = np.minimum.reduce([pts[:, 0], 100 - pts[:, 0], pts[:, 1], 100 - pts[:, 1]])
+    np.testing.assert_allclose(m[inside], d_in[inside], atol=1e-9)
+
+
+def mission(extra: str) -> str:
+    return scenario_text("paper") + "\n" + extra
+
+
+@pytest.mark.parametrize("extra, key, words", [
+    ("[safety]\nseparation_min = -1", "safety.separation_min", "in [0, 10000] m"),
+    ("[safety]\nalt_min = 100\nalt_max = 50", "safety.alt_max", "must exceed alt_min"),
+    ("[safety]\nsep = 3", "safety.sep", "unknown key"),
+    ("[safety.fence]\npoints = [[0, 0], [1, 1]]", "safety.fence.points", "3 to 1000"),
+    ("[safety.fence]\npoints = [[0, 0], [1, 1], [2, 2]]", "safety.fence.points",
+     "encloses no area"),
+    ("[safety.fence]\npoints = [[0, 0], [1, 0], [0, 'a']]", "safety.fence.points[2]",
+     "pair of numbers"),
+    ("[safety.fence]\nlatlon = [[0, 0], [91, 0], [0, 1]]", "safety.fence.latlon[1]",
+     "[lat, lon] in degrees"),
+    ("[safety.fence]\n[[safety.fence.exclude]]\nx = 0\ny = 0\nradius = 0",
+     "safety.fence.exclude[0].radius", "in (0, 1000000] m"),
+    ("[safety.fence]\n", "safety.fence.points", "missing"),
+])
+def test_bad_safety_keys_are_named(extra, key, words):
+    with pytest.raises(MissionError) as err:
+        parse(mission(extra), "m.toml")
+    assert err.value.key == key and words in str(err.value)
+
+
+def test_a_fence_in_lat_lon_is_the_same_fence_in_metres():
+    m = parse(mission("[safety.fence]\nlatlon = [[47.39, 8.54], [47.41, 8.54], "
+                      "[47.41, 8.56]]"), "m.toml")
+    poly = np.array(m.safety.inclusion)
+    assert poly.shape == (3, 2)
+    # 0.02 degrees of latitude is 2.2 km
+    assert math.isclose(poly[1, 1] - poly[0, 1], 2224.0, rel_tol=0.01)
+    recorded = json.loads(json.dumps(m.to_dict()))["safety"]  # as /mission holds it
+    assert recorded["inclusion"][0] == pytest.approx(list(poly[0]))
+
+
+SAFE = """
+[safety]
+separation_min = {sep}
+alt_min = 100.0
+alt_max = 8000.0
+
+[safety.fence]
+points = [[-50000, -50000], [60000, -50000], [60000, 60000], [-50000, 60000]]
+"""
+
+
+def test_check_reports_the_least_separation_and_margin(tmp_path):
+    path = tmp_path / "m.toml"
+    path.write_text(mission(SAFE.format(sep=50.0)))
+    res = run_cli("check", str(path))
+    assert res.code == 0, res.err
+    line = next(x for x in res.out.splitlines() if x.startswith("separation:"))
+    assert "least" in line and "(separation_min 50 m)" in line
+    assert any(x.startswith("fence and altitude band: least margin") for x in res.out.splitlines())
+
+
+def test_a_plan_closer_than_separation_min_is_refused_in_one_line(tmp_path):
+    path = tmp_path / "m.toml"
+    path.write_text(mission(SAFE.format(sep=9000.0)))
+    for cmd in (("check", str(path)), ("plan", str(path), "--out", str(tmp_path / "p.mcap"))):
+        res = run_cli(*cmd)
+        assert res.code == 2, res.out
+        lines = res.err.strip().splitlines()
+        assert len(lines) == 1 and "Traceback" not in res.err
+        assert "apart (separation_min 9000 m) at t=" in lines[0] and "(run)" in lines[0]
+    assert not (tmp_path / "p.mcap").exists()
+
+
+def test_a_plan_out_of_the_fence_is_refused_naming_the_uav_and_the_edge(tmp_path):
+    path = tmp_path / "m.toml"
+    path.write_text(mission("[safety.fence]\npoints = [[-50000, -50000], [60000, -50000], "
+                            "[60000, 9000], [-50000, 9000]]\n"))
+    res = run_cli("check", str(path))
+    assert res.code == 2
+    assert "outside the fence" in res.err and "fence edge" in res.err and "at t=" in res.err
+
+
+def flight(tmp_path, extra: str, *sim_args: str):
+    from tests.flightkit import lockstep_flight
+
+    path = tmp_path / "m.toml"
+    path.write_text(mission(extra))
+    out = tmp_path / "f.mcap"
+    res, _ = lockstep_flight("--speedup", "10", "--out", str(out), mission=str(path),
+                             sim_args=("--speedup", "10", *sim_args))
+    return res, out
+
+
+def test_two_vehicles_steered_together_stop_the_flight_in_one_line(tmp_path):
+    """U4 diverted (by the simulator) onto U1's path: the planned least separation is
+    5 km, flown it falls below 2 km; the flight stops, every vehicle in recovery."""
+    from tests.flightkit import topics
+
+    res, out = flight(tmp_path, SAFE.format(sep=2000.0), "--divert", "U4@5:12618,8730")
+    assert res.returncode == 2, res.stdout + res.stderr
+    err = res.stderr.strip().splitlines()
+    assert len(err) == 1 and "Traceback" not in res.stderr
+    assert err[0].startswith("phantom: error: safety: U1 and U4 ")
+    assert "apart (separation_min 2000 m) at t=" in err[0]
+    said = [m["message"] for _, m in topics(out)["/log"]]
+    assert "recovery: U1, U2, U3, U4 in LOITER" in said
+    assert "planned separation: least 5068.5 m, U1 and U4" in res.stdout
+    flown = float(res.stdout.split("flown separation: least ")[1].split(" m")[0])
+    assert 1900.0 < flown < 2000.0  # caught within a tick of the crossing (10 Hz, ~100 m/s)
+    events = topics(out)["/safety"]
+    breach = [m for _, m in events if m["event"] == "breach"]
+    assert len(breach) == 1 and breach[0]["pair"] == ["U1", "U4"]
+    samples = [m for _, m in events if m["event"] == "sample"]
+    assert len(samples) >= 20  # once a mission second
+    assert all(m["least_separation"] >= 2000.0 for m in samples)
+
+
+def test_a_vehicle_flown_out_of_the_fence_stops_the_flight(tmp_path):
+    """The fence's south edge 400 m under U2's start; U2 diverted south at t=3 s."""
+    fence = ("[safety.fence]\npoints = [[-20000, 1980], [70000, 1980], [70000, 60000], "
+             "[-20000, 60000]]\n")
+    res, _ = flight(tmp_path, fence, "--divert", "U2@3:15960,-5000")
+    assert res.returncode == 2, res.stdout + res.stderr
+    err = res.stderr.strip().splitlines()
+    assert len(err) == 1 and "Traceback" not in res.stderr
+    assert err[0].startswith("phantom: error: safety: U2 ")
+    assert "m outside the fence (fence edge 1) at t=" in err[0]
+    out_by = float(err[0].split("safety: U2 ")[1].split(" m")[0])
+    assert 0.0 < out_by < 20.0
+    assert "planned fence and altitude band: least margin 400.0 m, U2 to fence edge 1" \
+        in res.stdout
