@@ -167,8 +167,7 @@ class Flight:
         pos = np.array([(s.state.x, s.state.y, s.state.alt) for s in live])
         air = self.m.launch.start == "air"
         agl = np.array([np.inf if air or s.rel_alt is None else s.rel_alt for s in live])
-        breach = self.safety.watch(t, [s.id for s in live], pos, agl,
-                                   banded=self.phase in ("join-up", "run"))
+        breach = self.safety.watch(t, self.phase, [s.id for s in live], pos, agl)
         if self.flight_writer is not None:
             if breach is not None and had is None:
                 self.flight_writer.safety(t, "breach", self.safety.latest or {}, breach)
@@ -387,7 +386,7 @@ class Flight:
                 bridge.stream(self.reference, lambda t: t >= 0.0 or any(
                     s.lost for s in bridge.sessions) or self.safety.breach is not None, tick)
                 if self.safety.breach is not None:
-                    raise BridgeError(f"safety: {self.safety.breach} (join-up)")
+                    raise BridgeError(f"safety: {self.safety.breach}")
                 if any(s.lost for s in bridge.sessions):
                     lost = next(s for s in bridge.sessions if s.lost)
                     raise BridgeError("lost during the join-up", lost.id, lost.url)

@@ -20,6 +20,12 @@ AIRBORNE_AGL = 10.0  # m: a vehicle this high above its home is flying (separati
 SAMPLE_EVERY = 1.0  # mission s between two /safety samples
 
 
+def when(t: float, phase: str) -> str:
+    """``at t=12.3 s (run)``; before the join-up the mission clock is not running yet:
+    ``during the launch``."""
+    return f"during the {phase}" if t < -1e5 else f"at t={t:.1f} s ({phase})"
+
+
 @dataclass
 class Least:
     """The least of a figure over the flight so far: ``value`` m, who, when."""
@@ -27,14 +33,15 @@ class Least:
     value: float = float("inf")
     who: str = ""
     t: float = 0.0
+    phase: str = ""
 
-    def take(self, value: float, who: str, t: float) -> None:
+    def take(self, value: float, who: str, t: float, phase: str) -> None:
         if value < self.value:
-            self.value, self.who, self.t = value, who, t
+            self.value, self.who, self.t, self.phase = value, who, t, phase
 
 
 class SafetyWatch:
-    """``watch(t, ids, pos, agl, banded)`` at each tick: the latest states' separation
+    """``watch(t, phase, ids, pos, agl)`` at each tick: the latest states' separation
     and margins; a breach line (the flight stops) or None."""
 
     def __init__(self, env: Envelope) -> None:
@@ -49,10 +56,11 @@ class SafetyWatch:
     def active(self) -> bool:
         return self.env.active
 
-    def watch(self, t: float, ids: list[str], pos: np.ndarray, agl: np.ndarray,
-              banded: bool) -> str | None:
+    def watch(self, t: float, phase: str, ids: list[str], pos: np.ndarray,
+              agl: np.ndarray) -> str | None:
         """``pos`` (N, 3) ENU m of the vehicles ``ids`` with a position, ``agl`` (N,) m
-        above their homes; ``banded``: whether the altitude band applies yet."""
+        above their homes, in flight ``phase`` (the altitude band applies from the
+        join-up on)."""
         if not self.active or len(ids) == 0 or self.breach is not None:
             return self.breach
         sample: dict = {"t": t}
@@ -64,21 +72,22 @@ class SafetyWatch:
             d[np.diag_indices(len(p))] = np.inf
             a, b = np.unravel_index(np.argmin(d), d.shape)
             dist, pair = float(d[a, b]), (ids[flying[a]], ids[flying[b]])
-            self.separation.take(dist, f"{pair[0]} and {pair[1]}", t)
+            self.separation.take(dist, f"{pair[0]} and {pair[1]}", t, phase)
             sample.update(least_separation=dist, pair=list(pair))
             if dist < env.separation_min:
                 self.breach = (f"{pair[0]} and {pair[1]} {dist:.1f} m apart "
-                               f"(separation_min {env.separation_min:g} m) at t={t:.1f} s")
+                               f"(separation_min {env.separation_min:g} m) {when(t, phase)}")
+        banded = phase in ("join-up", "run")
         bounded = env if banded else dataclasses.replace(env, alt_min=None, alt_max=None)
         if bounded.fenced or bounded.banded:
             m, what = margins(bounded, pos)
             k = int(np.argmin(m))
             edge = edge_names(bounded)[what[k]]
-            self.margin.take(float(m[k]), f"{ids[k]} to {edge}", t)
+            self.margin.take(float(m[k]), f"{ids[k]} to {edge}", t, phase)
             sample.update(least_margin=float(m[k]), vehicle=ids[k], edge=edge)
             if m[k] < 0.0 and self.breach is None:
                 words = breach_words(env, Margin(float(m[k]), k, t, edge))
-                self.breach = f"{ids[k]} {words} at t={t:.1f} s"
+                self.breach = f"{ids[k]} {words} {when(t, phase)}"
         self.latest = sample
         return self.breach
 
@@ -101,10 +110,10 @@ class SafetyWatch:
         out = [f"  planned {line}" for line in planned]
         if self.separation.value < float("inf"):
             sep = self.separation
-            out.append(f"  flown separation: least {sep.value:.1f} m, {sep.who} at "
-                       f"t={sep.t:.1f} s")
+            out.append(f"  flown separation: least {sep.value:.1f} m, {sep.who} "
+                       f"{when(sep.t, sep.phase)}")
         if self.margin.value < float("inf"):
             mar = self.margin
             out.append(f"  flown fence and altitude band: least margin {mar.value:.1f} m, "
-                       f"{mar.who} at t={mar.t:.1f} s")
+                       f"{mar.who} {when(mar.t, mar.phase)}")
         return out
