@@ -24,13 +24,18 @@ KEPT = frozenset((mavlink.MAVLINK_MSG_ID_HEARTBEAT, mavlink.MAVLINK_MSG_ID_STATU
                   mavlink.MAVLINK_MSG_ID_COMMAND_ACK, mavlink.MAVLINK_MSG_ID_PARAM_VALUE,
                   mavlink.MAVLINK_MSG_ID_TIMESYNC, mavlink.MAVLINK_MSG_ID_WIND,
                   mavlink.MAVLINK_MSG_ID_WIND_COV, mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
-                  mavlink.MAVLINK_MSG_ID_HOME_POSITION))
+                  mavlink.MAVLINK_MSG_ID_HOME_POSITION, mavlink.MAVLINK_MSG_ID_MISSION_ACK,
+                  mavlink.MAVLINK_MSG_ID_MISSION_REQUEST_INT,
+                  mavlink.MAVLINK_MSG_ID_MISSION_REQUEST))
 QUIET_LISTEN = 0.5  # wall s of listening for the streams to turn off
 MODE_HEARD = 2.5  # mission s: heartbeats (1 Hz) that must show a mode before it is asked again
 MIN_LOST_WALL = 0.3  # wall s: the least wait for anything (a scheduling hiccup is not loss)
 COMMAND_TIMEOUT = 5.0  # wall s for every vehicle to accept a command ...
 RETRY_FIRST, RETRY_MAX = 0.25, 0.5  # ... resent after these waits (wall s), growing 1.5x:
 # 11 tries in the 5 s, so a link losing 20 % each way fails one in 10^5 commands
+UPLOAD_TIMEOUT = 15.0  # wall s for every vehicle to take a whole mission-protocol upload
+# one mission item: (frame, command, param1-4, x, y, z) as MISSION_ITEM_INT carries it
+Item = tuple[int, int, float, float, float, float, int, int, float]
 
 
 class AcknowledgedCommands:
@@ -121,27 +126,72 @@ class AcknowledgedCommands:
             if on_tick is not None:
                 on_tick()
 
-    def set_param(self, name: str, value: float, timeout: float = COMMAND_TIMEOUT) -> None:
-        """PARAM_SET on every vehicle, each confirmed by its PARAM_VALUE echo."""
+    def set_param(self, name: str, value: float | Callable[[VehicleSession], float],
+                  timeout: float = COMMAND_TIMEOUT) -> None:
+        """PARAM_SET on every vehicle (``value``, or ``value(s)`` for each its own), each
+        confirmed by its PARAM_VALUE echo."""
         for s in self.sessions:
             s.params.pop(name, None)
+        want = {s.id: float(value(s) if callable(value) else value) for s in self.sessions}
         pid = name.encode()
         sent_wall = -math.inf
         deadline = self.clock.wall() + timeout
         while True:
-            pending = [s for s in self.sessions
-                       if s.params.get(name) is None or abs(s.params[name] - value) > 1e-3]
+            pending = [s for s in self.sessions if s.params.get(name) is None
+                       or abs(s.params[name] - want[s.id]) > 1e-3 * max(1.0, abs(want[s.id]))]
             if not pending:
                 return
             if self.clock.wall() > deadline:
                 s = pending[0]
-                raise CommandRejected(f"parameter {name} = {value:g} not confirmed within "
-                                      f"{timeout:g} s", s.id, s.url)
+                raise CommandRejected(f"parameter {name} = {want[s.id]:g} not confirmed "
+                                      f"within {timeout:g} s", s.id, s.url)
             if self.clock.wall() - sent_wall > RETRY_MAX / 2:
                 sent_wall = self.clock.wall()
                 for s in pending:
                     s.send(mavlink.MAVLink_param_set_message(
-                        s.target, 1, pid, value, mavlink.MAV_PARAM_TYPE_REAL32))
+                        s.target, 1, pid, want[s.id], mavlink.MAV_PARAM_TYPE_REAL32))
+            self.poll(0.02)
+            self.heartbeat()
+
+    def upload(self, kind: int, items_of: Callable[[VehicleSession], list[Item]], what: str,
+               timeout: float = UPLOAD_TIMEOUT) -> None:
+        """The mission protocol's upload to every vehicle at once (``kind`` a
+        MAV_MISSION_TYPE): MISSION_COUNT, each item as the vehicle asks for it
+        (MISSION_REQUEST_INT, or the older MISSION_REQUEST), until its MISSION_ACK. The
+        count is sent again while a vehicle asks for nothing (a lost count or request)."""
+        items = {s.id: items_of(s) for s in self.sessions}
+        pending = {s.id: s for s in self.sessions}
+        heard = {s.id: -math.inf for s in self.sessions}
+        for s in self.sessions:
+            s.mission_inbox.clear()
+        deadline = self.clock.wall() + timeout
+        while pending:
+            wall = self.clock.wall()
+            for vid, s in list(pending.items()):
+                for m in s.mission_inbox:
+                    if getattr(m, "mission_type", 0) != kind:
+                        continue
+                    heard[vid] = wall
+                    if m.get_type() == "MISSION_ACK":
+                        if m.type != mavlink.MAV_MISSION_ACCEPTED:
+                            raise CommandRejected(f"{what} refused (MAV_MISSION_RESULT "
+                                                  f"{m.type})", s.id, s.url)
+                        del pending[vid]
+                        break
+                    if 0 <= m.seq < len(items[vid]):
+                        frame, cmd, p1, p2, p3, p4, x, y, z = items[vid][m.seq]
+                        s.send(mavlink.MAVLink_mission_item_int_message(
+                            s.target, 1, m.seq, frame, cmd, 0, 1, p1, p2, p3, p4, x, y, z,
+                            kind))
+                s.mission_inbox.clear()
+                if vid in pending and wall - heard[vid] > RETRY_MAX:
+                    heard[vid] = wall
+                    s.send(mavlink.MAVLink_mission_count_message(
+                        s.target, 1, len(items[vid]), kind))
+            if pending and wall > deadline:
+                s = next(iter(pending.values()))
+                raise CommandRejected(f"{what} not acknowledged within {timeout:g} s", s.id,
+                                      s.url)
             self.poll(0.02)
             self.heartbeat()
 

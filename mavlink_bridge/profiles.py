@@ -57,6 +57,28 @@ def px4_custom(main: int, sub: int) -> int:
 
 
 @dataclass(frozen=True)
+class FenceParams:
+    """An autopilot's own fence: the parameters that enable it (``enable``, 1) and select
+    its kinds (``kinds``: ArduPilot's FENCE_TYPE bits, ``FENCE_*`` below), its action on a
+    breach (name, value: RTL), and its altitude band in metres above home (None: the
+    autopilot has no such bound)."""
+
+    enable: str | None
+    kinds: str | None
+    action: tuple[str, float]
+    alt_max: str | None
+    alt_min: str | None
+
+
+FENCE_ALT_MAX, FENCE_POLYGON, FENCE_ALT_MIN = 1, 4, 8  # FENCE_TYPE bits (2: home circle)
+# ArduPlane: FENCE_ACTION 1 is RTL; PX4: GF_ACTION 3 is Return, its altitude bound the
+# greatest height above home (GF_MAX_VER_DIST; it has no floor)
+ARDUPILOT_FENCE = FenceParams("FENCE_ENABLE", "FENCE_TYPE", ("FENCE_ACTION", 1.0),
+                              "FENCE_ALT_MAX", "FENCE_ALT_MIN")
+PX4_FENCE = FenceParams(None, None, ("GF_ACTION", 3.0), "GF_MAX_VER_DIST", None)
+
+
+@dataclass(frozen=True)
 class Profile:
     """What one autopilot family needs from the bridge.
 
@@ -90,6 +112,7 @@ class Profile:
     # a path follower (PX4's NPFG): sent the reference where the vehicle is, not where it
     # should be (the along-track loop makes up the difference)
     follows_paths: bool = False
+    fence: FenceParams = ARDUPILOT_FENCE  # how the autopilot's own fence is set up
 
     @property
     def steers(self) -> bool:
@@ -125,7 +148,7 @@ PX4 = Profile("px4", PX4_MODES, {k: px4_custom(*v) for k, v in PX4_MODES.items()
               mavlink.MAV_AUTOPILOT_PX4, "px4", shown={"GUIDED": "OFFBOARD"},
               prime_setpoints=True, takeoff_command=True, takeoff_param=None,
               speed_param="FW_AIRSPD_TRIM", quiet_streams=True, own_clock=True,
-              follows_paths=True)
+              follows_paths=True, fence=PX4_FENCE)
 ARDUPILOT = Profile("ardupilot", _ARDU_MODES, dict(ARDUPLANE_MODES), None,
                     (mavlink.MAVLINK_MSG_ID_WIND, 1.0), mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA,
                     heading_gain_param="GUIDED_P", start_lead=0.0, own_clock=True)

@@ -52,6 +52,7 @@ MessageTap = Callable[["VehicleSession", str, Message], None]  # direction, the 
 
 
 _BEFORE_LOCK = frozenset(("HEARTBEAT", "COMMAND_ACK"))  # taken from every candidate
+_MISSION_PROTOCOL = frozenset(("MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"))
 
 
 class VehicleSession:
@@ -84,6 +85,7 @@ class VehicleSession:
         self.prearm_ok: bool | None = None  # SYS_STATUS pre-arm bit; None: not reported
         self.last_text: str | None = None  # the latest STATUSTEXT of severity <= WARNING
         self.params: dict[str, float] = {}  # PARAM_VALUE answers
+        self.mission_inbox: list[Message] = []  # the mission protocol's requests and acks
         self.refusals: dict[tuple[int, int], int] = {}  # (command, result) -> count
         self.tolerated: set[int] = set()  # commands sent best effort: a refusal is no news
         self.wind: tuple[float, float] | None = None  # estimated wind (m/s east, north)
@@ -251,6 +253,8 @@ class VehicleSession:
             self.params[pid] = float(msg.param_value)
         elif name == "ATTITUDE":
             self.yaw_rate = -msg.yawspeed  # NED yaw rate to ENU turn rate
+        elif name in _MISSION_PROTOCOL:
+            self.mission_inbox.append(msg)
         elif name == "TIMESYNC":
             self.clock.timesync_answered(msg.tc1, msg.ts1, t, wall)
         elif name == "COMMAND_ACK":

@@ -21,6 +21,7 @@ from mavlink_bridge.errors import BridgeError
 from mavlink_bridge.session import VehicleState
 from mavlink_bridge.setpoints import Setpoint
 from mission.model import Mission
+from mission.safety import give_fence
 from mission.vehicles import Gate, gates
 from planner import joinup
 
@@ -72,6 +73,7 @@ class GroundStart:
             b.set_param(b.profile.takeoff_param, launch.takeoff_alt)
         if b.profile.heading_gain_param is not None:  # for the outer loop (GUIDED_P)
             b.request_param(b.profile.heading_gain_param)
+        give_fence(b, self.m, self.say)  # before arming: the autopilots' own fences
 
     def launch(self) -> None:
         """TAKEOFF mode and arm (ArduPlane), or arm and NAV_TAKEOFF (PX4); the arm is

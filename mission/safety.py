@@ -1,6 +1,9 @@
-"""The mission's safety envelope checked on its plan: the least separation between any two
-UAVs, and the least margin to the fence and the altitude band, each with who and when, as
-`phantom check` and `plan` report them, and the one line that refuses a plan breaking one.
+"""The mission's safety envelope checked on its plan, and given to the autopilots.
+
+The least separation between any two UAVs, and the least margin to the fence and the
+altitude band, each with who and when, as `phantom check` and `plan` report them; the one
+line that refuses a plan breaking one; and the fence and band uploaded to every autopilot
+(:func:`give_fence`).
 
 The run is checked on the plan's samples (every UAV's reference). The phases before the
 gates of a ground start (take-off, climb-out, join-up) are planned in flight, from where
@@ -9,11 +12,15 @@ the vehicles are; the conductor watches them live (:mod:`mission.flight.safety`)
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
+from mavlink_bridge import fence
+from mavlink_bridge.bridge import Bridge
 from mission.model import Mission
+from planner.geodesy import Geodetic
 from planner.plan import ALT, Plan
 from planner.safety import Closest, Envelope, Margin, closest_pair, least_margin
 
@@ -81,3 +88,16 @@ def planned(m: Mission, plan: Plan) -> Planned:
         return Planned(m.safety, ids, None, None)
     t, pos = positions(plan)
     return Planned(m.safety, ids, closest_pair(t, pos), least_margin(m.safety, t, pos))
+
+
+def give_fence(bridge: Bridge, m: Mission, say: Callable[[str], None]) -> None:
+    """The envelope to every autopilot, before arming (or, in the air, before the
+    setpoints) (:func:`mavlink_bridge.fence.give`). A ground start's floor is left to the
+    conductor: an autopilot on its runway is below it."""
+    env = m.safety
+    if not (env.fenced or env.banded):
+        return
+    geo = Geodetic(m.origin.lat, m.origin.lon, m.origin.alt)
+    said = fence.give(bridge, env, geo, floor=m.launch.start == "air")
+    say(f"safety: fence given to every autopilot ({', '.join(said)}), breach action "
+        f"{bridge.profile.fence.action[0]} {bridge.profile.fence.action[1]:g}")

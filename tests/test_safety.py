@@ -179,7 +179,9 @@ def test_a_vehicle_flown_out_of_the_fence_stops_the_flight(tmp_path):
     """The fence's south edge 400 m under U2's start; U2 diverted south at t=3 s."""
     fence = ("[safety.fence]\npoints = [[-20000, 1980], [70000, 1980], [70000, 60000], "
              "[-20000, 60000]]\n")
-    res, _ = flight(tmp_path, fence, "--divert", "U2@3:15960,-5000")
+    from tests.flightkit import topics
+
+    res, out = flight(tmp_path, fence, "--divert", "U2@3:15960,-5000")
     assert res.returncode == 2, res.stdout + res.stderr
     err = res.stderr.strip().splitlines()
     assert len(err) == 1 and "Traceback" not in res.stderr
@@ -189,3 +191,9 @@ def test_a_vehicle_flown_out_of_the_fence_stops_the_flight(tmp_path):
     assert 0.0 < out_by < 20.0
     assert "planned fence and altitude band: least margin 400.0 m, U2 to fence edge 1" \
         in res.stdout
+    # the autopilots had the fence: U2's own took its action (RTL), and kept it
+    said = [(m["name"], m["message"]) for _, m in topics(out)["/log"]]
+    assert ("flight", "safety: fence given to every autopilot (4 fence points), breach "
+            "action FENCE_ACTION 1") in said
+    assert ("U2", "autopilot says: Polygon fence breached") in said
+    assert ("U2", "autopilot says: Mode change to LOITER denied, in fence recovery") in said

@@ -45,7 +45,7 @@ import math
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from mavlink_bridge.channel import Message
-from mavlink_bridge.sim import modes, services
+from mavlink_bridge.sim import fence, modes, services
 from mavlink_bridge.sim import vehicle as V
 from mavlink_bridge.sim.commands import answer
 from mavlink_bridge.sim.core import Core
@@ -124,6 +124,7 @@ class Autopilot(Core):
         if not self.armed or not self.started:
             cmd.mode[i] = V.HOLD
             return
+        fence.check(self, t, s, cmd)
         mode = cmd.mode[i]
         if self.landing and s.airborne[i] and s.alt[i] <= self.home[2] + 0.5:
             # touchdown: on the wheels, rolled out, disarmed a moment later

@@ -13,7 +13,7 @@ from collections.abc import Callable
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from mavlink_bridge.channel import Message
-from mavlink_bridge.sim import modes
+from mavlink_bridge.sim import fence, modes
 from mavlink_bridge.sim import vehicle as V
 from mavlink_bridge.sim.core import Core
 from mavlink_bridge.sim.flavours import ARDUPLANE_LOITER, ARM_WAITING, ON_REQUEST, PX4_LAND
@@ -117,6 +117,10 @@ def do_set_mode(ap: Core, m: Message, is_int: bool, t: float, s: V.FleetState,
         ap.text(*said)
     if custom is None:
         return result
+    refused = fence.refuses(ap, custom)
+    if refused is not None:
+        ap.text(mavlink.MAV_SEVERITY_NOTICE, refused)
+        return mavlink.MAV_RESULT_FAILED
     return _result(modes.set_mode(ap, custom, s, cmd))
 
 

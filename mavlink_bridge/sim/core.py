@@ -76,7 +76,12 @@ class Core:
                   "airspeed_min": airspeeds[0], "airspeed_cruise": airspeeds[1],
                   "airspeed_max": airspeeds[2], "bank_max": bank_max,
                   "sysid": float(sysid), "heading_p": 100.0 * V.GUIDED_P,
-                  "disarm_preflight": PX4_AUTO_DISARM}
+                  "disarm_preflight": PX4_AUTO_DISARM,
+                  # the fence: ArduPlane's defaults (off; polygons; RTL; 100 m, -10 m), PX4's
+                  "fence_enable": 0.0, "fence_type": 4.0,
+                  "fence_action": 2.0 if flavour.name == "px4" else 1.0,
+                  "fence_alt_max": 0.0 if flavour.name == "px4" else 100.0,
+                  "fence_alt_min": -10.0}
         self.names = flavour.params  # role -> this flavour's parameter name
         self.params = Params({name: values[role] for role, name in self.names.items()})
         self.missions = Missions()
@@ -108,6 +113,12 @@ class Core:
         self.boot_t = 0.0  # simulated time of the last (re)boot
         self.silent_until = 0.0  # a rebooting vehicle sends and hears nothing until then
         self.divert: tuple[float, float, float] | None = None  # fault: (from t, x, y)
+        # the fence (:mod:`.fence`): kinds breached now, when next checked, the uploaded
+        # items' shape (items, envelope), whether the floor was reached
+        self.fence_breached = 0
+        self.fence_next = 0.0
+        self.fence_shape: tuple | None = None
+        self.fence_floor_armed = False
 
     @property
     def flavour(self) -> str:

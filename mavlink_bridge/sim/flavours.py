@@ -52,6 +52,12 @@ PARAM_NAMES: dict[str, tuple[str | None, str | None]] = {
     "sysid": ("SYSID_THISMAV", "MAV_SYS_ID"),
     "heading_p": ("GUIDED_P", None),  # ArduPlane GUIDED heading hold, centideg per rad
     "disarm_preflight": (None, "COM_DISARM_PRFLT"),  # s armed on the ground, then disarm
+    # the autopilot's own fence (:mod:`.fence`)
+    "fence_enable": ("FENCE_ENABLE", None),
+    "fence_type": ("FENCE_TYPE", None),  # bits: 1 max altitude, 4 polygons, 8 min altitude
+    "fence_action": ("FENCE_ACTION", "GF_ACTION"),  # ArduPlane 1: RTL; PX4 2 hold, 3 RTL
+    "fence_alt_max": ("FENCE_ALT_MAX", "GF_MAX_VER_DIST"),  # m above home (PX4 0: none)
+    "fence_alt_min": ("FENCE_ALT_MIN", None),
 }
 
 DEFAULT_INTERVALS = {  # seconds of simulated time

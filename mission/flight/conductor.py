@@ -37,6 +37,7 @@ from mission.flight.safety import SafetyWatch
 from mission.flight.wind import WindLoop
 from mission.model import Mission
 from mission.phases import GroundStart
+from mission.safety import give_fence
 from mission.vehicles import BASE_PORT, sysid, vehicle_url
 from planner.geodesy import Geodetic
 from planner.plan import Plan
@@ -396,6 +397,7 @@ class Flight:
             else:
                 bridge.request_telemetry()
                 self._check_start_states(bridge)
+                give_fence(bridge, self.m, self.say)
                 bridge.engage(self.reference)
                 bridge.measure_delay()
                 started = True
