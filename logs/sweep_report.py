@@ -55,6 +55,21 @@ def render(rows: list[dict], out: Path, title: str) -> list[Path]:
         fig.colorbar(im, ax=ax, label="feasible fraction")
         ax.set(xlabel=a[5:], ylabel=b[5:], title=f"Feasible: {a[5:]} x {b[5:]}")
         figures.append(_save(fig, out / f"map_{len(figures)}.png"))
+        for col, label in (("separation", "least separation between two UAVs (m)"),
+                           ("fence_margin", "least margin to the fence and band (m)")):
+            vals = np.array([r.get(col) if r.get(col) is not None else np.nan for r in rows],
+                            float)
+            if not np.isfinite(vals).any():
+                continue
+            least = np.full_like(total, np.inf)
+            np.minimum.at(least, (ib, ia), np.where(np.isfinite(vals), vals, np.inf))
+            least[~np.isfinite(least)] = np.nan
+            fig, ax = plt.subplots(figsize=(7, 5.5))
+            im = ax.pcolormesh(ca, cb, least, cmap="viridis", shading="nearest")
+            fig.colorbar(im, ax=ax, label=label)
+            ax.set(xlabel=a[5:], ylabel=b[5:], title=f"{label.split(' (')[0].capitalize()}, "
+                   f"the least of each cell: {a[5:]} x {b[5:]}")
+            figures.append(_save(fig, out / f"map_{len(figures)}.png"))
     margins = np.array([r.get("margin") for r in rows if r["outcome"] == "reached"
                         and r.get("margin") is not None], float)
     margins = margins[np.isfinite(margins)]

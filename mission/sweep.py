@@ -11,7 +11,9 @@ scrambled Sobol sequence (scipy.stats.qmc, seeded), and every grid point takes e
 Every case is a row: the varied values, its outcome (``reached``, ``max_time``,
 ``infeasible``, or ``invalid`` with the mission error), the stop time, the tightest margin
 per vehicle and the limit it belongs to (``margin:U1``, ``limit:U1``), the least margin of
-every limit of every vehicle (``margin:U1:turn_rate``), and the first limit failure; with
+every limit of every vehicle (``margin:U1:turn_rate``), the least separation between two
+UAVs (``separation``, m) and, with a ``[safety]`` fence or band, the least margin to it
+(``fence_margin``, m), and the first limit failure; with
 ``fly``, each plan flown in-process against the simulator's vehicle model
 (:mod:`mission.simflight`) adds every UAV's largest tracking error and the largest
 coherence spread. A killed sweep keeps
@@ -198,9 +200,9 @@ def plan_batch(text: str, file: str, cases: list[tuple[int, dict]], fly: bool = 
     problems = [m.problem() for m in missions]
     if fly:
         plans = [planner.plan(p) for p in problems]
-        results = [batch.summarise(p) for p in plans]
+        results = [batch.summarise(p, m.safety) for p, m in zip(plans, missions, strict=True)]
     else:
-        results = batch.plan_many(problems)
+        results = batch.plan_many(problems, [m.safety for m in missions])
     for row, result in zip(planned, results, strict=True):
         stop, tight = result.stop, result.tightest
         row.update(outcome=stop.kind, reason=stop.message, t_stop=stop.t)
@@ -211,6 +213,10 @@ def plan_batch(text: str, file: str, cases: list[tuple[int, dict]], fly: bool = 
             for limit, margin in per.items():
                 row[f"margin:{who}:{limit}"] = margin
         row["margin"] = min((v for _, v in tight.values()), default=math.nan)
+        if math.isfinite(result.separation):
+            row["separation"] = result.separation  # m: the closest two UAVs came, planned
+        if math.isfinite(result.fence_margin):
+            row["fence_margin"] = result.fence_margin  # m to the fence and band (< 0: out)
         first = result.first_failure
         row["first_failure"] = first.describe() if first else ""
         row["failure_class"] = f"{first.vehicle} {first.limit}" if first else ""

@@ -18,6 +18,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from planner import kernel
+from planner import safety as envelope
+from planner.dynamics import X, Y
 from planner.engine import Candidate, Stop, kernel_params
 from planner.initial import initial_state
 from planner.limits import (
@@ -30,7 +32,7 @@ from planner.limits import (
     tightest,
 )
 from planner.model import Problem
-from planner.plan import Plan
+from planner.plan import ALT, Plan
 
 
 @dataclass(frozen=True)
@@ -45,6 +47,10 @@ class Outcome:
     horizons: int
     margins: np.ndarray | None
     uav_ids: tuple[str, ...]
+    # the least 3-D distance between two UAVs over the flown horizons (m; inf: fewer than
+    # two), and the least margin to the mission's fence and band (m; inf: none given)
+    separation: float = float("inf")
+    fence_margin: float = float("inf")
 
     @property
     def tightest(self) -> dict[str, tuple[str, float]]:
@@ -66,15 +72,25 @@ class Outcome:
 MAX_LANES = 576
 
 
-def summarise(plan: Plan) -> Outcome:
-    """The :class:`Outcome` of a plan made alone (:func:`planner.plan`)."""
+def summarise(plan: Plan, env: envelope.Envelope | None = None) -> Outcome:
+    """The :class:`Outcome` of a plan made alone (:func:`planner.plan`), its safety
+    figures against ``env``."""
     fails = [f for h in plan.decisions for f in h.failures.values() if f is not None]
     assert plan.stop is not None
     if plan.stop.failure is not None:
         fails.insert(0, plan.stop.failure)  # a tie goes to the stop's, as in a batch
     first = min(fails, key=lambda f: f.t) if fails else None
     least = plan.least_margins() if plan.horizons else None
-    return Outcome(plan.stop, first, len(plan.decisions), least, plan.problem.uav_ids)
+    sep = fence = float("inf")
+    if plan.horizons:
+        t, _, uavs = plan.samples()
+        pos = np.stack([uavs[..., 0], uavs[..., 1], uavs[..., ALT]], axis=-1)
+        closest = envelope.closest_pair(t, pos)
+        sep = closest.distance if closest is not None else sep
+        worst = envelope.least_margin(env, t, pos) if env is not None else None
+        fence = worst.margin if worst is not None else fence
+    return Outcome(plan.stop, first, len(plan.decisions), least, plan.problem.uav_ids,
+                   sep, fence)
 
 
 def shape(problem: Problem) -> tuple:
@@ -161,9 +177,12 @@ def _buffers(buffers: dict[float, np.ndarray], alpha: float, k: int, m: int, mos
     return tuple(out)
 
 
-def plan_many(problems: Sequence[Problem]) -> list[Outcome]:
+def plan_many(problems: Sequence[Problem],
+              envelopes: Sequence[envelope.Envelope] | None = None) -> list[Outcome]:
     """Plan every problem to its stop, those of one :func:`shape` together (up to
-    :data:`MAX_LANES` lanes a call); outcomes in the order given."""
+    :data:`MAX_LANES` lanes a call); outcomes in the order given, each one's safety
+    figures against its envelope (``envelopes``, in the same order)."""
+    envs = list(envelopes) if envelopes is not None else [envelope.Envelope()] * len(problems)
     groups: dict[tuple, list[int]] = {}
     for k, p in enumerate(problems):
         groups.setdefault(shape(p), []).append(k)
@@ -172,12 +191,22 @@ def plan_many(problems: Sequence[Problem]) -> list[Outcome]:
         size = max(1, MAX_LANES // problems[members[0]].n)
         for c in range(0, len(members), size):
             chunk = members[c:c + size]
-            for k, o in zip(chunk, _plan_group([problems[k] for k in chunk]), strict=True):
+            for k, o in zip(chunk, _plan_group([problems[k] for k in chunk],
+                                               [envs[k] for k in chunk]), strict=True):
                 out[k] = o
     return [o for o in out if o is not None]
 
 
-def _plan_group(problems: list[Problem]) -> list[Outcome]:
+def _least_separation(pos: np.ndarray) -> np.ndarray:
+    """Per mission, the least distance between two of its UAVs: ``pos`` (S, M, n, 3)."""
+    n = pos.shape[2]
+    if n < 2:
+        return np.full(pos.shape[1], np.inf)
+    i, j = np.triu_indices(n, 1)
+    return np.linalg.norm(pos[:, :, i] - pos[:, :, j], axis=-1).min(axis=(0, 2))
+
+
+def _plan_group(problems: list[Problem], envs: list[envelope.Envelope]) -> list[Outcome]:
     first = problems[0]
     s, n = first.settings, first.n
     ladder = s.ladder()
@@ -201,6 +230,8 @@ def _plan_group(problems: list[Problem]) -> list[Outcome]:
     zp = np.repeat([float(p.phantom_alt) for p in problems], n)
     waypoint = np.zeros(count, int)
     tight = np.full((count, len(LIMITS), 2, n), np.inf)
+    separation = np.full(count, np.inf)
+    fence = np.full(count, np.inf)
     flown = np.zeros(count, int)
     planned = np.zeros(count, int)
     failure: list[LimitFailure | None] = [None] * count
@@ -292,6 +323,16 @@ def _plan_group(problems: list[Problem]) -> list[Outcome]:
             new_state[:, :, rows] = cand.ys[-1].reshape(5, 2, -1, n)[:, :, own]
             new_zp[rows] = cand.alts[-1, 0].reshape(-1, n)[own]
             copy[:, :, rows] = cand.ys[:, :2, 0].reshape(steps + 1, 2, -1, n)[:, :, own, 0]
+            # the UAVs' positions (S, rows, n, 3), for the safety envelope's figures
+            uav_pos = np.stack([cand.ys[:, X, 1].reshape(steps + 1, -1, n)[:, own],
+                                cand.ys[:, Y, 1].reshape(steps + 1, -1, n)[:, own],
+                                cand.alts[:, 1].reshape(steps + 1, -1, n)[:, own]], axis=-1)
+            separation[ks] = np.minimum(separation[ks], _least_separation(uav_pos))
+            for r, k in enumerate(ks):
+                env = envs[k]
+                if env.fenced or env.banded:
+                    edge = envelope.margins(env, uav_pos[:, r].reshape(-1, 3))[0]
+                    fence[k] = min(fence[k], float(edge.min()))
         live = ~done
         flown[active[live]] += 1
         goal = wps[active, waypoint[active]]  # (b, 2)
@@ -321,5 +362,5 @@ def _plan_group(problems: list[Problem]) -> list[Outcome]:
         stop = stops[k]
         assert stop is not None
         out.append(Outcome(stop, failure[k], int(planned[k]), tight[k] if flown[k] else None,
-                           p.uav_ids))
+                           p.uav_ids, float(separation[k]), float(fence[k])))
     return out

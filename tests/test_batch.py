@@ -71,6 +71,8 @@ def test_a_batch_plans_each_mission_as_planning_it_alone(vote):
         assert (a.margins is None) == (b.margins is None)
         if a.margins is not None:
             np.testing.assert_allclose(b.margins, a.margins, rtol=0, atol=1e-12)
+        # the least separation over the same samples (inf when nothing was flown)
+        assert b.separation == pytest.approx(a.separation, rel=1e-12)
     # the variants reach every kind of stop, and some break a limit on the way
     assert kinds == {"reached", "max_time", "infeasible"}
     assert sum(a is not None and a.first_failure is not None for a in alone) >= 2

@@ -197,3 +197,19 @@ def test_a_vehicle_flown_out_of_the_fence_stops_the_flight(tmp_path):
             "action FENCE_ACTION 1") in said
     assert ("U2", "autopilot says: Polygon fence breached") in said
     assert ("U2", "autopilot says: Mode change to LOITER denied, in fence recovery") in said
+
+
+def test_a_batch_gives_the_least_separation_and_margin_of_planning_alone():
+    """planner.batch (a sweep's planning) against mission.safety over the plan alone."""
+    import planner
+    from mission.safety import planned
+    from planner import batch
+
+    m = parse(mission(SAFE.format(sep=50.0)), "m.toml")
+    alone = planned(m, planner.plan(m.problem()))
+    (b,) = batch.plan_many([m.problem()], [m.safety])
+    assert alone.closest is not None and alone.margin is not None
+    assert b.separation == pytest.approx(alone.closest.distance, rel=1e-12)
+    assert b.fence_margin == pytest.approx(alone.margin.margin, rel=1e-12)
+    s = batch.summarise(planner.plan(m.problem()), m.safety)
+    assert (s.separation, s.fence_margin) == pytest.approx((b.separation, b.fence_margin))

@@ -63,10 +63,14 @@ def test_a_sweep_plans_every_case_and_an_invalid_one_is_a_row(tmp_path):
             assert r[f"margin:{who}"] == min(per.values())
             assert per[r[f"limit:{who}"]] == r[f"margin:{who}"]
     assert all(r["margin:phantom:turn_rate"] is not None for r in good)
+    # the least separation planned: paper's is U1 and U4's 5 km at the start
+    assert all(4000.0 < r["separation"] < 5100.0 for r in good), [r["separation"] for r in good]
+    assert all(r["separation"] is None for r in bad)
     assert "feasible (reached the last waypoint): 3 of 6" in res.out
     index = (out / "index.html").read_text()
     assert "6 cases, feasible 50.0 %" in index and "map_0.png" in index
     assert (out / "map_0.png").stat().st_size > 5000
+    assert "map_1.png" in index  # the least separation over the same pair of keys
     # resumed: nothing left to do, nothing duplicated
     again = run_cli("sweep", "paper", "--vary", "phantom.heading=0:0.3:0.1",
                     "--vary", "uavs[0].los_fraction=1.5,0.3", "--workers", "1",
