@@ -16,6 +16,8 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
+import numpy as np
+
 from mavlink_bridge.bridge import Bridge
 from mavlink_bridge.errors import BridgeError
 from mavlink_bridge.session import VehicleState
@@ -24,12 +26,14 @@ from mission.model import Mission
 from mission.safety import give_fence
 from mission.vehicles import Gate, gates
 from planner import joinup
+from planner.safety import closest_pair
 
 TURN_MARGIN = 1.3  # join-up turns at this multiple of the UAV's minimum turn radius
 CLIMB_RATE = 3.0  # m/s assumed for the climb from take-off altitude to mission altitude
 SPEED_BAND = 0.1  # the transit flies within this fraction of the gate speed ...
 ALONG_ROOM = 0.1  # ... and this fraction below the top of the UAV's band: room to catch up
 ROLL_OUT = 8.0  # s straight on before the join-up is planned
+JOIN_CHECK_EVERY = 0.5  # s between two samples of the join-up's separation check
 
 
 @dataclass(frozen=True)
@@ -60,6 +64,7 @@ class GroundStart:
         self.m, self.bridge, self.say, self.on_tick = m, bridge, say, on_tick
         self.gates = gates(m)
         self.paths: list[joinup.JoinPath] = []
+        self.planned: str | None = None  # the join-up's least separation, in words
 
     def preflight(self) -> None:
         """Telemetry, then every vehicle ready to arm (its own pre-arm checks), then the
@@ -112,6 +117,7 @@ class GroundStart:
                                            lo, hi, g.speed, g.speed))
             climb = max(climb, abs(g.alt - st.alt) / CLIMB_RATE)
         t, self.paths = joinup.schedule(vehicles, launch.run_in, t_min=climb + launch.run_in)
+        self._check_separation(t)
         for s, p in zip(b.sessions, self.paths, strict=True):
             orbit = f", {p.orbits} holding orbit{'s' if p.orbits > 1 else ''}" \
                 if p.orbits else ""
@@ -119,6 +125,27 @@ class GroundStart:
                      f"{p.speed:.1f} m/s{orbit}, then {launch.run_in:g} s run-in")
         self.say(f"join-up: the team crosses its start gates in {t:.0f} s")
         return t
+
+    def _check_separation(self, t_join: float) -> None:
+        """The join-up's paths against ``safety.separation_min`` before they are flown: the
+        least 3-D distance between two references (each at its gate's altitude), every
+        0.5 s over ``[-t_join, 0]``. Too close: refused in one line (the caller's recovery
+        follows); else the figure is kept for the summary (``planned``)."""
+        env = self.m.safety
+        ts = np.arange(-t_join, 0.0 + 1e-9, JOIN_CHECK_EVERY)
+        pos = np.array([[(*p.at(float(tk))[:2], self.m.start_alt(i))
+                         for i, p in enumerate(self.paths)] for tk in ts])
+        closest = closest_pair(ts, pos)
+        if closest is None:
+            return
+        ids = [s.id for s in self.bridge.sessions]
+        a, b = ids[closest.pair[0]], ids[closest.pair[1]]
+        self.planned = (f"separation: least {closest.distance:.1f} m, {a} and {b} at "
+                        f"t={closest.t:.1f} s (join-up)")
+        if closest.distance < env.separation_min:
+            raise BridgeError(f"safety: {a} and {b} {closest.distance:.1f} m apart "
+                              f"(separation_min {env.separation_min:g} m) at "
+                              f"t={closest.t:.1f} s (join-up)")
 
     def engage(self) -> None:
         """The setpoint mode, then ``ROLL_OUT`` seconds straight on at the gate speed,

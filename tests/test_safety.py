@@ -213,3 +213,34 @@ def test_a_batch_gives_the_least_separation_and_margin_of_planning_alone():
     assert b.fence_margin == pytest.approx(alone.margin.margin, rel=1e-12)
     s = batch.summarise(planner.plan(m.problem()), m.safety)
     assert (s.separation, s.fence_margin) == pytest.approx((b.separation, b.fence_margin))
+
+
+def test_a_join_up_closer_than_separation_min_is_refused_in_one_line():
+    """Two join-up paths side by side 1.8 m apart (the issue's own example), checked
+    before they are flown."""
+    import dataclasses
+    from types import SimpleNamespace
+
+    from mavlink_bridge.errors import BridgeError
+    from mission.phases import GroundStart
+    from planner import joinup
+
+    m = parse(scenario_text("plane") + "\n[safety]\nseparation_min = 30.0\n", "m.toml")
+    m = dataclasses.replace(m, uavs=tuple(dataclasses.replace(u, alt=100.0) for u in m.uavs))
+    bridge = SimpleNamespace(sessions=[SimpleNamespace(id=f"U{i + 1}") for i in range(4)])
+    ground = GroundStart(m, bridge, lambda text: None)  # type: ignore[arg-type]
+
+    def vehicle(y: float) -> joinup.Vehicle:
+        return joinup.Vehicle(joinup.Pose(0.0, y, 0.0), joinup.Pose(3000.0, y, 0.0), 200.0,
+                              19.0, 25.0, 22.0, 22.0)
+
+    t, ground.paths = joinup.schedule([vehicle(-2000.0), vehicle(0.0), vehicle(1.8),
+                                       vehicle(2000.0)], 15.0)
+    with pytest.raises(BridgeError) as err:
+        ground._check_separation(t)
+    assert str(err.value) == (f"safety: U2 and U3 1.8 m apart (separation_min 30 m) at "
+                              f"t={-t:.1f} s (join-up)")
+    wide = dataclasses.replace(m, safety=dataclasses.replace(m.safety, separation_min=1.0))
+    ground.m = wide
+    ground._check_separation(t)
+    assert ground.planned == f"separation: least 1.8 m, U2 and U3 at t={-t:.1f} s (join-up)"

@@ -382,6 +382,9 @@ class Flight:
                 self.phase = "join-up"
                 ground.engage()
                 t_join = ground.join_up()
+                if ground.planned is not None and self.safety.active:
+                    self.planned_safety.append(ground.planned)
+                    self.say(f"join-up: {ground.planned}")
                 self.feed.drain()
                 bridge.restart_clock(-t_join)
                 bridge.stream(self.reference, lambda t: t >= 0.0 or any(
