@@ -289,10 +289,10 @@ class AcknowledgedCommands:
                 raise CommandRejected(f"arming refused for {timeout:g} s ({why})", s.id,
                                       s.url)
 
-    def release(self, name: str) -> list[str]:
-        """Best effort at the end or on abort: every vehicle still heard to mode ``name``
-        (LOITER, RTL). Returns the ids that did not confirm; never raises."""
-        live = [s for s in self.sessions if not s.lost]
+    def release(self, name: str, skip: frozenset[str] = frozenset()) -> list[str]:
+        """Best effort at the end or on abort: every vehicle still heard (but ``skip``) to
+        mode ``name`` (LOITER, RTL). Returns the ids that did not confirm; never raises."""
+        live = [s for s in self.sessions if not s.lost and s.id not in skip]
         custom = self.mode_numbers(name)[2]
         with contextlib.suppress(BridgeError):
             self.set_mode(name, only=live, confirm=False)

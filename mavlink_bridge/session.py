@@ -86,6 +86,7 @@ class VehicleSession:
         self.last_text: str | None = None  # the latest STATUSTEXT of severity <= WARNING
         self.params: dict[str, float] = {}  # PARAM_VALUE answers
         self.mission_inbox: list[Message] = []  # the mission protocol's requests and acks
+        self.taken_over: str | None = None  # out of the setpoint mode, not by the bridge
         self.refusals: dict[tuple[int, int], int] = {}  # (command, result) -> count
         self.tolerated: set[int] = set()  # commands sent best effort: a refusal is no news
         self.wind: tuple[float, float] | None = None  # estimated wind (m/s east, north)
@@ -103,8 +104,9 @@ class VehicleSession:
 
     @property
     def fault(self) -> str | None:
-        """A reboot, a jumped clock or another speed-up: the flight fails."""
-        return self.clock.fault
+        """A reboot, a jumped clock, another speed-up, or a take-over (out of the
+        setpoint mode while streaming): the flight fails."""
+        return self.clock.fault or self.taken_over
 
     @property
     def url(self) -> str:

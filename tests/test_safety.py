@@ -62,8 +62,13 @@ def test_the_inclusion_test_matches_the_exact_square():
     np.testing.assert_allclose(m[inside], d_in[inside], atol=1e-9)
 
 
+def bare(name: str) -> str:
+    """A built-in scenario without its own [safety] sections (the test gives its own)."""
+    return scenario_text(name).split("\n[safety]")[0]
+
+
 def mission(extra: str) -> str:
-    return scenario_text("paper") + "\n" + extra
+    return bare("paper") + "\n" + extra
 
 
 @pytest.mark.parametrize("extra, key, words", [
@@ -196,7 +201,9 @@ def test_a_vehicle_flown_out_of_the_fence_stops_the_flight(tmp_path):
     assert ("flight", "safety: fence given to every autopilot (4 fence points), breach "
             "action FENCE_ACTION 1") in said
     assert ("U2", "autopilot says: Polygon fence breached") in said
-    assert ("U2", "autopilot says: Mode change to LOITER denied, in fence recovery") in said
+    # ... and the conductor left U2 to it, the others to loiter
+    assert ("flight", "recovery: U1, U3, U4 in LOITER") in said
+    assert ("flight", "recovery: U2 in RTL, its autopilot's own fence action") in said
 
 
 def test_a_batch_gives_the_least_separation_and_margin_of_planning_alone():
@@ -225,7 +232,7 @@ def test_a_join_up_closer_than_separation_min_is_refused_in_one_line():
     from mission.phases import GroundStart
     from planner import joinup
 
-    m = parse(scenario_text("plane") + "\n[safety]\nseparation_min = 30.0\n", "m.toml")
+    m = parse(bare("plane") + "\n[safety]\nseparation_min = 30.0\n", "m.toml")
     m = dataclasses.replace(m, uavs=tuple(dataclasses.replace(u, alt=100.0) for u in m.uavs))
     bridge = SimpleNamespace(sessions=[SimpleNamespace(id=f"U{i + 1}") for i in range(4)])
     ground = GroundStart(m, bridge, lambda text: None)  # type: ignore[arg-type]
@@ -244,3 +251,43 @@ def test_a_join_up_closer_than_separation_min_is_refused_in_one_line():
     ground.m = wide
     ground._check_separation(t)
     assert ground.planned == f"separation: least 1.8 m, U2 and U3 at t={-t:.1f} s (join-up)"
+
+
+def test_a_vehicle_taken_out_of_its_setpoint_mode_ends_the_flight(tmp_path):
+    """Another ground station switches U3 to LOITER mid-run (DO_SET_MODE to the vehicle's
+    own port): the conductor notices it left GUIDED, and ends the flight in one line
+    rather than flying on with refused commands."""
+    import socket
+    import threading
+    import time
+
+    from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+    from tests.flightkit import Sim, fly, port_base, run_time
+
+    base = port_base()
+    out = tmp_path / "f.mcap"
+    mav = mavlink.MAVLink(None, srcSystem=200, srcComponent=190)
+    loiter = mavlink.MAVLink_command_long_message(
+        3, 1, mavlink.MAV_CMD_DO_SET_MODE, 0, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+        12, 0, 0, 0, 0, 0)  # ArduPlane's LOITER
+    stop = threading.Event()
+
+    def pilot() -> None:
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+            while not stop.is_set() and run_time(out) < 3.0:
+                time.sleep(0.2)
+            for _ in range(5):
+                sock.sendto(loiter.pack(mav), ("127.0.0.1", base + 40 + 2))
+                time.sleep(0.2)
+
+    with Sim("--port-base", str(base), lockstep=True, wait=False) as sim:
+        other = threading.Thread(target=pilot, daemon=True)
+        other.start()
+        res = fly("--port-base", str(base), "--out", str(out), lockstep=True)
+        stop.set()
+        sim.stop()
+    assert res.returncode == 2, res.stdout + res.stderr
+    err = res.stderr.strip().splitlines()
+    assert err == ["phantom: error: vehicle U3: left GUIDED for LOITER (its autopilot or "
+                   "another pilot took over)"], res.stderr

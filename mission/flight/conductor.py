@@ -8,6 +8,7 @@ log feed, which know nothing of one another; the phases from the ground are
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 import shutil
@@ -48,6 +49,8 @@ if TYPE_CHECKING:  # rerun's import is a second's work: only a flight with a vie
 
 IDLE_DRAIN_S = 0.05  # wall s of log writing per idle callback (every 0.1 s) before the run
 START_TOLERANCE_S = 5.0  # s of flight: how far from its start state an air start may be
+MODE_LEFT_S = 3.0  # mission s out of the setpoint mode while streaming: taken over
+FENCE_ACTION_WAIT = 3.0  # mission s for a vehicle out of the fence to take its own action
 
 
 @dataclass(frozen=True)
@@ -84,6 +87,7 @@ class Flight:
         self.wind = WindLoop(mission, self.live, self.flight_writer)
         self.safety = SafetyWatch(mission.safety)
         self.planned_safety: list[str] = []
+        self._off_mode: dict[str, float] = {}  # vehicle -> since when out of the mode
         self.feed = LogFeed(recorder, self.flight_writer, self.clock, self.geo, opts.lockstep)
         self.bridge_streaming = False  # positions count once the mission clock runs
         self._status_wall = 0.0
@@ -175,6 +179,26 @@ class Flight:
                 self.say(f"safety: {breach}")
             elif (sample := self.safety.sample_due(t)) is not None:
                 self.flight_writer.safety(t, "sample", sample)
+
+    def _watch_modes(self, t: float) -> None:
+        """A vehicle out of the setpoint mode for ``MODE_LEFT_S`` while the bridge streams
+        to it was taken over (its autopilot's own failsafe or fence, another pilot): a
+        fault, which ends the flight (``VehicleSession.fault``)."""
+        bridge = self.bridge
+        if bridge is None:
+            return
+        want = bridge.mode_numbers("GUIDED")[2]
+        for s in bridge.sessions:
+            if s.lost or s.custom_mode is None or s.taken_over is not None:
+                continue
+            if s.custom_mode == want:
+                self._off_mode.pop(s.id, None)
+                continue
+            since = self._off_mode.setdefault(s.id, t)
+            if t - since >= MODE_LEFT_S:
+                s.taken_over = (f"left {bridge.profile.mode_name('GUIDED')} for {s.mode} "
+                                "(its autopilot or another pilot took over)")
+                s.event("error", s.taken_over)
 
     def _plan_safety(self) -> None:
         """The envelope over the whole plan, before anything flies: a plan that breaks it
@@ -283,13 +307,34 @@ class Flight:
         end = self.opts.end or self.m.launch.end
         self.phase = "recovery"
         mode = "RTL" if end == "rtl" else "LOITER"
-        missing = bridge.release(mode)
-        live = [s.id for s in bridge.sessions if not s.lost]
+        out = self.safety.out_of_fence  # left to its autopilot's own fence action
+        skip = frozenset({out} if out is not None else ())
+        missing = bridge.release(mode, skip)
+        live = [s.id for s in bridge.sessions if not s.lost and s.id not in skip]
         done = [vid for vid in live if vid not in missing]
         if done:
             self.say(f"recovery: {', '.join(done)} in {mode}")
         for vid in missing:
             self.say(f"recovery: {vid} did not confirm {mode}")
+        if out is not None:
+            self._fence_action(bridge, out)
+
+    def _fence_action(self, bridge: Bridge, vid: str) -> None:
+        """The vehicle out of the fence: its autopilot's own fence action (RTL) is waited
+        for, ``FENCE_ACTION_WAIT`` mission s; without it, RTL is asked. Never raises."""
+        s = next(x for x in bridge.sessions if x.id == vid)
+        if s.lost:
+            return
+        rtl = bridge.mode_numbers("RTL")[2]
+        with contextlib.suppress(BridgeError):
+            bridge.wait_for(lambda x: x is not s or x.custom_mode == rtl, FENCE_ACTION_WAIT,
+                            "in its fence action")
+        if s.custom_mode == rtl:
+            self.say(f"recovery: {vid} in RTL, its autopilot's own fence action")
+            return
+        missing = bridge.release("RTL", frozenset(x.id for x in bridge.sessions if x is not s))
+        self.say(f"recovery: {vid} " + ("did not confirm RTL" if missing else
+                                        "in RTL (its autopilot took no fence action)"))
 
     def _sessions(self) -> list[VehicleSession]:
         key = signing_key(self.opts.signing) if self.opts.signing else None
@@ -344,6 +389,7 @@ class Flight:
             self.live.ahead(max(t, 0.0))
             self._measure(t)
             self._watch(t)
+            self._watch_modes(t)
             self._status(t)
             self.feed.scene(t, self.m, self.live, bridge.sessions)
             self._view(t)
@@ -388,9 +434,14 @@ class Flight:
                 self.feed.drain()
                 bridge.restart_clock(-t_join)
                 bridge.stream(self.reference, lambda t: t >= 0.0 or any(
-                    s.lost for s in bridge.sessions) or self.safety.breach is not None, tick)
+                    s.lost or s.fault is not None for s in bridge.sessions)
+                    or self.safety.breach is not None, tick)
                 if self.safety.breach is not None:
                     raise BridgeError(f"safety: {self.safety.breach}")
+                faulty = next((s for s in bridge.sessions if s.fault is not None), None)
+                if faulty is not None:
+                    raise BridgeError(f"{faulty.fault} during the join-up", faulty.id,
+                                      faulty.url)
                 if any(s.lost for s in bridge.sessions):
                     lost = next(s for s in bridge.sessions if s.lost)
                     raise BridgeError("lost during the join-up", lost.id, lost.url)

@@ -51,6 +51,7 @@ class SafetyWatch:
         self.latest: dict | None = None  # the last sample: for the status line and log
         self._next_sample = -float("inf")
         self.breach: str | None = None
+        self.out_of_fence: str | None = None  # the vehicle of a fence or band breach
 
     @property
     def active(self) -> bool:
@@ -88,6 +89,7 @@ class SafetyWatch:
             if m[k] < 0.0 and self.breach is None:
                 words = breach_words(env, Margin(float(m[k]), k, t, edge))
                 self.breach = f"{ids[k]} {words} {when(t, phase)}"
+                self.out_of_fence = ids[k]
         self.latest = sample
         return self.breach
 
