@@ -18,6 +18,7 @@ from mavlink_bridge.clock import Clock
 from mavlink_bridge.errors import BridgeError, CommandRejected
 from mavlink_bridge.profiles import Profile
 from mavlink_bridge.session import VehicleSession
+from mavlink_bridge.wire import param_wire
 
 # what the bridge reads or answers, kept whatever a vehicle streams (with TELEMETRY_HZ)
 KEPT = frozenset((mavlink.MAVLINK_MSG_ID_HEARTBEAT, mavlink.MAVLINK_MSG_ID_STATUSTEXT,
@@ -127,9 +128,10 @@ class AcknowledgedCommands:
                 on_tick()
 
     def set_param(self, name: str, value: float | Callable[[VehicleSession], float],
-                  timeout: float = COMMAND_TIMEOUT) -> None:
+                  timeout: float = COMMAND_TIMEOUT, integer: bool = False) -> None:
         """PARAM_SET on every vehicle (``value``, or ``value(s)`` for each its own), each
-        confirmed by its PARAM_VALUE echo."""
+        confirmed by its PARAM_VALUE echo; ``integer``: an integer parameter (sent as
+        INT32, the profile's way: :func:`~mavlink_bridge.profiles.param_wire`)."""
         for s in self.sessions:
             s.params.pop(name, None)
         want = {s.id: float(value(s) if callable(value) else value) for s in self.sessions}
@@ -148,8 +150,8 @@ class AcknowledgedCommands:
             if self.clock.wall() - sent_wall > RETRY_MAX / 2:
                 sent_wall = self.clock.wall()
                 for s in pending:
-                    s.send(mavlink.MAVLink_param_set_message(
-                        s.target, 1, pid, want[s.id], mavlink.MAV_PARAM_TYPE_REAL32))
+                    wire, ptype = param_wire(want[s.id], integer, self.profile.bytewise_params)
+                    s.send(mavlink.MAVLink_param_set_message(s.target, 1, pid, wire, ptype))
             self.poll(0.02)
             self.heartbeat()
 

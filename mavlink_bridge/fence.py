@@ -47,6 +47,7 @@ def give(bridge: Bridge, env: Envelope, geo: Geodetic, floor: bool = True) -> li
     (``floor``: the band's lower bound too, where the autopilot has one); returns what was
     given, in words."""
     fp = bridge.profile.fence
+    ints = fp.integers
     items = fence_items(env, geo)
     bridge.upload(mavlink.MAV_MISSION_TYPE_FENCE, lambda s: items, "the fence upload")
 
@@ -68,8 +69,8 @@ def give(bridge: Bridge, env: Envelope, geo: Geodetic, floor: bool = True) -> li
         kinds |= FENCE_ALT_MIN
         said.append(f"alt_min {bottom:g} m")
     if fp.kinds is not None:
-        bridge.set_param(fp.kinds, float(kinds))
-    bridge.set_param(*fp.action)
+        bridge.set_param(fp.kinds, float(kinds), integer=fp.kinds in ints)
+    bridge.set_param(*fp.action, integer=fp.action[0] in ints)
     if fp.enable is not None:
-        bridge.set_param(fp.enable, 1.0)
+        bridge.set_param(fp.enable, 1.0, integer=fp.enable in ints)
     return said

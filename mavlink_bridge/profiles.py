@@ -68,14 +68,17 @@ class FenceParams:
     action: tuple[str, float]
     alt_max: str | None
     alt_min: str | None
+    integers: frozenset[str] = frozenset()  # which of them are integer parameters
 
 
 FENCE_ALT_MAX, FENCE_POLYGON, FENCE_ALT_MIN = 1, 4, 8  # FENCE_TYPE bits (2: home circle)
 # ArduPlane: FENCE_ACTION 1 is RTL; PX4: GF_ACTION 3 is Return, its altitude bound the
 # greatest height above home (GF_MAX_VER_DIST; it has no floor)
 ARDUPILOT_FENCE = FenceParams("FENCE_ENABLE", "FENCE_TYPE", ("FENCE_ACTION", 1.0),
-                              "FENCE_ALT_MAX", "FENCE_ALT_MIN")
-PX4_FENCE = FenceParams(None, None, ("GF_ACTION", 3.0), "GF_MAX_VER_DIST", None)
+                              "FENCE_ALT_MAX", "FENCE_ALT_MIN",
+                              frozenset({"FENCE_ENABLE", "FENCE_TYPE", "FENCE_ACTION"}))
+PX4_FENCE = FenceParams(None, None, ("GF_ACTION", 3.0), "GF_MAX_VER_DIST", None,
+                        frozenset({"GF_ACTION"}))
 
 
 @dataclass(frozen=True)
@@ -113,6 +116,9 @@ class Profile:
     # should be (the along-track loop makes up the difference)
     follows_paths: bool = False
     fence: FenceParams = ARDUPILOT_FENCE  # how the autopilot's own fence is set up
+    # integer parameters travel bytewise in PARAM_SET/PARAM_VALUE's float (PX4), not as
+    # the float of their value (ArduPilot's C cast)
+    bytewise_params: bool = False
 
     @property
     def steers(self) -> bool:
@@ -148,7 +154,7 @@ PX4 = Profile("px4", PX4_MODES, {k: px4_custom(*v) for k, v in PX4_MODES.items()
               mavlink.MAV_AUTOPILOT_PX4, "px4", shown={"GUIDED": "OFFBOARD"},
               prime_setpoints=True, takeoff_command=True, takeoff_param=None,
               speed_param="FW_AIRSPD_TRIM", quiet_streams=True, own_clock=True,
-              follows_paths=True, fence=PX4_FENCE)
+              follows_paths=True, fence=PX4_FENCE, bytewise_params=True)
 ARDUPILOT = Profile("ardupilot", _ARDU_MODES, dict(ARDUPLANE_MODES), None,
                     (mavlink.MAVLINK_MSG_ID_WIND, 1.0), mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA,
                     heading_gain_param="GUIDED_P", start_lead=0.0, own_clock=True)

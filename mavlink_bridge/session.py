@@ -15,6 +15,7 @@ from mavlink_bridge.channel import Channel, Message
 from mavlink_bridge.frames import heading_from_yaw
 from mavlink_bridge.linkclock import LinkClock
 from mavlink_bridge.setpoints import Encoder, Setpoint, Steer
+from mavlink_bridge.wire import param_value
 from planner import guidance
 from planner.geodesy import Geodetic
 
@@ -252,7 +253,8 @@ class VehicleSession:
         elif name == "PARAM_VALUE":
             pid = msg.param_id.rstrip("\x00") if isinstance(msg.param_id, str) \
                 else str(msg.param_id)
-            self.params[pid] = float(msg.param_value)
+            self.params[pid] = param_value(msg.param_value, msg.param_type,
+                                           self.encoder.profile.bytewise_params)
         elif name == "ATTITUDE":
             self.yaw_rate = -msg.yawspeed  # NED yaw rate to ENU turn rate
         elif name in _MISSION_PROTOCOL:

@@ -116,3 +116,26 @@ def pack(msg: Message, seq: int, sysid: int, compid: int) -> bytes | None:
     m._header = _Header(msg_id, 0, 0, plen, seq, sysid, compid)
     m._msgbuf = bytearray(data)
     return data
+
+
+# parameters (PARAM_SET, PARAM_VALUE): a value travels in a float whatever its type
+def param_wire(value: float, integer: bool, bytewise: bool) -> tuple[float, int]:
+    """A parameter's value as PARAM_SET carries it, and its MAV_PARAM_TYPE: a float; an
+    integer as INT32, its bytes in the float (bytewise) or its value as a float."""
+    if not integer:
+        return float(value), mavlink.MAV_PARAM_TYPE_REAL32
+    if bytewise:
+        return struct.unpack("<f", struct.pack("<i", int(value)))[0], mavlink.MAV_PARAM_TYPE_INT32
+    return float(int(value)), mavlink.MAV_PARAM_TYPE_INT32
+
+
+def param_value(wire: float, ptype: int, bytewise: bool) -> float:
+    """The value a PARAM_VALUE carries (the inverse of :func:`param_wire`)."""
+    if bytewise and ptype in INTEGER_TYPES:
+        return float(struct.unpack("<i", struct.pack("<f", wire))[0])
+    return float(wire)
+
+
+INTEGER_TYPES = frozenset((mavlink.MAV_PARAM_TYPE_INT8, mavlink.MAV_PARAM_TYPE_UINT8,
+                           mavlink.MAV_PARAM_TYPE_INT16, mavlink.MAV_PARAM_TYPE_UINT16,
+                           mavlink.MAV_PARAM_TYPE_INT32, mavlink.MAV_PARAM_TYPE_UINT32))

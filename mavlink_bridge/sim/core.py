@@ -58,6 +58,9 @@ class Battery:
         return CELLS * (CELL_EMPTY + (CELL_FULL - CELL_EMPTY) * self.remaining)
 
 
+INTEGER_ROLES = ("fence_enable", "fence_type", "fence_action", "sysid")  # integer params
+
+
 class Core:
     """One vehicle's autopilot state. ``index`` is its slot in the vectorised state."""
 
@@ -83,7 +86,10 @@ class Core:
                   "fence_alt_max": 0.0 if flavour.name == "px4" else 100.0,
                   "fence_alt_min": -10.0}
         self.names = flavour.params  # role -> this flavour's parameter name
-        self.params = Params({name: values[role] for role, name in self.names.items()})
+        self.params = Params({name: values[role] for role, name in self.names.items()},
+                             bytewise=flavour.name == "px4",
+                             integers=frozenset(self.names[r] for r in INTEGER_ROLES
+                                                if r in self.names))
         self.missions = Missions()
         self.battery = Battery()
         self.stats = Stats()

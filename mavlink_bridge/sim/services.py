@@ -11,6 +11,7 @@ import struct
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from mavlink_bridge.channel import Message
+from mavlink_bridge.wire import param_value, param_wire
 
 # MAVLink FTP opcodes and error codes (the file-transfer microservice)
 FTP_TERMINATE_SESSION, FTP_RESET_SESSIONS, FTP_LIST_DIRECTORY, FTP_OPEN_FILE_RO = 1, 2, 3, 4
@@ -73,9 +74,12 @@ def ftp(m: Message, src: int) -> Message:
 class Params:
     """The parameters, by name, in the order they were given (PARAM_VALUE's index)."""
 
-    def __init__(self, values: dict[str, float]) -> None:
+    def __init__(self, values: dict[str, float], bytewise: bool = False,
+                 integers: frozenset[str] = frozenset()) -> None:
         self.values = values
         self.changed = True  # the server applies what changes how it flies
+        # integer parameters travel bytewise in the float (PX4) or as their value's float
+        self.bytewise, self.integers = bytewise, integers
 
     def __getitem__(self, name: str) -> float:
         return self.values[name]
@@ -97,13 +101,17 @@ class Params:
             elif pid in self.values:
                 wanted = [pid]
                 if name == "PARAM_SET":
-                    self.values[pid] = float(m.param_value)
+                    self.values[pid] = param_value(m.param_value, m.param_type,
+                                                   self.bytewise)
                     self.changed = True
             else:
                 return []
-        return [mavlink.MAVLink_param_value_message(
-            pid.encode(), self.values[pid], mavlink.MAV_PARAM_TYPE_REAL32, len(names),
-            names.index(pid)) for pid in wanted]
+        out = []
+        for pid in wanted:
+            wire, ptype = param_wire(self.values[pid], pid in self.integers, self.bytewise)
+            out.append(mavlink.MAVLink_param_value_message(pid.encode(), wire, ptype,
+                                                           len(names), names.index(pid)))
+        return out
 
 
 class Missions:
