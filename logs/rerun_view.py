@@ -134,7 +134,7 @@ def replay_to_rerun(log: LogReader, rec: rr.RecordingStream) -> int:
     tracks: dict[str, np.ndarray] = {}
     tables, rest = log.table(
         {t: _PLAN if t.startswith("/plan/") else ("t", "x", "y", "speed")
-         for t in names if _numbers(t)}, ["/mission", "/metrics"])
+         for t in names if _numbers(t)}, ["/mission", "/metrics", "/safety"])
     n = sum(len(a) for a in tables.values()) + len(rest)
     plans = {t: a for t, a in tables.items() if t.startswith("/plan/")}
     states = {t: a for t, a in tables.items() if not t.startswith("/plan/")}
@@ -162,6 +162,11 @@ def replay_to_rerun(log: LogReader, rec: rr.RecordingStream) -> int:
                 series[f"/metrics/echo/{rid}/azimuth_error"].add(m["t"], e["azimuth_error"])
                 series[f"/metrics/echo/{rid}/elevation_error"].add(m["t"],
                                                                    e["elevation_error"])
+        elif topic == "/safety" and m["t"] >= 0.0:  # the safety envelope, flown
+            if m.get("least_separation") is not None:
+                series["/metrics/safety/least_separation"].add(m["t"], m["least_separation"])
+            if m.get("least_margin") is not None:
+                series["/metrics/safety/fence_margin"].add(m["t"], m["least_margin"])
     if mission is None:
         raise LogError(log.path, "no /mission message: not a phantom-track log")
     geo = static_scene(rec, mission)

@@ -121,6 +121,11 @@ def test_rrd_passes_rerun_verify(flight_log, tmp_path):
                           text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
     assert "verified without error" in proc.stdout + proc.stderr
+    # the safety envelope flown (paper carries a [safety] section), a series each
+    shown = subprocess.run([str(rerun), "rrd", "print", str(out)], capture_output=True,
+                           text=True, timeout=120).stdout
+    for path in ("/metrics/safety/least_separation", "/metrics/safety/fence_margin"):
+        assert f"- {path} -" in shown, path
 
 
 def test_live_rerun_file_passes_verify(tmp_path):
