@@ -34,6 +34,7 @@ SPEED_BAND = 0.1  # the transit flies within this fraction of the gate speed ...
 ALONG_ROOM = 0.1  # ... and this fraction below the top of the UAV's band: room to catch up
 ROLL_OUT = 8.0  # s straight on before the join-up is planned
 JOIN_CHECK_EVERY = 0.5  # s between two samples of the join-up's separation check
+LAYER = 1.5  # a join-up's separation layer, in separation_min
 
 
 @dataclass(frozen=True)
@@ -65,6 +66,7 @@ class GroundStart:
         self.gates = gates(m)
         self.paths: list[joinup.JoinPath] = []
         self.planned: str | None = None  # the join-up's least separation, in words
+        self.layers: list[float] = []  # m above its gate each UAV transits (separation)
 
     def preflight(self) -> None:
         """Telemetry, then every vehicle ready to arm (its own pre-arm checks), then the
@@ -126,18 +128,49 @@ class GroundStart:
         self.say(f"join-up: the team crosses its start gates in {t:.0f} s")
         return t
 
+    def altitude(self, i: int, t: float) -> float:
+        """UAV ``i``'s join-up reference altitude at mission time ``t`` (< 0): its gate's,
+        or, when the separation needs it, a layer ``layers[i]`` m above it over the
+        transit, down to the gate's at ``CLIMB_RATE`` before the run-in."""
+        gate = self.m.start_alt(i)
+        up = self.layers[i] if self.layers else 0.0
+        if up <= 0.0:
+            return gate
+        end = -self.m.launch.run_in  # at the gate's altitude from the run-in on
+        down = end - up / CLIMB_RATE
+        if t <= down:
+            return gate + up
+        return gate + up * max(0.0, (end - t) / (end - down))
+
+    def _closest(self, ts: np.ndarray):
+        pos = np.array([[(*p.at(float(tk))[:2], self.altitude(i, float(tk)))
+                         for i, p in enumerate(self.paths)] for tk in ts])
+        return closest_pair(ts, pos)
+
     def _check_separation(self, t_join: float) -> None:
         """The join-up's paths against ``safety.separation_min`` before they are flown: the
-        least 3-D distance between two references (each at its gate's altitude), every
-        0.5 s over ``[-t_join, 0]``. Too close: refused in one line (the caller's recovery
-        follows); else the figure is kept for the summary (``planned``)."""
+        least 3-D distance between two references, every 0.5 s over ``[-t_join, 0]``. Too
+        close: the later UAV of the pair transits a layer higher (``LAYER`` times
+        ``separation_min``, within ``alt_max``), and again, once per UAV at most; still too
+        close: refused in one line (the caller's recovery follows). The figure is kept
+        for the summary (``planned``)."""
         env = self.m.safety
+        n = len(self.paths)
+        self.layers = [0.0] * n
         ts = np.arange(-t_join, 0.0 + 1e-9, JOIN_CHECK_EVERY)
-        pos = np.array([[(*p.at(float(tk))[:2], self.m.start_alt(i))
-                         for i, p in enumerate(self.paths)] for tk in ts])
-        closest = closest_pair(ts, pos)
+        closest = self._closest(ts)
         if closest is None:
             return
+        for _ in range(n):
+            if closest.distance >= env.separation_min:
+                break
+            b = closest.pair[1]
+            up = self.layers[b] + LAYER * env.separation_min
+            if env.alt_max is not None and self.m.start_alt(b) + up > env.alt_max:
+                break  # no room above: refused below
+            self.layers[b] = up
+            closest = self._closest(ts)
+            assert closest is not None
         ids = [s.id for s in self.bridge.sessions]
         a, b = ids[closest.pair[0]], ids[closest.pair[1]]
         self.planned = (f"separation: least {closest.distance:.1f} m, {a} and {b} at "
@@ -146,6 +179,10 @@ class GroundStart:
             raise BridgeError(f"safety: {a} and {b} {closest.distance:.1f} m apart "
                               f"(separation_min {env.separation_min:g} m) at "
                               f"t={closest.t:.1f} s (join-up)")
+        for vid, up in zip(ids, self.layers, strict=True):
+            if up > 0.0:
+                self.say(f"join-up: {vid} transits {up:.0f} m above its gate's altitude "
+                         "(separation)")
 
     def engage(self) -> None:
         """The setpoint mode, then ``ROLL_OUT`` seconds straight on at the gate speed,

@@ -223,8 +223,9 @@ def test_a_batch_gives_the_least_separation_and_margin_of_planning_alone():
 
 
 def test_a_join_up_closer_than_separation_min_is_refused_in_one_line():
-    """Two join-up paths side by side 1.8 m apart (the issue's own example), checked
-    before they are flown."""
+    """Two join-up paths side by side 1.8 m apart to gates 1.8 m apart (the issue's own
+    example), checked before they are flown: a layer parts them in the transit, not in
+    the run-in, where both fly at their gates' altitude: refused there."""
     import dataclasses
     from types import SimpleNamespace
 
@@ -245,8 +246,8 @@ def test_a_join_up_closer_than_separation_min_is_refused_in_one_line():
                                        vehicle(2000.0)], 15.0)
     with pytest.raises(BridgeError) as err:
         ground._check_separation(t)
-    assert str(err.value) == (f"safety: U2 and U3 1.8 m apart (separation_min 30 m) at "
-                              f"t={-t:.1f} s (join-up)")
+    assert str(err.value) == ("safety: U2 and U3 1.8 m apart (separation_min 30 m) at "
+                              f"t={-m.launch.run_in:.1f} s (join-up)")
     wide = dataclasses.replace(m, safety=dataclasses.replace(m.safety, separation_min=1.0))
     ground.m = wide
     ground._check_separation(t)
@@ -291,3 +292,37 @@ def test_a_vehicle_taken_out_of_its_setpoint_mode_ends_the_flight(tmp_path):
     err = res.stderr.strip().splitlines()
     assert err == ["phantom: error: vehicle U3: left GUIDED for LOITER (its autopilot or "
                    "another pilot took over)"], res.stderr
+
+
+def test_crossing_join_up_paths_are_layered_apart():
+    """U2 and U3's join-up paths cross (mirror images, flown at one speed: they meet at
+    the crossing). Checked before they are flown, U3 transits 1.5 separation_min higher,
+    back at its gate's altitude before the run-in; nothing is refused."""
+    import dataclasses
+    from types import SimpleNamespace
+
+    from mission.phases import GroundStart
+    from planner import joinup
+
+    m = parse(bare("plane") + "\n[safety]\nseparation_min = 30.0\n", "m.toml")
+    m = dataclasses.replace(m, uavs=tuple(dataclasses.replace(u, alt=100.0) for u in m.uavs))
+    said: list[str] = []
+    bridge = SimpleNamespace(sessions=[SimpleNamespace(id=f"U{i + 1}") for i in range(4)])
+    ground = GroundStart(m, bridge, said.append)  # type: ignore[arg-type]
+
+    def vehicle(y0: float, y1: float) -> joinup.Vehicle:
+        return joinup.Vehicle(joinup.Pose(0.0, y0, 0.0), joinup.Pose(3000.0, y1, 0.0), 200.0,
+                              19.0, 25.0, 22.0, 22.0)
+
+    t, ground.paths = joinup.schedule([vehicle(-3000.0, -3000.0), vehicle(0.0, 1000.0),
+                                       vehicle(1000.0, 0.0), vehicle(4000.0, 4000.0)], 15.0)
+    before = ground._closest(np.arange(-t, 0.0, 0.5))
+    assert before is not None and before.distance < 10.0  # they meet at the crossing
+    ground._check_separation(t)
+    assert ground.layers == [0.0, 0.0, 45.0, 0.0]
+    assert said == ["join-up: U3 transits 45 m above its gate's altitude (separation)"]
+    least = float(ground.planned.split("least ")[1].split(" m")[0])
+    assert least >= 30.0
+    run_in = m.launch.run_in
+    assert ground.altitude(2, -t) == 145.0 and ground.altitude(2, -run_in) == 100.0
+    assert ground.altitude(2, -run_in - 7.5) == pytest.approx(122.5)  # down at 3 m/s

@@ -122,8 +122,8 @@ class Flight:
     def reference(self, i: int, t: float) -> Setpoint:
         if t < 0.0 and self.ground is not None and self.ground.paths:
             x, y, th, v, w = self.ground.reference(i, t)
-            return Setpoint(t, x, y, self.m.start_alt(i), v * math.cos(th), v * math.sin(th),
-                            th, w)
+            return Setpoint(t, x, y, self.ground.altitude(i, t), v * math.cos(th),
+                            v * math.sin(th), th, w)
         plan = self.live.plan
         assert plan is not None
         x, y, th, v, w, _, _, alt, _ = plan.uav(min(max(t, 0.0), self.live.t_end), i)
