@@ -35,8 +35,11 @@ class Planned:
     closest: Closest | None
     margin: Margin | None
     phase: str = "run"
+    ground: bool = False  # a ground start: its phases before the gates are checked in flight
 
-    def lines(self) -> list[str]:
+    def lines(self, note: bool = True) -> list[str]:
+        """The report's lines (``note``: with what a ground start's check leaves to the
+        flight)."""
         out = []
         c = self.closest
         if c is not None:
@@ -49,6 +52,10 @@ class Planned:
         if m is not None:
             out.append(f"fence and altitude band: least margin {m.margin:.1f} m, "
                        f"{self.ids[m.index]} to {m.edge} at t={m.t:.1f} s ({self.phase})")
+        if note and self.ground and out:
+            out.append("take-off, climb-out and join-up: checked in flight, before the "
+                       "join-up is flown (planned from where the vehicles are then), and "
+                       "watched live")
         return out
 
     def breach(self) -> str | None:
@@ -84,10 +91,12 @@ def positions(plan: Plan) -> tuple[np.ndarray, np.ndarray]:
 def planned(m: Mission, plan: Plan) -> Planned:
     """The envelope over the plan's run."""
     ids = tuple(u.id for u in m.uavs)
+    ground = m.launch.start == "ground"
     if not plan.horizons:
-        return Planned(m.safety, ids, None, None)
+        return Planned(m.safety, ids, None, None, ground=ground)
     t, pos = positions(plan)
-    return Planned(m.safety, ids, closest_pair(t, pos), least_margin(m.safety, t, pos))
+    return Planned(m.safety, ids, closest_pair(t, pos), least_margin(m.safety, t, pos),
+                   ground=ground)
 
 
 def give_fence(bridge: Bridge, m: Mission, say: Callable[[str], None]) -> None:

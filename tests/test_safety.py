@@ -326,3 +326,11 @@ def test_crossing_join_up_paths_are_layered_apart():
     run_in = m.launch.run_in
     assert ground.altitude(2, -t) == 145.0 and ground.altitude(2, -run_in) == 100.0
     assert ground.altitude(2, -run_in - 7.5) == pytest.approx(122.5)  # down at 3 m/s
+
+
+def test_check_of_a_ground_start_says_what_it_leaves_to_the_flight():
+    res = run_cli("check", "plane")
+    assert res.code == 0, res.err
+    lines = res.out.splitlines()
+    assert lines[1].startswith("separation: least 1108.4 m, U1 and U4 at t=0.0 s (run)")
+    assert lines[-1].startswith("take-off, climb-out and join-up: checked in flight")

@@ -212,7 +212,7 @@ class Flight:
         breach = safe.breach()
         if breach is not None:
             raise BridgeError(f"the plan breaks the safety envelope: {breach}")
-        self.planned_safety = safe.lines()
+        self.planned_safety = safe.lines(note=False)
 
     def say(self, text: str) -> None:
         """A phase's news: on the console (its own line) and in the log."""
