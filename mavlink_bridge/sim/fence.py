@@ -45,7 +45,6 @@ def shape(items: list, ap: Core) -> Envelope:
     k = 0
     while k < len(items):
         it = items[k]
-        x, y, _ = ap.geo.to_enu(it.x * 1e-7, it.y * 1e-7, 0.0)
         if it.command in (INCLUSION, EXCLUSION):
             n = max(int(it.param1), 1)
             pts = []
@@ -59,6 +58,7 @@ def shape(items: list, ap: Core) -> Envelope:
             k += n
             continue
         if it.command == CIRCLE_OUT:
+            x, y, _ = ap.geo.to_enu(it.x * 1e-7, it.y * 1e-7, 0.0)
             circles.append((float(x), float(y), float(it.param1)))
         k += 1
     return Envelope(inclusion=inclusion, exclusions=tuple(exclusions), circles=tuple(circles))
