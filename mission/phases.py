@@ -16,25 +16,17 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
-import numpy as np
-
 from mavlink_bridge.bridge import Bridge
 from mavlink_bridge.errors import BridgeError
 from mavlink_bridge.session import VehicleState
 from mavlink_bridge.setpoints import Setpoint
+from mission import joinplan
 from mission.model import Mission
 from mission.safety import give_fence
 from mission.vehicles import Gate, gates
 from planner import joinup
-from planner.safety import closest_pair
 
-TURN_MARGIN = 1.3  # join-up turns at this multiple of the UAV's minimum turn radius
-CLIMB_RATE = 3.0  # m/s assumed for the climb from take-off altitude to mission altitude
-SPEED_BAND = 0.1  # the transit flies within this fraction of the gate speed ...
-ALONG_ROOM = 0.1  # ... and this fraction below the top of the UAV's band: room to catch up
-ROLL_OUT = 8.0  # s straight on before the join-up is planned
-JOIN_CHECK_EVERY = 0.5  # s between two samples of the join-up's separation check
-LAYER = 1.5  # a join-up's separation layer, in separation_min
+ROLL_OUT = joinplan.ROLL_OUT  # s straight on before the join-up is planned
 
 
 @dataclass(frozen=True)
@@ -64,9 +56,8 @@ class GroundStart:
                  on_tick: Callable[[], None] | None = None) -> None:
         self.m, self.bridge, self.say, self.on_tick = m, bridge, say, on_tick
         self.gates = gates(m)
-        self.paths: list[joinup.JoinPath] = []
+        self.join: joinplan.JoinUp | None = None  # planned from where the vehicles are
         self.planned: str | None = None  # the join-up's least separation, in words
-        self.layers: list[float] = []  # m above its gate each UAV transits (separation)
 
     def preflight(self) -> None:
         """Telemetry, then every vehicle ready to arm (its own pre-arm checks), then the
@@ -98,28 +89,22 @@ class GroundStart:
                    f"at take-off altitude ({launch.takeoff_alt:g} m)", self.on_tick)
 
     def join_up(self) -> float:
-        """Each UAV's path to its gate; returns ``T``, the join-up's duration (the caller
-        starts the mission clock at ``-T``, calls :meth:`engage` and streams
-        :meth:`reference`)."""
+        """Each UAV's path to its gate, from where it is, layered apart where two would
+        come closer than ``separation_min`` (:func:`mission.joinplan.plan`); a join-up a
+        layer cannot part is refused in one line (the caller's recovery follows).
+        Returns ``T``, the join-up's duration (the caller starts the mission clock at
+        ``-T``, calls :meth:`engage` and streams :meth:`reference`)."""
         b, launch = self.bridge, self.m.launch
-        vehicles = []
-        climb = 0.0
-        for s, u, g in zip(b.sessions, self.m.uavs, self.gates, strict=True):
+        deps = []
+        for s in b.sessions:
             st = s.state
             if st is None:
                 raise BridgeError("no position for the join-up", s.id, s.url)
             course = math.atan2(st.vy, st.vx) if st.speed > 3.0 else st.heading
-            lim = u.limits
-            radius = TURN_MARGIN * g.speed / float(lim.turn_bound(g.speed))
-            lo = max(lim.speed_min, (1 - SPEED_BAND) * g.speed)
-            hi = max(g.speed, min((1 - ALONG_ROOM) * lim.speed_max,
-                                  (1 + SPEED_BAND) * g.speed))
-            vehicles.append(joinup.Vehicle(joinup.Pose(st.x, st.y, course),
-                                           joinup.Pose(g.x, g.y, g.heading), radius,
-                                           lo, hi, g.speed, g.speed))
-            climb = max(climb, abs(g.alt - st.alt) / CLIMB_RATE)
-        t, self.paths = joinup.schedule(vehicles, launch.run_in, t_min=climb + launch.run_in)
-        self._check_separation(t)
+            deps.append(joinplan.Departure(st.x, st.y, course, st.alt))
+        self.join = joinplan.plan(self.m, deps)
+        self._checked()
+        t = self.join.t
         for s, p in zip(b.sessions, self.paths, strict=True):
             orbit = f", {p.orbits} holding orbit{'s' if p.orbits > 1 else ''}" \
                 if p.orbits else ""
@@ -128,57 +113,30 @@ class GroundStart:
         self.say(f"join-up: the team crosses its start gates in {t:.0f} s")
         return t
 
+    @property
+    def paths(self) -> tuple[joinup.JoinPath, ...]:
+        return self.join.paths if self.join is not None else ()
+
+    @property
+    def layers(self) -> tuple[float, ...]:
+        return self.join.layers if self.join is not None else ()
+
     def altitude(self, i: int, t: float) -> float:
-        """UAV ``i``'s join-up reference altitude at mission time ``t`` (< 0): its gate's,
-        or, when the separation needs it, a layer ``layers[i]`` m above it over the
-        transit, down to the gate's at ``CLIMB_RATE`` before the run-in."""
-        gate = self.m.start_alt(i)
-        up = self.layers[i] if self.layers else 0.0
-        if up <= 0.0:
-            return gate
-        end = -self.m.launch.run_in  # at the gate's altitude from the run-in on
-        down = end - up / CLIMB_RATE
-        if t <= down:
-            return gate + up
-        return gate + up * max(0.0, (end - t) / (end - down))
+        """UAV ``i``'s join-up reference altitude at mission time ``t`` (< 0)
+        (:meth:`mission.joinplan.JoinUp.altitude`)."""
+        if self.join is None:
+            return self.m.start_alt(i)
+        return self.join.altitude(i, t)
 
-    def _closest(self, ts: np.ndarray):
-        pos = np.array([[(*p.at(float(tk))[:2], self.altitude(i, float(tk)))
-                         for i, p in enumerate(self.paths)] for tk in ts])
-        return closest_pair(ts, pos)
-
-    def _check_separation(self, t_join: float) -> None:
-        """The join-up's paths against ``safety.separation_min`` before they are flown: the
-        least 3-D distance between two references, every 0.5 s over ``[-t_join, 0]``. Too
-        close: the later UAV of the pair transits a layer higher (``LAYER`` times
-        ``separation_min``, within ``alt_max``), and again, once per UAV at most; still too
-        close: refused in one line (the caller's recovery follows). The figure is kept
-        for the summary (``planned``)."""
-        env = self.m.safety
-        n = len(self.paths)
-        self.layers = [0.0] * n
-        ts = np.arange(-t_join, 0.0 + 1e-9, JOIN_CHECK_EVERY)
-        closest = self._closest(ts)
-        if closest is None:
-            return
-        for _ in range(n):
-            if closest.distance >= env.separation_min:
-                break
-            b = closest.pair[1]
-            up = self.layers[b] + LAYER * env.separation_min
-            if env.alt_max is not None and self.m.start_alt(b) + up > env.alt_max:
-                break  # no room above: refused below
-            self.layers[b] = up
-            closest = self._closest(ts)
-            assert closest is not None
+    def _checked(self) -> None:
+        """The planned join-up's separation kept for the summary (``planned``), its
+        layers said, or its breach raised."""
         ids = [s.id for s in self.bridge.sessions]
-        a, b = ids[closest.pair[0]], ids[closest.pair[1]]
-        self.planned = (f"separation: least {closest.distance:.1f} m, {a} and {b} at "
-                        f"t={closest.t:.1f} s (join-up)")
-        if closest.distance < env.separation_min:
-            raise BridgeError(f"safety: {a} and {b} {closest.distance:.1f} m apart "
-                              f"(separation_min {env.separation_min:g} m) at "
-                              f"t={closest.t:.1f} s (join-up)")
+        assert self.join is not None
+        self.planned = self.join.line(ids)
+        breach = self.join.breach(ids)
+        if breach is not None:
+            raise BridgeError(breach)
         for vid, up in zip(ids, self.layers, strict=True):
             if up > 0.0:
                 self.say(f"join-up: {vid} transits {up:.0f} m above its gate's altitude "

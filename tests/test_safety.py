@@ -227,31 +227,27 @@ def test_a_join_up_closer_than_separation_min_is_refused_in_one_line():
     example), checked before they are flown: a layer parts them in the transit, not in
     the run-in, where both fly at their gates' altitude: refused there."""
     import dataclasses
-    from types import SimpleNamespace
 
-    from mavlink_bridge.errors import BridgeError
-    from mission.phases import GroundStart
+    from mission import joinplan
     from planner import joinup
 
     m = parse(bare("plane") + "\n[safety]\nseparation_min = 30.0\n", "m.toml")
     m = dataclasses.replace(m, uavs=tuple(dataclasses.replace(u, alt=100.0) for u in m.uavs))
-    bridge = SimpleNamespace(sessions=[SimpleNamespace(id=f"U{i + 1}") for i in range(4)])
-    ground = GroundStart(m, bridge, lambda text: None)  # type: ignore[arg-type]
+    ids = ["U1", "U2", "U3", "U4"]
 
     def vehicle(y: float) -> joinup.Vehicle:
         return joinup.Vehicle(joinup.Pose(0.0, y, 0.0), joinup.Pose(3000.0, y, 0.0), 200.0,
                               19.0, 25.0, 22.0, 22.0)
 
-    t, ground.paths = joinup.schedule([vehicle(-2000.0), vehicle(0.0), vehicle(1.8),
-                                       vehicle(2000.0)], 15.0)
-    with pytest.raises(BridgeError) as err:
-        ground._check_separation(t)
-    assert str(err.value) == ("safety: U2 and U3 1.8 m apart (separation_min 30 m) at "
-                              f"t={-m.launch.run_in:.1f} s (join-up)")
+    t, paths = joinup.schedule([vehicle(-2000.0), vehicle(0.0), vehicle(1.8),
+                                vehicle(2000.0)], 15.0)
+    join = joinplan.layered(m, t, tuple(paths))
+    assert join.breach(ids) == ("safety: U2 and U3 1.8 m apart (separation_min 30 m) at "
+                                f"t={-m.launch.run_in:.1f} s (join-up)")
     wide = dataclasses.replace(m, safety=dataclasses.replace(m.safety, separation_min=1.0))
-    ground.m = wide
-    ground._check_separation(t)
-    assert ground.planned == f"separation: least 1.8 m, U2 and U3 at t={-t:.1f} s (join-up)"
+    join = joinplan.layered(wide, t, tuple(paths))
+    assert join.breach(ids) is None
+    assert join.line(ids) == f"separation: least 1.8 m, U2 and U3 at t={-t:.1f} s (join-up)"
 
 
 def test_a_vehicle_taken_out_of_its_setpoint_mode_ends_the_flight(tmp_path):
@@ -299,38 +295,91 @@ def test_crossing_join_up_paths_are_layered_apart():
     the crossing). Checked before they are flown, U3 transits 1.5 separation_min higher,
     back at its gate's altitude before the run-in; nothing is refused."""
     import dataclasses
-    from types import SimpleNamespace
 
-    from mission.phases import GroundStart
+    from mission import joinplan
     from planner import joinup
+    from planner.safety import closest_pair
 
     m = parse(bare("plane") + "\n[safety]\nseparation_min = 30.0\n", "m.toml")
     m = dataclasses.replace(m, uavs=tuple(dataclasses.replace(u, alt=100.0) for u in m.uavs))
-    said: list[str] = []
-    bridge = SimpleNamespace(sessions=[SimpleNamespace(id=f"U{i + 1}") for i in range(4)])
-    ground = GroundStart(m, bridge, said.append)  # type: ignore[arg-type]
 
     def vehicle(y0: float, y1: float) -> joinup.Vehicle:
         return joinup.Vehicle(joinup.Pose(0.0, y0, 0.0), joinup.Pose(3000.0, y1, 0.0), 200.0,
                               19.0, 25.0, 22.0, 22.0)
 
-    t, ground.paths = joinup.schedule([vehicle(-3000.0, -3000.0), vehicle(0.0, 1000.0),
-                                       vehicle(1000.0, 0.0), vehicle(4000.0, 4000.0)], 15.0)
-    before = ground._closest(np.arange(-t, 0.0, 0.5))
-    assert before is not None and before.distance < 10.0  # they meet at the crossing
-    ground._check_separation(t)
-    assert ground.layers == [0.0, 0.0, 45.0, 0.0]
-    assert said == ["join-up: U3 transits 45 m above its gate's altitude (separation)"]
-    least = float(ground.planned.split("least ")[1].split(" m")[0])
-    assert least >= 30.0
+    t, paths = joinup.schedule([vehicle(-3000.0, -3000.0), vehicle(0.0, 1000.0),
+                                vehicle(1000.0, 0.0), vehicle(4000.0, 4000.0)], 15.0)
+    ts = np.arange(-t, 0.0, 0.5)
+    flat = closest_pair(ts, joinplan.reference_positions(m, paths, (), ts))
+    assert flat is not None and flat.distance < 10.0  # they meet at the crossing
+    join = joinplan.layered(m, t, tuple(paths))
+    assert join.layers == (0.0, 0.0, 45.0, 0.0)
+    assert join.breach(["U1", "U2", "U3", "U4"]) is None
+    assert join.closest is not None and join.closest.distance >= 30.0
     run_in = m.launch.run_in
-    assert ground.altitude(2, -t) == 145.0 and ground.altitude(2, -run_in) == 100.0
-    assert ground.altitude(2, -run_in - 7.5) == pytest.approx(122.5)  # down at 3 m/s
+    assert join.altitude(2, -t) == 145.0 and join.altitude(2, -run_in) == 100.0
+    assert join.altitude(2, -run_in - 7.5) == pytest.approx(122.5)  # down at 3 m/s
+    # the flown positions are the references: what was checked is what is streamed
+    pos = join.positions(ts)
+    assert np.allclose(pos[:, 2, 2], [join.altitude(2, float(x)) for x in ts])
 
 
-def test_check_of_a_ground_start_says_what_it_leaves_to_the_flight():
+def test_check_of_a_ground_start_covers_its_predicted_take_off_and_join_up():
+    """`check plane`: the run's figures, then the take-off, roll-out and join-up predicted
+    from the homes (the join-up planned as the flight plans it), and how they were
+    predicted."""
     res = run_cli("check", "plane")
     assert res.code == 0, res.err
     lines = res.out.splitlines()
     assert lines[1].startswith("separation: least 1108.4 m, U1 and U4 at t=0.0 s (run)")
-    assert lines[-1].startswith("take-off, climb-out and join-up: checked in flight")
+    before = [x for x in lines if "predicted)" in x]
+    assert [x.split(":")[0] for x in before] == ["separation", "fence and altitude band"]
+    assert lines[-1].startswith("take-off predicted: a straight climb on the runway heading")
+
+
+def test_a_predicted_join_up_is_the_flights_own_planner_from_the_predicted_departures():
+    """The prediction's join-up is :func:`joinplan.plan` from the homes' predicted
+    departures: every path starts there, ends on its gate at t = 0, and the span's
+    separation is the least over take-off, roll-out and join-up."""
+    from mission import joinplan
+    from mission.loader import load
+    from mission.vehicles import gates, homes
+
+    m = load("plane")
+    p = joinplan.predicted(m)
+    deps, climb = joinplan.departures(m)
+    assert p.t_rollout - p.t_takeoff == pytest.approx(climb)
+    for path, d, g, h in zip(p.join.paths, deps, gates(m), homes(m), strict=True):
+        x, y = path.at(-p.join.t)[:2]
+        assert math.hypot(x - d.x, y - d.y) < 1e-6
+        gx, gy = path.at(0.0)[:2]
+        assert math.hypot(gx - g.x, gy - g.y) < 1e-6
+        # the departure is on the runway heading, the take-off climb and roll-out ahead
+        ahead = (d.x - h.x) * math.cos(h.heading) + (d.y - h.y) * math.sin(h.heading)
+        assert ahead == pytest.approx(g.speed * (climb + joinplan.ROLL_OUT))
+    assert p.closest is not None and p.closest.distance >= m.safety.separation_min
+    assert p.phase(p.t_takeoff) == "take-off" and p.phase(-p.join.t) == "join-up"
+
+
+def test_homes_side_by_side_are_refused_at_check_in_their_take_off(tmp_path):
+    """U1 and U2 stand 3 m apart facing the same way: their take-offs climb side by side.
+    `check` refuses it in one line with the pair and the time, exit 2; `plan` writes no
+    plan."""
+    text = scenario_text("plane").replace(
+        'id = "U2"', 'id = "U2"\nhome = { x = -1000.0, y = 3.0, alt = 0.0 }').replace(
+        'id = "U1"', 'id = "U1"\nhome = { x = -1000.0, y = 0.0, alt = 0.0 }')
+    path = tmp_path / "m.toml"
+    path.write_text(text)
+    from mission.loader import load
+
+    m = load(str(path))
+    assert m.uavs[0].home is not None and m.uavs[1].home is not None
+    for cmd in (("check", str(path)), ("plan", str(path), "--out", str(tmp_path / "p.mcap"))):
+        res = run_cli(*cmd)
+        assert res.code == 2, res.out
+        err = res.err.strip().splitlines()
+        assert len(err) == 1 and "Traceback" not in res.err, res.err
+        assert err[0].startswith(f"phantom: error: {path}: U1 and U2 ")
+        assert "apart (separation_min 50 m) at t=-" in err[0]
+        assert err[0].endswith("(take-off, predicted)"), err[0]
+    assert not (tmp_path / "p.mcap").exists()

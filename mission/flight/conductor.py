@@ -208,7 +208,7 @@ class Flight:
         import planner
         from mission.safety import planned
 
-        safe = planned(self.m, planner.plan(self.live.problem))
+        safe = planned(self.m, planner.plan(self.live.problem), before=False)
         breach = safe.breach()
         if breach is not None:
             raise BridgeError(f"the plan breaks the safety envelope: {breach}")
