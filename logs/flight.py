@@ -80,6 +80,24 @@ LINK_SCHEMA = {"title": "phantom.LinkEvent", "type": "object", "properties": {
               "address sends as the vehicle's system id (its frames are ignored)"},
     "source": {"type": "string", "description": "the sender, host:port"},
     "text": {"type": "string"}}, "required": ["t", "vehicle", "event", "source"]}
+GO_SCHEMA = {"title": "phantom.GoNoGo", "type": "object", "description":
+             "the go/no-go before the gates: the mission re-planned with its vote in the "
+             "wind the vehicles measured, and what followed", "properties": {
+    "t": _NUM, "decision": {"type": "string", "enum": ["go", "no-go"]},
+    "wind": {"type": "array", "items": _NUM, "description": "m/s east, north: the team's "
+             "mean of the winds the check planned in"},
+    "vote": {"type": "string", "enum": ["binary", "graded"]},
+    "action": {"type": "string", "description": "what followed: fly, hold, abort, graded"},
+    "least_margin": {"type": "object", "description": "a go's tightest UAV limit, in its "
+                     "own unit", "properties": {"vehicle": {"type": "string"},
+                                                "limit": {"type": "string"},
+                                                "value": _NUM, "unit": {"type": "string"}}},
+    "failure": {"type": "object", "description": "a no-go's limit failure", "properties": {
+        "vehicle": {"type": "string"}, "limit": {"type": "string"}, "t": _NUM,
+        "value": _NUM, "bound": _NUM}},
+    "text": {"type": "string", "description": "the decision, in one line"}},
+    "required": ["t", "decision", "wind", "vote", "text"]}
+
 SAFETY_SCHEMA = {"title": "phantom.Safety", "type": "object", "description":
                  "the safety envelope watched from telemetry: a sample each mission second, "
                  "and the breach that stops a flight", "properties": {
@@ -163,6 +181,12 @@ class FlightWriter:
         time 0, ``t`` the mission time)."""
         self.rec.write("/safety", "phantom.Safety", SAFETY_SCHEMA, ns(max(t, 0.0)), {
             **sample, "t": t, "event": event, **({"text": text} if text else {})})
+
+    def go(self, t: float, record: dict) -> None:
+        """``/flight/go``: a go/no-go decision (before the gates: at log time 0, ``t`` the
+        mission time)."""
+        self.rec.write("/flight/go", "phantom.GoNoGo", GO_SCHEMA, ns(max(t, 0.0)),
+                       {**record, "t": t})
 
     def fix(self, vid: str, t: float, lat: float, lon: float, alt: float) -> None:
         foxglove.location_fix(self.rec, f"/vehicle/{vid}/fix", ns(t), lat, lon, alt, vid)

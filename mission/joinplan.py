@@ -107,22 +107,39 @@ def reference_positions(m: Mission, paths, layers, ts: np.ndarray) -> np.ndarray
                       for i, p in enumerate(paths)] for tk in ts]).reshape(len(ts), n, 3)
 
 
-def vehicle(m: Mission, i: int, dep: Departure, g: Gate) -> joinup.Vehicle:
-    """What the join-up schedule needs of UAV ``i`` departing at ``dep``."""
+def vehicle(m: Mission, i: int, dep: Departure, g: Gate,
+            wind: tuple[float, float] = (0.0, 0.0)) -> joinup.Vehicle:
+    """What the join-up schedule needs of UAV ``i`` departing at ``dep``, in ``wind``
+    (m/s east, north). The paths are over the ground, flown at one ground speed: with the
+    wind along the way from the departure to the gate (``w``, positive a tailwind) a
+    vehicle at its minimum airspeed is still ``speed_min + w`` fast over the ground, and
+    at ``speed_max - w`` as fast as it goes into a headwind, so the transit's band is the
+    UAV's shifted by the wind (in a tailwind the schedule gives a vehicle holding orbits
+    rather than an early gate); its turns are planned at the fastest airspeed they take."""
     lim = m.uavs[i].limits
-    radius = TURN_MARGIN * g.speed / float(lim.turn_bound(g.speed))
-    lo = max(lim.speed_min, (1 - SPEED_BAND) * g.speed)
-    hi = max(g.speed, min((1 - ALONG_ROOM) * lim.speed_max, (1 + SPEED_BAND) * g.speed))
+    dx, dy = g.x - dep.x, g.y - dep.y
+    far = math.hypot(dx, dy)
+    along = (wind[0] * dx + wind[1] * dy) / far if far > 1.0 else 0.0
+    fastest = g.speed + math.hypot(*wind)
+    radius = TURN_MARGIN * fastest / float(lim.turn_bound(fastest))
+    lo = max(lim.speed_min + max(along, 0.0), (1 - SPEED_BAND) * g.speed)
+    hi = max(g.speed, min((1 - ALONG_ROOM) * lim.speed_max + min(along, 0.0),
+                          (1 + SPEED_BAND) * g.speed))
+    hi = max(hi, lo)  # a wind wider than the band: one ground speed, the lowest it allows
+    cruise = min(max(g.speed, lo), hi)
     return joinup.Vehicle(joinup.Pose(dep.x, dep.y, dep.course),
-                          joinup.Pose(g.x, g.y, g.heading), radius, lo, hi, g.speed, g.speed)
+                          joinup.Pose(g.x, g.y, g.heading), radius, lo, hi, cruise, g.speed)
 
 
-def plan(m: Mission, departures: list[Departure]) -> JoinUp:
-    """Every UAV's path from ``departures`` to its gate, the team at its gates at one
-    instant, then layered apart (:func:`layered`). Raises ``joinup.JoinUpError`` when no
-    common arrival time exists."""
+def plan(m: Mission, departures: list[Departure],
+         winds: list[tuple[float, float]] | None = None) -> JoinUp:
+    """Every UAV's path from ``departures`` to its gate, each in its wind (``winds``, m/s;
+    default the mission's), the team at its gates at one instant, then layered apart
+    (:func:`layered`). Raises ``joinup.JoinUpError`` when no common arrival time exists."""
     gs = gates(m)
-    vehicles = [vehicle(m, i, d, g) for i, (d, g) in enumerate(zip(departures, gs, strict=True))]
+    ws = winds if winds is not None else [m.wind] * len(gs)
+    vehicles = [vehicle(m, i, d, g, w)
+                for i, (d, g, w) in enumerate(zip(departures, gs, ws, strict=True))]
     climb = max((abs(g.alt - d.alt) / CLIMB_RATE for d, g in zip(departures, gs, strict=True)),
                 default=0.0)
     t, paths = joinup.schedule(vehicles, m.launch.run_in, t_min=climb + m.launch.run_in)

@@ -97,11 +97,14 @@ def parse_data(data: dict, file: str) -> Mission:
     return mission
 
 
-def with_wind(m: Mission, wind: tuple[float, float], where: str = "--wind") -> Mission:
-    """``m`` in another wind (a command line's ``--wind``), checked as the file's would be."""
+def with_wind(m: Mission, wind: tuple[float, float], where: str = "--wind",
+              feasible: bool = True) -> Mission:
+    """``m`` in another wind (a command line's ``--wind``), checked as the file's would be
+    (``feasible``: its start states flyable in it, as a plan needs)."""
     if not all(math.isfinite(w) and abs(w) <= MAX_WIND for w in wind):
         raise MissionError(m.source, where, f"each component within +-{MAX_WIND:g} m/s",
                            wind, True)
     m = dataclasses.replace(m, wind=(float(wind[0]), float(wind[1])), wind_layers=())
-    checks.initial_airspeeds(m, where)
+    if feasible:
+        checks.initial_airspeeds(m, where)
     return m

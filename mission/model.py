@@ -61,6 +61,7 @@ class Uav:
 
 START_MODES = ("air", "ground")
 END_MODES = ("loiter", "rtl")
+NO_GO_CHOICES = ("abort", "hold", "graded")
 
 
 @dataclass(frozen=True)
@@ -73,7 +74,11 @@ class Launch:
     home, m behind the start point on the start heading. ``run_in``: s of straight flight
     at the start speed before the gate. ``end``: what the vehicles do after the run (or
     on abort): ``"loiter"`` where they are, or ``"rtl"``. ``ready_timeout``: s to wait
-    for each vehicle to be ready to arm (the autopilot's own checks) and armed."""
+    for each vehicle to be ready to arm (the autopilot's own checks) and armed.
+    ``no_go``: what a no-go before the gates does (the mission re-planned in the measured
+    wind is infeasible): ``"abort"`` (recovery, exit 2), ``"hold"`` (loiter and check
+    again, up to ``hold_timeout`` s; ground starts) or ``"graded"`` (fly the graded vote
+    if it is feasible)."""
 
     start: str = "air"
     takeoff_alt: float = 60.0
@@ -81,6 +86,8 @@ class Launch:
     run_in: float = 15.0
     end: str = "loiter"
     ready_timeout: float = 120.0
+    no_go: str = "abort"
+    hold_timeout: float = 300.0
 
 
 @dataclass(frozen=True)

@@ -95,14 +95,18 @@ class GroundStart:
         Returns ``T``, the join-up's duration (the caller starts the mission clock at
         ``-T``, calls :meth:`engage` and streams :meth:`reference`)."""
         b, launch = self.bridge, self.m.launch
-        deps = []
+        deps, winds = [], []
         for s in b.sessions:
             st = s.state
             if st is None:
                 raise BridgeError("no position for the join-up", s.id, s.url)
             course = math.atan2(st.vy, st.vx) if st.speed > 3.0 else st.heading
             deps.append(joinplan.Departure(st.x, st.y, course, st.alt))
-        self.join = joinplan.plan(self.m, deps)
+            winds.append(s.wind if s.wind is not None else self.m.wind)  # its estimate
+        try:
+            self.join = joinplan.plan(self.m, deps, winds)
+        except joinup.JoinUpError as exc:
+            raise BridgeError(f"join-up: {exc}") from None
         self._checked()
         t = self.join.t
         for s, p in zip(b.sessions, self.paths, strict=True):

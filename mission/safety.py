@@ -23,7 +23,9 @@ from mavlink_bridge import fence
 from mavlink_bridge.bridge import Bridge
 from mission import joinplan
 from mission.joinplan import Predicted
+from mission.errors import MissionError
 from mission.model import Mission
+from planner import joinup
 from planner.geodesy import Geodetic
 from planner.plan import ALT, Plan
 from planner.safety import Closest, Envelope, Margin, closest_pair, least_margin
@@ -110,7 +112,13 @@ def planned(m: Mission, plan: Plan, before: bool = True) -> Planned:
     """The envelope over the plan's run and, for a ground start (``before``), over its
     predicted take-off, roll-out and join-up (:func:`mission.joinplan.predicted`)."""
     ids = tuple(u.id for u in m.uavs)
-    early = joinplan.predicted(m) if before and m.launch.start == "ground" else None
+    early = None
+    if before and m.launch.start == "ground":
+        try:
+            early = joinplan.predicted(m)
+        except joinup.JoinUpError as exc:
+            raise MissionError(m.source, "launch", f"no join-up from the homes: {exc} "
+                               "(predicted)") from None
     if not plan.horizons:
         return Planned(m.safety, ids, None, None, before=early)
     t, pos = positions(plan)

@@ -12,6 +12,7 @@ import numpy as np
 from mission.errors import MissionError
 from mission.model import (
     END_MODES,
+    NO_GO_CHOICES,
     START_MODES,
     Guidance,
     Launch,
@@ -218,7 +219,13 @@ def launch(t: Table | None) -> Launch:
         end=t.string("end", d.end, END_MODES),
         ready_timeout=t.number("ready_timeout", d.ready_timeout,
                                check=lambda v: 1.0 <= v <= 3600.0, must="in [1, 3600] s"),
+        no_go=t.string("no_go", d.no_go, NO_GO_CHOICES),
+        hold_timeout=t.number("hold_timeout", d.hold_timeout,
+                              check=lambda v: 10.0 <= v <= 7200.0, must="in [10, 7200] s"),
     )
+    if launch.no_go == "hold" and launch.start != "ground":
+        raise t.fail("no_go", 'hold needs launch.start = "ground" (an air start has no '
+                     "holding point: abort or graded)", launch.no_go)
     t.done()
     return launch
 

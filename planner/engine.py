@@ -7,6 +7,7 @@ votes; the team applies one common candidate, so the phantom copies stay in agre
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -154,6 +155,12 @@ class Planner:
     def set_wind(self, east, north) -> None:
         """Plan the next horizons in an estimated wind: floats, or (M,) per UAV."""
         self.wind, self.estimated = (east, north), True
+
+    def set_vote(self, vote: str) -> None:
+        """Vote ``"binary"`` or ``"graded"`` from the next horizon on."""
+        settings = dataclasses.replace(self.problem.settings, vote=vote)
+        self.problem = dataclasses.replace(self.problem, settings=settings)
+        self.ladder = settings.ladder()
 
     def step(self) -> Horizon:
         """Plan the next horizon ``[t, t + dt]`` and advance to its end."""

@@ -59,8 +59,10 @@ def _wind_arg(p: argparse.ArgumentParser) -> None:
     p.add_argument("--wind", metavar="E,N", help="wind, m/s east,north, the way the air "
                    "moves (20,0 blows from the west; default: the mission's [wind], none)")
 
-def _mission(args: argparse.Namespace) -> Mission:
-    """The mission file or scenario, in the wind ``--wind`` gives (else its own)."""
+def _mission(args: argparse.Namespace, sim: bool = False) -> Mission:
+    """The mission file or scenario, in the wind ``--wind`` gives (else its own). For the
+    simulator (``sim``) of a ground start the wind is only weather: the mission need not
+    be feasible in it (the flight's go/no-go decides that)."""
     from mission.loader import with_wind
 
     m = load(args.mission)
@@ -70,7 +72,7 @@ def _mission(args: argparse.Namespace) -> Mission:
             east, north = (float(v) for v in raw.split(","))
         except ValueError:
             raise CliError(f"--wind {raw!r}: expected E,N in m/s") from None
-        m = with_wind(m, (east, north))
+        m = with_wind(m, (east, north), feasible=not (sim and m.launch.start == "ground"))
     return m
 
 def _version() -> str:

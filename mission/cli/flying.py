@@ -39,7 +39,7 @@ def _sim(args: argparse.Namespace) -> int:
     from mavlink_bridge.sim.server import serve
     from mission.vehicles import sim_config
 
-    m = _mission(args)
+    m = _mission(args, sim=True)
     only = None
     if args.vehicles:
         only = tuple(v.strip() for v in args.vehicles.split(",") if v.strip())
@@ -137,7 +137,7 @@ def _flight(args: argparse.Namespace, m, out: Path, urls: dict[str, str],
     if report.reason == "interrupted":
         print("phantom: interrupted; the log is closed", file=sys.stderr)
         return 130
-    if report.reason.startswith("safety:"):  # stopped, the vehicles in recovery
+    if report.reason.startswith(("safety:", "no-go:")):  # stopped, the vehicles in recovery
         _error(report.reason)
         return EXIT_ERROR
     lost = [vid for vid, v in report.vehicles.items() if v.lost_at is not None]

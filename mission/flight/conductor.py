@@ -30,6 +30,7 @@ from mavlink_bridge.errors import BridgeError
 from mavlink_bridge.link import open_transport
 from mavlink_bridge.session import VehicleSession, VehicleState
 from mavlink_bridge.setpoints import Encoder, Setpoint
+from mission.flight import gonogo
 from mission.flight.feed import DRAIN_BUDGET_S, LogFeed
 from mission.flight.live import LivePlan
 from mission.flight.metrics import Metrics
@@ -51,6 +52,7 @@ IDLE_DRAIN_S = 0.05  # wall s of log writing per idle callback (every 0.1 s) bef
 START_TOLERANCE_S = 5.0  # s of flight: how far from its start state an air start may be
 MODE_LEFT_S = 3.0  # mission s out of the setpoint mode while streaming: taken over
 FENCE_ACTION_WAIT = 3.0  # mission s for a vehicle out of the fence to take its own action
+HOLD_RECHECK = 10.0  # mission s between two go/no-go checks while the team holds
 
 
 @dataclass(frozen=True)
@@ -87,6 +89,12 @@ class Flight:
         self.wind = WindLoop(mission, self.live, self.flight_writer)
         self.safety = SafetyWatch(mission.safety)
         self.planned_safety: list[str] = []
+        self.settle = gonogo.WindSettle()
+        self._settle_next = -math.inf
+        self.check: gonogo.Check | None = None  # a go/no-go check in progress
+        self.go: gonogo.Decision | None = None  # the go the run flies on
+        self.no_go: gonogo.Decision | None = None  # a no-go still to be acted on
+        self.decisions: list[str] = []  # every decision's line, for the summary
         self._off_mode: dict[str, float] = {}  # vehicle -> since when out of the mode
         self.feed = LogFeed(recorder, self.flight_writer, self.clock, self.geo, opts.lockstep)
         self.bridge_streaming = False  # positions count once the mission clock runs
@@ -199,6 +207,106 @@ class Flight:
                 s.taken_over = (f"left {bridge.profile.mode_name('GUIDED')} for {s.mode} "
                                 "(its autopilot or another pilot took over)")
                 s.event("error", s.taken_over)
+
+    # -- go/no-go ------------------------------------------------------------------------
+    def _go_tick(self, t: float) -> None:
+        """The go/no-go before the gates (:mod:`mission.flight.gonogo`): started once the
+        wind estimates have settled (or by its deadline), planned a few horizons a tick,
+        acted on once decided."""
+        if self.go is not None or self.no_go is not None or self.bridge is None:
+            return
+        sessions = self.bridge.sessions
+        if t >= self._settle_next and self.wind.estimates:
+            self._settle_next = t + gonogo.WIND_EVERY
+            self.settle.add(t, self.wind.estimates)
+        ground = self.ground is not None
+        if self.check is None:
+            ids = [s.id for s in sessions if not s.lost]
+            deadline = -self.m.launch.run_in - gonogo.CHECK_LEAD if ground \
+                else gonogo.AIR_CHECK_BY
+            if not (self.settle.settled(ids, t) or t >= deadline):
+                return
+            self.check = gonogo.Check(self.live.planner, t, bool(self.wind.estimates))
+        late = ground and t >= -self.m.launch.run_in  # the run-in: decide now
+        d = self.check.finish() if late else self.check.advance()
+        if d is not None:
+            self.check = None
+            self._decided(t, d)
+
+    def _decided(self, t: float, d: gonogo.Decision) -> None:
+        """A decision said and recorded; a go lets the run be planned; a no-go does what
+        ``launch.no_go`` says (the graded vote is checked again before it flies)."""
+        how = self.m.launch.no_go
+        action = "fly" if d.go else (
+            "graded" if how == "graded" and d.vote == "binary" else
+            "hold" if how == "hold" and self.ground is not None else "abort")
+        self.say(d.line)
+        self.decisions.append(d.line)
+        if self.flight_writer is not None:
+            self.flight_writer.go(t, {**d.record(), "action": action})
+        if d.go:
+            self.go = d
+            self.live.held = False
+            return
+        if action == "graded":
+            self.say('no-go: the graded vote, which never stalls, flies instead '
+                     '(launch.no_go = "graded"): checked first')
+            self.live.planner.set_vote("graded")
+            self.check = gonogo.Check(self.live.planner, t, d.estimated)
+            return
+        self.no_go = d
+
+    def _no_go_reason(self, d: gonogo.Decision) -> str:
+        how = self.m.launch.no_go
+        return d.line + (f' (launch.no_go = "{how}")' if how != "graded" else
+                         " (the graded vote too)")
+
+    def _hold(self, bridge: Bridge) -> None:
+        """A no-go with ``launch.no_go = "hold"``: every vehicle loiters where it is (its
+        autopilot's own LOITER), the check runs again every ``HOLD_RECHECK`` s in the wind
+        then measured, until a go (the caller joins up again from where the vehicles are)
+        or ``launch.hold_timeout`` (raised: recovery, exit 2)."""
+        assert self.no_go is not None
+        timeout = self.m.launch.hold_timeout
+        last = self.no_go
+        self.phase = "hold"
+        self.say(f"hold: every vehicle loiters where it is; checked again every "
+                 f"{HOLD_RECHECK:g} s for up to {timeout:g} s")
+        bridge.set_mode("LOITER")
+        t0 = self.clock.now()
+        next_check = t0 + HOLD_RECHECK
+        self.no_go = None
+
+        def on_tick() -> None:
+            nonlocal next_check, last
+            t = self.clock.now()
+            self._check_log()
+            self.wind.tick(t, bridge.sessions)
+            self._watch(t)
+            if self.safety.breach is not None:
+                raise BridgeError(f"safety: {self.safety.breach}")
+            if self.check is None and t >= next_check:
+                self.check = gonogo.Check(self.live.planner, t, bool(self.wind.estimates))
+            if self.check is not None and (d := self.check.advance()) is not None:
+                self.check = None
+                next_check = t + HOLD_RECHECK
+                if d.go:
+                    self._decided(t, d)
+                else:
+                    last = d
+                    self.say(f"hold: {d.line}")
+            self._status(t)
+            self.feed.drain(DRAIN_BUDGET_S)
+            self.feed.flush()
+
+        try:
+            bridge.wait_for(lambda s: self.go is not None, timeout, "cleared to go",
+                            on_tick)
+        except BridgeError as exc:
+            if self.go is not None or not exc.reason.startswith("not cleared to go"):
+                raise
+            raise BridgeError(f"{last.line} (held {timeout:g} s: launch.hold_timeout)"
+                              ) from None
 
     def _plan_safety(self) -> None:
         """The envelope over the whole plan, before anything flies: a plan that breaks it
@@ -372,10 +480,21 @@ class Flight:
             self.viewer = LiveRerun(self.opts.rerun, self.m.to_dict(),
                                     served=self.opts.served)
         self._plan_safety()
-        self.live.ahead(0.0)
-        if self.live.plan is None:
-            raise BridgeError("the planner produced no trajectory: " + (
-                self.live.stop.message if self.live.stop else "no horizon"))
+        if self.m.launch.start == "ground":
+            # the run is planned once the go/no-go has passed, in the wind then measured;
+            # its first horizon, in the mission's wind, is tried now
+            first = gonogo.Check(self.live.planner, 0.0, False)
+            first.advance(1)
+            if not first.p.t > 0.0:
+                stop = first.p.stop
+                raise BridgeError("the planner produced no trajectory: " + (
+                    stop.message if stop else "no horizon"))
+            self.live.held = True
+        else:
+            self.live.ahead(0.0)
+            if self.live.plan is None:
+                raise BridgeError("the planner produced no trajectory: " + (
+                    self.live.stop.message if self.live.stop else "no horizon"))
         self.bridge = bridge = Bridge(self._sessions(), self.clock, self.opts.rate_hz,
                                       self.opts.profile, stall=self.opts.heartbeat_timeout)
         bridge.on_setpoint = self.feed.setpoint
@@ -386,6 +505,7 @@ class Flight:
         def tick(t: float) -> None:
             self._check_log()
             self.wind.tick(t, bridge.sessions)
+            self._go_tick(t)
             self.live.ahead(max(t, 0.0))
             self._measure(t)
             self._watch(t)
@@ -398,7 +518,7 @@ class Flight:
 
         def pre_tick(budget: float = DRAIN_BUDGET_S) -> None:
             self._check_log()
-            if self.phase in ("launch", "join-up"):  # airborne, or getting there
+            if self.phase in ("launch", "join-up", "hold"):  # airborne, or getting there
                 self._watch(self.clock.now())
                 if self.safety.breach is not None:
                     raise BridgeError(f"safety: {self.safety.breach}")
@@ -426,16 +546,23 @@ class Flight:
                 started = True
                 ground.launch()
                 self.phase = "join-up"
-                ground.engage()
-                t_join = ground.join_up()
-                if ground.planned is not None and self.safety.active:
-                    self.planned_safety.append(ground.planned)
-                    self.say(f"join-up: {ground.planned}")
-                self.feed.drain()
-                bridge.restart_clock(-t_join)
-                bridge.stream(self.reference, lambda t: t >= 0.0 or any(
-                    s.lost or s.fault is not None for s in bridge.sessions)
-                    or self.safety.breach is not None, tick)
+                while True:
+                    self.phase = "join-up"
+                    ground.engage()
+                    t_join = ground.join_up()
+                    if ground.planned is not None and self.safety.active:
+                        self.planned_safety.append(ground.planned)
+                        self.say(f"join-up: {ground.planned}")
+                    self.feed.drain()
+                    bridge.restart_clock(-t_join)
+                    bridge.stream(self.reference, lambda t: t >= 0.0 or any(
+                        s.lost or s.fault is not None for s in bridge.sessions)
+                        or self.safety.breach is not None or self.no_go is not None, tick)
+                    if self.no_go is None:
+                        break
+                    if self.m.launch.no_go != "hold":
+                        raise BridgeError(self._no_go_reason(self.no_go))
+                    self._hold(bridge)  # then joined up again, from where they are
                 if self.safety.breach is not None:
                     raise BridgeError(f"safety: {self.safety.breach}")
                 faulty = next((s for s in bridge.sessions if s.fault is not None), None)
@@ -485,6 +612,9 @@ class Flight:
                 if self.safety.breach is not None:
                     reason = f"safety: {self.safety.breach}"
                     return True
+                if self.no_go is not None:
+                    reason = self._no_go_reason(self.no_go)
+                    return True
                 if t >= self.live.t_end and (self.live.stop is not None):
                     reason = self.live.stop.message
                     return True
@@ -520,7 +650,8 @@ class Flight:
             self.metrics.reports[sess.id].fault = sess.fault
         stop = self.live.stop
         completed = stop is not None and stop.kind == "reached" and not reason.startswith(
-            ("vehicle lost", "vehicle fault", "interrupted", "log write failed", "safety:"))
+            ("vehicle lost", "vehicle fault", "interrupted", "log write failed", "safety:",
+             "no-go:"))
         stats = [s.stats for s in bridge.sessions]
         counters = [s.ch.counters for s in bridge.sessions]
         report = FlightReport(
@@ -542,7 +673,8 @@ class Flight:
             log_dropped=self.feed.dropped,
             max_gap=max(MAX_UNMEASURED, MIN_UNMEASURED_WALL * self.opts.speedup),
             wind=self.wind.line(bridge.sessions), radar_view=self.metrics.radar_view,
-            safety=self.safety.lines(self.planned_safety) if self.safety.active else [])
+            safety=self.safety.lines(self.planned_safety) if self.safety.active else [],
+            decisions=self.decisions)
         if self.flight_writer is not None:
             for line in report.lines():
                 self.flight_writer.log(report.t_end, "info" if report.ok else "error",

@@ -23,9 +23,12 @@ class LivePlan:
         self.fresh: list[Horizon] = []  # planned since the last look (for live views)
         self.plan: Plan | None = None
         self.stop: Stop | None = None
+        self.held = False  # planning waits (a ground start's, for its go/no-go)
 
     def ahead(self, t: float) -> None:
         """Plan until the plan covers ``t`` plus one horizon (or planning stops)."""
+        if self.held:
+            return
         dt = self.problem.settings.dt
         while self.planner.stop is None and self.planner.t < t + dt + 1e-9:
             h = self.planner.step()

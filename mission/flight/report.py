@@ -72,6 +72,7 @@ class FlightReport:
     wind: str | None = None  # the wind the run was planned in, when estimated
     radar_view: RadarView = field(default_factory=RadarView)
     safety: list[str] = field(default_factory=list)  # the envelope planned and flown
+    decisions: list[str] = field(default_factory=list)  # go/no-go, in order
 
     @property
     def ok(self) -> bool:
@@ -103,6 +104,7 @@ class FlightReport:
                        f"{limits}{tail}")
         out.append(f"  max coherence spread {self.max_coherence_spread:.2f} m")
         out += self.safety
+        out += ["  " + line for line in self.decisions]
         out += ["  " + line for line in self.radar_view.lines()]
         if self.wind:
             out.append("  " + self.wind)
