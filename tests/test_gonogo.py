@@ -194,7 +194,7 @@ def test_a_crosswind_is_a_go_in_the_log_and_the_summary(tmp_path):
     assert res.returncode == 0, res.stdout + res.stderr
     said = [x for x in _said(out) if x.startswith("go: ")]
     assert len(said) == 2, said  # when it was decided, and in the summary
-    assert said[0] == said[1] and "measured wind (-0.0, 8.0) m/s" in said[0], said
+    assert said[0] == said[1] and "measured wind (0.0, 8.0) m/s" in said[0], said
     assert "  " + said[0] in res.stdout.splitlines()  # the printed summary
     (d,) = _decisions(out)
     assert d["decision"] == "go" and d["action"] == "fly" and d["t"] < 0.0

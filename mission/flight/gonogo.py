@@ -86,6 +86,12 @@ def physical_margin(planner: Planner, marg: np.ndarray) -> tuple[str, str, float
     return p.uav_ids[i], name, value * scale, UNITS[k]
 
 
+def _one(x: float) -> str:
+    """``x`` to 0.1, without a ``-0.0``."""
+    text = f"{x:.1f}"
+    return "0.0" if text == "-0.0" else text
+
+
 class WindSettle:
     """Each vehicle's wind estimates of the last ``SETTLE_S`` mission seconds."""
 
@@ -150,7 +156,7 @@ class Check:
         e, n = p.wind
         wind = (float(np.mean(e)), float(np.mean(n)))
         vote = p.problem.settings.vote
-        where = (f"in the measured wind ({wind[0]:.1f}, {wind[1]:.1f}) m/s"
+        where = (f"in the measured wind ({_one(wind[0])}, {_one(wind[1])}) m/s"
                  if self.estimated else
                  f"in the mission's wind ({wind[0]:g}, {wind[1]:g}) m/s (no estimate yet)")
         if p.stop.kind == "infeasible":
