@@ -173,6 +173,14 @@ class Bridge(AcknowledgedCommands):
         # 3 s of mission time, but never under 0.3 s of wall time (a scheduling hiccup at a
         # high speed-up is not a lost link)
         after_wall = max(LOST_AFTER / self.clock.speedup, MIN_LOST_WALL)
+        if self.lockstep is None:
+            # before a vehicle is judged silent, what waits in its socket is read: a
+            # bridge that was itself held up (a loaded machine) has not heard it yet
+            for s in self.sessions:
+                if not s.lost and s.heard_wall is not None \
+                        and wall - s.heard_wall > after_wall:
+                    self._take(s, s.ch.poll())
+            wall = self.clock.wall()
         return [s for s in self.sessions if s.check_lost(wall, after_wall, self.clock.speedup)]
 
     def restart_clock(self, t0: float = 0.0) -> None:

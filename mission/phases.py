@@ -26,7 +26,9 @@ from mission.safety import give_fence
 from mission.vehicles import Gate, gates
 from planner import joinup
 
-ROLL_OUT = joinplan.ROLL_OUT  # s straight on before the join-up is planned
+ROLL_OUT = joinplan.ROLL_OUT  # s straight on before the join-up is planned, at least ...
+ROLL_OUT_MAX = 3 * ROLL_OUT  # ... and until no vehicle turns, at most this long
+STRAIGHT_RATE = 0.03  # rad/s: a vehicle turning slower than this flies straight
 
 
 @dataclass(frozen=True)
@@ -177,8 +179,17 @@ class GroundStart:
         b.enter_setpoint_mode(lambda i, t: on_course(i, t, state(i)))
         lines = [state(i) for i in range(len(b.sessions))]
         t_engage = b.clock.now()
-        b.stream(lambda i, t: on_course(i, t, lines[i]), lambda t: t >= t_engage + ROLL_OUT
-                 or any(s.lost for s in b.sessions),
+
+        def straight() -> bool:
+            """Every vehicle on its line and no longer turning: a join-up planned from a
+            vehicle still in a turn would open with a reversal it cannot fly (its torque
+            limit takes seconds to turn a bank the other way)."""
+            return all(s.yaw_rate is None or abs(s.yaw_rate) <= STRAIGHT_RATE
+                       for s in b.sessions)
+
+        b.stream(lambda i, t: on_course(i, t, lines[i]),
+                 lambda t: (t >= t_engage + ROLL_OUT and straight())
+                 or t >= t_engage + ROLL_OUT_MAX or any(s.lost for s in b.sessions),
                  lambda t: self.on_tick() if self.on_tick else None)
         lost = next((s for s in b.sessions if s.lost), None)
         if lost is not None:

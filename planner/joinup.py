@@ -19,6 +19,7 @@ import math
 from dataclasses import dataclass
 
 TWO_PI = 2.0 * math.pi
+REVERSAL_ARC = 0.3  # rad: a turn shorter than this is no turn to orbit against
 
 
 def _mod2pi(a: float) -> float:
@@ -218,6 +219,9 @@ def _fill(v: Vehicle, entry: Pose, path: tuple[Segment, ...], span: float, run_i
             return None
         k, want = 1, length + orbit
     radius = (want - length) / (k * TWO_PI)
-    turn = path[0].turn if path and path[0].turn else 1
+    # the orbits turn the way the path's first real turn does (a Dubins word may open
+    # with a sliver of the other way): no reversal from the orbit into the path
+    turn = next((seg.turn for seg in path if seg.turn and seg.length > REVERSAL_ARC *
+                 seg.radius), path[0].turn if path and path[0].turn else 1)
     orbits = (Segment(turn, k * TWO_PI * radius, radius),)
     return JoinPath(v.start, orbits + path, want / span, t0, v.gate, v.gate_speed, run_in, k)

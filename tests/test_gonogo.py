@@ -218,3 +218,29 @@ def test_gates_in_a_tailwind_are_met_on_time(tmp_path):
     timing = [float(x.split("timing ")[1].split(" s")[0]) for x in gate]
     assert max(off) <= 10.0 and max(timing) - min(timing) <= 0.5, gate
     assert min(timing) > -0.5, gate  # none early
+
+
+def test_a_hold_goes_once_the_wind_allows(tmp_path):
+    """The tailwind drops to calm (the simulator's weather changes) while the team holds:
+    a later check is a go, the team joins up again from where it loiters, and flies the
+    run to its end."""
+    from tests.flightkit import lockstep_flight
+
+    path = tmp_path / "m.toml"
+    path.write_text(scenario_text("plane").replace(
+        'end = "loiter"', 'end = "loiter"\nno_go = "hold"\nhold_timeout = 300.0'))
+    out = tmp_path / "f.mcap"
+    res, _ = lockstep_flight("--out", str(out), mission=str(path), timeout=300.0,
+                             sim_args=("--wind", TAILWIND, "--wind-shift", "120:0,0"))
+    assert res.returncode == 0, res.stdout + res.stderr
+    ds = _decisions(out)
+    assert [(d["decision"], d["action"]) for d in ds][0] == ("no-go", "hold")
+    assert (ds[-1]["decision"], ds[-1]["action"]) == ("go", "fly")
+    assert ds[-1]["wind"] == pytest.approx([0.0, 0.0], abs=0.05)
+    said = _said(out)
+    first = said.index(next(x for x in said if x.startswith("hold: every vehicle")))
+    rejoin = [x for x in said[first:] if x.startswith("join-up: the team crosses")]
+    assert len(rejoin) == 1, said  # joined up again after the hold
+    gate = [x for x in res.stdout.splitlines() if x.startswith("  gate: ")]
+    assert len(gate) == 4 and max(float(x.split(" off by ")[1].split(" m")[0])
+                                  for x in gate) <= 10.0, gate

@@ -63,6 +63,22 @@ def test_every_uav_reaches_its_gate_at_t0_at_a_speed_in_its_band(pairs):
             assert seg.turn == 0 or seg.radius >= 150.0 - 1e-9
 
 
+@settings(max_examples=100, deadline=None)
+@given(st.lists(st.tuples(pose, pose), min_size=1, max_size=5))
+def test_holding_orbits_turn_the_way_the_paths_first_real_turn_does(pairs):
+    """No reversal from a holding orbit into its path: a word opening with a sliver of
+    the other way (under 0.3 rad) is orbited the way its first real turn goes."""
+    vehicles = [joinup.Vehicle(a, b, 150.0, 19.8, 24.2, 22.0, 22.0) for a, b in pairs]
+    _, paths = joinup.schedule(vehicles, run_in=15.0, t_min=600.0)  # slack: orbits
+    for p in paths:
+        if not p.orbits:
+            continue
+        orbit, rest = p.segments[0], p.segments[1:]
+        real = [s for s in rest if s.turn and s.length > joinup.REVERSAL_ARC * s.radius]
+        if real:
+            assert orbit.turn == real[0].turn
+
+
 def test_on_the_reference_the_law_asks_for_the_reference():
     ref = (100.0, 50.0, 0.4, 22.0, 0.05)
     gains = guidance.TrackingGains(lead=0.0)

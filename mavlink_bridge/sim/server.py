@@ -83,6 +83,8 @@ class SimConfig:
     # fault injection: (vehicle id, simulated time, x, y): from then on the vehicle flies
     # to that ENU point (and circles it) whatever its setpoints say, at their altitude
     diverts: tuple[tuple[str, float, float, float], ...] = ()
+    # weather: (simulated time, east, north) from which the wind below any layer is that
+    wind_shifts: tuple[tuple[float, float, float], ...] = ()
     lockstep: bool = False  # step only as far as the bridge grants (mavlink_bridge.lockstep)
 
 
@@ -129,6 +131,7 @@ class Simulator:
                                     c.gcs_sysid) if isinstance(self.clock, SteppedClock) \
             else None
         self._reboots = sorted((t, vid) for vid, t in c.reboots)
+        self._shifts = sorted(c.wind_shifts)
         for vid, t, x, y in c.diverts:
             for ap in self.autopilots:
                 if ap.id == vid:
@@ -152,6 +155,10 @@ class Simulator:
                     ap.reboot(self.t_state, REBOOT_S, self.state, self.cmd)
                     while ap.changed_intervals:
                         self._reschedule(i, ap.changed_intervals.pop())
+        while self._shifts and self._shifts[0][0] <= self.t_state:
+            _, self.wind.east, self.wind.north = self._shifts.pop(0)
+            for i, ap in enumerate(self.autopilots):
+                ap.wind = self._wind_here(i)
         while self.t_state + tick <= now + 1e-9:
             for ap in self.autopilots:
                 ap.supervise(self.t_state, self.state, self.cmd)

@@ -56,6 +56,7 @@ def _sim(args: argparse.Namespace) -> int:
                      duration=args.duration or float("inf"), ready_after=args.ready_after,
                      refuse_arm=args.refuse_arm, reboots=_reboots(args.reboot, m),
                      diverts=_diverts(args.divert, m),
+                     wind_shifts=_wind_shifts(args.wind_shift),
                      lockstep=args.lockstep)
     try:
         return serve(cfg)
@@ -194,6 +195,21 @@ def _diverts(items: list[str], m: Mission) -> tuple[tuple[str, float, float, flo
         out.append((vid, t, x, y))
     return tuple(out)
 
+def _wind_shifts(items: list[str]) -> tuple[tuple[float, float, float], ...]:
+    out = []
+    for item in items:
+        when, _, wind = item.partition(":")
+        try:
+            t = float(when)
+            e, n = (float(v) for v in wind.split(","))
+        except ValueError:
+            t = e = n = math.nan
+        if not t >= 0 or not all(math.isfinite(v) and abs(v) <= 100.0 for v in (e, n)):
+            raise CliError(f"--wind-shift {item!r}: expected T:E,N, a time >= 0 s and a "
+                           "wind within +-100 m/s")
+        out.append((t, e, n))
+    return tuple(out)
+
 def _parse_connect(items: list[str]) -> dict[str, str]:
     urls = {}
     for item in items:
@@ -286,6 +302,9 @@ def add_parsers(sub) -> None:
     sim.add_argument("--divert", metavar="ID@T:X,Y", action="append", default=[],
                      help="fault injection: from simulated time T s, vehicle ID flies to the "
                           "ENU point X,Y m (and circles it) whatever it is sent; repeatable")
+    sim.add_argument("--wind-shift", metavar="T:E,N", action="append", default=[],
+                     help="weather: from simulated time T s the wind is E,N m/s (below any "
+                          "layer); repeatable")
     _lockstep_arg(sim, "step in lockstep with the bridge")
     sitl.add_parser(sub)
     for name, helptext in (("fly", "plan online and fly a mission on MAVLink vehicles"),

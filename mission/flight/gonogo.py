@@ -33,6 +33,7 @@ SETTLE_SPREAD = 0.5  # ... within this many m/s (each component) to have settled
 CHECK_LEAD = 5.0  # s: a ground start checks by this long before its run-in at the latest
 AIR_CHECK_BY = 10.0  # s: an air start checks by this mission time at the latest
 HORIZONS_PER_TICK = 4  # the check's planning, spread over the ticks
+TIGHT = 0.05  # a go whose least normalised UAV margin is below this says it is tight
 
 
 @dataclass(frozen=True)
@@ -168,6 +169,8 @@ class Check:
         margin = None if self.least is None else physical_margin(p, self.least)
         told = "" if margin is None else \
             f", least margin {margin[0]} {margin[1]} {margin[2]:.3g} {margin[3]}"
+        if self.least is not None and float(self.least[:, 1, :].min()) < TIGHT:
+            told += f" (tight: within {100 * TIGHT:.0f} % of the limit; a gust may break it)"
         reach = "" if p.stop.kind == "reached" else f" ({p.stop.message})"
         return Decision(True, wind, vote, self.t, margin, None,
                         f"go: feasible {where}{told}{reach}", self.estimated)
