@@ -48,6 +48,7 @@ class _Data:
     tolerance: float | None = None  # m: the tracking tolerance the flight was judged by
     spread_3d: np.ndarray = field(default_factory=lambda: np.empty(0))
     echo: dict[str, np.ndarray] = field(default_factory=dict)  # radar -> (S, 2) az, el mrad
+    decisions: list[dict] = field(default_factory=list)  # /flight/go, in order
 
 
 _PLAN_FIELDS = ("t", "x", "y", "heading", "speed", "turn_rate", "force", "torque")
@@ -57,7 +58,7 @@ def _load(log: LogReader) -> _Data:
     names = log.topic_names()
     wanted = None if names is None else [
         t for t in names if t in ("/mission", "/plan/phantom", "/plan/stop", "/plan/horizon",
-                                  "/metrics", "/log", "/flight")
+                                  "/metrics", "/log", "/flight", "/flight/go")
         or t.startswith("/plan/uav/") or (t.startswith("/vehicle/") and t.endswith("/state"))]
     mission, stop = None, None
     verdict: list[dict] = []  # the flight's own summary lines, from /log
@@ -66,8 +67,11 @@ def _load(log: LogReader) -> _Data:
     flown: dict[str, list] = defaultdict(list)
     metrics: list[dict] = []
     horizons: list[dict] = []
+    decisions: list[dict] = []
     for topic, _, m in log.messages(wanted, ordered=False):  # sorted below
-        if topic == "/mission":
+        if topic == "/flight/go":
+            decisions.append(m)
+        elif topic == "/mission":
             mission = m
         elif topic == "/plan/phantom" or topic.startswith("/plan/uav/"):
             who = "phantom" if topic == "/plan/phantom" else topic.rsplit("/", 1)[1]
@@ -88,7 +92,8 @@ def _load(log: LogReader) -> _Data:
             verdict = [m]  # the flight's summary begins here (a new one replaces it)
         elif topic == "/log" and m.get("name") == "flight" and verdict:
             verdict.append(m)
-    if mission is None or "phantom" not in plan:
+    # a flight stopped before its run (a no-go) has its mission and decisions, no plan
+    if mission is None or ("phantom" not in plan and not decisions):
         raise LogError(log.path, "no /mission and /plan/phantom: not a phantom-track log")
 
     def arr(d: dict[str, list]) -> dict[str, np.ndarray]:
@@ -108,8 +113,9 @@ def _load(log: LogReader) -> _Data:
     echo = {r: np.array([[m["radars"][r]["azimuth_error"], m["radars"][r]["elevation_error"]]
                          if r in m.get("radars", {}) else [np.nan, np.nan] for m in metrics])
             for r in rids}
+    decisions.sort(key=lambda m: m["t"])
     return _Data(mission, arr(plan), arr(flown), mt, tracking, spread, stop, horizons,
-                 verdict, tolerance, spread_3d, echo)
+                 verdict, tolerance, spread_3d, echo, decisions)
 
 
 def _colors(d: _Data) -> dict[str, object]:
@@ -348,7 +354,8 @@ def render(log: LogReader, out: Path) -> list[Figure]:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise LogError(str(out), f"cannot create: {exc.strerror or exc}") from None
-    figures = [_fig4(d, out), _fig5(d, out), _fig_uavs(d, out), _fig6(d, out), _fig7(d, out)]
+    figures = [] if "phantom" not in d.plan else [  # (none for a flight stopped before)
+        _fig4(d, out), _fig5(d, out), _fig_uavs(d, out), _fig6(d, out), _fig7(d, out)]
     if d.flown and len(d.metrics_t):
         figures.append(_fig_flight(d, out))
         if d.echo:
@@ -375,6 +382,8 @@ def _verdict(d: _Data, log: LogReader) -> tuple[bool, str]:
                              ("stopped early", not first.startswith("flight: reached")))
             if hit)
         return ok, f"Flight: {what} (phantom fly exit status {status})"
+    if not d.flown and d.decisions and d.decisions[-1].get("decision") == "no-go":
+        return False, f"Flight: stopped before the gates: {d.decisions[-1]['text']}"
     if d.flown:
         return False, ("Flight: no summary in the log (the flight did not finish: "
                        + ("killed?" if not log.complete else "an older log?") + ")")
@@ -397,6 +406,9 @@ def _index(d: _Data, log: LogReader, out: Path, figures: list[Figure]) -> None:
             f"{v} {np.nanmax(e):.2f} m" for v, e in d.tracking.items())))
         rows.append(("max coherence spread", f"{np.nanmax(d.spread):.2f} m"
                      if np.isfinite(d.spread).any() else "-"))
+    for m in d.decisions:
+        when = "before the join-up" if m["t"] < -1e5 else f"t={m['t']:.1f} s"  # (a hold)
+        rows.append(("go/no-go", f"{when}: {m['text']} [{m.get('action', '?')}]"))
     table = "\n".join(f"<tr><th>{html.escape(k)}</th><td>{html.escape(str(v))}</td></tr>"
                       for k, v in rows)
     ok, headline = _verdict(d, log)

@@ -158,6 +158,13 @@ def test_a_tailwind_aborts_before_the_gates(tmp_path):
     assert d["decision"] == "no-go" and d["action"] == "abort" and d["t"] < 0.0
     assert d["wind"] == pytest.approx([10.0, 0.0], abs=0.05)
     assert not any(m for _, _, m in LogReader(out).messages(["/vehicle/U1/state"]))
+    from tests.conftest import run_cli
+
+    rep = run_cli("report", str(out), "--out", str(tmp_path / "rep"))
+    assert rep.code == 0, rep.err
+    page = (tmp_path / "rep" / "index.html").read_text()
+    assert "Flight: stopped before the gates: no-go: infeasible" in page
+    assert "[abort]" in page
 
 
 def test_a_tailwind_holds_then_aborts_at_the_hold_timeout(tmp_path):
@@ -237,6 +244,10 @@ def test_a_hold_goes_once_the_wind_allows(tmp_path):
     assert [(d["decision"], d["action"]) for d in ds][0] == ("no-go", "hold")
     assert (ds[-1]["decision"], ds[-1]["action"]) == ("go", "fly")
     assert ds[-1]["wind"] == pytest.approx([0.0, 0.0], abs=0.05)
+    assert all(d["t"] < 0.0 for d in ds)  # all before the gates, the hold's too
+    # nothing of the hold is dated as the run: the run's wind samples start at its start
+    winds = [m["t"] for _, _, m in LogReader(out).messages(["/wind"])]
+    assert winds and all(b > a for a, b in zip(winds, winds[1:], strict=False))
     said = _said(out)
     first = said.index(next(x for x in said if x.startswith("hold: every vehicle")))
     rejoin = [x for x in said[first:] if x.startswith("join-up: the team crosses")]

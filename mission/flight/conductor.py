@@ -53,6 +53,7 @@ START_TOLERANCE_S = 5.0  # s of flight: how far from its start state an air star
 MODE_LEFT_S = 3.0  # mission s out of the setpoint mode while streaming: taken over
 FENCE_ACTION_WAIT = 3.0  # mission s for a vehicle out of the fence to take its own action
 HOLD_RECHECK = 10.0  # mission s between two go/no-go checks while the team holds
+PRE_JOIN_T = -1e6  # the clock's reading before a join-up (handshake, launch, hold)
 
 
 @dataclass(frozen=True)
@@ -273,6 +274,10 @@ class Flight:
         self.say(f"hold: every vehicle loiters where it is; checked again every "
                  f"{HOLD_RECHECK:g} s for up to {timeout:g} s")
         bridge.set_mode("LOITER")
+        # the join-up's clock is void: until the next join-up, the clock reads as before
+        # the first (t = -1e6 on), so nothing of the hold is dated as the run
+        bridge.restart_clock(PRE_JOIN_T)
+        self._clock_went_back()
         t0 = self.clock.now()
         next_check = t0 + HOLD_RECHECK
         self.no_go = None
@@ -307,6 +312,14 @@ class Flight:
                 raise
             raise BridgeError(f"{last.line} (held {timeout:g} s: launch.hold_timeout)"
                               ) from None
+
+    def _clock_went_back(self) -> None:
+        """What is due by the mission clock is due now (after the clock was set back)."""
+        self.wind.reset()
+        self.safety.reset_schedule()
+        self._settle_next = -math.inf
+        self.settle = gonogo.WindSettle()
+        self._next_view = 0.0
 
     def _plan_safety(self) -> None:
         """The envelope over the whole plan, before anything flies: a plan that breaks it
@@ -536,7 +549,7 @@ class Flight:
             s.guidance = dataclasses.replace(s.guidance, gains=g.gains, limits=u.limits,
                                              bank_max=math.radians(g.bank_max))
         try:
-            self.clock.start(-1e6)  # before t = 0 the clock only paces the handshake
+            self.clock.start(PRE_JOIN_T)  # before the join-up it only paces the handshake
             bridge.wait_heartbeats(self.opts.heartbeat_timeout)
             if self.m.launch.start == "ground":
                 self.ground = ground = GroundStart(self.m, bridge, self.say, pre_tick)

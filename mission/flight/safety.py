@@ -93,6 +93,10 @@ class SafetyWatch:
         self.latest = sample
         return self.breach
 
+    def reset_schedule(self) -> None:
+        """The next sample is due at once (the clock was set back)."""
+        self._next_sample = -float("inf")
+
     def sample_due(self, t: float) -> dict | None:
         """The latest sample, once every ``SAMPLE_EVERY`` mission s (for the log)."""
         if self.latest is None or t < self._next_sample:

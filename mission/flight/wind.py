@@ -23,6 +23,10 @@ class WindLoop:
         self.estimates: dict[str, tuple[float, float]] = {}
         self._next = -math.inf
 
+    def reset(self) -> None:
+        """The next :meth:`tick` takes the estimates (the clock was set back)."""
+        self._next = -math.inf
+
     def mission_wind(self, s: VehicleSession) -> tuple[float, float]:
         """The mission's wind where ``s`` flies (its layer, with layers)."""
         alt = s.state.alt if s.state is not None else self.m.start_alt(s.index)
