@@ -22,8 +22,8 @@ import numpy as np
 from mavlink_bridge import fence
 from mavlink_bridge.bridge import Bridge
 from mission import joinplan
-from mission.joinplan import Predicted
 from mission.errors import MissionError
+from mission.joinplan import Predicted
 from mission.model import Mission
 from planner import joinup
 from planner.geodesy import Geodetic

@@ -4,7 +4,7 @@ against the built-in simulator, whose wind the mission does not know)."""
 
 from __future__ import annotations
 
-import dataclasses
+import itertools
 import math
 
 import pytest
@@ -101,7 +101,7 @@ def test_a_tailwind_shifts_the_join_ups_band_so_it_cannot_plan_an_early_gate():
     assert tail.speed_min > calm.speed_min
     assert head.speed_max < calm.speed_max  # into the wind it cannot go as fast
     assert tail.radius > calm.radius  # turns at the fastest airspeed they take
-    t, paths = joinup.schedule([tail], m.launch.run_in)
+    _, paths = joinup.schedule([tail], m.launch.run_in)
     assert paths[0].speed >= lim.speed_min + 7.0 - 1e-9
 
 
@@ -241,13 +241,13 @@ def test_a_hold_goes_once_the_wind_allows(tmp_path):
                              sim_args=("--wind", TAILWIND, "--wind-shift", "120:0,0"))
     assert res.returncode == 0, res.stdout + res.stderr
     ds = _decisions(out)
-    assert [(d["decision"], d["action"]) for d in ds][0] == ("no-go", "hold")
+    assert (ds[0]["decision"], ds[0]["action"]) == ("no-go", "hold")
     assert (ds[-1]["decision"], ds[-1]["action"]) == ("go", "fly")
     assert ds[-1]["wind"] == pytest.approx([0.0, 0.0], abs=0.05)
     assert all(d["t"] < 0.0 for d in ds)  # all before the gates, the hold's too
     # nothing of the hold is dated as the run: the run's wind samples start at its start
     winds = [m["t"] for _, _, m in LogReader(out).messages(["/wind"])]
-    assert winds and all(b > a for a, b in zip(winds, winds[1:], strict=False))
+    assert winds and all(b > a for a, b in itertools.pairwise(winds))
     said = _said(out)
     first = said.index(next(x for x in said if x.startswith("hold: every vehicle")))
     rejoin = [x for x in said[first:] if x.startswith("join-up: the team crosses")]

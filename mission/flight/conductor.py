@@ -36,7 +36,7 @@ from mission.flight.live import LivePlan
 from mission.flight.metrics import Metrics
 from mission.flight.report import MAX_UNMEASURED, MIN_UNMEASURED_WALL, FlightReport
 from mission.flight.safety import SafetyWatch
-from mission.flight.wind import WindLoop
+from mission.flight.wind import WIND_EVERY, WindLoop
 from mission.model import Mission
 from mission.phases import GroundStart
 from mission.safety import give_fence
@@ -218,7 +218,7 @@ class Flight:
             return
         sessions = self.bridge.sessions
         if t >= self._settle_next and self.wind.estimates:
-            self._settle_next = t + gonogo.WIND_EVERY
+            self._settle_next = t + WIND_EVERY
             self.settle.add(t, self.wind.estimates)
         ground = self.ground is not None
         if self.check is None:

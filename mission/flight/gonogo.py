@@ -24,7 +24,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mission.flight.wind import WIND_EVERY
 from planner.engine import Planner
 from planner.limits import LIMITS, UNITS, LimitFailure
 
