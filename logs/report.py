@@ -407,7 +407,7 @@ def _index(d: _Data, log: LogReader, out: Path, figures: list[Figure]) -> None:
         rows.append(("max coherence spread", f"{np.nanmax(d.spread):.2f} m"
                      if np.isfinite(d.spread).any() else "-"))
     for m in d.decisions:
-        when = "before the join-up" if m["t"] < -1e5 else f"t={m['t']:.1f} s"  # (a hold)
+        when = "before the clock ran" if m["t"] < -1e5 else f"t={m['t']:.1f} s"  # (a hold)
         rows.append(("go/no-go", f"{when}: {m['text']} [{m.get('action', '?')}]"))
     table = "\n".join(f"<tr><th>{html.escape(k)}</th><td>{html.escape(str(v))}</td></tr>"
                       for k, v in rows)

@@ -255,3 +255,25 @@ def test_a_hold_goes_once_the_wind_allows(tmp_path):
     gate = [x for x in res.stdout.splitlines() if x.startswith("  gate: ")]
     assert len(gate) == 4 and max(float(x.split(" off by ")[1].split(" m")[0])
                                   for x in gate) <= 10.0, gate
+
+
+def test_an_air_start_decides_before_its_first_setpoint(tmp_path):
+    """paper in the air, in a 15 m/s wind from the west its mission does not know: the
+    run re-planned in it breaks U2's airspeed; the flight says so before it flies (no
+    run that stops in its first seconds), exit 2."""
+    res, out = _fly(tmp_path, "15,0", mission="paper")
+    assert res.returncode == 2, res.stdout + res.stderr
+    err = res.stderr.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(
+        "phantom: error: no-go: infeasible in the measured wind (15.0, 0.0) m/s with the "
+        "binary vote: U2 airspeed"), err
+    (d,) = _decisions(out)
+    assert d["decision"] == "no-go" and d["t"] < -1e5  # before the clock ran
+    assert not [m for _, _, m in LogReader(out).messages(["/vehicle/U1/setpoint"])]
+
+
+def test_an_air_start_in_a_crosswind_is_a_go_and_flies(tmp_path):
+    res, out = _fly(tmp_path, "0,15", mission="paper")
+    assert res.returncode == 0, res.stdout + res.stderr
+    (d,) = _decisions(out)
+    assert d["decision"] == "go" and d["wind"] == pytest.approx([0.0, 15.0], abs=0.05)

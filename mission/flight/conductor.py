@@ -40,7 +40,7 @@ from mission.flight.wind import WIND_EVERY, WindLoop
 from mission.model import Mission
 from mission.phases import GroundStart
 from mission.safety import give_fence
-from mission.vehicles import BASE_PORT, sysid, vehicle_url
+from mission.vehicles import BASE_PORT, gates, sysid, vehicle_url
 from planner.geodesy import Geodetic
 from planner.plan import Plan
 
@@ -53,6 +53,7 @@ START_TOLERANCE_S = 5.0  # s of flight: how far from its start state an air star
 MODE_LEFT_S = 3.0  # mission s out of the setpoint mode while streaming: taken over
 FENCE_ACTION_WAIT = 3.0  # mission s for a vehicle out of the fence to take its own action
 HOLD_RECHECK = 10.0  # mission s between two go/no-go checks while the team holds
+AIR_WIND_WAIT = 3.0  # mission s an air start waits for its vehicles' wind estimates
 PRE_JOIN_T = -1e6  # the clock's reading before a join-up (handshake, launch, hold)
 
 
@@ -214,25 +215,44 @@ class Flight:
         """The go/no-go before the gates (:mod:`mission.flight.gonogo`): started once the
         wind estimates have settled (or by its deadline), planned a few horizons a tick,
         acted on once decided."""
-        if self.go is not None or self.no_go is not None or self.bridge is None:
-            return
+        if self.go is not None or self.no_go is not None or self.bridge is None \
+                or self.ground is None:
+            return  # (an air start decides before its first setpoint: _air_go)
         sessions = self.bridge.sessions
         if t >= self._settle_next and self.wind.estimates:
             self._settle_next = t + WIND_EVERY
             self.settle.add(t, self.wind.estimates)
-        ground = self.ground is not None
         if self.check is None:
             ids = [s.id for s in sessions if not s.lost]
-            deadline = -self.m.launch.run_in - gonogo.CHECK_LEAD if ground \
-                else gonogo.AIR_CHECK_BY
+            deadline = -self.m.launch.run_in - gonogo.CHECK_LEAD
             if not (self.settle.settled(ids, t) or t >= deadline):
                 return
-            self.check = gonogo.Check(self.live.planner, t, bool(self.wind.estimates))
-        late = ground and t >= -self.m.launch.run_in  # the run-in: decide now
+            self.check = gonogo.Check(self.live.planner, t, bool(self.wind.estimates),
+                                      mission=self.m)
+        late = t >= -self.m.launch.run_in  # the run-in: decide now
         d = self.check.finish() if late else self.check.advance()
         if d is not None:
             self.check = None
             self._decided(t, d)
+
+    def _air_go(self, bridge: Bridge) -> None:
+        """An air start's go/no-go, before its first setpoint (the vehicles wait at their
+        start states): each vehicle's wind estimate (``AIR_WIND_WAIT`` mission s for the
+        first), the whole run planned in it, decided at once. A no-go ends the flight
+        before it flies (the graded vote is checked first when the mission says so)."""
+        with contextlib.suppress(BridgeError):  # no estimate: the mission's wind
+            bridge.wait_for(lambda s: s.wind is not None, AIR_WIND_WAIT, "reporting wind")
+        t = self.clock.now()
+        self.wind.tick(t, bridge.sessions)
+        self.wind.reset()  # (the run's own estimates follow from its first tick)
+        self._decided(t, gonogo.Check(self.live.planner, t, bool(self.wind.estimates),
+                                      mission=self.m).finish())
+        if self.check is not None:  # the graded vote, checked before it flies
+            check, self.check = self.check, None
+            self._decided(t, check.finish())
+        if self.no_go is not None:
+            raise BridgeError(self._no_go_reason(self.no_go))
+        self.live.ahead(0.0)
 
     def _decided(self, t: float, d: gonogo.Decision) -> None:
         """A decision said and recorded; a go lets the run be planned; a no-go does what
@@ -253,7 +273,7 @@ class Flight:
             self.say('no-go: the graded vote, which never stalls, flies instead '
                      '(launch.no_go = "graded"): checked first')
             self.live.planner.set_vote("graded")
-            self.check = gonogo.Check(self.live.planner, t, d.estimated)
+            self.check = gonogo.Check(self.live.planner, t, d.estimated, mission=self.m)
             return
         self.no_go = d
 
@@ -291,7 +311,8 @@ class Flight:
             if self.safety.breach is not None:
                 raise BridgeError(f"safety: {self.safety.breach}")
             if self.check is None and t >= next_check:
-                self.check = gonogo.Check(self.live.planner, t, bool(self.wind.estimates))
+                self.check = gonogo.Check(self.live.planner, t, bool(self.wind.estimates),
+                                      mission=self.m)
             if self.check is not None and (d := self.check.advance()) is not None:
                 self.check = None
                 next_check = t + HOLD_RECHECK
@@ -391,14 +412,13 @@ class Flight:
         (within ``START_TOLERANCE_S`` of flight, or 200 m), or the run would open with a
         jump (a simulator that already flew, a vehicle elsewhere). Refused in one line."""
         bridge.wait_for(lambda s: s.state is not None, 5.0, "reporting its position")
-        plan = self.live.plan
-        assert plan is not None
+        starts = gates(self.m)
         for s in bridge.sessions:
             st = s.state
             assert st is not None
-            x, y, _, v = plan.uav(0.0, s.index)[:4]
-            off = math.hypot(st.x - float(x), st.y - float(y))
-            if off > max(200.0, START_TOLERANCE_S * float(v)):
+            g = starts[s.index]
+            off = math.hypot(st.x - g.x, st.y - g.y)
+            if off > max(200.0, START_TOLERANCE_S * g.speed):
                 raise BridgeError(
                     f"{off / 1000:.1f} km from its start state: an air start needs every "
                     "vehicle at its start state (restart the simulator, or fly from the "
@@ -493,21 +513,15 @@ class Flight:
             self.viewer = LiveRerun(self.opts.rerun, self.m.to_dict(),
                                     served=self.opts.served)
         self._plan_safety()
-        if self.m.launch.start == "ground":
-            # the run is planned once the go/no-go has passed, in the wind then measured;
-            # its first horizon, in the mission's wind, is tried now
-            first = gonogo.Check(self.live.planner, 0.0, False)
-            first.advance(1)
-            if not first.p.t > 0.0:
-                stop = first.p.stop
-                raise BridgeError("the planner produced no trajectory: " + (
-                    stop.message if stop else "no horizon"))
-            self.live.held = True
-        else:
-            self.live.ahead(0.0)
-            if self.live.plan is None:
-                raise BridgeError("the planner produced no trajectory: " + (
-                    self.live.stop.message if self.live.stop else "no horizon"))
+        # the run is planned once the go/no-go has passed, in the wind then measured; its
+        # first horizon, in the mission's wind, is tried now
+        first = gonogo.Check(self.live.planner, 0.0, False)
+        first.advance(1)
+        if not first.p.t > 0.0:
+            stop = first.p.stop
+            raise BridgeError("the planner produced no trajectory: " + (
+                stop.message if stop else "no horizon"))
+        self.live.held = True
         self.bridge = bridge = Bridge(self._sessions(), self.clock, self.opts.rate_hz,
                                       self.opts.profile, stall=self.opts.heartbeat_timeout)
         bridge.on_setpoint = self.feed.setpoint
@@ -592,6 +606,7 @@ class Flight:
                 bridge.request_telemetry()
                 self._check_start_states(bridge)
                 give_fence(bridge, self.m, self.say)
+                self._air_go(bridge)
                 bridge.engage(self.reference)
                 bridge.measure_delay()
                 started = True

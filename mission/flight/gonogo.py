@@ -3,7 +3,8 @@ vehicles measured.
 
 A ground start checks once every airborne vehicle's wind estimate has settled in the
 join-up (``SETTLE_S`` mission seconds within ``SETTLE_SPREAD``), and no later than
-``CHECK_LEAD`` s before the run-in; an air start in its first seconds. The check plans
+``CHECK_LEAD`` s before the run-in; an air start before its first setpoint, its vehicles
+waiting at their start states. The check plans
 the whole run from the start state (an air start: from where the live plan is) in each
 vehicle's measured wind, a few horizons per tick so that the setpoints keep flowing
 (a count, not a time budget: a lockstep flight decides the same way on any machine).
@@ -24,15 +25,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from planner.engine import Planner
+from mission.model import Mission
+from planner.engine import Horizon, Planner
 from planner.limits import LIMITS, UNITS, LimitFailure
+from planner.plan import Plan
 
 SETTLE_S = 10.0  # mission s over which each vehicle's wind estimate must hold ...
 SETTLE_SPREAD = 0.5  # ... within this many m/s (each component) to have settled
 CHECK_LEAD = 5.0  # s: a ground start checks by this long before its run-in at the latest
-AIR_CHECK_BY = 10.0  # s: an air start checks by this mission time at the latest
 HORIZONS_PER_TICK = 4  # the check's planning, spread over the ticks
-TIGHT = 0.05  # a go whose least normalised UAV margin is below this says it is tight
+TIGHT = 0.05  # a go whose least normalised UAV airspeed margin is below this is tight
 
 
 @dataclass(frozen=True)
@@ -86,6 +88,12 @@ def physical_margin(planner: Planner, marg: np.ndarray) -> tuple[str, str, float
     return p.uav_ids[i], name, value * scale, UNITS[k]
 
 
+def _breach_of(m: Mission, plan: Plan) -> str | None:
+    from mission.safety import planned
+
+    return planned(m, plan, before=False).breach()
+
+
 def _one(x: float) -> str:
     """``x`` to 0.1, without a ``-0.0``."""
     text = f"{x:.1f}"
@@ -122,12 +130,14 @@ class Check:
     vote), planned to its stop :data:`HORIZONS_PER_TICK` horizons per :meth:`advance`."""
 
     def __init__(self, planner: Planner, t: float, estimated: bool,
-                 vote: str | None = None) -> None:
+                 vote: str | None = None, mission: Mission | None = None) -> None:
         self.p = copy.deepcopy(planner)
         if vote is not None:
             self.p.set_vote(vote)
         self.t, self.estimated = t, estimated
+        self.m = mission  # its safety envelope is kept by the re-plan too
         self.least: np.ndarray | None = None
+        self.horizons: list[Horizon] = []
         self.decision: Decision | None = None
 
     def advance(self, horizons: int = HORIZONS_PER_TICK) -> Decision | None:
@@ -137,6 +147,7 @@ class Check:
             if p.stop is not None:
                 break
             h = p.step()
+            self.horizons.append(h)
             if h.times.size:
                 self.least = h.margins if self.least is None else np.minimum(self.least,
                                                                              h.margins)
@@ -165,11 +176,29 @@ class Check:
             return Decision(False, wind, vote, self.t, None, f,
                             f"no-go: infeasible {where} with the {vote} vote: {what}",
                             self.estimated)
+        if p.stop.kind != "reached":
+            return Decision(False, wind, vote, self.t, None, None,
+                            f"no-go: {where} with the {vote} vote the run does not reach its "
+                            f"last waypoint ({p.stop.message})", self.estimated)
+        breach = self._breach()
+        if breach is not None:
+            return Decision(False, wind, vote, self.t, None, None,
+                            f"no-go: {where} with the {vote} vote the run breaks the safety "
+                            f"envelope: {breach}", self.estimated)
         margin = None if self.least is None else physical_margin(p, self.least)
         told = "" if margin is None else \
             f", least margin {margin[0]} {margin[1]} {margin[2]:.3g} {margin[3]}"
-        if self.least is not None and float(self.least[:, 1, :].min()) < TIGHT:
-            told += f" (tight: within {100 * TIGHT:.0f} % of the limit; a gust may break it)"
-        reach = "" if p.stop.kind == "reached" else f" ({p.stop.message})"
+        if self.least is not None and float(self.least[0, 1, :].min()) < TIGHT:
+            # (the airspeed: what a gust moves; force and torque sit on their bounds
+            # whenever the controls saturate, by design)
+            told += (f" (tight: an airspeed within {100 * TIGHT:.0f} % of its band's edge; "
+                     "a gust may break it)")
         return Decision(True, wind, vote, self.t, margin, None,
-                        f"go: feasible {where}{told}{reach}", self.estimated)
+                        f"go: feasible {where}{told}", self.estimated)
+
+    def _breach(self) -> str | None:
+        """The re-plan against the mission's safety envelope (the run from where the
+        check began), or None."""
+        if self.m is None or not self.m.safety.active or not self.horizons:
+            return None
+        return _breach_of(self.m, Plan.from_horizons(self.p.problem, self.horizons))
