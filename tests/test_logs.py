@@ -371,3 +371,33 @@ def test_a_calm_flight_keeps_every_echo_within_a_milliradian(flight_log):
     pt, pz = np.array(plan).T
     err = [abs(s["alt"] - np.interp(s["t"], pt, pz)) for s in states if s["t"] > 2.0]
     assert np.ptp(pz) > 100.0 and max(err) < 5.0  # m: the climb of the line of sight, flown
+
+
+def test_a_large_team_logs_its_streams_once(tmp_path):
+    """20 vehicles (over 16): GLOBAL_POSITION_INT and the other high-rate streams are not
+    decoded into /mavlink copies (the states and the raw frames hold them: the tlog export
+    has every one), while commands and acknowledgements still are."""
+    from mission.synthetic import mission_text
+
+    mission = tmp_path / "m20.toml"
+    mission.write_text(mission_text(20, seed=1))
+    out = tmp_path / "f.mcap"
+    res, _ = lockstep_flight("--out", str(out), mission=str(mission), vehicles=20,
+                             timeout=300.0)
+    assert res.returncode == 0, res.stdout + res.stderr
+    log = LogReader(out)
+    topics = set(log.topic_names() or ())
+    assert "/vehicle/U20/state" in topics and "/mavlink/U20/raw" in topics, res.stderr
+    assert "/mavlink/U1/in/COMMAND_ACK" in topics and "/mavlink/U1/out/COMMAND_LONG" in topics
+    assert not [t for t in topics if t.startswith("/mavlink/") and t.rsplit("/", 1)[1] in {
+        "GLOBAL_POSITION_INT", "ATTITUDE", "HEARTBEAT", "SET_POSITION_TARGET_GLOBAL_INT"}]
+    tlog = tmp_path / "f.tlog"
+    exp = run_cli("log", "export", str(out), "--tlog", str(tlog))
+    assert exp.code == 0, exp.err
+    from pymavlink import mavutil
+
+    reader = mavutil.mavlink_connection(str(tlog))
+    names = set()
+    while (m := reader.recv_match()) is not None:
+        names.add(m.get_type())
+    assert {"GLOBAL_POSITION_INT", "HEARTBEAT", "SET_POSITION_TARGET_GLOBAL_INT"} <= names

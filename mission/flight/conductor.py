@@ -31,7 +31,7 @@ from mavlink_bridge.link import open_transport
 from mavlink_bridge.session import VehicleSession, VehicleState
 from mavlink_bridge.setpoints import Encoder, Setpoint
 from mission.flight import gonogo
-from mission.flight.feed import DRAIN_BUDGET_S, LogFeed
+from mission.flight.feed import DECODE_ALL_UP_TO, DRAIN_BUDGET_S, LogFeed
 from mission.flight.live import LivePlan
 from mission.flight.metrics import Metrics
 from mission.flight.report import MAX_UNMEASURED, MIN_UNMEASURED_WALL, FlightReport
@@ -98,7 +98,8 @@ class Flight:
         self.no_go: gonogo.Decision | None = None  # a no-go still to be acted on
         self.decisions: list[str] = []  # every decision's line, for the summary
         self._off_mode: dict[str, float] = {}  # vehicle -> since when out of the mode
-        self.feed = LogFeed(recorder, self.flight_writer, self.clock, self.geo, opts.lockstep)
+        self.feed = LogFeed(recorder, self.flight_writer, self.clock, self.geo, opts.lockstep,
+                            decode_streams=len(mission.uavs) <= DECODE_ALL_UP_TO)
         self.bridge_streaming = False  # positions count once the mission clock runs
         self._status_wall = 0.0
         self._run_start: tuple[float, int] | None = None  # (t, setpoints sent) at the run

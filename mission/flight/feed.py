@@ -22,6 +22,16 @@ FLUSH_S = 0.3  # wall seconds between chunk flushes of the flight log
 DRAIN_BUDGET_S = 0.01  # wall seconds of link-traffic writing per tick (10 Hz) at most
 TRAFFIC_MAX = 50_000  # link-traffic records queued for the log at most ...
 TRAFFIC_MAX_AGE = 0.5  # ... and none older than this (wall s): dropped, counted
+DECODE_ALL_UP_TO = 16  # vehicles: a larger team's high-rate streams are logged raw only
+# the high-rate streams (what the log holds already, on /vehicle/<id>/state and
+# /setpoint, or what a large team's reviewer reads from the raw frames): in a large team
+# they are not decoded into /mavlink/<id>/<dir>/<NAME> copies
+STREAMS = frozenset({
+    "GLOBAL_POSITION_INT", "ATTITUDE", "VFR_HUD", "TIMESYNC", "LOCAL_POSITION_NED",
+    "SET_POSITION_TARGET_GLOBAL_INT", "SET_POSITION_TARGET_LOCAL_NED", "RAW_IMU",
+    "SCALED_PRESSURE", "GPS_RAW_INT", "BATTERY_STATUS", "SYS_STATUS", "MISSION_CURRENT",
+    "EXTENDED_SYS_STATE", "WIND", "HIGHRES_IMU", "ATTITUDE_QUATERNION", "ODOMETRY",
+    "SYSTEM_TIME", "HEARTBEAT"})
 
 
 class LogFeed:
@@ -30,9 +40,10 @@ class LogFeed:
     ``lockstep`` nothing is dropped, the simulator waits for the log."""
 
     def __init__(self, rec: Recorder | None, writer: FlightWriter | None, clock: Clock,
-                 geo: Geodetic, lockstep: bool) -> None:
+                 geo: Geodetic, lockstep: bool, decode_streams: bool = True) -> None:
         self.rec, self.writer, self.clock, self.geo = rec, writer, clock, geo
         self.lockstep = lockstep
+        self.decode_streams = decode_streams  # else STREAMS are in the raw frames only
         self.dropped = 0
         self._queue: list[tuple] = []
         self._traffic: deque[tuple[float, tuple]] = deque(maxlen=TRAFFIC_MAX)
@@ -52,6 +63,8 @@ class LogFeed:
             ("raw", vid, self._now(), direction, data))
 
     def on_message(self, s: VehicleSession, direction: str, msg: object) -> None:
+        if not self.decode_streams and msg.get_type() in STREAMS:  # type: ignore[attr-defined]
+            return
         self._traffic_in(("msg", s.id, self._now(), direction, msg))
 
     def on_link(self, s: VehicleSession, event: str, source: str, text: str) -> None:
