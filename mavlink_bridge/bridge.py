@@ -45,6 +45,7 @@ TELEMETRY_HZ = {  # requested from every vehicle (mission time)
     mavlink.MAVLINK_MSG_ID_SYS_STATUS: 1.0,
 }
 
+STREAM_SLOTS = 16  # phases a period's setpoints are spread over, at most
 IDLE_EVERY = 0.1  # wall s between two idle callbacks (the log's drain) outside streaming
 FOLLOW_EVERY = 1.0  # wall s between two corrections of the clock to the vehicles' rate
 FOLLOW_GAIN = 0.3  # the share of the rate difference corrected each time
@@ -372,7 +373,10 @@ class Bridge(AcknowledgedCommands):
         # the first round goes to everyone at once (the vehicles start on it, together);
         # after it, phases are staggered across the period (a real link's load spread; in
         # lockstep the simulator waits for the round, so one round a period is the least)
-        stagger = 0.0 if self.lockstep is not None else period / n
+        # in at most STREAM_SLOTS phases: a large team's setpoints go out a slot's worth at
+        # a time, so the loop wakes (polls, checks) a bounded number of times a period
+        slots = min(n, STREAM_SLOTS)
+        stagger = 0.0 if self.lockstep is not None else period / slots
         heap = [(t0, i) for i in range(n)]
         first = [True] * n
         next_tick = t0
@@ -400,7 +404,7 @@ class Bridge(AcknowledgedCommands):
                 nxt = t_due + period
                 if first[i]:
                     first[i] = False
-                    nxt += stagger * i
+                    nxt += stagger * (i % slots)
                 if nxt <= now:  # fell a whole period behind: skip, keep the phase
                     nxt += period * (1 + int((now - nxt) / period))
                 heapq.heappush(heap, (nxt, i))
