@@ -31,8 +31,31 @@ class Echoes:
     @property
     def spread(self) -> float:
         """Largest distance (m) between two echoes, in 3-D."""
-        d = self.points[:, None, :] - self.points[None, :, :]
-        return float(np.sqrt((d * d).sum(-1)).max())
+        return diameter(self.points)
+
+
+HULL_FROM = 64  # points: from this many the diameter is searched on the convex hull
+
+
+def _brute_diameter(points: np.ndarray) -> float:
+    d = points[:, None, :] - points[None, :, :]
+    return float(np.sqrt((d * d).sum(-1)).max())
+
+
+def diameter(points: np.ndarray) -> float:
+    """The largest distance between two of ``points`` (M, 2 or 3). The farthest pair lies
+    on the convex hull: for a large team only its vertices are compared (O(M log M), not
+    O(M^2)); the same distances, so the same figure. A flat or degenerate set (no hull in
+    its dimension) is compared whole."""
+    if len(points) < HULL_FROM:
+        return _brute_diameter(points)
+    from scipy.spatial import ConvexHull, QhullError
+
+    try:
+        hull = ConvexHull(points)
+    except (QhullError, ValueError):
+        return _brute_diameter(points)
+    return _brute_diameter(points[hull.vertices])
 
 
 def planar_spread(radars: np.ndarray, phantom: np.ndarray, uavs: np.ndarray) -> np.ndarray:
@@ -44,6 +67,8 @@ def planar_spread(radars: np.ndarray, phantom: np.ndarray, uavs: np.ndarray) -> 
     to_u = uavs - radars
     rng = np.hypot(to_p[..., 0], to_p[..., 1])
     seen = radars + (rng / np.hypot(to_u[..., 0], to_u[..., 1]))[..., None] * to_u
+    if seen.ndim == 2 and len(seen) >= HULL_FROM:  # one team, a large one: on its hull
+        return np.array(diameter(seen))
     d = seen[..., :, None, :] - seen[..., None, :, :]
     return np.hypot(d[..., 0], d[..., 1]).max(axis=(-2, -1))
 

@@ -4,6 +4,7 @@ and the resolution-cell test."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from planner.echo import echoes, in_cell
 
@@ -49,3 +50,20 @@ def test_the_cell_holds_echoes_within_half_a_beam_and_half_a_range_cell():
     assert not inside[1]  # radar 2 sees its echo 100 m long: out of its 150 m cell
     unstated = in_cell(RADARS, PHANTOM, far, np.full(3, np.nan), np.full(3, np.nan))
     assert unstated.all()
+
+
+@pytest.mark.parametrize("n", [64, 200, 1024])
+@pytest.mark.parametrize("dim", [2, 3])
+def test_a_large_teams_spread_on_its_hull_is_the_brute_force_one(n, dim):
+    """The diameter searched on the convex hull (a large team) equals every pair's,
+    also for flat, collinear and coincident sets (no hull: compared whole)."""
+    from planner.echo import _brute_diameter, diameter
+
+    rng = np.random.default_rng(n + dim)
+    sets = [rng.normal(size=(n, dim)) * 1000.0,
+            rng.uniform(-1, 1, size=(n, dim)) * np.array([5000.0, 10.0, 0.1][:dim])]
+    flat = rng.normal(size=(n, dim))
+    flat[:, -1] = 0.0  # coplanar (3-D) or collinear (2-D)
+    sets += [flat, np.ones((n, dim)), np.outer(np.arange(n), np.ones(dim))]
+    for p in sets:
+        assert diameter(p) == pytest.approx(_brute_diameter(p), rel=1e-12, abs=1e-9)
