@@ -138,7 +138,7 @@ def _flight(args: argparse.Namespace, m, out: Path, urls: dict[str, str],
     if report.reason == "interrupted":
         print("phantom: interrupted; the log is closed", file=sys.stderr)
         return 130
-    if report.reason.startswith(("safety:", "no-go:")):  # stopped, the vehicles in recovery
+    if report.reason.startswith("safety:"):  # stopped, the vehicles in recovery
         _error(report.reason)
         return EXIT_ERROR
     lost = [vid for vid, v in report.vehicles.items() if v.lost_at is not None]
@@ -178,17 +178,21 @@ def _reboots(items: list[str], m: Mission) -> tuple[tuple[str, float], ...]:
         out.append((vid, t))
     return tuple(out)
 
+def _time_and_pair(text: str) -> tuple[float, float, float]:
+    """``T:A,B`` as three floats; NaN for what does not read."""
+    when, _, pair = text.partition(":")
+    try:
+        a, b = (float(v) for v in pair.split(","))
+        return float(when), a, b
+    except ValueError:
+        return math.nan, math.nan, math.nan
+
 def _diverts(items: list[str], m: Mission) -> tuple[tuple[str, float, float, float], ...]:
     out = []
     ids = {u.id for u in m.uavs}
     for item in items:
         vid, _, rest = item.partition("@")
-        when, _, where = rest.partition(":")
-        try:
-            t = float(when)
-            x, y = (float(v) for v in where.split(","))
-        except ValueError:
-            t = x = y = math.nan
+        t, x, y = _time_and_pair(rest)
         if vid not in ids or not t >= 0 or not (math.isfinite(x) and math.isfinite(y)):
             raise CliError(f"--divert {item!r}: expected ID@T:X,Y, a UAV of {m.source}, a "
                            "time >= 0 s and an ENU point in metres")
@@ -198,12 +202,7 @@ def _diverts(items: list[str], m: Mission) -> tuple[tuple[str, float, float, flo
 def _wind_shifts(items: list[str]) -> tuple[tuple[float, float, float], ...]:
     out = []
     for item in items:
-        when, _, wind = item.partition(":")
-        try:
-            t = float(when)
-            e, n = (float(v) for v in wind.split(","))
-        except ValueError:
-            t = e = n = math.nan
+        t, e, n = _time_and_pair(item)
         if not t >= 0 or not all(math.isfinite(v) and abs(v) <= 100.0 for v in (e, n)):
             raise CliError(f"--wind-shift {item!r}: expected T:E,N, a time >= 0 s and a "
                            "wind within +-100 m/s")

@@ -9,6 +9,7 @@ log feed, which know nothing of one another; the phases from the ground are
 from __future__ import annotations
 
 import contextlib
+import copy
 import dataclasses
 import math
 import shutil
@@ -307,11 +308,7 @@ class Flight:
         def on_tick() -> None:
             nonlocal next_check, last
             t = self.clock.now()
-            self._check_log()
             self.wind.tick(t, bridge.sessions)
-            self._watch(t)
-            if self.safety.breach is not None:
-                raise BridgeError(f"safety: {self.safety.breach}")
             if self.check is None and t >= next_check:
                 self.check = gonogo.Check(self.live.planner, t, bool(self.wind.estimates),
                                       mission=self.m)
@@ -323,9 +320,8 @@ class Flight:
                 else:
                     last = d
                     self.say(f"hold: {d.line}")
-            self._status(t)
-            self.feed.drain(DRAIN_BUDGET_S)
-            self.feed.flush()
+            assert self.ground is not None and self.ground.on_tick is not None
+            self.ground.on_tick()  # the log, the envelope, the status line
 
         try:
             bridge.wait_for(lambda s: self.go is not None, timeout, "cleared to go",
@@ -517,10 +513,9 @@ class Flight:
         self._plan_safety()
         # the run is planned once the go/no-go has passed, in the wind then measured; its
         # first horizon, in the mission's wind, is tried now
-        first = gonogo.Check(self.live.planner, 0.0, False)
-        first.advance(1)
-        if not first.p.t > 0.0:
-            stop = first.p.stop
+        probe = copy.deepcopy(self.live.planner)
+        if not probe.step().times.size:
+            stop = probe.stop
             raise BridgeError("the planner produced no trajectory: " + (
                 stop.message if stop else "no horizon"))
         self.live.held = True
@@ -647,9 +642,6 @@ class Flight:
                 if self.safety.breach is not None:
                     reason = f"safety: {self.safety.breach}"
                     return True
-                if self.no_go is not None:
-                    reason = self._no_go_reason(self.no_go)
-                    return True
                 if t >= self.live.t_end and (self.live.stop is not None):
                     reason = self.live.stop.message
                     return True
@@ -685,8 +677,7 @@ class Flight:
             self.metrics.reports[sess.id].fault = sess.fault
         stop = self.live.stop
         completed = stop is not None and stop.kind == "reached" and not reason.startswith(
-            ("vehicle lost", "vehicle fault", "interrupted", "log write failed", "safety:",
-             "no-go:"))
+            ("vehicle lost", "vehicle fault", "interrupted", "log write failed", "safety:"))
         stats = [s.stats for s in bridge.sessions]
         counters = [s.ch.counters for s in bridge.sessions]
         report = FlightReport(

@@ -88,12 +88,6 @@ def physical_margin(planner: Planner, marg: np.ndarray) -> tuple[str, str, float
     return p.uav_ids[i], name, value * scale, UNITS[k]
 
 
-def _breach_of(m: Mission, plan: Plan) -> str | None:
-    from mission.safety import planned
-
-    return planned(m, plan, before=False).breach()
-
-
 def _one(x: float) -> str:
     """``x`` to 0.1, without a ``-0.0``."""
     text = f"{x:.1f}"
@@ -130,13 +124,10 @@ class Check:
     vote), planned to its stop :data:`HORIZONS_PER_TICK` horizons per :meth:`advance`."""
 
     def __init__(self, planner: Planner, t: float, estimated: bool,
-                 vote: str | None = None, mission: Mission | None = None) -> None:
+                 mission: Mission | None = None) -> None:
         self.p = copy.deepcopy(planner)
-        if vote is not None:
-            self.p.set_vote(vote)
         self.t, self.estimated = t, estimated
         self.m = mission  # its safety envelope is kept by the re-plan too
-        self.least: np.ndarray | None = None
         self.horizons: list[Horizon] = []
         self.decision: Decision | None = None
 
@@ -146,11 +137,7 @@ class Check:
         for _ in range(horizons):
             if p.stop is not None:
                 break
-            h = p.step()
-            self.horizons.append(h)
-            if h.times.size:
-                self.least = h.margins if self.least is None else np.minimum(self.least,
-                                                                             h.margins)
+            self.horizons.append(p.step())
         if p.stop is not None and self.decision is None:
             self.decision = self._decide()
         return self.decision
@@ -180,15 +167,17 @@ class Check:
             return Decision(False, wind, vote, self.t, None, None,
                             f"no-go: {where} with the {vote} vote the run does not reach its "
                             f"last waypoint ({p.stop.message})", self.estimated)
-        breach = self._breach()
+        plan = Plan.from_horizons(p.problem, self.horizons)
+        breach = self._breach(plan)
         if breach is not None:
             return Decision(False, wind, vote, self.t, None, None,
                             f"no-go: {where} with the {vote} vote the run breaks the safety "
                             f"envelope: {breach}", self.estimated)
-        margin = None if self.least is None else physical_margin(p, self.least)
+        least = plan.least_margins() if plan.horizons else None
+        margin = None if least is None else physical_margin(p, least)
         told = "" if margin is None else \
             f", least margin {margin[0]} {margin[1]} {margin[2]:.3g} {margin[3]}"
-        if self.least is not None and float(self.least[0, 1, :].min()) < TIGHT:
+        if least is not None and float(least[0, 1, :].min()) < TIGHT:
             # (the airspeed: what a gust moves; force and torque sit on their bounds
             # whenever the controls saturate, by design)
             told += (f" (tight: an airspeed within {100 * TIGHT:.0f} % of its band's edge; "
@@ -196,9 +185,11 @@ class Check:
         return Decision(True, wind, vote, self.t, margin, None,
                         f"go: feasible {where}{told}", self.estimated)
 
-    def _breach(self) -> str | None:
-        """The re-plan against the mission's safety envelope (the run from where the
-        check began), or None."""
-        if self.m is None or not self.m.safety.active or not self.horizons:
+    def _breach(self, plan: Plan) -> str | None:
+        """The re-plan (the run from where the check began) against the mission's safety
+        envelope, or None."""
+        if self.m is None or not self.m.safety.active or not plan.horizons:
             return None
-        return _breach_of(self.m, Plan.from_horizons(self.p.problem, self.horizons))
+        from mission.safety import planned
+
+        return planned(self.m, plan, before=False).breach()
