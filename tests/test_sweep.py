@@ -124,7 +124,9 @@ def test_a_dask_cluster_gives_the_local_result(tmp_path):
     try:
         args = ["sweep", "paper", "--vary", "phantom.heading=-0.2:0.2:0.1",
                 "--vary", "wind.east=uniform(-10,10)", "--samples", "3", "--seed", "7"]
-        deadline = time.monotonic() + 30
+        # a loaded machine starts dask slowly: a generous margin, not a speed (each try
+        # below waits up to 10 s to connect)
+        deadline = time.monotonic() + 120
         while True:  # the worker joins the scheduler
             remote = run_cli(*args, "--scheduler", f"tcp://127.0.0.1:{port}",
                              "--out", str(tmp_path / "remote"))
