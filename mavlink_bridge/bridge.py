@@ -33,6 +33,8 @@ SYNC_EVERY = 0.1  # wall s between TIMESYNC requests to each vehicle (MAVROS: 10
 SYNC_MISSION_EVERY = 0.5  # ... mission s at the least: 2 Hz at 1x (a 256-vehicle team's 10 Hz
 # was 2,560 requests a second each way), 10 Hz from 5x up. The least uplink delay is taken
 # over as many samples as the vehicle's least over setpoints
+SYNC_TEAM_RATE = 256.0  # requests a wall second to the whole team, at the most: past 128
+# vehicles each is asked less often (1,024 vehicles: every 4 s), not the link ever more
 SLICE = 8  # vehicles a heartbeat or TIMESYNC round reaches per loop pass while streaming
 CHECK_EVERY = 0.05  # wall s between two looks for lost links while streaming
 DUE_EPS = 1e-6  # mission s: what is due this close to now is due now (lockstep's clock
@@ -52,6 +54,7 @@ FOLLOW_GAIN = 0.3  # the share of the rate difference corrected each time
 FOLLOW_BAND = (0.8, 1.2)  # the most the rate is moved off the asked speed-up
 
 Reference = Callable[[int, float], Setpoint]
+References = Callable[[list[int], list[float]], list[Setpoint]]
 
 
 @dataclass
@@ -198,7 +201,8 @@ class Bridge(AcknowledgedCommands):
         TIMESYNC request every ``SYNC_EVERY`` wall seconds (the link's delay)."""
         wall = self.clock.wall()
         if wall >= self._next_sync:
-            self._next_sync = wall + max(SYNC_EVERY, SYNC_MISSION_EVERY / self.clock.speedup)
+            self._next_sync = wall + max(SYNC_EVERY, SYNC_MISSION_EVERY / self.clock.speedup,
+                                         len(self.sessions) / SYNC_TEAM_RATE)
             self._sync_round = list(self.sessions)
         if self._sync_round:
             # a round to a large team goes out SLICE vehicles a call while streaming, so
@@ -359,10 +363,13 @@ class Bridge(AcknowledgedCommands):
 
     # -- streaming ---------------------------------------------------------------------
     def stream(self, reference: Reference, until: Callable[[float], bool],
-               on_tick: Callable[[float], None] | None = None, tick_hz: float = 10.0) -> None:
+               on_tick: Callable[[float], None] | None = None, tick_hz: float = 10.0,
+               references: References | None = None) -> None:
         """Send setpoints from ``reference(index, t)`` until ``until(t)`` is true.
 
         ``on_tick(t)`` runs at ``tick_hz`` of mission time (planning, metrics, status).
+        ``references(indices, times)``, when given, is ``reference`` for the setpoints due
+        together, in one call (a large team's slot: one interpolation, not one a vehicle).
         """
         period = 1.0 / self.rate_hz
         n = len(self.sessions)
@@ -386,21 +393,28 @@ class Bridge(AcknowledgedCommands):
             now = self.clock.now()
             if until(now):
                 return
+            due = []
             while heap and heap[0][0] <= now + DUE_EPS:
-                t_due, i = heapq.heappop(heap)
-                s = self.sessions[i]
-                if not s.lost:
-                    t = self.clock.now()
+                due.append(heapq.heappop(heap))
+            sending = [(t_due, i) for t_due, i in due if not self.sessions[i].lost]
+            if sending:
+                t = self.clock.now()
+                boot_ms = self._boot_ms()
+                # the reference for when it arrives: one link delay ahead
+                at = [t + self.sessions[i].one_way for _, i in sending]
+                sps = references([i for _, i in sending], at) if references is not None \
+                    else [reference(i, ta) for (_, i), ta in zip(sending, at, strict=True)]
+                for (t_due, i), sp in zip(sending, sps, strict=True):
+                    s = self.sessions[i]
                     lateness.append((t - t_due) / self.clock.speedup)
-                    # the reference for when it arrives: one link delay ahead
-                    sp = reference(i, t + s.one_way)
                     line = steering.abreast(self.profile, reference, s.index, s.state, sp)
                     # the first, which may open a start gate, goes out thrice against loss
                     for _ in range(FIRST_COPIES if first[i] else 1):
-                        s.send_setpoint(sp, self._boot_ms(), line)
+                        s.send_setpoint(sp, boot_ms, line)
                     self.stream_stats.sent += 1
                     if self.on_setpoint is not None:
                         self.on_setpoint(s, sp)
+            for t_due, i in due:
                 nxt = t_due + period
                 if first[i]:
                     first[i] = False

@@ -229,3 +229,18 @@ def test_a_team_s_references_at_once_equal_each_one_s(paper_plan):
                                                                            strict=True)])
     np.testing.assert_array_equal(together, one_by_one)
     assert paper_plan.uavs(np.empty(0), np.empty(0, dtype=int)).shape == (0, 9)
+
+
+def test_a_flight_s_setpoints_due_together_are_each_one_s_reference():
+    """The bridge asks the conductor for a slot's setpoints in one call (a large team's
+    references from one interpolation): each equals the one-by-one reference bit for bit,
+    in the run, past its end and in an air start's lead before t = 0."""
+    from mission.flight.conductor import Flight, FlightOptions
+
+    f = Flight(load("paper"), FlightOptions(), None)
+    f.live.ahead(30.0)
+    rng = np.random.default_rng(3)
+    times = [*rng.uniform(-3.0, 45.0, 200).tolist(), 0.0, f.live.t_end]
+    lanes = rng.integers(0, 4, len(times)).tolist()
+    assert f.references(lanes, times) == [f.reference(i, t) for i, t in zip(lanes, times,
+                                                                             strict=True)]

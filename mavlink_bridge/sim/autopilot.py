@@ -153,7 +153,7 @@ class Autopilot(Core):
             cmd.mode[i], cmd.cx[i], cmd.cy[i] = V.LOITER, cmd.px[i], cmd.py[i]
             cmd.radius[i], cmd.turn[i] = self.loiter_radius, 1.0
 
-    def telemetry(self, msg_id: int, t: float, boot_ms: int, s: V.FleetState,
+    def telemetry(self, msg_id: int, t: float, boot_ms: int, s: V.FleetState | V.Floats,
                   errors: int, rng_noise: tuple[float, float],
                   wind: tuple[float, float] = (0.0, 0.0), dv: float = 0.0) -> Message:
         """Message ``msg_id`` of the state ``s`` at ``t`` (:func:`.telemetry.telemetry`)."""

@@ -177,7 +177,7 @@ class Core:
     def text(self, severity: int, text: str) -> None:
         self.outbox.append(mavlink.MAVLink_statustext_message(severity, text.encode()[:50]))
 
-    def amps(self, s: V.FleetState) -> float:
+    def amps(self, s: V.FleetState | V.Floats) -> float:
         return BATTERY_AMPS[0 if self.armed and s.airborne[self.index] else
                             1 if self.armed else 2]
 

@@ -144,6 +144,8 @@ class Simulator:
             for msg_id in ap.intervals:
                 heapq.heappush(self._due, (0.0, i, msg_id, 0))
         self._stop = False
+        self._floats_of: V.FleetState | None = None  # the state self._floats reads out
+        self._floats = self.state.floats()
 
     # -- one iteration ---------------------------------------------------------------
     def advance(self, now: float) -> None:
@@ -216,7 +218,11 @@ class Simulator:
         if self.wind.noise > 0:
             noise = tuple(self.wind.rng.normal(0.0, self.wind.noise, 2))
         c = ap.ch.counters
-        return ap.telemetry(msg_id, t, ap.boot_ms(t), self.state,
+        # read out once a step, not once a message: each step makes a new state (only the
+        # supervision before it writes into the old one)
+        if self._floats_of is not self.state:
+            self._floats_of, self._floats = self.state, self.state.floats()
+        return ap.telemetry(msg_id, t, ap.boot_ms(t), self._floats,
                             c.malformed + c.bad_signature, noise, self._wind_here(ap.index),
                             float(self.dv[ap.index]))
 

@@ -50,7 +50,7 @@ def quaternion(roll: float, pitch: float, yaw: float) -> list[float]:
             cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy]
 
 
-def telemetry(ap: Core, msg_id: int, t: float, boot_ms: int, s: V.FleetState,
+def telemetry(ap: Core, msg_id: int, t: float, boot_ms: int, s: V.FleetState | V.Floats,
               errors: int, rng_noise: tuple[float, float],
               wind: tuple[float, float] = (0.0, 0.0), dv: float = 0.0) -> Message:
     """Message ``msg_id`` of the state ``s`` at ``t`` (``dv``: the vehicle's airspeed
@@ -154,7 +154,7 @@ def telemetry(ap: Core, msg_id: int, t: float, boot_ms: int, s: V.FleetState,
     return mavlink.MAVLink_gps_global_origin_message(lat, lon, round(home_amsl * 1000),
                                                      boot_ms * 1000)
 
-def _asked_for(ap: Core, msg_id: int, boot_ms: int, s: V.FleetState, dv: float,
+def _asked_for(ap: Core, msg_id: int, boot_ms: int, s: V.FleetState | V.Floats, dv: float,
                wind: tuple[float, float]) -> Message:
     """What a ground station may ask for beside the streams the bridge uses, from the
     model: a coordinated turn at the pitch ATTITUDE reports (level), so the body's
@@ -201,7 +201,7 @@ def _asked_for(ap: Core, msg_id: int, boot_ms: int, s: V.FleetState, dv: float,
         boot_ms * 1000, *acc, *gyro, 0.0, 0.0, 0.0, pressure / 100.0, dynamic / 100.0,
         amsl, temp - 273.15, HIGHRES_FIELDS, 0)
 
-def _odometry(ap: Core, boot_ms: int, s: V.FleetState, roll: float, yaw: float,
+def _odometry(ap: Core, boot_ms: int, s: V.FleetState | V.Floats, roll: float, yaw: float,
               wind: tuple[float, float]) -> Message:
     """PX4's ODOMETRY: position NED from home, the attitude, and the velocity and rates
     in the body frame (FRD); covariances unknown."""

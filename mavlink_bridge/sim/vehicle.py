@@ -59,6 +59,25 @@ class FleetState:
         return FleetState(*(a.copy() for a in (self.x, self.y, self.th, self.v, self.w,
                                                  self.alt, self.airborne)))
 
+    def floats(self) -> Floats:
+        """The same state as Python floats, for arithmetic one vehicle at a time (on numpy
+        scalars it costs about twice as much, with the same results)."""
+        return Floats(self.x.tolist(), self.y.tolist(), self.th.tolist(), self.v.tolist(),
+                      self.w.tolist(), self.alt.tolist(), self.airborne.tolist())
+
+
+@dataclass(frozen=True)
+class Floats:
+    """A :class:`FleetState` read out as lists (``FleetState.floats``): not written to."""
+
+    x: list[float]
+    y: list[float]
+    th: list[float]
+    v: list[float]
+    w: list[float]
+    alt: list[float]
+    airborne: list[bool]
+
 
 @dataclass
 class VehicleLimits:

@@ -145,6 +145,22 @@ class Flight:
         return Setpoint(t, float(x), float(y), float(alt), float(v * math.cos(th)),
                         float(v * math.sin(th)), float(th), float(w))
 
+    def references(self, indices: list[int], times: list[float]) -> list[Setpoint]:
+        """:meth:`reference` for many vehicles at once (bit for bit): the run's references
+        from one interpolation of the plan, the rest (join-up, lead) one by one."""
+        plan = self.live.plan
+        run = [j for j, t in enumerate(times) if t >= 0.0]
+        out: list[Setpoint | None] = [None] * len(times)
+        if plan is not None and len(run) > 1:
+            t_end = self.live.t_end
+            rows = plan.uavs(np.minimum([times[j] for j in run], t_end),
+                             np.array([indices[j] for j in run])).tolist()
+            for j, (x, y, th, v, w, _, _, alt, _) in zip(run, rows, strict=True):
+                out[j] = Setpoint(times[j], x, y, alt, v * math.cos(th), v * math.sin(th),
+                                  th, w)
+        return [sp if sp is not None else self.reference(i, t)
+                for sp, i, t in zip(out, indices, times, strict=True)]
+
     # -- metrics --------------------------------------------------------------------------
     def _measure(self, t: float) -> None:
         if self.bridge is None or self.live.plan is None or not self.bridge_streaming \
@@ -647,7 +663,7 @@ class Flight:
                     return True
                 return False
 
-            bridge.stream(self.reference, done, tick)
+            bridge.stream(self.reference, done, tick, references=self.references)
             self._measure(self.clock.now())
         except KeyboardInterrupt:
             reason = "interrupted"
