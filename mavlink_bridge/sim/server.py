@@ -58,6 +58,9 @@ class SimVehicle:
 
 
 REBOOT_S = 2.0  # s of simulated time a rebooting vehicle is silent
+DUE_EPS = 1e-6  # s: what is due this close after a step is sent at it
+PHASES = 4  # ticks the vehicles' telemetry is spread over (each vehicle keeps one), from the
+# first after the setpoints' instants: a stream on them flew the px4 profile's gate 6 m worse
 
 
 @dataclass(frozen=True)
@@ -142,7 +145,10 @@ class Simulator:
         self._version: dict[tuple[int, int], int] = {}
         for i, ap in enumerate(self.autopilots):
             for msg_id in ap.intervals:
-                heapq.heappush(self._due, (0.0, i, msg_id, 0))
+                interval = ap.intervals[msg_id]
+                heapq.heappush(self._due, (self._on_grid(i, 0.0, interval)
+                                           if 0.0 < interval < math.inf else 0.0,
+                                           i, msg_id, 0))
         self._stop = False
         self._floats_of: V.FleetState | None = None  # the state self._floats reads out
         self._floats = self.state.floats()
@@ -179,7 +185,7 @@ class Simulator:
         t = self.t_state
         due = self._due
         batches: dict[int, list[Message]] = {}
-        while due and due[0][0] <= t:
+        while due and due[0][0] <= t + DUE_EPS:  # sums of intervals and of ticks round apart
             t_due, i, msg_id, version = heapq.heappop(due)
             ap = self.autopilots[i]
             if version != self._version.get((i, msg_id), 0):
@@ -188,10 +194,9 @@ class Simulator:
             if math.isfinite(interval):
                 if t >= ap.silent_until:
                     batches.setdefault(i, []).append(self._telemetry(ap, msg_id, t))
-                nxt = t_due + interval
-                if nxt < t:  # fell behind (a stalled process): keep cadence from now
-                    nxt = t + interval
-                heapq.heappush(due, (nxt, i, msg_id, version))
+                # the next on the vehicle's grid (after a stall too: no burst to catch up)
+                heapq.heappush(due, (self._on_grid(i, t + 2 * DUE_EPS, interval), i, msg_id,
+                                     version))
         for ap in self.autopilots:
             while ap.pending_requests:
                 batches.setdefault(ap.index, []).append(
@@ -207,7 +212,18 @@ class Simulator:
     def _reschedule(self, i: int, msg_id: int) -> None:
         key = (i, msg_id)
         self._version[key] = self._version.get(key, 0) + 1
+        # the first at once (as before), the rest on the vehicle's grid
         heapq.heappush(self._due, (self.t_state, i, msg_id, self._version[key]))
+
+    def _on_grid(self, i: int, t: float, interval: float) -> float:
+        """The first time from ``t`` on vehicle ``i``'s grid of ``interval``: its streams
+        keep one phase whenever they were asked for, so that the messages of one loop go
+        out together in one datagram, as an autopilot's do (each with the phase of its
+        SET_MESSAGE_INTERVAL, a large team's went a datagram each); vehicles are spread
+        over ``PHASES`` ticks, none on the whole tenths of a second."""
+        phase = (i % PHASES + 1) * self.config.tick
+        k = math.ceil((t - phase) / interval - 1e-9)
+        return phase + k * interval
 
     def _wind_here(self, i: int) -> tuple[float, float]:
         e, n = self.wind.at(self.state.alt[i])
