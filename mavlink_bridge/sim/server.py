@@ -186,7 +186,7 @@ class Simulator:
         due = self._due
         batches: dict[int, list[Message]] = {}
         while due and due[0][0] <= t + DUE_EPS:  # sums of intervals and of ticks round apart
-            t_due, i, msg_id, version = heapq.heappop(due)
+            _, i, msg_id, version = heapq.heappop(due)
             ap = self.autopilots[i]
             if version != self._version.get((i, msg_id), 0):
                 continue  # superseded by a SET_MESSAGE_INTERVAL
