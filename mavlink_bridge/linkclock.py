@@ -202,8 +202,10 @@ class LinkClock:
         self._rate_checked = True
         ratio = (boot - b0) / (t - t0)
         if not RATE_BAND[0] <= ratio <= RATE_BAND[1]:
+            slow = " or a simulator that cannot keep up (too many vehicles for the " \
+                "machine)" if ratio < 1.0 else ""
             self.fault = (f"clock runs at {ratio:.2f}x the mission's: is it at another "
-                          f"--speedup than this flight ({self.speedup:g})?")
+                          f"--speedup than this flight ({self.speedup:g}){slow}?")
 
     def shift(self, jump: float) -> None:
         """The mission clock jumped by ``jump`` seconds: move every estimate along."""

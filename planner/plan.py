@@ -153,11 +153,16 @@ class Plan:
             return out
         times = self._stacked[0]  # (H, K+1)
         t = np.minimum(np.maximum(ts, times[0, 0]), times[-1, -1])
-        hz = np.clip(np.searchsorted(times[:, 0], t, side="right") - 1, 0, len(times) - 1)
-        for h in np.unique(hz):
-            sel = np.nonzero(hz == h)[0]
+        hz = np.searchsorted(times[:, 0], t, side="right") - 1
+        np.minimum(np.maximum(hz, 0, out=hz), len(times) - 1, out=hz)
+        first, last = int(hz.min()), int(hz.max())
+        # the usual query (a slot's setpoints, a tick's team) lies in one horizon
+        groups = [(first, slice(None))] if first == last else \
+            [(int(h), np.nonzero(hz == h)[0]) for h in np.unique(hz)]
+        for h, sel in groups:
             row = times[h]
-            k = np.clip(np.searchsorted(row, t[sel], side="right") - 1, 0, len(row) - 2)
+            k = np.searchsorted(row, t[sel], side="right") - 1
+            np.minimum(np.maximum(k, 0, out=k), len(row) - 2, out=k)
             w = _weights((t[sel] - row[k]) / (row[k + 1] - row[k]))
             terms = _hermite_terms(self.horizons[h])[k, 1, lanes[sel]]  # (m, 4, 9)
             out[sel] = (w[0][:, None] * terms[:, 0] + w[1][:, None] * terms[:, 1]
