@@ -401,3 +401,15 @@ def test_a_large_team_logs_its_streams_once(tmp_path):
     while (m := reader.recv_match()) is not None:
         names.add(m.get_type())
     assert {"GLOBAL_POSITION_INT", "HEARTBEAT", "SET_POSITION_TARGET_GLOBAL_INT"} <= names
+    # a vehicle's telemetry of one loop comes in one datagram (the simulator keeps each
+    # vehicle's streams on one grid, however they were asked for): through the run, every
+    # datagram with a position holds the attitude too
+    from pymavlink.dialects.v20 import ardupilotmega
+
+    parser = ardupilotmega.MAVLink(None)
+    held = [{m.get_type() for m in parser.parse_buffer(bytes(r["data"])) or ()}
+            for _, t, r in log.messages(["/mavlink/U17/raw"])
+            if r["direction"] == "in" and r["t"] > 1.0]
+    positions = [names for names in held if "GLOBAL_POSITION_INT" in names]
+    assert len(positions) > 100
+    assert all("ATTITUDE" in names for names in positions)
