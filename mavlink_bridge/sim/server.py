@@ -60,7 +60,7 @@ class SimVehicle:
 REBOOT_S = 2.0  # s of simulated time a rebooting vehicle is silent
 DUE_EPS = 1e-6  # s: what is due this close after a step is sent at it
 PHASES = 4  # ticks the vehicles' telemetry is spread over (each vehicle keeps one), from the
-# first after the setpoints' instants: a stream on them flew the px4 profile's gate 6 m worse
+# first after the whole tenths of a second
 PHASE_GROUP = 16  # vehicles a phase takes in turn: a small team's telemetry in one wake
 
 
@@ -221,8 +221,7 @@ class Simulator:
         keep one phase whenever they were asked for, so that the messages of one loop go
         out together in one datagram, as an autopilot's do (each with the phase of its
         SET_MESSAGE_INTERVAL, a large team's went a datagram each); vehicles are spread
-        over ``PHASES`` ticks in groups of ``PHASE_GROUP``, none on the whole tenths of a
-        second."""
+        over ``PHASES`` ticks in groups of ``PHASE_GROUP``."""
         phase = ((i // PHASE_GROUP) % PHASES + 1) * self.config.tick
         k = math.ceil((t - phase) / interval - 1e-9)
         return phase + k * interval
