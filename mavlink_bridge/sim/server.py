@@ -146,12 +146,10 @@ class Simulator:
         self._version: dict[tuple[int, int], int] = {}
         for i, ap in enumerate(self.autopilots):
             for msg_id in ap.intervals:
-                interval = ap.intervals[msg_id]
-                heapq.heappush(self._due, (self._on_grid(i, 0.0, interval)
-                                           if 0.0 < interval < math.inf else 0.0,
-                                           i, msg_id, 0))
+                heapq.heappush(self._due, (self._on_grid(i, 0.0, ap.intervals[msg_id]), i,
+                                           msg_id, 0))
         self._stop = False
-        self._floats_of: V.FleetState | None = None  # the state self._floats reads out
+        self._floats_of = self.state  # the state self._floats reads out
         self._floats = self.state.floats()
 
     # -- one iteration ---------------------------------------------------------------
@@ -221,7 +219,10 @@ class Simulator:
         keep one phase whenever they were asked for, so that the messages of one loop go
         out together in one datagram, as an autopilot's do (each with the phase of its
         SET_MESSAGE_INTERVAL, a large team's went a datagram each); vehicles are spread
-        over ``PHASES`` ticks in groups of ``PHASE_GROUP``."""
+        over ``PHASES`` ticks in groups of ``PHASE_GROUP``. A stream that is off (or
+        ``interval`` not positive) is due at ``t``: it is looked at and not sent."""
+        if not 0.0 < interval < math.inf:
+            return t
         phase = ((i // PHASE_GROUP) % PHASES + 1) * self.config.tick
         k = math.ceil((t - phase) / interval - 1e-9)
         return phase + k * interval

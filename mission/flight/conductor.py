@@ -76,6 +76,14 @@ class FlightOptions:
     lockstep: bool = False  # the built-in simulator steps only when the bridge has answered
 
 
+def _setpoint(t: float, x: float, y: float, th: float, v: float, w: float, alt: float
+              ) -> Setpoint:
+    """The setpoint of a plan's row (heading ``th``, speed ``v``, turn rate ``w``), in
+    Python floats."""
+    return Setpoint(t, float(x), float(y), float(alt), float(v * math.cos(th)),
+                    float(v * math.sin(th)), float(th), float(w))
+
+
 class Flight:
     """One flight of ``mission`` against live vehicles."""
 
@@ -142,8 +150,7 @@ class Flight:
         x, y, th, v, w, _, _, alt, _ = plan.uav(min(max(t, 0.0), self.live.t_end), i)
         if t < 0.0:  # an air start's lead: the start state, flown straight back
             x, y = x + v * math.cos(th) * t, y + v * math.sin(th) * t
-        return Setpoint(t, float(x), float(y), float(alt), float(v * math.cos(th)),
-                        float(v * math.sin(th)), float(th), float(w))
+        return _setpoint(t, x, y, th, v, w, alt)
 
     def references(self, indices: list[int], times: list[float]) -> list[Setpoint]:
         """:meth:`reference` for many vehicles at once (bit for bit): the run's references
@@ -156,8 +163,7 @@ class Flight:
             rows = plan.uavs(np.minimum([times[j] for j in run], t_end),
                              np.array([indices[j] for j in run])).tolist()
             for j, (x, y, th, v, w, _, _, alt, _) in zip(run, rows, strict=True):
-                out[j] = Setpoint(times[j], x, y, alt, v * math.cos(th), v * math.sin(th),
-                                  th, w)
+                out[j] = _setpoint(times[j], x, y, th, v, w, alt)
         return [sp if sp is not None else self.reference(i, t)
                 for sp, i, t in zip(out, indices, times, strict=True)]
 
