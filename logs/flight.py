@@ -139,12 +139,16 @@ class FlightWriter:
 
     def metrics(self, t: float, tracking: dict[str, float], spread: float | None,
                 view: dict | None = None) -> None:
-        msg = {"t": t, "tracking_error": {k: _round(v) for k, v in tracking.items()},
+        finite = all(map(math.isfinite, tracking.values()))
+        msg = {"t": t, "tracking_error": tracking if finite else
+               {k: _round(v) for k, v in tracking.items()},
                "coherence_spread": None if spread is None else _round(spread)}
         if view is not None:
             msg["coherence_spread_3d"] = _round(view["spread"])
-            msg["radars"] = {r: {k: _round(v) for k, v in d.items()}
-                             for r, d in view["radars"].items()}
+            # a view that says its figures are all finite is written as it is (a large
+            # team's: hundreds of radars ten times a second)
+            msg["radars"] = view["radars"] if view.get("finite") else {
+                r: {k: _round(v) for k, v in d.items()} for r, d in view["radars"].items()}
             if "in_cell" in view:
                 msg["in_cell"] = view["in_cell"]
         self.rec.write("/metrics", "phantom.Metrics", METRICS_SCHEMA, ns(t), msg)

@@ -117,6 +117,7 @@ class Recorder:
         self._writer = foxglove.open_mcap(self._file, context=self._context,  # type: ignore
                                           writer_options=options)
         self._channels: dict[str, Any] = {}
+        self._logs: dict[str, Any] = {}  # topic -> its channel's log(payload, log_time_ns)
         self._closed = False
         self.count = 0
 
@@ -133,17 +134,17 @@ class Recorder:
             topic, message_encoding="json", context=self._context,
             schema=foxglove.Schema(name=schema_name, encoding="jsonschema",
                                    data=json.dumps(schema).encode()))
-        return ch
+        return ch.base.log  # bytes, straight to the SDK's writer
 
     def _proto_channel(self, topic: str, codec: Codec) -> Any:
         ch = self._channels[topic] = foxglove.Channel(
             topic, message_encoding="protobuf", context=self._context,
             schema=foxglove.Schema(name=codec.name, encoding="protobuf", data=codec.schema))
-        return ch
+        return ch.base.log
 
     def _foxglove_channel(self, topic: str, kind: type) -> Any:
         ch = self._channels[topic] = kind(topic, context=self._context)
-        return ch
+        return lambda msg, log_time_ns: ch.log(msg, log_time=log_time_ns)
 
     # -- writing -----------------------------------------------------------------------------
     def _fail(self) -> None:
@@ -153,14 +154,15 @@ class Recorder:
         if not self.hold_errors:
             raise self.failed from None
 
-    def _log(self, ch: Any, payload: Any, log_time_ns: int) -> None:
-        """Every write's one path: the SDK logs ``payload`` on channel ``ch``."""
+    def _log(self, topic: str, log: Any, payload: Any, log_time_ns: int) -> None:
+        """Every write's one path: ``log``, the topic's channel's, takes ``payload`` (bytes
+        for the JSON and protobuf channels, straight to the SDK's writer; a message for
+        Foxglove's own types)."""
         if log_time_ns < 0:
-            raise ValueError(f"{ch.topic()}: log time {log_time_ns} ns is before the log's "
-                             "start")
+            raise ValueError(f"{topic}: log time {log_time_ns} ns is before the log's start")
         _Interrupt.writing = True
         try:
-            ch.log(payload, log_time=log_time_ns)
+            log(payload, log_time_ns)
         finally:
             _interrupted()
         if self._file.error is not None:
@@ -173,23 +175,26 @@ class Recorder:
         """A JSON message (``schema``: its JSON Schema)."""
         if self.failed is not None:
             return
-        ch = self._channels.get(topic) or self._json_channel(topic, schema_name, schema)
-        self._log(ch, _encode(message).encode(), log_time_ns)
+        log = self._logs.get(topic) or self._logs.setdefault(
+            topic, self._json_channel(topic, schema_name, schema))
+        self._log(topic, log, _encode(message).encode(), log_time_ns)
 
     def write_proto(self, topic: str, codec: Codec, log_time_ns: int, data: bytes) -> None:
         """A protobuf message that ``codec`` encoded."""
         if self.failed is not None:
             return
-        ch = self._channels.get(topic) or self._proto_channel(topic, codec)
-        self._log(ch, data, log_time_ns)
+        log = self._logs.get(topic) or self._logs.setdefault(
+            topic, self._proto_channel(topic, codec))
+        self._log(topic, log, data, log_time_ns)
 
     def write_foxglove(self, topic: str, kind: type, log_time_ns: int, msg: Any) -> None:
         """A Foxglove well-known message: ``kind`` its SDK channel class (for instance
         ``foxglove.channels.LocationFixChannel``), ``msg`` a ``foxglove.messages`` object."""
         if self.failed is not None:
             return
-        ch = self._channels.get(topic) or self._foxglove_channel(topic, kind)
-        self._log(ch, msg, log_time_ns)
+        log = self._logs.get(topic) or self._logs.setdefault(
+            topic, self._foxglove_channel(topic, kind))
+        self._log(topic, log, msg, log_time_ns)
 
     def flush(self) -> None:
         """Close the open chunk and push it to the file (bounds what a crash can lose)."""

@@ -22,8 +22,9 @@ from mavlink_bridge.channel import Message
 from mavlink_bridge.clock import Clock, SteppedClock
 from mavlink_bridge.errors import BridgeError, NoHeartbeat
 from mavlink_bridge.profiles import Profile
-from mavlink_bridge.session import VehicleSession
+from mavlink_bridge.session import LANE, VehicleSession
 from mavlink_bridge.setpoints import Setpoint
+from mavlink_bridge.wire import Frame
 
 GCS_SYSID, GCS_COMPID = 255, 190
 LOST_AFTER = 3.0  # mission seconds without heartbeat (never under MIN_LOST_WALL wall s)
@@ -97,6 +98,7 @@ class Bridge(AcknowledgedCommands):
         self.sel = selectors.DefaultSelector()
         for s in sessions:
             self.sel.register(s.ch.transport.fileno(), selectors.EVENT_READ, s)
+            s.ch.lane = LANE  # the high-rate streams unpacked, not made objects
             s.clock.speedup = clock.speedup
             s.clock.wall = clock.wall
         self.lockstep = lockstep.GroundLockstep(sessions, clock, self.sel, stall,
@@ -162,6 +164,9 @@ class Bridge(AcknowledgedCommands):
     def _take(self, s: VehicleSession, msgs: list[Message]) -> None:
         t, wall = self.clock.now(), self.clock.wall()
         for msg in msgs:
+            if type(msg) is Frame:  # a high-rate stream's, from the locked vehicle
+                s.take(msg, t, wall)
+                continue
             if lockstep.is_step(msg) and msg.get_srcSystem() == s.target:
                 raise BridgeError("the simulator steps in lockstep (phantom sim --lockstep): "
                                   "fly with --lockstep too", s.id, s.url)

@@ -138,6 +138,9 @@ class Channel:
         self.probing = True  # new senders are asked whether they are vehicles
         self._probes: dict[Address, int] = {}  # address -> signing timestamp of its probe
         self._locked_wall = -float("inf")
+        # message ids taken as :class:`wire.Frame` (unpacked, no pymavlink object) from the
+        # locked vehicle on an unsigned datagram link; None: every message an object
+        self.lane: frozenset[int] | None = None
         if key is not None:
             s = self.mav.signing
             s.secret_key, s.sign_outgoing, s.link_id = key, True, link_id
@@ -239,9 +242,22 @@ class Channel:
         c = self.counters
         peer = self.peer_sysid
         fast = self._datagrams and self.mav.signing.secret_key is None
+        lane = self.lane if fast else None
         for k, data in enumerate(self.transport.recv()):
             if tap and self.tap is not None:
                 self.tap("in", data)
+            if lane is not None and (self.source is not None or peer is None):
+                frames = wire.lane(data, lane)
+                # the vehicle's own stream, from the locked sender: taken as it is
+                if frames is not None and (peer is None or (
+                        self.transport.sender(k) == self.source
+                        and all(f.sysid == peer for f in frames))):
+                    c.received += len(frames)
+                    by_type = c.by_type
+                    for f in frames:
+                        by_type[f.name] = by_type.get(f.name, 0) + 1
+                    out.append((data, frames))  # type: ignore[arg-type]
+                    continue
             taken: list[Message] = []
             out.append((data, taken))
             # the common datagram at struct speed; pymavlink decides every other

@@ -15,7 +15,7 @@ from mavlink_bridge.channel import Channel, Message
 from mavlink_bridge.frames import heading_from_yaw
 from mavlink_bridge.linkclock import LinkClock
 from mavlink_bridge.setpoints import Encoder, Setpoint, Steer
-from mavlink_bridge.wire import param_value
+from mavlink_bridge.wire import Frame, param_value
 from planner import guidance
 from planner.geodesy import Geodetic
 
@@ -53,6 +53,11 @@ MessageTap = Callable[["VehicleSession", str, Message], None]  # direction, the 
 
 
 _BEFORE_LOCK = frozenset(("HEARTBEAT", "COMMAND_ACK"))  # taken from every candidate
+_ATTITUDE = mavlink.MAVLINK_MSG_ID_ATTITUDE
+_GLOBAL_POSITION_INT = mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT
+_VFR_HUD = mavlink.MAVLINK_MSG_ID_VFR_HUD
+# the high-rate streams a flight takes as frames (:meth:`VehicleSession.take`)
+LANE = frozenset((_ATTITUDE, _GLOBAL_POSITION_INT, _VFR_HUD))
 _MISSION_PROTOCOL = frozenset(("MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"))
 
 
@@ -68,6 +73,7 @@ class VehicleSession:
         channel.on_impostor = self._impostor
         channel.on_lock = self._locked
         self.on_message: MessageTap | None = None
+        self.stream_taps = True  # on_message sees the high-rate streams too (else: not)
         self.on_state: Callable[[VehicleSession, VehicleState], None] | None = None
         self.heartbeat_t: float | None = None  # mission time of the last heartbeat
         self.heartbeat_wall: float | None = None
@@ -216,22 +222,10 @@ class VehicleSession:
             self.custom_mode, self.armed, self.autopilot = msg.custom_mode, armed, msg.autopilot
             self.mode = mode
         elif name == "GLOBAL_POSITION_INT":
-            when = self.clock.dated(msg.time_boot_ms * 1e-3, t)
-            x, y, up = self.geo.to_enu(msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3)
-            vx, vy = msg.vy * 0.01, msg.vx * 0.01  # NED cm/s to ENU m/s
-            heading = (heading_from_yaw(math.radians(msg.hdg * 0.01)) if msg.hdg != 65535
-                       else math.atan2(vy, vx))
-            self.state = VehicleState(when, x, y, up, heading, math.hypot(vx, vy), vx, vy)
-            self.rel_alt = msg.relative_alt * 1e-3
-            self.amsl = msg.alt * 1e-3
-            if self.on_state is not None:
-                self.on_state(self, self.state)
+            self._position(msg.time_boot_ms, msg.lat, msg.lon, msg.alt, msg.relative_alt,
+                           msg.vx, msg.vy, msg.hdg, t)
         elif name == "VFR_HUD":
-            # the autopilot's airspeed is equivalent airspeed: true airspeed here, as the
-            # planner's limits and the wind are (an ISA atmosphere at the vehicle's AMSL)
-            self.airspeed = msg.airspeed * float(guidance.eas2tas(self.amsl or 0.0))
-            if self.wind_source != "autopilot":
-                self._estimate_wind()
+            self._airspeed(msg.airspeed)
         elif name == "WIND":  # ArduPilot's estimate: speed, and where it blows from (deg)
             away = math.radians(msg.direction) + math.pi
             self.wind = (msg.speed * math.sin(away), msg.speed * math.cos(away))
@@ -277,6 +271,51 @@ class VehicleSession:
                 # once per kind on the console; every one in the log
                 self.event("warn" if self.refusals[kind] == 1 else "info",
                            f"command {msg.command} refused (result {msg.result})")
+
+    def _position(self, boot_ms: int, lat: int, lon: int, alt: int, relative_alt: int,
+                  vn: int, ve: int, hdg: int, t: float) -> None:
+        """GLOBAL_POSITION_INT's fields (received at mission time ``t``): the state."""
+        when = self.clock.dated(boot_ms * 1e-3, t)
+        x, y, up = self.geo.to_enu(lat * 1e-7, lon * 1e-7, alt * 1e-3)
+        vx, vy = ve * 0.01, vn * 0.01  # NED cm/s to ENU m/s
+        heading = (heading_from_yaw(math.radians(hdg * 0.01)) if hdg != 65535
+                   else math.atan2(vy, vx))
+        self.state = VehicleState(when, x, y, up, heading, math.hypot(vx, vy), vx, vy)
+        self.rel_alt = relative_alt * 1e-3
+        self.amsl = alt * 1e-3
+        if self.on_state is not None:
+            self.on_state(self, self.state)
+
+    def _airspeed(self, airspeed: float) -> None:
+        """VFR_HUD's airspeed. The autopilot's is equivalent airspeed: true airspeed here,
+        as the planner's limits and the wind are (an ISA atmosphere at the vehicle's AMSL)."""
+        self.airspeed = airspeed * float(guidance.eas2tas(self.amsl or 0.0))
+        if self.wind_source != "autopilot":
+            self._estimate_wind()
+
+    def take(self, f: Frame, t: float, wall: float) -> None:
+        """:meth:`handle` for a stream's :class:`~mavlink_bridge.wire.Frame` (one of
+        ``LANE``: the channel hands only those, and only from the locked vehicle)."""
+        if f.sysid != self.target:
+            self.ch.counters.foreign += 1
+            return
+        if self.on_message is not None and self.stream_taps:
+            self.on_message(self, "in", f.message())
+        self.heard_wall = wall
+        v = f.values
+        msg_id = f.id
+        if msg_id != _VFR_HUD and f.compid == 1:  # the two with time_boot_ms
+            believed, fault = self.clock.believe(v[0] * 1e-3, t)
+            if fault is not None:
+                self.event("error", fault)
+            if not believed:
+                return
+        if msg_id == _GLOBAL_POSITION_INT:
+            self._position(v[0], v[1], v[2], v[3], v[4], v[5], v[6], v[8], t)
+        elif msg_id == _ATTITUDE:
+            self.yaw_rate = -v[6]  # yawspeed: NED yaw rate to ENU turn rate
+        else:
+            self._airspeed(v[0])
 
     def _estimate_wind(self) -> None:
         """Wind from the ground velocity and the air velocity (airspeed along the heading),

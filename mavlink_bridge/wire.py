@@ -35,13 +35,15 @@ _Header = mavlink.MAVLink_header
 class _Kind:
     """One message type's fast path."""
 
-    __slots__ = ("cls", "extra", "fields", "order", "size", "unpack")
+    __slots__ = ("cls", "extra", "fields", "name", "order", "size", "unpack", "unpack_from")
 
     def __init__(self, cls: Any) -> None:  # a pymavlink message class
         self.cls = cls
+        self.name: str = cls.msgname
         self.extra = bytes([cls.crc_extra])
         self.size = cls.unpacker.size
         self.unpack = cls.unpacker.unpack
+        self.unpack_from = cls.unpacker.unpack_from
         order = list(cls.orders)
         # the wire tuple reordered to the constructor's (declared) order; None: as is
         self.order = None if order == list(range(len(order))) else order
@@ -60,10 +62,12 @@ KINDS: dict[int, _Kind] = {i: _Kind(c) for i, c in mavlink.mavlink_map.items() i
 _BY_CLASS: dict[Any, _Kind] = {k.cls: k for k in KINDS.values()}
 
 
-def parse(data: bytes) -> list[Message] | None:
-    """Every message of ``data``, a whole datagram of plain, unsigned MAVLink 2 frames;
-    None when any part of it is not that (see the module docstring)."""
-    out: list[Message] = []
+def _frames(data: bytes, ids: frozenset[int] | dict[int, _Kind]
+            ) -> list[tuple[_Kind, int, int, tuple, tuple]] | None:
+    """Each frame of ``data`` as (its kind, start, end, header fields, field values in the
+    declared order), when every one is a plain, unsigned MAVLink 2 frame of a message in
+    ``ids`` whose checksum holds; else None."""
+    out = []
     i, n = 0, len(data)
     kinds = KINDS
     while i < n:
@@ -73,27 +77,78 @@ def parse(data: bytes) -> list[Message] | None:
         end = i + 12 + plen
         if end > n:
             return None
-        _, _, incompat, compat, seq, sysid, compid, low, high = _HEADER.unpack_from(data, i)
-        msg_id = low | high << 16
-        k = kinds.get(msg_id)
-        if k is None:
+        head = _HEADER.unpack_from(data, i)
+        msg_id = head[7] | head[8] << 16
+        if msg_id not in ids:
             return None
-        crc = mcrf4xx(k.extra, mcrf4xx(data[i + 1:end - 2], 0xFFFF))
-        if crc != data[end - 2] | data[end - 1] << 8:
+        k = kinds[msg_id]
+        if mcrf4xx(k.extra, mcrf4xx(data[i + 1:end - 2], 0xFFFF)) \
+                != data[end - 2] | data[end - 1] << 8:
             return None
-        payload = data[i + 10:end - 2]
         size = k.size
-        body = payload + bytes(size - plen) if plen < size else payload[:size]
-        t = k.unpack(body)
+        t = k.unpack_from(data, i + 10) if plen == size else \
+            k.unpack((data[i + 10:end - 2] + bytes(size))[:size])
         order = k.order
-        m: Any = k.cls(*t) if order is None else k.cls(*[t[j] for j in order])
-        m._msgbuf = bytearray(data[i:end])
-        m._payload = bytearray(payload)
-        m._crc = crc
-        m._header = _Header(msg_id, incompat, compat, plen, seq, sysid, compid)
-        out.append(m)
+        out.append((k, i, end, head, t if order is None else tuple([t[j] for j in order])))
         i = end
     return out
+
+
+def parse(data: bytes) -> list[Message] | None:
+    """Every message of ``data``, a whole datagram of plain, unsigned MAVLink 2 frames;
+    None when any part of it is not that (see the module docstring)."""
+    frames = _frames(data, KINDS)
+    if frames is None:
+        return None
+    out: list[Message] = []
+    for k, i, end, (_, plen, incompat, compat, seq, sysid, compid, _, _), values in frames:
+        m: Any = k.cls(*values)
+        m._msgbuf = bytearray(data[i:end])
+        m._payload = bytearray(data[i + 10:end - 2])
+        m._crc = data[end - 2] | data[end - 1] << 8
+        m._header = _Header(k.cls.id, incompat, compat, plen, seq, sysid, compid)
+        out.append(m)
+    return out
+
+
+class Frame:
+    """A high-rate stream's message unpacked but not made a pymavlink object (its fields
+    ``values``, in the message's declared order): what a large team's telemetry costs
+    most is objects. It answers the few questions a message is asked on its way in
+    (type, source); :meth:`message` is the pymavlink object :func:`parse` makes."""
+
+    __slots__ = ("compid", "data", "end", "id", "name", "start", "sysid", "values")
+
+    def __init__(self, msg_id: int, name: str, sysid: int, compid: int, values: tuple,
+                 data: bytes, start: int, end: int) -> None:
+        self.id, self.name, self.sysid, self.compid = msg_id, name, sysid, compid
+        self.values, self.data, self.start, self.end = values, data, start, end
+
+    def get_type(self) -> str:
+        return self.name
+
+    def get_srcSystem(self) -> int:
+        return self.sysid
+
+    def get_srcComponent(self) -> int:
+        return self.compid
+
+    def message(self) -> Message:
+        """The message as pymavlink's object (as :func:`parse` makes it)."""
+        msgs = parse(self.data[self.start:self.end])
+        assert msgs is not None and len(msgs) == 1
+        return msgs[0]
+
+
+def lane(data: bytes, ids: frozenset[int]) -> list[Frame] | None:
+    """Every frame of ``data`` as a :class:`Frame`, when each is a plain, unsigned MAVLink 2
+    frame of a message in ``ids`` whose checksum holds; else None (:func:`parse` and
+    pymavlink decide)."""
+    frames = _frames(data, ids)
+    if frames is None:
+        return None
+    return [Frame(k.cls.id, k.name, head[5], head[6], values, data, i, end)
+            for k, i, end, head, values in frames]
 
 
 def pack(msg: Message, seq: int, sysid: int, compid: int) -> bytes | None:

@@ -301,3 +301,90 @@ def test_a_sender_that_answers_the_probe_is_a_second_vehicle_a_silent_one_an_imp
     assert not _drain(spoofer, 1) and ch2.impostors and ch2.conflict is None
     for c in (ch, vehicle, late, ch2, vehicle2, spoofer):
         c.close()
+
+
+def test_the_stream_lane_takes_telemetry_exactly_as_the_message_path_does():
+    """The high-rate streams unpacked as frames (``Channel.lane``, ``VehicleSession.take``)
+    leave a session as the pymavlink objects do: the same states, clock, counters and
+    events, over ordinary telemetry and its odd cases (a datagram with other messages, a
+    foreign system, another component, no heading, a bad checksum, an impostor, a reboot)."""
+    import time
+
+    from mavlink_bridge.link import UdpTransport
+    from mavlink_bridge.session import LANE, VehicleSession
+    from mavlink_bridge.setpoints import Encoder
+    from mavlink_bridge.wire import pack
+    from planner.geodesy import Geodetic
+
+    geo = Geodetic(47.397742, 8.545594, 488.0)
+    vehicle = UdpTransport("udpin:127.0.0.1:0")  # the vehicle's socket: sends to both
+    impostor = UdpTransport("udpin:127.0.0.1:0")
+
+    def side(lane: bool):
+        listen = UdpTransport("udpin:127.0.0.1:0")
+        ch = Channel(listen, 255, 190, peer_sysid=5)
+        ch.source = vehicle.local_address
+        listen.lock(ch.source)
+        ch.lane = LANE if lane else None
+        s = VehicleSession("U1", 0, ch, 5, geo, Encoder("generic", geo, 5))
+        states, events, seen = [], [], []
+        s.on_state = lambda _, st: states.append(st)
+        s.on_event = lambda _, level, text: events.append((level, text))
+        s.on_message = lambda _, d, m: seen.append((d, m.get_type(), m.to_dict()))
+        return s, states, events, seen, listen.local_address
+
+    def frame(msg, sysid=5, compid=1, seq=[0]):  # noqa: B006 - one counter
+        seq[0] = (seq[0] + 1) % 256
+        return pack(msg, seq[0], sysid, compid)
+
+    def att(ms, yawspeed=-0.02):
+        return mavlink.MAVLink_attitude_message(ms, 0.1, 0.0, 1.2, 0.0, 0.0, yawspeed)
+
+    def gpi(ms, k, hdg=12000):
+        return mavlink.MAVLink_global_position_int_message(
+            ms, 473977420 + 37 * k, 85455940 - 11 * k, 6488000 + k, 6000000, 900 + k,
+            -400, 5, hdg)
+
+    vfr = mavlink.MAVLink_vfr_hud_message(20.5, 21.0, 90, 60, 500.0, 0.5)
+    datagrams = []
+    for k in range(40):
+        ms = 100 * k
+        d = frame(att(ms, -0.001 * k)) + frame(gpi(ms, k))
+        if k % 5 == 0:
+            d += frame(vfr)
+        if k % 10 == 3:
+            d += frame(heartbeat())  # another message: the object path, for the datagram
+        datagrams.append((vehicle, d))
+    bad = bytearray(frame(gpi(4000, 99)))
+    bad[-1] ^= 0xFF
+    datagrams += [(vehicle, frame(gpi(4100, 41), sysid=6)),  # a foreign system
+                  (vehicle, frame(att(4100), compid=2) + frame(gpi(4100, 41, hdg=65535))),
+                  (vehicle, bytes(bad)), (impostor, frame(gpi(4200, 42))),
+                  (vehicle, frame(gpi(4300, 43))),
+                  (vehicle, frame(gpi(1000, 44)))]  # time_boot_ms back 3 s: a reboot
+    sides = [side(False), side(True)]
+    for k, (sender, d) in enumerate(datagrams):
+        for s, *_, address in sides:
+            sender.send_to(d, address)
+        for s, *_ in sides:
+            for _ in range(200):
+                got = s.ch.receive(tap=True)
+                if got:
+                    break
+                time.sleep(0.001)
+            for _, msgs in got:
+                for m in msgs:
+                    take = s.take if type(m).__name__ == "Frame" else s.handle
+                    take(m, 0.1 * k, 0.1 * k)
+    (a, a_states, a_events, a_seen, _), (b, b_states, b_events, b_seen, _) = sides
+    assert len(a_states) == 42 and a.fault is not None  # 40, compid 2, 4300; a reboot
+    assert b_states == a_states and b_events == a_events and b_seen == a_seen
+    assert vars(b.ch.counters) == vars(a.ch.counters)
+    assert a.ch.counters.impostor == 1 and a.ch.counters.foreign == 1
+    assert a.ch.counters.malformed == 1
+    for name in ("yaw_rate", "airspeed", "rel_alt", "amsl", "heard_wall", "wind"):
+        assert getattr(b, name) == getattr(a, name), name
+    assert (b.clock.offset, b.clock.last_boot, b.clock.fault) == \
+        (a.clock.offset, a.clock.last_boot, a.clock.fault)
+    for t in (vehicle, impostor, a.ch.transport, b.ch.transport):
+        t.close()

@@ -513,6 +513,7 @@ class Flight:
                                          self._event)
                 if self.flight_writer is not None:
                     session.on_message = self.feed.on_message
+                    session.stream_taps = self.feed.decode_streams
                     session.on_link = self.feed.on_link
                 session.on_state = self._on_state
                 sessions.append(session)

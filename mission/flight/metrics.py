@@ -12,11 +12,19 @@ from mission.flight.live import LivePlan
 from mission.flight.report import RadarView, VehicleReport
 from mission.model import Mission
 from planner import echo
+from planner.model import GRAVITY, Limits
 
 MAX_BREAKS = 10  # limit breaks kept per vehicle
 SPEED_TOLERANCE = 0.02  # relative, on the flown speed band and turn rate (telemetry noise)
 
-Positions = list[tuple[int, float, float, float]]  # (UAV index, x, y, alt) at one time
+
+
+def _turn_terms(lim: Limits) -> tuple[float, float | None, float]:
+    """The terms of ``lim.turn_bound`` (:class:`planner.model.Limits`): its rate cap (inf:
+    none), its least radius (None: none) and g tan(bank limit) (inf: none)."""
+    return (math.inf if lim.turn_rate_max is None else lim.turn_rate_max,
+            lim.min_turn_radius,
+            math.inf if lim.bank_max is None else GRAVITY * math.tan(lim.bank_max))
 
 
 class Metrics:
@@ -33,6 +41,11 @@ class Metrics:
         # positions not yet held to their references: (id, lane, t, x, y)
         self._pending: list[tuple[str, int, float, float, float]] = []
         self._radar_of = [mission.radar(u.radar) for u in mission.uavs]  # by UAV index
+        self._radar_xyz = np.array([[r.x, r.y, r.alt] for r in self._radar_of]).reshape(-1, 3)
+        self._rid = [u.radar for u in mission.uavs]
+        self._any_stated = any(r.range_cell or r.beam_width for r in self._radar_of)
+        # each UAV's turn-rate bound's terms: every position is checked in floats
+        self._turn = [_turn_terms(u.limits) for u in mission.uavs]
 
     def _judged(self, t: float) -> bool:
         """Whether a position at ``t`` is held to the plan: in the run, and in the span
@@ -78,58 +91,65 @@ class Metrics:
     def measure(self, t: float, sessions: list[VehicleSession]
                 ) -> tuple[dict[str, float], float | None, dict | None]:
         """At mission time ``t``: each vehicle's tracking error, and with every vehicle
-        heard (dead-reckoned to ``t``) the planar spread and the radars' view."""
+        heard (dead-reckoned to ``t``) the planar spread and the radars' view. In arrays
+        over the team: a team of hundreds is measured ten times a second."""
         plan = self.live.plan
         assert plan is not None
         self.settle()
         tracking: dict[str, float] = {}
-        positions: Positions = []
         heard = [s for s in sessions if s.state is not None and not s.lost and s.state.t >= 0.0]
-        judged = [s for s in heard if self._judged(s.state.t)]
-        if judged:  # every vehicle's reference in one call (a team of hundreds: one each)
-            refs = plan.uavs(np.array([s.state.t for s in judged]),
-                             np.array([s.index for s in judged]))
-            for s, ref in zip(judged, refs.tolist(), strict=True):
-                tracking[s.id] = math.hypot(s.state.x - ref[0], s.state.y - ref[1])
-        for s in heard:
-            st = s.state
-            # dead-reckon every vehicle to the common time t for the coherence figure
-            dt = t - st.t
-            positions.append((s.index, st.x + st.vx * dt, st.y + st.vy * dt, st.alt))
+        if not heard:
+            return tracking, None, None
+        states = [s.state for s in heard]
+        cols = np.array([(st.t, st.x, st.y, st.alt, st.vx, st.vy) for st in states])
+        ts, xs, ys = cols[:, 0], cols[:, 1], cols[:, 2]
+        lo = max(0.0, plan.horizons[0].t)
+        judged = np.nonzero((ts >= lo) & (ts <= self.live.t_end))[0]  # as _judged
+        if len(judged):  # every vehicle's reference in one call (a team of hundreds: one each)
+            lanes = np.array([heard[j].index for j in judged.tolist()])
+            refs = plan.uavs(ts[judged], lanes)
+            errs = np.hypot(xs[judged] - refs[:, 0], ys[judged] - refs[:, 1])
+            tracking = dict(zip([heard[j].id for j in judged.tolist()], errs.tolist(),
+                                strict=True))
         spread = view = None
-        if len(positions) == len(sessions) and len(positions) > 1 and t <= self.live.t_end:
+        if len(heard) == len(sessions) and len(heard) > 1 and t <= self.live.t_end:
+            # dead-reckon every vehicle to the common time t for the coherence figures
+            dt = t - ts
+            uavs = np.stack([xs + cols[:, 4] * dt, ys + cols[:, 5] * dt, cols[:, 3]], axis=1)
+            idx = [s.index for s in heard]
             ph = plan.at(t).phantom  # once for both figures
-            spread = self._spread(ph, positions)
+            spread = self._spread(ph, idx, uavs)
             self.max_spread = max(self.max_spread, spread)
             self.latest_spread = spread
-            view = self._radar_view(ph, positions)
+            view = self._radar_view(ph, idx, uavs)
         return tracking, spread, view
 
-    def _radar_view(self, ph: np.ndarray, positions: Positions) -> dict:
+    def _radar_view(self, ph: np.ndarray, idx: list[int], uavs: np.ndarray) -> dict:
         """Coherence as the radars see it (:mod:`planner.echo`): each radar's echo against
         the planned phantom in azimuth and elevation (mrad) and cross-range (m), the
         echoes' 3-D spread, and for radars that state their resolution whether every echo
-        stayed in one cell."""
-        idx = [p[0] for p in positions]
-        radars = np.array([[r.x, r.y, r.alt] for r in (self._radar_of[i] for i in idx)])
-        e = echo.echoes(radars, np.array([ph[0], ph[1], ph[7]]),
-                        np.array([p[1:] for p in positions]))
-        rids = [self.m.uavs[i].radar for i in idx]
+        stayed in one cell (UAVs ``idx`` at ``uavs``, (N, 3))."""
+        radars = self._radar_xyz[idx]
+        phantom = np.array([ph[0], ph[1], ph[7]])
+        e = echo.echoes(radars, phantom, uavs)
+        rids = [self._rid[i] for i in idx]
+        az, el = 1e3 * e.azimuth_error, 1e3 * e.elevation_error
+        rows = np.stack([az, el, e.cross_range], axis=1)
         view: dict = {"spread": e.spread, "radars": {
-            rid: {"azimuth_error": 1e3 * float(e.azimuth_error[k]),
-                  "elevation_error": 1e3 * float(e.elevation_error[k]),
-                  "cross_range": float(e.cross_range[k])} for k, rid in enumerate(rids)}}
+            rid: {"azimuth_error": a, "elevation_error": b, "cross_range": c}
+            for rid, (a, b, c) in zip(rids, rows.tolist(), strict=True)},
+            "finite": bool(np.isfinite(rows).all())}
         self.latest_view = view
         rv = self.radar_view
         rv.spread = max(rv.spread, e.spread)
-        for k, rid in enumerate(rids):
-            rv.azimuth[rid] = max(rv.azimuth.get(rid, 0.0), abs(1e3 * e.azimuth_error[k]))
-            rv.elevation[rid] = max(rv.elevation.get(rid, 0.0),
-                                    abs(1e3 * e.elevation_error[k]))
+        worst_az, worst_el = rv.azimuth, rv.elevation
+        for rid, a, b in zip(rids, np.abs(az).tolist(), np.abs(el).tolist(), strict=True):
+            worst_az[rid] = max(worst_az.get(rid, 0.0), a)
+            worst_el[rid] = max(worst_el.get(rid, 0.0), b)
         stated = [self._radar_of[i] for i in idx]
-        if any(r.range_cell or r.beam_width for r in stated):
+        if self._any_stated and any(r.range_cell or r.beam_width for r in stated):
             cells = echo.in_cell(
-                radars, np.array([ph[0], ph[1], ph[7]]), e.points,
+                radars, phantom, e.points,
                 np.array([r.range_cell or np.nan for r in stated]),
                 np.radians([r.beam_width or np.nan for r in stated]))
             in_cell = {rid: bool(c) for rid, c in zip(rids, cells, strict=True)}
@@ -139,12 +159,11 @@ class Metrics:
                 rv.outside[rid] = rv.outside.get(rid, 0) + (not c)
         return view
 
-    def _spread(self, ph: np.ndarray, positions: Positions) -> float:
+    def _spread(self, ph: np.ndarray, idx: list[int], uavs: np.ndarray) -> float:
         """Largest distance between the phantoms the radars see from the actual UAVs, in
         the plane (the paper's figure); ``ph`` the planned phantom's sample."""
-        radars = self.live.problem.radars[[i for i, *_ in positions]]
-        uavs = np.array([(x, y) for _, x, y, _ in positions])
-        return float(echo.planar_spread(radars, np.asarray(ph[:2]), uavs))
+        radars = self.live.problem.radars[idx]
+        return float(echo.planar_spread(radars, np.asarray(ph[:2]), uavs[:, :2]))
 
     def _check_limits(self, s: VehicleSession) -> None:
         rep = self.reports[s.id]
@@ -158,7 +177,9 @@ class Metrics:
         if not lim.speed_min * (1 - tol) <= speed <= lim.speed_max * (1 + tol):
             rep.limit_breaks.append(f"speed {speed:.1f} m/s at t={st.t:.1f} s")
         if s.yaw_rate is not None:
-            bound = float(lim.turn_bound(speed))
+            cap, r_min, g_tan = self._turn[s.index]  # lim.turn_bound(speed), in floats
+            bound = cap if r_min is None else min(cap, speed / r_min)
+            bound = min(bound, g_tan / max(speed, 1e-9))
             if abs(s.yaw_rate) > bound * (1 + tol) + 1e-3:
                 rep.limit_breaks.append(f"turn rate {s.yaw_rate:.4f} rad/s at "
                                         f"t={st.t:.1f} s")
