@@ -180,18 +180,32 @@ class Channel:
         self.send_bytes(data)
         return data
 
-    def send_many(self, msgs: list[Message]) -> None:
+    def frame(self, msg_id: int, values: tuple) -> bytes:
+        """:meth:`pack` of message ``msg_id`` with fields ``values`` (declared order),
+        unsigned with no message object between (:func:`wire.frame`)."""
+        mav = self.mav
+        if mav.signing.sign_outgoing:
+            return self.pack(wire.KINDS[msg_id].cls(*values))
+        data = wire.frame(msg_id, values, mav.seq, mav.srcSystem, mav.srcComponent)
+        mav.seq = (mav.seq + 1) % 256
+        return data
+
+    def send_many(self, msgs: list[Message | tuple[int, tuple]]) -> None:
         """``msgs`` framed back to back, as few datagrams as fit ``DATAGRAM_MAX`` bytes:
         what an autopilot's UDP port does with the frames one loop queued (ArduPilot's
-        writes them together). ``counters.sent`` counts the messages."""
-        if len(msgs) == 1:
+        writes them together); a message may be given as (id, fields) (:meth:`frame`).
+        ``counters.sent`` counts the messages."""
+        if len(msgs) == 1 and not isinstance(msgs[0], tuple):
             self.send(msgs[0])
             return
         chunk, count = bytearray(), 0
         for msg in msgs:
-            if self.source is None and msg.id in _COMMANDS:
-                self._asked.setdefault(msg.command, self.mav.signing.timestamp)
-            data = self.pack(msg)
+            if isinstance(msg, tuple):
+                data = self.frame(*msg)
+            else:
+                if self.source is None and msg.id in _COMMANDS:
+                    self._asked.setdefault(msg.command, self.mav.signing.timestamp)
+                data = self.pack(msg)
             if chunk and len(chunk) + len(data) > DATAGRAM_MAX:
                 self._send_chunk(bytes(chunk), count)
                 chunk, count = bytearray(), 0

@@ -35,7 +35,8 @@ _Header = mavlink.MAVLink_header
 class _Kind:
     """One message type's fast path."""
 
-    __slots__ = ("cls", "extra", "fields", "name", "order", "size", "unpack", "unpack_from")
+    __slots__ = ("cls", "extra", "fields", "name", "order", "size", "unpack", "unpack_from",
+                 "wire")
 
     def __init__(self, cls: Any) -> None:  # a pymavlink message class
         self.cls = cls
@@ -47,6 +48,10 @@ class _Kind:
         order = list(cls.orders)
         # the wire tuple reordered to the constructor's (declared) order; None: as is
         self.order = None if order == list(range(len(order))) else order
+        # the declared fields reordered to the wire's; None: as they are
+        declared = list(cls.fieldnames)
+        wire = [declared.index(name) for name in cls.ordered_fieldnames]
+        self.wire = None if wire == list(range(len(wire))) else wire
         names = cls.ordered_fieldnames
         get = operator.attrgetter(*names)
         self.fields: Callable[[Message], tuple] = get if len(names) > 1 else \
@@ -151,14 +156,10 @@ def lane(data: bytes, ids: frozenset[int]) -> list[Frame] | None:
             for k, i, end, head, values in frames]
 
 
-def pack(msg: Message, seq: int, sysid: int, compid: int) -> bytes | None:
-    """``msg`` framed unsigned as pymavlink would (``msg``'s header, payload and checksum
-    set as its ``pack`` sets them); None for a message that is not plain."""
-    k = _BY_CLASS.get(type(msg))
-    if k is None:
-        return None
-    m: Any = msg  # pymavlink's framing attributes are not declared
-    payload = k.cls.unpacker.pack(*k.fields(msg))
+def _framed(k: _Kind, wire_values: tuple, seq: int, sysid: int, compid: int
+            ) -> tuple[bytes, bytes, int]:
+    """A frame of kind ``k`` (its fields in wire order), its payload and checksum."""
+    payload = k.cls.unpacker.pack(*wire_values)
     plen = len(payload)
     while plen > 1 and payload[plen - 1] == 0:
         plen -= 1
@@ -166,11 +167,31 @@ def pack(msg: Message, seq: int, sysid: int, compid: int) -> bytes | None:
     msg_id = k.cls.id
     head = _HEADER.pack(_MAGIC, plen, 0, 0, seq, sysid, compid, msg_id & 0xFFFF, msg_id >> 16)
     crc = mcrf4xx(k.extra, mcrf4xx(head[1:] + payload, 0xFFFF))
-    data = head + payload + _CRC.pack(crc)
+    return head + payload + _CRC.pack(crc), payload, crc
+
+
+def pack(msg: Message, seq: int, sysid: int, compid: int) -> bytes | None:
+    """``msg`` framed unsigned as pymavlink would (``msg``'s header, payload and checksum
+    set as its ``pack`` sets them); None for a message that is not plain."""
+    k = _BY_CLASS.get(type(msg))
+    if k is None:
+        return None
+    m: Any = msg  # pymavlink's framing attributes are not declared
+    data, payload, crc = _framed(k, k.fields(msg), seq, sysid, compid)
     m._payload, m._crc = payload, crc
-    m._header = _Header(msg_id, 0, 0, plen, seq, sysid, compid)
+    m._header = _Header(k.cls.id, 0, 0, len(payload), seq, sysid, compid)
     m._msgbuf = bytearray(data)
     return data
+
+
+def frame(msg_id: int, values: tuple, seq: int, sysid: int, compid: int) -> bytes:
+    """The frame :func:`pack` makes of message ``msg_id`` with fields ``values`` (in the
+    declared order, as its constructor takes them), with no message object between: a
+    simulator's high-rate streams. ``msg_id`` must be plain (in ``KINDS``)."""
+    k = KINDS[msg_id]
+    wire_order = k.wire
+    return _framed(k, values if wire_order is None else tuple([values[j] for j in wire_order]),
+                   seq, sysid, compid)[0]
 
 
 # parameters (PARAM_SET, PARAM_VALUE): a value travels in a float whatever its type

@@ -364,7 +364,7 @@ def test_the_stream_lane_takes_telemetry_exactly_as_the_message_path_does():
                   (vehicle, frame(gpi(1000, 44)))]  # time_boot_ms back 3 s: a reboot
     sides = [side(False), side(True)]
     for k, (sender, d) in enumerate(datagrams):
-        for s, *_, address in sides:
+        for _s, *_, address in sides:
             sender.send_to(d, address)
         for s, *_ in sides:
             for _ in range(200):

@@ -71,6 +71,9 @@ def test_every_message_packs_and_parses_as_pymavlink_does(seed):
             continue
         plain += 1
         assert ours == theirs, cls.msgname
+        # framed from its fields, with no object: the same bytes
+        values = tuple(getattr(msg, name) for name in cls.fieldnames)
+        assert wire.frame(cls.id, values, mav.seq, 7, 1) == theirs, cls.msgname
         got = wire.parse(theirs)
         assert got is not None and len(got) == 1, cls.msgname
         same(got[0], parsed(theirs)[0])

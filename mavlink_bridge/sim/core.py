@@ -73,6 +73,7 @@ class Core:
         self.index, self.id, self.sysid, self.ch, self.geo = index, ident, sysid, channel, geo
         self.gcs_sysid, self.fl, self.timeout = gcs_sysid, flavour, timeout
         self.home = home  # ENU (x, y, alt above origin) of the local NED origin
+        self._home_amsl: tuple[tuple[float, float, float], float] | None = None  # (home, AMSL)
         self.ready_after, self.refuse_arm = ready_after, refuse_arm
         # the parameters this simulator flies by, under the flavour's own names
         values = {"takeoff_alt": takeoff_alt, "loiter_radius": loiter_radius,
@@ -161,8 +162,11 @@ class Core:
     def home_amsl(self) -> float:
         """Home's altitude above mean sea level, by the one geodetic conversion every
         reported position uses (ENU up drifts from it away from the origin: the earth's
-        curvature, 20 m at 16 km)."""
-        return self.geo.to_geodetic(*self.home)[2]
+        curvature, 20 m at 16 km). Worked out again only when home moves."""
+        home = self.home
+        if self._home_amsl is None or self._home_amsl[0] is not home:
+            self._home_amsl = (home, self.geo.to_geodetic(*home)[2])
+        return self._home_amsl[1]
 
     def up_here(self, s: V.FleetState, amsl: float) -> float:
         """The simulator's altitude (ENU up) of ``amsl`` where the vehicle is."""

@@ -18,6 +18,7 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from mavlink_bridge.channel import Channel, Message, signing_key
 from mavlink_bridge.clock import Clock, SteppedClock
@@ -26,6 +27,7 @@ from mavlink_bridge.lockstep import RESEND, SimLockstep
 from mavlink_bridge.sim import flavours
 from mavlink_bridge.sim import vehicle as V
 from mavlink_bridge.sim.autopilot import Autopilot
+from mavlink_bridge.sim.telemetry import FIELDS, fields
 from planner.geodesy import Geodetic
 
 AUTOPILOT_COMPID = 1
@@ -183,7 +185,7 @@ class Simulator:
         vehicle's together, in one datagram, as an autopilot's UDP port sends a loop's."""
         t = self.t_state
         due = self._due
-        batches: dict[int, list[Message]] = {}
+        batches: dict[int, list[Message | tuple[int, tuple]]] = {}
         while due and due[0][0] <= t + DUE_EPS:  # sums of intervals and of ticks round apart
             _, i, msg_id, version = heapq.heappop(due)
             ap = self.autopilots[i]
@@ -192,14 +194,14 @@ class Simulator:
             interval = ap.intervals.get(msg_id, math.inf)
             if math.isfinite(interval):
                 if t >= ap.silent_until:
-                    batches.setdefault(i, []).append(self._telemetry(ap, msg_id, t))
+                    batches.setdefault(i, []).append(self._stream(ap, msg_id, t))
                 # the next on the vehicle's grid (after a stall too: no burst to catch up)
                 heapq.heappush(due, (self._on_grid(i, t + 2 * DUE_EPS, interval), i, msg_id,
                                      version))
         for ap in self.autopilots:
             while ap.pending_requests:
                 batches.setdefault(ap.index, []).append(
-                    self._telemetry(ap, ap.pending_requests.pop(0), t))
+                    self._stream(ap, ap.pending_requests.pop(0), t))
         for i, msgs in batches.items():
             ap = self.autopilots[i]
             if self.lockstep is not None:
@@ -231,18 +233,30 @@ class Simulator:
         e, n = self.wind.at(self.state.alt[i])
         return float(e), float(n)
 
-    def _telemetry(self, ap: Autopilot, msg_id: int, t: float) -> Message:
+    def _stream(self, ap: Autopilot, msg_id: int, t: float) -> Message | tuple[int, tuple]:
+        """What stream ``msg_id`` sends now: the high-rate ones (``telemetry.FIELDS``) as
+        (id, fields), framed with no message object between; the others as messages."""
         noise = (0.0, 0.0)
         if self.wind.noise > 0:
             noise = tuple(self.wind.rng.normal(0.0, self.wind.noise, 2))
-        c = ap.ch.counters
         # read out once a step, not once a message: each step makes a new state (only the
         # supervision before it writes into the old one)
         if self._floats_of is not self.state:
             self._floats_of, self._floats = self.state, self.state.floats()
+        if msg_id in FIELDS:
+            return msg_id, fields(ap, msg_id, t, ap.boot_ms(t), self._floats, noise,
+                                  self._wind_here(ap.index))
+        c = ap.ch.counters
         return ap.telemetry(msg_id, t, ap.boot_ms(t), self._floats,
                             c.malformed + c.bad_signature, noise, self._wind_here(ap.index),
                             float(self.dv[ap.index]))
+
+    def _telemetry(self, ap: Autopilot, msg_id: int, t: float) -> Message:
+        """Stream ``msg_id``'s message now (:meth:`_stream`, as a message object)."""
+        out = self._stream(ap, msg_id, t)
+        if isinstance(out, tuple):
+            return mavlink.mavlink_map[out[0]](*out[1])
+        return out
 
     def receive(self, i: int) -> None:
         ap = self.autopilots[i]

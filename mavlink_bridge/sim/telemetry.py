@@ -50,16 +50,49 @@ def quaternion(roll: float, pitch: float, yaw: float) -> list[float]:
             cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy]
 
 
+_GLOBAL_POSITION_INT = mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT
+_ATTITUDE = mavlink.MAVLINK_MSG_ID_ATTITUDE
+FIELDS = frozenset((_GLOBAL_POSITION_INT, _ATTITUDE))  # the streams :func:`fields` makes
+
+
+def fields(ap: Core, msg_id: int, t: float, boot_ms: int, s: V.FleetState | V.Floats,
+           rng_noise: tuple[float, float], wind: tuple[float, float] = (0.0, 0.0)
+           ) -> tuple:
+    """The fields (declared order) of GLOBAL_POSITION_INT or ATTITUDE (``FIELDS``), as
+    :func:`telemetry` makes them: the high-rate streams are framed from these, with no
+    message object between."""
+    i = ap.index
+    th, v = s.th[i], s.v[i]
+    yaw = yaw_from_heading(th)
+    if msg_id == _ATTITUDE:
+        ap.climb(t, s.alt[i])  # every stream samples the climb, as telemetry() does
+        w = s.w[i]
+        roll = math.atan(v * w / GRAVITY)  # coordinated turn, banked left for w > 0
+        return (boot_ms, -roll, 0.0, yaw, 0.0, 0.0, -w)
+    x, y = s.x[i] + rng_noise[0], s.y[i] + rng_noise[1]
+    alt = s.alt[i]
+    # ground velocity: the air velocity plus the wind, once in the air
+    we, wn = wind if s.airborne[i] else (0.0, 0.0)
+    ve, vn = v * math.cos(th) + we, v * math.sin(th) + wn
+    climb = ap.climb(t, alt)
+    lat, lon, alt_amsl = ap.geo.to_int(x, y, alt)
+    return (boot_ms, lat, lon, round(alt_amsl * 1000), round((alt_amsl - ap.home_amsl) * 1000),
+            round(vn * 100), round(ve * 100), round(-climb * 100),
+            round(math.degrees(yaw) % 360 * 100) % 36000)
+
+
 def telemetry(ap: Core, msg_id: int, t: float, boot_ms: int, s: V.FleetState | V.Floats,
               errors: int, rng_noise: tuple[float, float],
               wind: tuple[float, float] = (0.0, 0.0), dv: float = 0.0) -> Message:
     """Message ``msg_id`` of the state ``s`` at ``t`` (``dv``: the vehicle's airspeed
     rate, m/s^2, for the IMU)."""
+    if msg_id in FIELDS:
+        return mavlink.mavlink_map[msg_id](*fields(ap, msg_id, t, boot_ms, s, rng_noise, wind))
     if msg_id in ON_ASKING:
         return _asked_for(ap, msg_id, boot_ms, s, dv, wind)
     i = ap.index
     x, y = s.x[i] + rng_noise[0], s.y[i] + rng_noise[1]
-    alt, th, v, w = s.alt[i], s.th[i], s.v[i], s.w[i]
+    alt, th, v = s.alt[i], s.th[i], s.v[i]
     yaw = yaw_from_heading(th)
     # ground velocity: the air velocity plus the wind, once in the air
     we, wn = wind if s.airborne[i] else (0.0, 0.0)
@@ -101,19 +134,9 @@ def telemetry(ap: Core, msg_id: int, t: float, boot_ms: int, s: V.FleetState | V
             mavlink.MAV_TYPE_FIXED_WING,
             ap.fl.autopilot, base, ap.custom_mode,
             mavlink.MAV_STATE_ACTIVE if ap.armed else mavlink.MAV_STATE_STANDBY, 3)
-    if msg_id == mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
-        lat, lon, alt_amsl = ap.geo.to_int(x, y, alt)
-        return mavlink.MAVLink_global_position_int_message(
-            boot_ms, lat, lon, round(alt_amsl * 1000),
-            round((alt_amsl - ap.home_amsl) * 1000),
-            round(vn * 100), round(ve * 100), round(-climb * 100),
-            round(math.degrees(yaw) % 360 * 100) % 36000)
     if msg_id == mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
         return mavlink.MAVLink_local_position_ned_message(
             boot_ms, y - ap.home[1], x - ap.home[0], ap.home[2] - alt, vn, ve, -climb)
-    if msg_id == mavlink.MAVLINK_MSG_ID_ATTITUDE:
-        roll = math.atan(v * w / GRAVITY)  # coordinated turn, banked left for w > 0
-        return mavlink.MAVLink_attitude_message(boot_ms, -roll, 0.0, yaw, 0.0, 0.0, -w)
     if msg_id == mavlink.MAVLINK_MSG_ID_VFR_HUD:
         amsl = ap.geo.to_geodetic(x, y, alt)[2]  # the same AMSL as the GPS
         return mavlink.MAVLink_vfr_hud_message(
