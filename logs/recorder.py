@@ -62,24 +62,33 @@ def _interrupted() -> None:
 
 class _File:
     """The file the SDK writes through: it keeps the first OSError (the SDK's own error
-    names no cause)."""
+    names no cause), and knows its own position. The SDK asks for it before every record
+    it writes outside a chunk (a message index: one per channel per chunk, thousands a
+    second for a large team); a buffered file answers that by flushing its buffer and
+    asking the system."""
 
     def __init__(self, path: str) -> None:
-        self.f = open(path, "wb")  # noqa: SIM115 - closed in Recorder.close()
+        self.f = open(path, "wb", buffering=1 << 16)  # noqa: SIM115 - closed in Recorder.close()
         self.error: OSError | None = None
+        self.pos = 0
 
     def write(self, data: bytes) -> int:
         try:
-            return self.f.write(data)
+            n = self.f.write(data)
         except OSError as exc:
             self.error = self.error or exc
             raise
+        self.pos += n
+        return n
 
     def seek(self, offset: int, whence: int = 0) -> int:
-        return self.f.seek(offset, whence)
+        if whence == 1 and offset == 0:
+            return self.pos  # where the next write goes
+        self.pos = self.f.seek(offset, whence)
+        return self.pos
 
     def tell(self) -> int:
-        return self.f.tell()
+        return self.pos
 
     def flush(self) -> None:
         try:
