@@ -8,6 +8,8 @@ JSON (timestamps ``{sec, nsec}`` there, ``{seconds, nanos}`` here).
 
 from __future__ import annotations
 
+import functools
+
 from foxglove import channels as ch
 from foxglove import messages as fm
 
@@ -30,14 +32,33 @@ def stamp(tn: int) -> fm.Timestamp:
     return fm.Timestamp(tn // 1_000_000_000, tn % 1_000_000_000)
 
 
+@functools.cache
 def _color(kind: str) -> fm.Color:
     r, g, b, a = COLORS[kind]
     return fm.Color(r=r, g=g, b=b, a=a)
 
 
+_IDENTITY = fm.Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)
+_UAV_SIZE = fm.Vector3(x=400.0, y=400.0, z=400.0)
+
+
 def _pose(x: float, y: float, z: float) -> fm.Pose:
-    return fm.Pose(position=fm.Vector3(x=x, y=y, z=z),
-                   orientation=fm.Quaternion(x=0.0, y=0.0, z=0.0, w=1.0))
+    return fm.Pose(position=fm.Vector3(x=x, y=y, z=z), orientation=_IDENTITY)
+
+
+@functools.cache
+def _radar_shapes(radars: tuple[tuple[str, float, float], ...]
+                  ) -> tuple[list[fm.CubePrimitive], list[fm.TextPrimitive]]:
+    """The radars' cubes and labels (they do not move: made once, in every scene)."""
+    return ([fm.CubePrimitive(pose=_pose(x, y, 100.0), size=fm.Vector3(x=400.0, y=400.0, z=200.0),
+                              color=_color("radar")) for _, x, y in radars],
+            [_text(x, y, 600.0, 14.0, "radar", rid) for rid, x, y in radars])
+
+
+def _text(x: float, y: float, z: float, size: float, kind: str, label: str
+          ) -> fm.TextPrimitive:
+    return fm.TextPrimitive(pose=_pose(x, y, z), billboard=True, font_size=size,
+                            scale_invariant=True, color=_color(kind), text=label)
 
 
 def location_fix(rec: Recorder, topic: str, tn: int, lat: float, lon: float, alt: float,
@@ -69,16 +90,9 @@ def scene(rec: Recorder, tn: int, radars: list[tuple[str, float, float]],
         return fm.SceneEntity(timestamp=ts, frame_id=FRAME, id=ident, lifetime=life,
                               frame_locked=False, **shapes)
 
-    def text(x: float, y: float, z: float, size: float, kind: str, label: str
-             ) -> fm.TextPrimitive:
-        return fm.TextPrimitive(pose=_pose(x, y, z), billboard=True, font_size=size,
-                                scale_invariant=True, color=_color(kind), text=label)
-
     px, py, pz = phantom
-    entities = [entity("radars", cubes=[
-        fm.CubePrimitive(pose=_pose(x, y, 100.0), size=fm.Vector3(x=400.0, y=400.0, z=200.0),
-                         color=_color("radar")) for _, x, y in radars],
-        texts=[text(x, y, 600.0, 14.0, "radar", rid) for rid, x, y in radars])]
+    cubes, labels = _radar_shapes(tuple(radars))
+    entities = [entity("radars", cubes=cubes, texts=labels)]
     entities.append(entity("lines_of_sight", lines=[
         fm.LinePrimitive(type=fm.LinePrimitiveLineType.LineStrip, pose=_pose(0.0, 0.0, 0.0),
                          thickness=2.0, scale_invariant=True,
@@ -87,10 +101,11 @@ def scene(rec: Recorder, tn: int, radars: list[tuple[str, float, float]],
     entities.append(entity("phantom", spheres=[
         fm.SpherePrimitive(pose=_pose(px, py, pz), size=fm.Vector3(x=800.0, y=800.0, z=800.0),
                            color=_color("phantom"))]))
+    color = _color("uav")
     entities.append(entity("uavs", spheres=[
-        fm.SpherePrimitive(pose=_pose(x, y, z), size=fm.Vector3(x=400.0, y=400.0, z=400.0),
-                           color=_color("uav")) for _, _, x, y, z in uavs],
-        texts=[text(x, y, z + 500.0, 12.0, "uav", uid) for uid, _, x, y, z in uavs]))
+        fm.SpherePrimitive(pose=_pose(x, y, z), size=_UAV_SIZE, color=color)
+        for _, _, x, y, z in uavs],
+        texts=[_text(x, y, z + 500.0, 12.0, "uav", uid) for uid, _, x, y, z in uavs]))
     rec.write_foxglove("/scene", ch.SceneUpdateChannel, tn,
                        fm.SceneUpdate(deletions=[], entities=entities))
 

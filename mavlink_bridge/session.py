@@ -158,9 +158,18 @@ class VehicleSession:
         a path-following profile is sent ``line`` (the path where the vehicle is), the
         outer loop closing on ``sp``."""
         steer = self.steer(sp) if self.encoder.profile.closes_loop else None
-        for msg in self.encoder.encode(line or sp, time_boot_ms, steer):
-            self.send(msg)
+        for msg in self.encoder.frames(line or sp, time_boot_ms, steer):
+            if isinstance(msg, tuple):
+                self.send_frame(*msg)
+            else:
+                self.send(msg)
         self.stats.setpoints_sent += 1
+
+    def send_frame(self, msg_id: int, values: tuple) -> None:
+        """:meth:`send` of a stream's message given by its fields (no commands: none is)."""
+        self.ch.send_bytes(self.ch.frame(msg_id, values))
+        if self.on_message is not None and self.stream_taps:
+            self.on_message(self, "out", mavlink.mavlink_map[msg_id](*values))
 
     def steer(self, sp: Setpoint) -> Steer | None:
         """The outer loop's course, airspeed and altitude for ``sp``, from the latest

@@ -44,17 +44,27 @@ class Setpoint:
         return math.hypot(self.vx, self.vy)
 
 
-def position_target(sp: Setpoint, geo: Geodetic, target: int, time_boot_ms: int,
-                    type_mask: int) -> mavlink.MAVLink_set_position_target_global_int_message:
-    """SET_POSITION_TARGET_GLOBAL_INT in MAV_FRAME_GLOBAL_INT (altitude AMSL)."""
+POSITION_TARGET = mavlink.MAVLINK_MSG_ID_SET_POSITION_TARGET_GLOBAL_INT
+
+
+def position_target_fields(sp: Setpoint, geo: Geodetic, target: int, time_boot_ms: int,
+                           type_mask: int) -> tuple:
+    """SET_POSITION_TARGET_GLOBAL_INT's fields (declared order) in MAV_FRAME_GLOBAL_INT
+    (altitude AMSL)."""
     lat, lon, alt = geo.to_int(sp.x, sp.y, sp.alt)
     # the turn's acceleration, w x v, NED (north = w vx, east = -w vy), when it is flown
     w = 0.0 if type_mask & IGNORE_ACC == IGNORE_ACC else sp.turn_rate
+    return (time_boot_ms & 0xFFFFFFFF, target, 1, mavlink.MAV_FRAME_GLOBAL_INT, type_mask,
+            lat, lon, alt, sp.vy, sp.vx, 0.0,  # NED: north = y, east = x
+            w * sp.vx + 0.0, 0.0 - w * sp.vy, 0.0,
+            yaw_from_heading(sp.heading), -sp.turn_rate)
+
+
+def position_target(sp: Setpoint, geo: Geodetic, target: int, time_boot_ms: int,
+                    type_mask: int) -> mavlink.MAVLink_set_position_target_global_int_message:
+    """SET_POSITION_TARGET_GLOBAL_INT in MAV_FRAME_GLOBAL_INT (altitude AMSL)."""
     return mavlink.MAVLink_set_position_target_global_int_message(
-        time_boot_ms & 0xFFFFFFFF, target, 1, mavlink.MAV_FRAME_GLOBAL_INT, type_mask,
-        lat, lon, alt, sp.vy, sp.vx, 0.0,  # NED: north = y, east = x
-        w * sp.vx + 0.0, 0.0 - w * sp.vy, 0.0,
-        yaw_from_heading(sp.heading), -sp.turn_rate)
+        *position_target_fields(sp, geo, target, time_boot_ms, type_mask))
 
 
 def change_airspeed(speed: float, target: int) -> mavlink.MAVLink_command_int_message:
@@ -114,9 +124,18 @@ class Encoder:
                ) -> list[mavlink.MAVLink_message]:
         """Messages for ``sp``; a steered profile sends ``steer`` (nothing without one: no
         telemetry yet to close the loop on)."""
+        return [mavlink.mavlink_map[m[0]](*m[1]) if isinstance(m, tuple) else m
+                for m in self.frames(sp, time_boot_ms, steer)]
+
+    def frames(self, sp: Setpoint, time_boot_ms: int, steer: Steer | None = None
+               ) -> list[mavlink.MAVLink_message | tuple[int, tuple]]:
+        """:meth:`encode`, the position target as (id, fields): framed with no message
+        object between (a large team sends thousands a second)."""
         mask = self.profile.mask
         if mask is not None:
-            msgs = [position_target(sp, self.geo, self.target, time_boot_ms, mask)]
+            msgs: list[mavlink.MAVLink_message | tuple[int, tuple]] = [(
+                POSITION_TARGET,
+                position_target_fields(sp, self.geo, self.target, time_boot_ms, mask))]
             param = self.profile.speed_param
             if param is not None and steer is not None:
                 msgs.extend(self._speed_param(param, steer.airspeed, sp.t))

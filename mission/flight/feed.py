@@ -46,7 +46,9 @@ class LogFeed:
         self.decode_streams = decode_streams  # else STREAMS are in the raw frames only
         self.dropped = 0
         self._queue: list[tuple] = []
-        self._traffic: deque[tuple[float, tuple]] = deque(maxlen=TRAFFIC_MAX)
+        # (queued wall s, raw?, vehicle, t, direction, bytes or message)
+        self._traffic: deque[tuple[float, bool, str, float, str, object]] = \
+            deque(maxlen=TRAFFIC_MAX)
         self._flush_wall = time.monotonic()
         self._next_scene = self._next_tf = 0.0
         self._next_fix: dict[str, float] = {}
@@ -60,12 +62,12 @@ class LogFeed:
         if self.writer is None:
             return None
         return lambda direction, data: self._traffic_in(
-            ("raw", vid, self._now(), direction, data))
+            True, vid, max(self.clock.now(), 0.0), direction, data)
 
     def on_message(self, s: VehicleSession, direction: str, msg: object) -> None:
         if not self.decode_streams and msg.get_type() in STREAMS:  # type: ignore[attr-defined]
             return
-        self._traffic_in(("msg", s.id, self._now(), direction, msg))
+        self._traffic_in(False, s.id, self._now(), direction, msg)
 
     def on_link(self, s: VehicleSession, event: str, source: str, text: str) -> None:
         if self.writer is not None:
@@ -80,13 +82,15 @@ class LogFeed:
         if self.writer is not None and sp.t >= 0.0:
             self._queue.append(("setpoint", s.id, sp))
 
-    def _traffic_in(self, item: tuple) -> None:
+    def _traffic_in(self, raw: bool, vid: str, t: float, direction: str, what: object
+                    ) -> None:
+        """A raw datagram (``raw``: ``what`` its bytes) or a decoded message, queued."""
         q = self._traffic
         if len(q) == q.maxlen and not self.lockstep:
             self.dropped += 1
         elif len(q) == q.maxlen:  # lockstep waits for the log rather than drop from it
             self.drain()
-        q.append((time.monotonic(), item))
+        q.append((time.monotonic(), raw, vid, t, direction, what))
 
     # -- writing ---------------------------------------------------------------------------
     def drain(self, budget: float = math.inf) -> None:
@@ -114,15 +118,16 @@ class LogFeed:
         traffic, end = self._traffic, start + budget
         stale = time.monotonic() - TRAFFIC_MAX_AGE if budget != math.inf else -math.inf
         k = 0
+        pop, raw, mavlink = traffic.popleft, w.raw, w.mavlink
         while traffic:
-            queued, (kind, vid, *rest) = traffic.popleft()
+            queued, is_raw, vid, t, direction, what = pop()
             if queued < stale:
                 self.dropped += 1
                 continue
-            if kind == "raw":
-                w.raw(vid, *rest)
+            if is_raw:
+                raw(vid, t, direction, what)  # type: ignore[arg-type]
             else:
-                w.mavlink(vid, *rest)
+                mavlink(vid, t, direction, what)
             k += 1
             if k % 64 == 0 and time.monotonic() > end:
                 break
