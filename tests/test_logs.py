@@ -413,3 +413,14 @@ def test_a_large_team_logs_its_streams_once(tmp_path):
     positions = [names for names in held if "GLOBAL_POSITION_INT" in names]
     assert len(positions) > 100
     assert all("ATTITUDE" in names for names in positions)
+    # log info sums a large team up: its vehicles as a range, in their numbers' order, its
+    # per-vehicle topics under <id>, one line each
+    info = run_cli("log", "info", str(out))
+    assert info.code == 0, info.err
+    text = info.out.splitlines()
+    assert "vehicles: 20, U1-U20" in text
+    assert any(line.startswith("gaps in vehicle state: 0 of 20 vehicles") for line in text)
+    state = [line for line in text if "/vehicle/<id>/state" in line]
+    assert len(state) == 1 and state[0].endswith("(20 topics)")
+    assert not any("/vehicle/U" in line for line in text)
+    assert len(text) < 40
