@@ -34,6 +34,8 @@ SYNC_EVERY = 0.1  # wall s between TIMESYNC requests to each vehicle (MAVROS: 10
 SYNC_MISSION_EVERY = 0.5  # ... mission s at the least: 2 Hz at 1x (a 256-vehicle team's 10 Hz
 # was 2,560 requests a second each way), 10 Hz from 5x up. The least uplink delay is taken
 # over as many samples as the vehicle's least over setpoints
+MEASURE_TEAM_RATE = 2048.0  # TIMESYNC requests a wall second to the team while the link
+# delays are measured before the flight, at the most (up to 51 vehicles: 40 Hz each)
 SYNC_TEAM_RATE = 256.0  # requests a wall second to the whole team, at the most: past 128
 # vehicles each is asked less often (1,024 vehicles: every 4 s), not the link ever more
 SLICE = 8  # vehicles a heartbeat or TIMESYNC round reaches per loop pass while streaming
@@ -295,7 +297,10 @@ class Bridge(AcknowledgedCommands):
 
     def measure_delay(self, n: int = 20, every: float = 0.025) -> None:
         """``n`` TIMESYNC round trips to every vehicle, ``every`` wall seconds apart (the
-        least of them, and of every command's, dates telemetry and setpoints)."""
+        least of them, and of every command's, dates telemetry and setpoints); a large
+        team's rounds further apart, at most ``MEASURE_TEAM_RATE`` requests a wall second
+        (512 vehicles: 5 s, where 20,000 a second overran the simulator)."""
+        every = max(every, len(self.sessions) / MEASURE_TEAM_RATE)
         for _ in range(n):
             ts1 = self._boot_ms() * 1_000_000
             for s in self.sessions:

@@ -12,7 +12,8 @@ from collections.abc import Callable
 
 REBOOT_BACK = 1.0  # s: time_boot_ms going back this far is a reboot (not reordering)
 CLOCK_JUMP = 1.0  # s: a clock offset this far below the one believed is a jump
-RATE_WINDOW = 1.5  # mission s of dated messages before the clocks' rates are compared
+RATE_WINDOW = 4.0  # mission s of dated messages before the clocks' rates are compared (a
+# backlog of half of it in reading the links, a large team's set-up, reads as half the rate)
 RATE_BAND = (0.5, 2.0)  # the vehicle's clock rate / the mission's, outside: a fault
 MAX_RTT = 10.0  # wall s: a longer "round trip" is not one
 SYNC_PENDING = 32  # TIMESYNC requests remembered while unanswered
