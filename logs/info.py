@@ -48,6 +48,11 @@ def ranges(ids: Iterable[str]) -> str:
     return ", ".join(out)
 
 
+def listed(ids: list[str]) -> str:
+    """``ids`` for a line of text: each one, or past ``LIST_UP_TO`` as :func:`ranges`."""
+    return ", ".join(ids) if len(ids) <= LIST_UP_TO else ranges(ids)
+
+
 def describe(log: LogReader) -> list[str]:
     s = log.summary()
     span = ((s.end_ns or 0) - (s.start_ns or 0)) * 1e-9

@@ -424,3 +424,23 @@ def test_a_large_team_logs_its_streams_once(tmp_path):
     assert len(state) == 1 and state[0].endswith("(20 topics)")
     assert not any("/vehicle/U" in line for line in text)
     assert len(text) < 40
+
+
+def test_a_large_teams_lines_name_the_worst_not_every_one():
+    """The console's lines for a team of hundreds: ids as ranges, the radars' worst echo
+    errors once each (a 512-radar summary line was 17,000 characters)."""
+    from logs.info import listed, ranges
+    from mission.flight.report import RadarView
+
+    ids = [f"U{i}" for i in range(1, 513)]
+    assert listed(ids[:4]) == "U1, U2, U3, U4"  # a small team's, one by one
+    assert listed(ids) == "U1-U512" and ranges(["U3", "U4", "U5", "U9", "X"]) == "U3-U5, U9, X"
+    view = RadarView(spread=3.0, azimuth={f"R{i}": 0.1 * (i % 7) for i in range(1, 513)},
+                     elevation={f"R{i}": 0.01 * i for i in range(1, 513)},
+                     samples={"R1": 10, "R2": 10}, outside={"R1": 0, "R2": 3})
+    lines = view.lines()
+    assert "azimuth R6 0.60 mrad" in lines[1] and "elevation R512 5.12 mrad" in lines[1]
+    assert "of 512 radars" in lines[1] and len(lines[1]) < 200
+    assert lines[2] == "one resolution cell for every radar: NO: R2 3 of 10 measurements outside"
+    small = RadarView(spread=1.0, azimuth={"R1": 0.5}, elevation={"R1": 0.25}).lines()
+    assert small[1] == "worst echo angle errors, azimuth/elevation mrad: R1 0.50/0.25"

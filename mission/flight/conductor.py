@@ -22,6 +22,7 @@ import numpy as np
 
 from logs.errors import LogError
 from logs.flight import FlightWriter
+from logs.info import listed
 from logs.recorder import Recorder
 from logs.topics import PlanWriter
 from mavlink_bridge.bridge import GCS_COMPID, Bridge
@@ -474,7 +475,7 @@ class Flight:
         live = [s.id for s in bridge.sessions if not s.lost and s.id not in skip]
         done = [vid for vid in live if vid not in missing]
         if done:
-            self.say(f"recovery: {', '.join(done)} in {mode}")
+            self.say(f"recovery: {listed(done)} in {mode}")
         for vid in missing:
             self.say(f"recovery: {vid} did not confirm {mode}")
         if out is not None:
@@ -660,7 +661,7 @@ class Flight:
                         return True
                     if any(s.lost for s in bridge.sessions):
                         lost = [s.id for s in bridge.sessions if s.lost]
-                        reason = "vehicle lost: " + ", ".join(lost)
+                        reason = "vehicle lost: " + listed(lost)
                         return True
                 if self.safety.breach is not None:
                     reason = f"safety: {self.safety.breach}"

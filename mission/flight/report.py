@@ -21,6 +21,9 @@ class VehicleReport:
     max_gap: float = 0.0  # the longest stretch of the run without one (s)
 
 
+MANY_RADARS = 16  # radars named one by one in the summary, at most
+
+
 @dataclass
 class RadarView:
     """The run's worst figures as the radars see it (mrad, m) and, for radars that state
@@ -35,15 +38,24 @@ class RadarView:
     def lines(self) -> list[str]:
         if not self.azimuth:
             return []
-        out = [f"max 3-D coherence spread {self.spread:.2f} m (the radars' echoes)",
-               "worst echo angle errors, azimuth/elevation mrad: " + ", ".join(
-                   f"{r} {self.azimuth[r]:.2f}/{self.elevation[r]:.2f}" for r in self.azimuth)]
+        out = [f"max 3-D coherence spread {self.spread:.2f} m (the radars' echoes)"]
+        if len(self.azimuth) <= MANY_RADARS:
+            out.append("worst echo angle errors, azimuth/elevation mrad: " + ", ".join(
+                f"{r} {self.azimuth[r]:.2f}/{self.elevation[r]:.2f}" for r in self.azimuth))
+        else:  # a large team's: the worst of each (every radar's is in the log's /metrics)
+            az = max(self.azimuth, key=self.azimuth.__getitem__)
+            el = max(self.elevation, key=self.elevation.__getitem__)
+            out.append(f"worst echo angle errors of {len(self.azimuth)} radars: azimuth "
+                       f"{az} {self.azimuth[az]:.2f} mrad, elevation {el} "
+                       f"{self.elevation[el]:.2f} mrad (each radar's: the log's /metrics)")
         if self.samples:
             bad = {r: n for r, n in self.outside.items() if n}
+            named = list(bad.items())[:MANY_RADARS]
+            more = f", {len(bad) - len(named)} more radars" if len(bad) > len(named) else ""
             out.append("one resolution cell for every radar: " + (
                 "yes, throughout" if not bad else "NO: " + ", ".join(
                     f"{r} {n} of {self.samples[r]} measurements outside" for r, n in
-                    bad.items())))
+                    named) + more))
         return out
 
 
