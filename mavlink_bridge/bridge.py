@@ -51,6 +51,7 @@ TELEMETRY_HZ = {  # requested from every vehicle (mission time)
 }
 
 STREAM_SLOTS = 16  # phases a period's setpoints are spread over, at most
+READ_AT_LEAST = 32  # links a poll reads before it stops for a setpoint due (1 ms of reading)
 IDLE_EVERY = 0.1  # wall s between two idle callbacks (the log's drain) outside streaming
 FOLLOW_EVERY = 1.0  # wall s between two corrections of the clock to the vehicles' rate
 FOLLOW_GAIN = 0.3  # the share of the rate difference corrected each time
@@ -148,7 +149,10 @@ class Bridge(AcknowledgedCommands):
             self._unread = []
             for i, s in enumerate(ready):
                 self._take(s, s.ch.poll())
-                if until is not None and self.clock.now() >= until:
+                # at least READ_AT_LEAST links a poll, late or not: a bridge behind its
+                # setpoints read one link a loop pass, and a large team's telemetry waited
+                # seconds in its sockets (a clock read as 0.5x, vehicles lost)
+                if until is not None and i + 1 >= READ_AT_LEAST and self.clock.now() >= until:
                     self._unread = ready[i + 1:]
                     break
         if self.on_idle is not None and not self.streaming:

@@ -388,3 +388,43 @@ def test_the_stream_lane_takes_telemetry_exactly_as_the_message_path_does():
         (a.clock.offset, a.clock.last_boot, a.clock.fault)
     for t in (vehicle, impostor, a.ch.transport, b.ch.transport):
         t.close()
+
+
+def test_a_late_bridge_still_reads_many_links_a_poll():
+    """A poll that stops for a setpoint due (``until``) reads ``READ_AT_LEAST`` links first
+    even when it is already late, the rest on the next poll, first: an overloaded bridge
+    read one link a loop pass, and a large team's telemetry waited seconds in its sockets."""
+    import time
+
+    from mavlink_bridge.bridge import READ_AT_LEAST, Bridge
+    from mavlink_bridge.clock import Clock
+    from mavlink_bridge.link import UdpTransport
+    from mavlink_bridge.session import VehicleSession
+    from mavlink_bridge.setpoints import Encoder
+    from planner.geodesy import Geodetic
+
+    geo = Geodetic(47.397742, 8.545594, 488.0)
+    n = READ_AT_LEAST + 8
+    sessions = []
+    for i in range(n):
+        ch = Channel(UdpTransport("udpin:127.0.0.1:0"), 255, 190, peer_sysid=i + 1)
+        sessions.append(VehicleSession(f"U{i + 1}", i, ch, i + 1, geo,
+                                       Encoder("generic", geo, i + 1)))
+    clock = Clock(1.0)
+    clock.start(0.0)
+    bridge = Bridge(sessions, clock)
+    vehicles = [Channel(UdpTransport(f"udpout:127.0.0.1:{s.ch.transport.local_address[1]}"),
+                        i + 1, 1) for i, s in enumerate(sessions)]
+    try:
+        for v in vehicles:
+            v.send(heartbeat())
+        time.sleep(0.2)  # every datagram in its socket
+        bridge.poll(0.0, until=clock.now() - 1.0)  # late already
+        heard = sum(s.heartbeat_t is not None for s in sessions)
+        assert READ_AT_LEAST <= heard < n
+        bridge.poll(0.0, until=clock.now() - 1.0)
+        assert all(s.heartbeat_t is not None for s in sessions)  # the rest, first
+    finally:
+        bridge.close()
+        for v in vehicles:
+            v.close()
