@@ -91,7 +91,9 @@ def main() -> int:
             return 100.0 * (c1 - c0) / (w1 - w0)
 
         kept = re.search(r"setpoint rate kept (\d+) %", text)
-        vehicles = re.findall(r"^  (U\d+): ", text, re.M)
+        team = re.search(r"^  (\d+) vehicles: max tracking error", text, re.M)
+        vehicles = [str(k) for k in range(int(team.group(1)))] if team else \
+            re.findall(r"^  (U\d+): ", text, re.M)  # a large team's summary: one line
         count = "?"
         if out.exists():
             from logs.reader import LogReader

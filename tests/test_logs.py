@@ -444,3 +444,26 @@ def test_a_large_teams_lines_name_the_worst_not_every_one():
     assert lines[2] == "one resolution cell for every radar: NO: R2 3 of 10 measurements outside"
     small = RadarView(spread=1.0, azimuth={"R1": 0.5}, elevation={"R1": 0.25}).lines()
     assert small[1] == "worst echo angle errors, azimuth/elevation mrad: R1 0.50/0.25"
+
+
+def test_a_large_teams_summary_is_a_line_and_its_exceptions():
+    """Past 16 vehicles the flight summary gives the team one line and lists only the
+    vehicles with a problem (a 512-vehicle summary was 512 lines)."""
+    from mission.flight.report import MANY_VEHICLES, FlightReport, VehicleReport
+
+    def report(n: int, bad: set[int]) -> list[str]:
+        vehicles = {f"U{i}": VehicleReport(max_tracking_error=40.0 if i in bad else 0.01 * i)
+                    for i in range(1, n + 1)}
+        return FlightReport(completed=True, reason="done", t_end=10.0, vehicles=vehicles,
+                            track_tolerance=25.0, max_coherence_spread=1.0, setpoints_sent=0,
+                            commands_sent=0, commands_acked=0, malformed=0,
+                            bad_signature=0).lines()
+
+    small = report(MANY_VEHICLES, set())
+    assert sum(line.startswith("  U") for line in small) == MANY_VEHICLES
+    big = report(512, {7, 300})
+    assert "  512 vehicles: max tracking error 40.00 m (U7); 2 with a problem (below)" in big
+    assert [line.split(":")[0] for line in big if line.startswith("  U")] == ["  U7", "  U300"]
+    calm = report(512, set())
+    assert any(line.endswith("every one tracked and measured, limits respected")
+               for line in calm) and not any(line.startswith("  U") for line in calm)

@@ -22,6 +22,7 @@ class VehicleReport:
 
 
 MANY_RADARS = 16  # radars named one by one in the summary, at most
+MANY_VEHICLES = 16  # vehicles given a summary line each, at most (past it: the team's)
 
 
 @dataclass
@@ -95,12 +96,11 @@ class FlightReport:
             and v.max_gap <= self.max_gap
             and v.max_tracking_error <= self.track_tolerance for v in self.vehicles.values())
 
-    def lines(self) -> list[str]:
-        out = [f"flight: {self.reason} (t = {self.t_end:.1f} s)"]
-        out += ["  " + g.line() for g in self.gates]
-        if self.gates:
-            timing = [g.timing for g in self.gates]
-            out.append(f"  gate timing spread {max(timing) - min(timing):.2f} s")
+    def _vehicle_lines(self) -> list[str]:
+        """A line per vehicle; a team of more than ``MANY_VEHICLES``: one line for the
+        team, and one for each vehicle that was not tracked, measured or within its limits,
+        or was lost (the first ``MANY_VEHICLES`` of them)."""
+        lines: dict[str, tuple[str, bool]] = {}  # vehicle -> (line, all well)
         for vid, v in self.vehicles.items():
             tail = f", lost at t={v.lost_at:.1f} s" if v.lost_at is not None else ""
             limits = "limits respected" if not v.limit_breaks else \
@@ -112,8 +112,28 @@ class FlightReport:
                             f"{self.max_gap:g} s)")
             if v.fault is not None:
                 tail += f", {v.fault}"
-            out.append(f"  {vid}: max tracking error {v.max_tracking_error:.2f} m{tracked}, "
-                       f"{limits}{tail}")
+            lines[vid] = (f"  {vid}: max tracking error {v.max_tracking_error:.2f} m"
+                          f"{tracked}, {limits}{tail}", not (tracked or tail or v.limit_breaks))
+        if len(lines) <= MANY_VEHICLES:
+            return [line for line, _ in lines.values()]
+        worst = max(self.vehicles, key=lambda k: self.vehicles[k].max_tracking_error)
+        bad = [line for line, well in lines.values() if not well]
+        out = [f"  {len(lines)} vehicles: max tracking error "
+               f"{self.vehicles[worst].max_tracking_error:.2f} m ({worst}); "
+               + (f"{len(bad)} with a problem (below)" if bad
+                  else "every one tracked and measured, limits respected")]
+        out += bad[:MANY_VEHICLES]
+        if len(bad) > MANY_VEHICLES:
+            out.append(f"  ... and {len(bad) - MANY_VEHICLES} more")
+        return out
+
+    def lines(self) -> list[str]:
+        out = [f"flight: {self.reason} (t = {self.t_end:.1f} s)"]
+        out += ["  " + g.line() for g in self.gates]
+        if self.gates:
+            timing = [g.timing for g in self.gates]
+            out.append(f"  gate timing spread {max(timing) - min(timing):.2f} s")
+        out += self._vehicle_lines()
         out.append(f"  max coherence spread {self.max_coherence_spread:.2f} m")
         out += self.safety
         out += ["  " + line for line in self.decisions]
