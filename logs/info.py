@@ -35,15 +35,14 @@ def ranges(ids: Iterable[str]) -> str:
 
     for ident in ids:
         m = _NUMBERED.match(ident)
-        if m and run and m.group(1) == run[-1][0] and int(m.group(2)) == run[-1][1] + 1 \
-                and not m.group(2).startswith("0"):
-            run.append((m.group(1), int(m.group(2)), ident))
-            continue
-        close()
-        if m and not m.group(2).startswith("0"):
-            run.append((m.group(1), int(m.group(2)), ident))
-        else:
+        if m is None or m.group(2).startswith("0"):  # no number, or a padded one: as it is
+            close()
             out.append(ident)
+            continue
+        prefix, number = m.group(1), int(m.group(2))
+        if not (run and prefix == run[-1][0] and number == run[-1][1] + 1):
+            close()
+        run.append((prefix, number, ident))
     close()
     return ", ".join(out)
 

@@ -185,7 +185,7 @@ class Channel:
         unsigned with no message object between (:func:`wire.frame`)."""
         mav = self.mav
         if mav.signing.sign_outgoing:
-            return self.pack(wire.KINDS[msg_id].cls(*values))
+            return self.pack(wire.message(msg_id, values))
         data = wire.frame(msg_id, values, mav.seq, mav.srcSystem, mav.srcComponent)
         mav.seq = (mav.seq + 1) % 256
         return data

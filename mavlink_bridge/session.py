@@ -15,7 +15,7 @@ from mavlink_bridge.channel import Channel, Message
 from mavlink_bridge.frames import heading_from_yaw
 from mavlink_bridge.linkclock import LinkClock
 from mavlink_bridge.setpoints import Encoder, Setpoint, Steer
-from mavlink_bridge.wire import Frame, param_value
+from mavlink_bridge.wire import Frame, message, param_value
 from planner import guidance
 from planner.geodesy import Geodetic
 
@@ -169,7 +169,7 @@ class VehicleSession:
         """:meth:`send` of a stream's message given by its fields (no commands: none is)."""
         self.ch.send_bytes(self.ch.frame(msg_id, values))
         if self.on_message is not None and self.stream_taps:
-            self.on_message(self, "out", mavlink.mavlink_map[msg_id](*values))
+            self.on_message(self, "out", message(msg_id, values))
 
     def steer(self, sp: Setpoint) -> Steer | None:
         """The outer loop's course, airspeed and altitude for ``sp``, from the latest
@@ -202,12 +202,9 @@ class VehicleSession:
         if getattr(msg.get_header(), "incompat_flags", 0) & mavlink.MAVLINK_IFLAG_SIGNED:
             self.signed_seen = True  # the vehicle signs (verified or not, if we have no key)
         boot_ms = getattr(msg, "time_boot_ms", None)
-        if boot_ms is not None and msg.get_srcComponent() == 1:
-            believed, fault = self.clock.believe(boot_ms * 1e-3, t)
-            if fault is not None:
-                self.event("error", fault)
-            if not believed:
-                return  # from before a reboot's detection, or a jumped clock
+        if boot_ms is not None and msg.get_srcComponent() == 1 \
+                and not self._believed(boot_ms, t):
+            return  # from before a reboot's detection, or a jumped clock
         if name == "HEARTBEAT":
             if msg.get_srcComponent() != 1 and self.heartbeat_t is not None:
                 return
@@ -281,6 +278,14 @@ class VehicleSession:
                 self.event("warn" if self.refusals[kind] == 1 else "info",
                            f"command {msg.command} refused (result {msg.result})")
 
+    def _believed(self, boot_ms: int, t: float) -> bool:
+        """Whether the autopilot's ``time_boot_ms`` (received at mission time ``t``) can be
+        believed (:meth:`LinkClock.believe`); a fault just found is said."""
+        believed, fault = self.clock.believe(boot_ms * 1e-3, t)
+        if fault is not None:
+            self.event("error", fault)
+        return believed
+
     def _position(self, boot_ms: int, lat: int, lon: int, alt: int, relative_alt: int,
                   vn: int, ve: int, hdg: int, t: float) -> None:
         """GLOBAL_POSITION_INT's fields (received at mission time ``t``): the state."""
@@ -313,12 +318,8 @@ class VehicleSession:
         self.heard_wall = wall
         v = f.values
         msg_id = f.id
-        if msg_id != _VFR_HUD and f.compid == 1:  # the two with time_boot_ms
-            believed, fault = self.clock.believe(v[0] * 1e-3, t)
-            if fault is not None:
-                self.event("error", fault)
-            if not believed:
-                return
+        if msg_id != _VFR_HUD and f.compid == 1 and not self._believed(v[0], t):
+            return  # (the two with time_boot_ms, its first field)
         if msg_id == _GLOBAL_POSITION_INT:
             self._position(v[0], v[1], v[2], v[3], v[4], v[5], v[6], v[8], t)
         elif msg_id == _ATTITUDE:

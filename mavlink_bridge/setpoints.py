@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from mavlink_bridge import profiles
+from mavlink_bridge import profiles, wire
 from mavlink_bridge.frames import yaw_from_heading
 from mavlink_bridge.profiles import IGNORE_ACC, Profile
 from planner.geodesy import Geodetic
@@ -124,7 +124,7 @@ class Encoder:
                ) -> list[mavlink.MAVLink_message]:
         """Messages for ``sp``; a steered profile sends ``steer`` (nothing without one: no
         telemetry yet to close the loop on)."""
-        return [mavlink.mavlink_map[m[0]](*m[1]) if isinstance(m, tuple) else m
+        return [wire.message(*m) if isinstance(m, tuple) else m
                 for m in self.frames(sp, time_boot_ms, steer)]
 
     def frames(self, sp: Setpoint, time_boot_ms: int, steer: Steer | None = None

@@ -184,6 +184,11 @@ def pack(msg: Message, seq: int, sysid: int, compid: int) -> bytes | None:
     return data
 
 
+def message(msg_id: int, values: tuple) -> Message:
+    """Message ``msg_id`` with fields ``values`` (declared order) as pymavlink's object."""
+    return mavlink.mavlink_map[msg_id](*values)
+
+
 def frame(msg_id: int, values: tuple, seq: int, sysid: int, compid: int) -> bytes:
     """The frame :func:`pack` makes of message ``msg_id`` with fields ``values`` (in the
     declared order, as its constructor takes them), with no message object between: a

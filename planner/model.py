@@ -6,6 +6,7 @@ m/s, rad/s; forces and torques are per unit mass and inertia (m/s^2, rad/s^2).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -43,7 +44,15 @@ class Limits:
         return self.force_max if self.force_min is None else self.force_min
 
     def turn_bound(self, v: np.ndarray | float) -> np.ndarray | float:
-        """Largest admissible |turn rate| at speed ``v`` (rad/s)."""
+        """Largest admissible |turn rate| at speed ``v`` (rad/s); a float for a float ``v``,
+        in floats (a flight checks every position it hears: numpy costs 3 us a call)."""
+        if isinstance(v, float):
+            out = math.inf if self.turn_rate_max is None else self.turn_rate_max
+            if self.min_turn_radius is not None:
+                out = min(out, v / self.min_turn_radius)
+            if self.bank_max is not None:
+                out = min(out, GRAVITY * math.tan(self.bank_max) / max(v, 1e-9))
+            return out
         bound: np.ndarray | float = np.inf if self.turn_rate_max is None \
             else self.turn_rate_max
         if self.min_turn_radius is not None:

@@ -141,6 +141,7 @@ def test_position_noise_has_its_sigma_and_its_seed():
     true one with the --noise sigma each way, the same with the same seed, not with
     another; the state flown is untouched."""
     from mavlink_bridge.sim.server import Simulator
+    from mavlink_bridge.wire import message
     from planner.geodesy import Geodetic
     from tests.flightkit import port_base
 
@@ -150,7 +151,7 @@ def test_position_noise_has_its_sigma_and_its_seed():
         sim = Simulator(sim_config(m, base=port_base(), noise=2.0, seed=seed))
         ap = sim.autopilots[0]
         try:  # GLOBAL_POSITION_INT as it goes out, the state unmoved
-            sent = [sim._telemetry(ap, 33, 0.0) for _ in range(400)]
+            sent = [message(*sim._stream(ap, 33, 0.0)) for _ in range(400)]
         finally:
             for a in sim.autopilots:
                 a.ch.close()

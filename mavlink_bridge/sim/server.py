@@ -18,7 +18,6 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from mavlink_bridge.channel import Channel, Message, signing_key
 from mavlink_bridge.clock import Clock, SteppedClock
@@ -250,13 +249,6 @@ class Simulator:
         return ap.telemetry(msg_id, t, ap.boot_ms(t), self._floats,
                             c.malformed + c.bad_signature, noise, self._wind_here(ap.index),
                             float(self.dv[ap.index]))
-
-    def _telemetry(self, ap: Autopilot, msg_id: int, t: float) -> Message:
-        """Stream ``msg_id``'s message now (:meth:`_stream`, as a message object)."""
-        out = self._stream(ap, msg_id, t)
-        if isinstance(out, tuple):
-            return mavlink.mavlink_map[out[0]](*out[1])
-        return out
 
     def receive(self, i: int) -> None:
         ap = self.autopilots[i]

@@ -15,6 +15,7 @@ from mavlink_bridge.frames import yaw_from_heading
 from mavlink_bridge.sim import vehicle as V
 from mavlink_bridge.sim.core import BATTERY_LOW, BATTERY_MAH, CELLS, Core
 from mavlink_bridge.sim.flavours import ON_ASKING
+from mavlink_bridge.wire import message
 from planner.guidance import eas2tas
 from planner.model import GRAVITY
 
@@ -87,7 +88,7 @@ def telemetry(ap: Core, msg_id: int, t: float, boot_ms: int, s: V.FleetState | V
     """Message ``msg_id`` of the state ``s`` at ``t`` (``dv``: the vehicle's airspeed
     rate, m/s^2, for the IMU)."""
     if msg_id in FIELDS:
-        return mavlink.mavlink_map[msg_id](*fields(ap, msg_id, t, boot_ms, s, rng_noise, wind))
+        return message(msg_id, fields(ap, msg_id, t, boot_ms, s, rng_noise, wind))
     if msg_id in ON_ASKING:
         return _asked_for(ap, msg_id, boot_ms, s, dv, wind)
     i = ap.index

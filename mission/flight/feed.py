@@ -62,7 +62,7 @@ class LogFeed:
         if self.writer is None:
             return None
         return lambda direction, data: self._traffic_in(
-            True, vid, max(self.clock.now(), 0.0), direction, data)
+            True, vid, self._now(), direction, data)
 
     def on_message(self, s: VehicleSession, direction: str, msg: object) -> None:
         if not self.decode_streams and msg.get_type() in STREAMS:  # type: ignore[attr-defined]

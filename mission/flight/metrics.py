@@ -12,19 +12,10 @@ from mission.flight.live import LivePlan
 from mission.flight.report import RadarView, VehicleReport
 from mission.model import Mission
 from planner import echo
-from planner.model import GRAVITY, Limits
 
 MAX_BREAKS = 10  # limit breaks kept per vehicle
 SPEED_TOLERANCE = 0.02  # relative, on the flown speed band and turn rate (telemetry noise)
 
-
-
-def _turn_terms(lim: Limits) -> tuple[float, float | None, float]:
-    """The terms of ``lim.turn_bound`` (:class:`planner.model.Limits`): its rate cap (inf:
-    none), its least radius (None: none) and g tan(bank limit) (inf: none)."""
-    return (math.inf if lim.turn_rate_max is None else lim.turn_rate_max,
-            lim.min_turn_radius,
-            math.inf if lim.bank_max is None else GRAVITY * math.tan(lim.bank_max))
 
 
 class Metrics:
@@ -44,14 +35,17 @@ class Metrics:
         self._radar_xyz = np.array([[r.x, r.y, r.alt] for r in self._radar_of]).reshape(-1, 3)
         self._rid = [u.radar for u in mission.uavs]
         self._any_stated = any(r.range_cell or r.beam_width for r in self._radar_of)
-        # each UAV's turn-rate bound's terms: every position is checked in floats
-        self._turn = [_turn_terms(u.limits) for u in mission.uavs]
+
+    def _span(self) -> tuple[float, float] | None:
+        """The times a position is held to the plan in: the run, within the span still held
+        for interpolation (None before a plan)."""
+        plan = self.live.plan
+        return None if plan is None else (max(0.0, plan.horizons[0].t), self.live.t_end)
 
     def _judged(self, t: float) -> bool:
-        """Whether a position at ``t`` is held to the plan: in the run, and in the span
-        still held for interpolation."""
-        plan = self.live.plan
-        return plan is not None and max(0.0, plan.horizons[0].t) <= t <= self.live.t_end
+        """Whether a position at ``t`` is held to the plan (:meth:`_span`)."""
+        span = self._span()
+        return span is not None and span[0] <= t <= span[1]
 
     def tracking_error(self, s: VehicleSession) -> float | None:
         """Distance (m) of the vehicle's latest position from its reference at the same
@@ -103,8 +97,10 @@ class Metrics:
         states = [s.state for s in heard]
         cols = np.array([(st.t, st.x, st.y, st.alt, st.vx, st.vy) for st in states])
         ts, xs, ys = cols[:, 0], cols[:, 1], cols[:, 2]
-        lo = max(0.0, plan.horizons[0].t)
-        judged = np.nonzero((ts >= lo) & (ts <= self.live.t_end))[0]  # as _judged
+        span = self._span()
+        assert span is not None
+        lo, hi = span
+        judged = np.nonzero((ts >= lo) & (ts <= hi))[0]
         if len(judged):  # every vehicle's reference in one call (a team of hundreds: one each)
             lanes = np.array([heard[j].index for j in judged.tolist()])
             refs = plan.uavs(ts[judged], lanes)
@@ -177,9 +173,7 @@ class Metrics:
         if not lim.speed_min * (1 - tol) <= speed <= lim.speed_max * (1 + tol):
             rep.limit_breaks.append(f"speed {speed:.1f} m/s at t={st.t:.1f} s")
         if s.yaw_rate is not None:
-            cap, r_min, g_tan = self._turn[s.index]  # lim.turn_bound(speed), in floats
-            bound = cap if r_min is None else min(cap, speed / r_min)
-            bound = min(bound, g_tan / max(speed, 1e-9))
+            bound = float(lim.turn_bound(speed))
             if abs(s.yaw_rate) > bound * (1 + tol) + 1e-3:
                 rep.limit_breaks.append(f"turn rate {s.yaw_rate:.4f} rad/s at "
                                         f"t={st.t:.1f} s")
