@@ -96,8 +96,9 @@ class LinkClock:
         message): the least delay each way, each taken over its own samples, the clock
         difference cancelling. Else half the least round trip of a command and its
         acknowledgement; 0 until either is measured."""
-        if self.uplink is not None and self.offset is not None:
-            return max(0.0, 0.5 * (self.uplink + self.offset))
+        up, down = self._up._q, self._down._q  # (the two values, read directly: every
+        if up and down:                        # position and setpoint asks)
+            return max(0.0, 0.5 * (up[0][1] + down[0][1]))
         return 0.0 if self.rtt is None else 0.5 * self.rtt * self.speedup
 
     def reset(self) -> None:
@@ -110,13 +111,15 @@ class LinkClock:
         self._sync_sent.clear()
         self._rate_samples.clear()
 
-    def dated(self, boot: float, t: float) -> float:
+    def dated(self, boot: float, t: float, wall: float | None = None) -> float:
         """A position dated ``boot`` on the vehicle's clock, received at mission time
-        ``t``: the least offset is the best clock estimate; returns the mission time the
-        position held at (the least offset still holds the least downlink delay: the
-        one-way delay is taken off)."""
+        ``t`` (``wall``: then, on the bridge's wall clock; read now if not given): the
+        least offset is the best clock estimate; returns the mission time the position
+        held at (the least offset still holds the least downlink delay: the one-way delay
+        is taken off)."""
         offset = self._down.add(t, t - boot)
-        wall = self.wall()
+        if wall is None:
+            wall = self.wall()
         rates = self._rate_samples
         rates.append((wall, boot))
         while rates[0][0] < wall - RATE_SPAN:
@@ -180,8 +183,8 @@ class LinkClock:
         if last is not None and boot < last - REBOOT_BACK:
             self.fault = (f"rebooted (time_boot_ms went back from {last:.1f} s to "
                           f"{boot:.1f} s)")
-        elif self.offset is not None and t - boot < self.offset - CLOCK_JUMP:
-            self.fault = (f"clock jumped {self.offset - (t - boot):.1f} s ahead "
+        elif (down := self._down._q) and t - boot < down[0][1] - CLOCK_JUMP:
+            self.fault = (f"clock jumped {down[0][1] - (t - boot):.1f} s ahead "
                           "(time_boot_ms no longer matches the link)")
         if self.fault is None:
             self._check_rate(boot, t)

@@ -183,7 +183,7 @@ class VehicleSession:
         steer = steering.steer(sp, measured, self.guidance, self.geo)
         if self.encoder.profile.speed_param is not None:
             flown = None if self.airspeed is None or self.amsl is None else \
-                self.airspeed / float(guidance.eas2tas(self.amsl))
+                self.airspeed / guidance.eas2tas_scalar(self.amsl)
             steer = dataclasses.replace(steer, airspeed=self.speed_trim.trim(
                 steer.airspeed, flown, sp.t))
         return steer
@@ -287,9 +287,10 @@ class VehicleSession:
         return believed
 
     def _position(self, boot_ms: int, lat: int, lon: int, alt: int, relative_alt: int,
-                  vn: int, ve: int, hdg: int, t: float) -> None:
-        """GLOBAL_POSITION_INT's fields (received at mission time ``t``): the state."""
-        when = self.clock.dated(boot_ms * 1e-3, t)
+                  vn: int, ve: int, hdg: int, t: float, wall: float | None = None) -> None:
+        """GLOBAL_POSITION_INT's fields (received at mission time ``t``, ``wall``): the
+        state."""
+        when = self.clock.dated(boot_ms * 1e-3, t, wall)
         x, y, up = self.geo.to_enu(lat * 1e-7, lon * 1e-7, alt * 1e-3)
         vx, vy = ve * 0.01, vn * 0.01  # NED cm/s to ENU m/s
         heading = (heading_from_yaw(math.radians(hdg * 0.01)) if hdg != 65535
@@ -303,7 +304,7 @@ class VehicleSession:
     def _airspeed(self, airspeed: float) -> None:
         """VFR_HUD's airspeed. The autopilot's is equivalent airspeed: true airspeed here,
         as the planner's limits and the wind are (an ISA atmosphere at the vehicle's AMSL)."""
-        self.airspeed = airspeed * float(guidance.eas2tas(self.amsl or 0.0))
+        self.airspeed = airspeed * guidance.eas2tas_scalar(self.amsl or 0.0)
         if self.wind_source != "autopilot":
             self._estimate_wind()
 
@@ -321,7 +322,7 @@ class VehicleSession:
         if msg_id != _VFR_HUD and f.compid == 1 and not self._believed(v[0], t):
             return  # (the two with time_boot_ms, its first field)
         if msg_id == _GLOBAL_POSITION_INT:
-            self._position(v[0], v[1], v[2], v[3], v[4], v[5], v[6], v[8], t)
+            self._position(v[0], v[1], v[2], v[3], v[4], v[5], v[6], v[8], t, wall)
         elif msg_id == _ATTITUDE:
             self.yaw_rate = -v[6]  # yawspeed: NED yaw rate to ENU turn rate
         else:

@@ -104,6 +104,12 @@ def eas2tas(amsl):
     return 1.0 / np.sqrt(ratio)
 
 
+def eas2tas_scalar(amsl: float) -> float:
+    """:func:`eas2tas` of one altitude, in floats (bit for bit; a large team's every
+    airspeed reading)."""
+    return 1.0 / math.sqrt(max(1.0 - 2.25577e-5 * min(amsl, 11000.0), 0.1) ** 4.2559)
+
+
 def bank_for(turn_rate: float, airspeed: float) -> float:
     """The bank angle (rad, positive to the left) of a coordinated turn at ``turn_rate``."""
     return math.atan(airspeed * turn_rate / GRAVITY)

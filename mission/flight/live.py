@@ -24,6 +24,9 @@ class LivePlan:
         self.plan: Plan | None = None
         self.stop: Stop | None = None
         self.held = False  # planning waits (a ground start's, for its go/no-go)
+        # t_end and span, as of the latest plan and stop (every position asks for them)
+        self.t_end = 0.0
+        self.span: tuple[float, float] | None = None
 
     def ahead(self, t: float) -> None:
         """Plan until the plan covers ``t`` plus one horizon (or planning stops)."""
@@ -38,11 +41,11 @@ class LivePlan:
                 self.fresh.append(h)
                 self.recent = [*self.recent[-(WINDOW - 1):], h]
                 self.plan = Plan(self.problem, tuple(self.recent))
-        self.stop = self.planner.stop
-
-    @property
-    def t_end(self) -> float:
-        """End of the flight: where the plan reached its goal, or ends."""
-        if self.stop is not None and self.stop.kind == "reached":
-            return self.stop.t
-        return self.plan.t_end if self.plan is not None else 0.0
+        self.stop = stop = self.planner.stop
+        plan = self.plan
+        # the end of the flight: where the plan reached its goal, or ends
+        self.t_end = stop.t if stop is not None and stop.kind == "reached" else \
+            plan.t_end if plan is not None else 0.0
+        # the times a position is held to the plan in: the run, within the span still
+        # held for interpolation
+        self.span = None if plan is None else (max(0.0, plan.horizons[0].t), self.t_end)

@@ -36,15 +36,9 @@ class Metrics:
         self._rid = [u.radar for u in mission.uavs]
         self._any_stated = any(r.range_cell or r.beam_width for r in self._radar_of)
 
-    def _span(self) -> tuple[float, float] | None:
-        """The times a position is held to the plan in: the run, within the span still held
-        for interpolation (None before a plan)."""
-        plan = self.live.plan
-        return None if plan is None else (max(0.0, plan.horizons[0].t), self.live.t_end)
-
     def _judged(self, t: float) -> bool:
-        """Whether a position at ``t`` is held to the plan (:meth:`_span`)."""
-        span = self._span()
+        """Whether a position at ``t`` is held to the plan (:attr:`LivePlan.span`)."""
+        span = self.live.span
         return span is not None and span[0] <= t <= span[1]
 
     def tracking_error(self, s: VehicleSession) -> float | None:
@@ -97,7 +91,7 @@ class Metrics:
         states = [s.state for s in heard]
         cols = np.array([(st.t, st.x, st.y, st.alt, st.vx, st.vy) for st in states])
         ts, xs, ys = cols[:, 0], cols[:, 1], cols[:, 2]
-        span = self._span()
+        span = self.live.span
         assert span is not None
         lo, hi = span
         judged = np.nonzero((ts >= lo) & (ts <= hi))[0]
