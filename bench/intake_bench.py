@@ -80,7 +80,7 @@ def main() -> int:
         s.ch.source = me
         s.ch.transport.lock(me)
     addrs = [("127.0.0.1", BASE + 40 + i) for i in range(n)]
-    boot = 1000
+    boot0 = time.monotonic()
     best = best_recv = float("inf")
     count = 0
     for run in range(6):
@@ -88,7 +88,8 @@ def main() -> int:
         cpu_recv = 0.0
         count = 0
         for r in range(args.rounds):
-            boot += 100
+            # the vehicle's clock runs with the wall's (another rate would be a fault)
+            boot = 1000 + round((time.monotonic() - boot0) * 1000)
             grams = [datagram(sysid(i), (2 * r) % 254, boot, geo, 20.0 * r) for i in range(n)]
             for g, a in zip(grams, addrs, strict=True):
                 out.sendto(g, a)
@@ -107,7 +108,8 @@ def main() -> int:
             cpu_recv += time.process_time() - c0
         if run:  # the first locks every link: not the steady state
             best, best_recv = min(best, cpu / count), min(best_recv, cpu_recv / count)
-    assert states[0] > 0, "no state was made: the datagrams were not taken"
+    made = states[0]
+    assert made == 6 * args.rounds * n, f"{made} states made of {6 * args.rounds * n} sent"
     print(f"case=intake vehicles={n} datagrams={count} us_per_datagram={best * 1e6:.1f}")
     print(f"case=recv vehicles={n} datagrams={count} us_per_datagram={best_recv * 1e6:.1f}")
     bridge.close()

@@ -146,20 +146,32 @@ class Bridge(AcknowledgedCommands):
             if unread:
                 first = set(unread)
                 ready = unread + [s for s in ready if s not in first]
-            self._unread = []
-            for i, s in enumerate(ready):
-                self._take(s, s.ch.poll())
-                # at least READ_AT_LEAST links a poll, late or not: a bridge behind its
-                # setpoints read one link a loop pass, and a large team's telemetry waited
-                # seconds in its sockets (a clock read as 0.5x, vehicles lost)
-                if until is not None and i + 1 >= READ_AT_LEAST and self.clock.now() >= until:
-                    self._unread = ready[i + 1:]
-                    break
+            # a datagram from each ready link (a vehicle's loop sends one: reading to the
+            # socket's end cost a failing read each); the links ready still are read to
+            # their end
+            self._unread = self._read(ready, until, 1)
+            if ready and not self._unread:
+                more = [key.data for key, _ in self.sel.select(0.0)]
+                if more:
+                    self._unread = self._read(more, until, None)
         if self.on_idle is not None and not self.streaming:
             wall = self.clock.wall()
             if wall >= self._next_idle:
                 self._next_idle = wall + IDLE_EVERY
                 self.on_idle()
+
+    def _read(self, ready: list[VehicleSession], until: float | None, most: int | None
+              ) -> list[VehicleSession]:
+        """Read links ``ready`` (``most`` datagrams each); those not read, the poll being
+        due to stop at mission time ``until``."""
+        for i, s in enumerate(ready):
+            self._take(s, s.ch.poll(most))
+            # at least READ_AT_LEAST links a poll, late or not: a bridge behind its
+            # setpoints read one link a loop pass, and a large team's telemetry waited
+            # seconds in its sockets (a clock read as 0.5x, vehicles lost)
+            if until is not None and i + 1 >= READ_AT_LEAST and self.clock.now() >= until:
+                return ready[i + 1:]
+        return []
 
     def lead(self, timeout: float) -> None:
         """Lockstep: everything due until ``timeout`` wall seconds from now is sent, so the

@@ -26,7 +26,9 @@ class Transport(Protocol):
 
     def send(self, data: bytes) -> bool: ...
 
-    def recv(self) -> list[bytes]: ...
+    def recv(self, most: int | None = None) -> list[bytes]:
+        """What is waiting (at most ``most`` datagrams, where they are datagrams)."""
+        ...
 
     def sender(self, index: int) -> tuple[str, int] | None:
         """Where datagram ``index`` of the last :meth:`recv` came from (None: a stream, or
@@ -183,10 +185,12 @@ class UdpTransport:
                 return False
             raise BridgeError(f"send failed: {exc.strerror}", url=self.url) from None
 
-    def recv(self) -> list[bytes]:
+    def recv(self, most: int | None = None) -> list[bytes]:
+        # (with ``most``, a socket known to be ready is read without the failing call that
+        # ends a read to exhaustion: a large team's every datagram paid for one)
         out: list[bytes] = []
         self._senders = []
-        while True:
+        while most is None or len(out) < most:
             try:
                 data, addr = self.sock.recvfrom(MAX_DATAGRAM)
             except (BlockingIOError, InterruptedError):
@@ -195,6 +199,7 @@ class UdpTransport:
                 continue
             self._senders.append(addr)
             out.append(data)
+        return out
 
     def sender(self, index: int) -> tuple[str, int] | None:
         return self._senders[index]
@@ -244,8 +249,8 @@ class TcpTransport:
         except OSError as exc:
             raise BridgeError(f"connection lost: {exc.strerror}", url=self.url) from None
 
-    def recv(self) -> list[bytes]:
-        out: list[bytes] = []
+    def recv(self, most: int | None = None) -> list[bytes]:
+        out: list[bytes] = []  # (a stream: what has come, whatever ``most``)
         while True:
             try:
                 data = self.sock.recv(MAX_DATAGRAM)
@@ -291,7 +296,10 @@ class MemoryTransport:
         self.peer.inbox.append(bytes(data))
         return True
 
-    def recv(self) -> list[bytes]:
+    def recv(self, most: int | None = None) -> list[bytes]:
+        if most is not None:
+            out, self.inbox = self.inbox[:most], self.inbox[most:]
+            return out
         out, self.inbox = self.inbox, []
         return out
 

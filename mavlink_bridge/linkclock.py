@@ -186,7 +186,7 @@ class LinkClock:
         elif (down := self._down._q) and t - boot < down[0][1] - CLOCK_JUMP:
             self.fault = (f"clock jumped {down[0][1] - (t - boot):.1f} s ahead "
                           "(time_boot_ms no longer matches the link)")
-        if self.fault is None:
+        if self.fault is None and not self._rate_checked:
             self._check_rate(boot, t)
         if self.fault is not None:
             return False, self.fault

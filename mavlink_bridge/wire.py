@@ -67,11 +67,11 @@ KINDS: dict[int, _Kind] = {i: _Kind(c) for i, c in mavlink.mavlink_map.items() i
 _BY_CLASS: dict[Any, _Kind] = {k.cls: k for k in KINDS.values()}
 
 
-def _frames(data: bytes, ids: frozenset[int] | dict[int, _Kind]
+def _frames(data: bytes, ids: frozenset[int] | dict[int, _Kind], sysid: int | None = None
             ) -> list[tuple[_Kind, int, int, tuple, tuple]] | None:
     """Each frame of ``data`` as (its kind, start, end, header fields, field values in the
     declared order), when every one is a plain, unsigned MAVLink 2 frame of a message in
-    ``ids`` whose checksum holds; else None."""
+    ``ids`` (from system ``sysid``, if given) whose checksum holds; else None."""
     out = []
     i, n = 0, len(data)
     kinds = KINDS
@@ -84,7 +84,7 @@ def _frames(data: bytes, ids: frozenset[int] | dict[int, _Kind]
             return None
         head = _HEADER.unpack_from(data, i)
         msg_id = head[7] | head[8] << 16
-        if msg_id not in ids:
+        if msg_id not in ids or (sysid is not None and head[5] != sysid):
             return None
         k = kinds[msg_id]
         if mcrf4xx(k.extra, mcrf4xx(data[i + 1:end - 2], 0xFFFF)) \
@@ -145,11 +145,11 @@ class Frame:
         return msgs[0]
 
 
-def lane(data: bytes, ids: frozenset[int]) -> list[Frame] | None:
+def lane(data: bytes, ids: frozenset[int], sysid: int | None = None) -> list[Frame] | None:
     """Every frame of ``data`` as a :class:`Frame`, when each is a plain, unsigned MAVLink 2
-    frame of a message in ``ids`` whose checksum holds; else None (:func:`parse` and
-    pymavlink decide)."""
-    frames = _frames(data, ids)
+    frame of a message in ``ids`` (from system ``sysid``, if given) whose checksum holds;
+    else None (:func:`parse` and pymavlink decide)."""
+    frames = _frames(data, ids, sysid)
     if frames is None:
         return None
     return [Frame(k.cls.id, k.name, head[5], head[6], values, data, i, end)

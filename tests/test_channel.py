@@ -428,3 +428,61 @@ def test_a_late_bridge_still_reads_many_links_a_poll():
         bridge.close()
         for v in vehicles:
             v.close()
+
+
+def test_a_poll_reads_a_datagram_a_link_then_the_backlogs_whole():
+    """A poll reads one datagram from each ready link (no failing read to find a socket's
+    end), then the links still ready to their end: a backlog is not left behind."""
+    import time
+
+    from mavlink_bridge.bridge import Bridge
+    from mavlink_bridge.clock import Clock
+    from mavlink_bridge.link import UdpTransport
+    from mavlink_bridge.session import VehicleSession
+    from mavlink_bridge.setpoints import Encoder
+    from planner.geodesy import Geodetic
+
+    geo = Geodetic(47.397742, 8.545594, 488.0)
+    sessions = []
+    for i in range(3):
+        ch = Channel(UdpTransport("udpin:127.0.0.1:0"), 255, 190, peer_sysid=i + 1)
+        sessions.append(VehicleSession(f"U{i + 1}", i, ch, i + 1, geo,
+                                       Encoder("generic", geo, i + 1)))
+    clock = Clock(1.0)
+    clock.start(0.0)
+    bridge = Bridge(sessions, clock)
+    vehicles = [Channel(UdpTransport(f"udpout:127.0.0.1:{s.ch.transport.local_address[1]}"),
+                        i + 1, 1) for i, s in enumerate(sessions)]
+    try:
+        for k, v in enumerate(vehicles):
+            for _ in range(1 + 4 * k):  # 1, 5 and 9 datagrams waiting
+                v.send(heartbeat())
+        time.sleep(0.2)
+        bridge.poll(0.0)
+        assert [s.ch.counters.by_type.get("HEARTBEAT", 0) for s in sessions] == [1, 5, 9]
+        t = vehicles[0].transport
+        assert t.recv(1) == [] and isinstance(t, UdpTransport)  # nothing waits: no error
+    finally:
+        bridge.close()
+        for v in vehicles:
+            v.close()
+
+
+def test_a_transport_reads_at_most_what_it_is_asked():
+    import time
+
+    from mavlink_bridge.link import UdpTransport
+
+    rx = UdpTransport("udpin:127.0.0.1:0")
+    tx = UdpTransport(f"udpout:127.0.0.1:{rx.local_address[1]}")
+    try:
+        for k in range(3):
+            tx.send(bytes([k]))
+        time.sleep(0.1)
+        assert rx.recv(1) == [b"\x00"]
+        assert rx.sender(0) is not None
+        assert rx.recv(None) == [b"\x01", b"\x02"]
+        assert rx.recv(1) == []
+    finally:
+        rx.close()
+        tx.close()
