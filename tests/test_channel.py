@@ -390,13 +390,10 @@ def test_the_stream_lane_takes_telemetry_exactly_as_the_message_path_does():
         t.close()
 
 
-def test_a_late_bridge_still_reads_many_links_a_poll():
-    """A poll that stops for a setpoint due (``until``) reads ``READ_AT_LEAST`` links first
-    even when it is already late, the rest on the next poll, first: an overloaded bridge
-    read one link a loop pass, and a large team's telemetry waited seconds in its sockets."""
-    import time
-
-    from mavlink_bridge.bridge import READ_AT_LEAST, Bridge
+def _listening_bridge(n: int):
+    """A bridge listening for ``n`` vehicles (systems 1..n) on loopback, and a channel
+    playing each vehicle."""
+    from mavlink_bridge.bridge import Bridge
     from mavlink_bridge.clock import Clock
     from mavlink_bridge.link import UdpTransport
     from mavlink_bridge.session import VehicleSession
@@ -404,7 +401,6 @@ def test_a_late_bridge_still_reads_many_links_a_poll():
     from planner.geodesy import Geodetic
 
     geo = Geodetic(47.397742, 8.545594, 488.0)
-    n = READ_AT_LEAST + 8
     sessions = []
     for i in range(n):
         ch = Channel(UdpTransport("udpin:127.0.0.1:0"), 255, 190, peer_sysid=i + 1)
@@ -415,6 +411,20 @@ def test_a_late_bridge_still_reads_many_links_a_poll():
     bridge = Bridge(sessions, clock)
     vehicles = [Channel(UdpTransport(f"udpout:127.0.0.1:{s.ch.transport.local_address[1]}"),
                         i + 1, 1) for i, s in enumerate(sessions)]
+    return bridge, vehicles
+
+
+def test_a_late_bridge_still_reads_many_links_a_poll():
+    """A poll that stops for a setpoint due (``until``) reads ``READ_AT_LEAST`` links first
+    even when it is already late, the rest on the next poll, first: an overloaded bridge
+    read one link a loop pass, and a large team's telemetry waited seconds in its sockets."""
+    import time
+
+    from mavlink_bridge.bridge import READ_AT_LEAST
+
+    n = READ_AT_LEAST + 8
+    bridge, vehicles = _listening_bridge(n)
+    sessions, clock = bridge.sessions, bridge.clock
     try:
         for v in vehicles:
             v.send(heartbeat())
@@ -435,31 +445,17 @@ def test_a_poll_reads_a_datagram_a_link_then_the_backlogs_whole():
     end), then the links still ready to their end: a backlog is not left behind."""
     import time
 
-    from mavlink_bridge.bridge import Bridge
-    from mavlink_bridge.clock import Clock
     from mavlink_bridge.link import UdpTransport
-    from mavlink_bridge.session import VehicleSession
-    from mavlink_bridge.setpoints import Encoder
-    from planner.geodesy import Geodetic
 
-    geo = Geodetic(47.397742, 8.545594, 488.0)
-    sessions = []
-    for i in range(3):
-        ch = Channel(UdpTransport("udpin:127.0.0.1:0"), 255, 190, peer_sysid=i + 1)
-        sessions.append(VehicleSession(f"U{i + 1}", i, ch, i + 1, geo,
-                                       Encoder("generic", geo, i + 1)))
-    clock = Clock(1.0)
-    clock.start(0.0)
-    bridge = Bridge(sessions, clock)
-    vehicles = [Channel(UdpTransport(f"udpout:127.0.0.1:{s.ch.transport.local_address[1]}"),
-                        i + 1, 1) for i, s in enumerate(sessions)]
+    bridge, vehicles = _listening_bridge(3)
     try:
         for k, v in enumerate(vehicles):
             for _ in range(1 + 4 * k):  # 1, 5 and 9 datagrams waiting
                 v.send(heartbeat())
         time.sleep(0.2)
         bridge.poll(0.0)
-        assert [s.ch.counters.by_type.get("HEARTBEAT", 0) for s in sessions] == [1, 5, 9]
+        assert [s.ch.counters.by_type.get("HEARTBEAT", 0) for s in bridge.sessions] == \
+            [1, 5, 9]
         t = vehicles[0].transport
         assert t.recv(1) == [] and isinstance(t, UdpTransport)  # nothing waits: no error
     finally:
