@@ -6,10 +6,11 @@ user runs them, each in its own process.
 
 ``--mission N`` flies a generated mission of N vehicles (:mod:`mission.synthetic`). Prints
 ``case=flight mission=<m> vehicles=<n> speedup=<s> rate_hz=<r> fly_cpu_pct=<f>
-sim_cpu_pct=<c> rate_kept_pct=<k> log_messages=<m> wall_s=<w>``: each process's CPU time
-over wall time from ``--warmup`` wall seconds after the start (imports, compilation and the
-set-up are not the loop) to its last second, and the share of the setpoint rate the flight
-kept (the flight's own summary line).
+sim_cpu_pct=<c> rate_kept_pct=<k> log_messages=<m> log_dropped=<d> wall_s=<w>``: each
+process's CPU time over wall time from ``--warmup`` wall seconds after the start (imports,
+compilation and the set-up are not the loop) to its last second, the share of the
+setpoint rate the flight kept, and the link-traffic records its log dropped (the flight's
+own summary lines).
 """
 
 from __future__ import annotations
@@ -91,6 +92,7 @@ def main() -> int:
             return 100.0 * (c1 - c0) / (w1 - w0)
 
         kept = re.search(r"setpoint rate kept (\d+) %", text)
+        dropped = re.search(r"log: (\d+) link-traffic records dropped", text)
         team = re.search(r"^  (\d+) vehicles: max tracking error", text, re.M)
         vehicles = [str(k) for k in range(int(team.group(1)))] if team else \
             re.findall(r"^  (U\d+): ", text, re.M)  # a large team's summary: one line
@@ -104,6 +106,7 @@ def main() -> int:
               f"speedup={args.speedup:g} rate_hz={args.rate:g} fly_cpu_pct={pct(fly):.1f} "
               f"sim_cpu_pct={pct(sim):.1f} "
               f"rate_kept_pct={kept.group(1) if kept else '?'} log_messages={count} "
+              f"log_dropped={dropped.group(1) if dropped else 0} "
               f"wall_s={wall:.0f} exit={fly.returncode}", flush=True)
         return 0 if fly.returncode == 0 else 1
 

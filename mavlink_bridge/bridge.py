@@ -53,6 +53,8 @@ TELEMETRY_HZ = {  # requested from every vehicle (mission time)
 STREAM_SLOTS = 16  # phases a period's setpoints are spread over, at most
 READ_AT_LEAST = 32  # links a poll reads before it stops for a setpoint due (1 ms of reading)
 IDLE_EVERY = 0.1  # wall s between two idle callbacks (the log's drain) outside streaming
+SLACK_MARGIN = 0.001  # wall s kept free before a wake when the slack is given away ...
+SLACK_MIN = 0.0005  # ... and the least worth giving (while streaming: on_slack)
 FOLLOW_EVERY = 1.0  # wall s between two corrections of the clock to the vehicles' rate
 FOLLOW_GAIN = 0.3  # the share of the rate difference corrected each time
 FOLLOW_BAND = (0.8, 1.2)  # the most the rate is moved off the asked speed-up
@@ -125,6 +127,10 @@ class Bridge(AcknowledgedCommands):
         # called after every poll outside streaming, at most every IDLE_EVERY wall s: the
         # handshake's and the commands' waits let a recorder keep up with the traffic
         self.on_idle: Callable[[], None] | None = None
+        # while streaming, called with the wall seconds free before the next wake (less
+        # SLACK_MARGIN), to spend at most that on work that can wait (the log's link
+        # traffic: a large team's was written a tick's budget at a time, and dropped)
+        self.on_slack: Callable[[float], None] | None = None
         self._next_idle = -float("inf")
         # links left unread when a poll stopped for a setpoint due: read first next time
         # (epoll gives the ready links in the same order every time, so without this an
@@ -466,6 +472,10 @@ class Bridge(AcknowledgedCommands):
             if wall >= next_check:  # a link is lost after 0.3 s at the least: 50 ms will do
                 next_check = wall + CHECK_EVERY
                 self.check_lost()
+            if self.on_slack is not None and self.lockstep is None:
+                spare = self.clock.wall_until(wake) - SLACK_MARGIN
+                if spare >= SLACK_MIN:
+                    self.on_slack(spare)
             self.poll(self.clock.wall_until(wake), until=wake)
 
     def close(self) -> None:

@@ -482,3 +482,33 @@ def test_a_transport_reads_at_most_what_it_is_asked():
     finally:
         rx.close()
         tx.close()
+
+
+def test_the_streaming_loop_gives_its_free_time_away_and_keeps_its_rate():
+    """While streaming, the time free before the next wake goes to ``on_slack`` (the log's
+    link traffic), never past the wake: a callback that spends all it is given costs no
+    setpoint."""
+    import time
+
+    from mavlink_bridge.setpoints import Setpoint
+
+    bridge, vehicles = _listening_bridge(2)
+    given: list[float] = []
+
+    def slack(spare: float) -> None:
+        given.append(spare)
+        time.sleep(spare)  # all of it
+
+    bridge.on_slack = slack
+    try:
+        t0 = bridge.clock.now()
+        wall0 = time.monotonic()
+        bridge.stream(lambda i, t: Setpoint(t, 0.0, 0.0, 100.0, 20.0, 0.0, 0.0),
+                      until=lambda t: t >= t0 + 1.0)
+        wall = time.monotonic() - wall0
+        assert bridge.stream_stats.sent >= 2 * 10  # ten a second each, all sent
+        assert given and sum(given) > 0.5 * wall  # two vehicles: the loop is mostly free
+    finally:
+        bridge.close()
+        for v in vehicles:
+            v.close()

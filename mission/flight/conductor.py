@@ -546,6 +546,8 @@ class Flight:
         self.bridge = bridge = Bridge(self._sessions(), self.clock, self.opts.rate_hz,
                                       self.opts.profile, stall=self.opts.heartbeat_timeout)
         bridge.on_setpoint = self.feed.setpoint
+        # the log's link traffic in the loop's free time too, not only a tick's budget
+        bridge.on_slack = self.feed.drain
         reason = ""
         gate_errors = []
         started = False  # whether any vehicle may be flying: then it is sent to recover

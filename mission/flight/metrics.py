@@ -29,8 +29,12 @@ class Metrics:
         self.radar_view = RadarView()
         self.latest_spread: float | None = None
         self.latest_view: dict | None = None  # the radars' view at the last measurement
-        # positions not yet held to their references: (id, lane, t, x, y)
-        self._pending: list[tuple[str, int, float, float, float]] = []
+        # positions not yet held to their references: (lane, t, x, y)
+        self._pending: list[tuple[int, float, float, float]] = []
+        self._ids = [u.id for u in mission.uavs]  # by UAV index
+        # each UAV's largest tracking error so far, and what its report says of it
+        self._worst = np.zeros(len(mission.uavs))
+        self._reported = np.zeros(len(mission.uavs))
         self._radar_of = [mission.radar(u.radar) for u in mission.uavs]  # by UAV index
         self._radar_xyz = np.array([[r.x, r.y, r.alt] for r in self._radar_of]).reshape(-1, 3)
         self._rid = [u.radar for u in mission.uavs]
@@ -59,7 +63,7 @@ class Metrics:
         self._check_limits(s)
         if not self._judged(st.t):
             return
-        self._pending.append((s.id, s.index, st.t, st.x, st.y))
+        self._pending.append((s.index, st.t, st.x, st.y))
         rep = self.reports[s.id]
         rep.max_gap = max(rep.max_gap, st.t - (rep.last_measured or 0.0))
         rep.last_measured = st.t
@@ -70,11 +74,14 @@ class Metrics:
         plan = self.live.plan
         if not pending or plan is None:
             return
-        refs = plan.uavs(np.array([p[2] for p in pending]), np.array([p[1] for p in pending]))
-        for (vid, _, _, x, y), ref in zip(pending, refs.tolist(), strict=True):
-            rep = self.reports[vid]
-            rep.max_tracking_error = max(rep.max_tracking_error,
-                                         math.hypot(x - ref[0], y - ref[1]))
+        rows = np.array(pending)  # in arrays: a team of hundreds, thousands a second
+        lanes = rows[:, 0].astype(np.intp)
+        refs = plan.uavs(rows[:, 1], lanes)
+        worst = self._worst
+        np.maximum.at(worst, lanes, np.hypot(rows[:, 2] - refs[:, 0], rows[:, 3] - refs[:, 1]))
+        for j in np.nonzero(worst > self._reported)[0].tolist():  # the reports that grew
+            e = self._reported[j] = float(worst[j])
+            self.reports[self._ids[j]].max_tracking_error = e
 
     def measure(self, t: float, sessions: list[VehicleSession]
                 ) -> tuple[dict[str, float], float | None, dict | None]:
