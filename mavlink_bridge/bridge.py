@@ -53,8 +53,9 @@ TELEMETRY_HZ = {  # requested from every vehicle (mission time)
 STREAM_SLOTS = 16  # phases a period's setpoints are spread over, at most
 READ_AT_LEAST = 32  # links a poll reads before it stops for a setpoint due (1 ms of reading)
 IDLE_EVERY = 0.1  # wall s between two idle callbacks (the log's drain) outside streaming
-SLACK_MARGIN = 0.001  # wall s kept free before a wake when the slack is given away ...
-SLACK_MIN = 0.0005  # ... and the least worth giving (while streaming: on_slack)
+SLACK_MARGIN = 0.001  # wall s kept free before a wake when the slack is given away,
+SLACK_MIN = 0.0005  # the least worth giving, and the most at once (while streaming:
+SLACK_MAX = 0.005  # on_slack; telemetry that comes meanwhile waits that long at most)
 FOLLOW_EVERY = 1.0  # wall s between two corrections of the clock to the vehicles' rate
 FOLLOW_GAIN = 0.3  # the share of the rate difference corrected each time
 FOLLOW_BAND = (0.8, 1.2)  # the most the rate is moved off the asked speed-up
@@ -127,10 +128,12 @@ class Bridge(AcknowledgedCommands):
         # called after every poll outside streaming, at most every IDLE_EVERY wall s: the
         # handshake's and the commands' waits let a recorder keep up with the traffic
         self.on_idle: Callable[[], None] | None = None
-        # while streaming, called with the wall seconds free before the next wake (less
-        # SLACK_MARGIN), to spend at most that on work that can wait (the log's link
-        # traffic: a large team's was written a tick's budget at a time, and dropped)
-        self.on_slack: Callable[[float], None] | None = None
+        # while streaming, called with wall seconds free (nothing to read, SLACK_MARGIN
+        # before the next wake, SLACK_MAX at most), to spend at most that on work that can
+        # wait (the log's link traffic: a large team's was written a tick's budget at a
+        # time, and dropped); it says whether work is left (then it is called again,
+        # after a look at the links, while the time lasts)
+        self.on_slack: Callable[[float], bool] | None = None
         self._next_idle = -float("inf")
         # links left unread when a poll stopped for a setpoint due: read first next time
         # (epoll gives the ready links in the same order every time, so without this an
@@ -152,32 +155,20 @@ class Bridge(AcknowledgedCommands):
             if unread:
                 first = set(unread)
                 ready = unread + [s for s in ready if s not in first]
-            # a datagram from each ready link (a vehicle's loop sends one: reading to the
-            # socket's end cost a failing read each); the links ready still are read to
-            # their end
-            self._unread = self._read(ready, until, 1)
-            if ready and not self._unread:
-                more = [key.data for key, _ in self.sel.select(0.0)]
-                if more:
-                    self._unread = self._read(more, until, None)
+            self._unread = []
+            for i, s in enumerate(ready):
+                self._take(s, s.ch.poll())
+                # at least READ_AT_LEAST links a poll, late or not: a bridge behind its
+                # setpoints read one link a loop pass, and a large team's telemetry waited
+                # seconds in its sockets (a clock read as 0.5x, vehicles lost)
+                if until is not None and i + 1 >= READ_AT_LEAST and self.clock.now() >= until:
+                    self._unread = ready[i + 1:]
+                    break
         if self.on_idle is not None and not self.streaming:
             wall = self.clock.wall()
             if wall >= self._next_idle:
                 self._next_idle = wall + IDLE_EVERY
                 self.on_idle()
-
-    def _read(self, ready: list[VehicleSession], until: float | None, most: int | None
-              ) -> list[VehicleSession]:
-        """Read links ``ready`` (``most`` datagrams each); those not read, the poll being
-        due to stop at mission time ``until``."""
-        for i, s in enumerate(ready):
-            self._take(s, s.ch.poll(most))
-            # at least READ_AT_LEAST links a poll, late or not: a bridge behind its
-            # setpoints read one link a loop pass, and a large team's telemetry waited
-            # seconds in its sockets (a clock read as 0.5x, vehicles lost)
-            if until is not None and i + 1 >= READ_AT_LEAST and self.clock.now() >= until:
-                return ready[i + 1:]
-        return []
 
     def lead(self, timeout: float) -> None:
         """Lockstep: everything due until ``timeout`` wall seconds from now is sent, so the
@@ -472,10 +463,13 @@ class Bridge(AcknowledgedCommands):
             if wall >= next_check:  # a link is lost after 0.3 s at the least: 50 ms will do
                 next_check = wall + CHECK_EVERY
                 self.check_lost()
-            if self.on_slack is not None and self.lockstep is None:
+            while self.on_slack is not None and self.lockstep is None:
+                # only free time: with a link waiting to be read the poll comes first (a
+                # loaded bridge that wrote its log instead fell behind its telemetry)
                 spare = self.clock.wall_until(wake) - SLACK_MARGIN
-                if spare >= SLACK_MIN:
-                    self.on_slack(spare)
+                if spare < SLACK_MIN or self._unread or self.sel.select(0.0) \
+                        or not self.on_slack(min(spare, SLACK_MAX)):
+                    break
             self.poll(self.clock.wall_until(wake), until=wake)
 
     def close(self) -> None:

@@ -241,26 +241,23 @@ class Channel:
     def send_bytes(self, data: bytes) -> None:
         self._send_chunk(data, 1)
 
-    def poll(self, most: int | None = None) -> list[Message]:
-        """Every complete, valid message waiting on the transport (in at most ``most``
-        datagrams)."""
+    def poll(self) -> list[Message]:
+        """Every complete, valid message waiting on the transport."""
         out: list[Message] = []
-        for _, msgs in self.receive(tap=True, most=most):
+        for _, msgs in self.receive(tap=True):
             out.extend(msgs)
         return out
 
-    def receive(self, tap: bool = False, most: int | None = None
-                ) -> list[tuple[bytes, list[Message]]]:
-        """Every datagram (or stream chunk) waiting (at most ``most`` datagrams), with the
-        valid messages it held. The tap sees each one here only with ``tap``; else the
-        caller hands it on (lockstep dates a datagram by the step that sent it, known once
-        the link is read)."""
+    def receive(self, tap: bool = False) -> list[tuple[bytes, list[Message]]]:
+        """Every datagram (or stream chunk) waiting, with the valid messages it held. The
+        tap sees each one here only with ``tap``; else the caller hands it on (lockstep
+        dates a datagram by the step that sent it, known once the link is read)."""
         out: list[tuple[bytes, list[Message]]] = []
         c = self.counters
         peer = self.peer_sysid
         fast = self._datagrams and self.mav.signing.secret_key is None
         lane = self.lane if fast else None
-        for k, data in enumerate(self.transport.recv(most)):
+        for k, data in enumerate(self.transport.recv()):
             if tap and self.tap is not None:
                 self.tap("in", data)
             if lane is not None and (self.source is not None or peer is None):

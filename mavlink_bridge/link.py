@@ -26,9 +26,7 @@ class Transport(Protocol):
 
     def send(self, data: bytes) -> bool: ...
 
-    def recv(self, most: int | None = None) -> list[bytes]:
-        """What is waiting (at most ``most`` datagrams, where they are datagrams)."""
-        ...
+    def recv(self) -> list[bytes]: ...
 
     def sender(self, index: int) -> tuple[str, int] | None:
         """Where datagram ``index`` of the last :meth:`recv` came from (None: a stream, or
@@ -185,12 +183,10 @@ class UdpTransport:
                 return False
             raise BridgeError(f"send failed: {exc.strerror}", url=self.url) from None
 
-    def recv(self, most: int | None = None) -> list[bytes]:
-        # (with ``most``, a socket known to be ready is read without the failing call that
-        # ends a read to exhaustion: a large team's every datagram paid for one)
+    def recv(self) -> list[bytes]:
         out: list[bytes] = []
         self._senders = []
-        while most is None or len(out) < most:
+        while True:
             try:
                 data, addr = self.sock.recvfrom(MAX_DATAGRAM)
             except (BlockingIOError, InterruptedError):
@@ -199,7 +195,6 @@ class UdpTransport:
                 continue
             self._senders.append(addr)
             out.append(data)
-        return out
 
     def sender(self, index: int) -> tuple[str, int] | None:
         return self._senders[index]
@@ -249,8 +244,8 @@ class TcpTransport:
         except OSError as exc:
             raise BridgeError(f"connection lost: {exc.strerror}", url=self.url) from None
 
-    def recv(self, most: int | None = None) -> list[bytes]:
-        out: list[bytes] = []  # (a stream: what has come, whatever ``most``)
+    def recv(self) -> list[bytes]:
+        out: list[bytes] = []
         while True:
             try:
                 data = self.sock.recv(MAX_DATAGRAM)
@@ -296,10 +291,7 @@ class MemoryTransport:
         self.peer.inbox.append(bytes(data))
         return True
 
-    def recv(self, most: int | None = None) -> list[bytes]:
-        if most is not None:
-            out, self.inbox = self.inbox[:most], self.inbox[most:]
-            return out
+    def recv(self) -> list[bytes]:
         out, self.inbox = self.inbox, []
         return out
 

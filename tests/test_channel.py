@@ -440,12 +440,11 @@ def test_a_late_bridge_still_reads_many_links_a_poll():
             v.close()
 
 
-def test_a_poll_reads_a_datagram_a_link_then_the_backlogs_whole():
-    """A poll reads one datagram from each ready link (no failing read to find a socket's
-    end), then the links still ready to their end: a backlog is not left behind."""
+def test_a_poll_reads_each_link_to_its_end():
+    """A poll reads every datagram waiting on each link it reads: a backlog is not left
+    behind (one datagram a link a poll, tried, left a loaded bridge's telemetry seconds
+    behind)."""
     import time
-
-    from mavlink_bridge.link import UdpTransport
 
     bridge, vehicles = _listening_bridge(3)
     try:
@@ -456,32 +455,10 @@ def test_a_poll_reads_a_datagram_a_link_then_the_backlogs_whole():
         bridge.poll(0.0)
         assert [s.ch.counters.by_type.get("HEARTBEAT", 0) for s in bridge.sessions] == \
             [1, 5, 9]
-        t = vehicles[0].transport
-        assert t.recv(1) == [] and isinstance(t, UdpTransport)  # nothing waits: no error
     finally:
         bridge.close()
         for v in vehicles:
             v.close()
-
-
-def test_a_transport_reads_at_most_what_it_is_asked():
-    import time
-
-    from mavlink_bridge.link import UdpTransport
-
-    rx = UdpTransport("udpin:127.0.0.1:0")
-    tx = UdpTransport(f"udpout:127.0.0.1:{rx.local_address[1]}")
-    try:
-        for k in range(3):
-            tx.send(bytes([k]))
-        time.sleep(0.1)
-        assert rx.recv(1) == [b"\x00"]
-        assert rx.sender(0) is not None
-        assert rx.recv(None) == [b"\x01", b"\x02"]
-        assert rx.recv(1) == []
-    finally:
-        rx.close()
-        tx.close()
 
 
 def test_the_streaming_loop_gives_its_free_time_away_and_keeps_its_rate():
@@ -495,9 +472,10 @@ def test_the_streaming_loop_gives_its_free_time_away_and_keeps_its_rate():
     bridge, vehicles = _listening_bridge(2)
     given: list[float] = []
 
-    def slack(spare: float) -> None:
+    def slack(spare: float) -> bool:
         given.append(spare)
-        time.sleep(spare)  # all of it
+        time.sleep(spare)  # all of it, and more is always left
+        return True
 
     bridge.on_slack = slack
     try:

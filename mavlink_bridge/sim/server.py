@@ -250,8 +250,7 @@ class Simulator:
                             c.malformed + c.bad_signature, noise, self._wind_here(ap.index),
                             float(self.dv[ap.index]))
 
-    def receive(self, i: int, most: int | None = None) -> None:
-        """What vehicle ``i``'s link holds (at most ``most`` datagrams of it)."""
+    def receive(self, i: int) -> None:
         ap = self.autopilots[i]
         now = self.clock.now()
         ls = self.lockstep
@@ -259,7 +258,7 @@ class Simulator:
             self.advance(now)  # the state as it is when the message arrives
         if ls is not None:
             ls.mark(i)  # answers are sent at the step the simulator stands at
-        for msg in ap.ch.poll(most):
+        for msg in ap.ch.poll():
             if ls is not None and ls.take(i, msg):
                 continue  # the bridge's grant: the simulator's, not the autopilot's
             if self.t_state >= ap.silent_until:  # a rebooting vehicle hears nothing
@@ -303,10 +302,8 @@ class Simulator:
                 next_t = self.t_state + tick * max(1, math.ceil((due - self.t_state) / tick
                                                                 - 1e-9))
                 timeout = max(0.0, self.clock.wall_until(next_t))
-                # a datagram a ready link (a bridge sends one a setpoint): reading to the
-                # socket's end cost a failing read each; one with more is ready still
                 for key, _ in sel.select(timeout):
-                    self.receive(key.data, 1)
+                    self.receive(key.data)
         finally:
             sel.close()
             for ap in self.autopilots:

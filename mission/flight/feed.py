@@ -93,14 +93,15 @@ class LogFeed:
         q.append((time.monotonic(), raw, vid, t, direction, what))
 
     # -- writing ---------------------------------------------------------------------------
-    def drain(self, budget: float = math.inf) -> None:
+    def drain(self, budget: float = math.inf) -> bool:
         """Write the queued log: every state and setpoint, then link traffic for what is
         left of ``budget`` wall seconds. Traffic older than ``TRAFFIC_MAX_AGE`` is dropped
         (counted) rather than written late: the file keeps up with the flight at any
-        team size, so a crash loses about a flush interval of it."""
+        team size, so a crash loses about a flush interval of it. Returns whether traffic
+        is left."""
         w = self.writer
         if w is None:
-            return
+            return False
         start = time.monotonic()
         if self.lockstep:
             budget = math.inf  # the simulator waits: every record is written, none late
@@ -131,6 +132,7 @@ class LogFeed:
             k += 1
             if k % 64 == 0 and time.monotonic() > end:
                 break
+        return bool(traffic)
 
     def flush(self) -> None:
         """Close the open chunk every ``FLUSH_S`` wall seconds: a crash loses at most
