@@ -154,3 +154,19 @@ def test_options_take_negative_numbers(tmp_path):
     assert res.code == 0, res.err
     res = run_cli("sim", "paper", "--speedup", "-2")
     assert res.code == 2 and "--speedup -2: must be > 0" in res.err, res.err
+
+
+def test_a_flight_that_lost_many_vehicles_says_which_and_the_likely_cause():
+    """One line: the vehicles lost (the first first), and with the setpoint rate not kept,
+    that the machine may not keep up with the team."""
+    from types import SimpleNamespace
+
+    from mission.cli.flying import _lost_line
+
+    team = {f"U{k}": None for k in range(1, 1025)}
+    slow = SimpleNamespace(vehicles=team, rate_kept=0.83, rate_hz=10.0)
+    line = _lost_line(slow, ["U203", "U204", "U389", "U390", "U391"])
+    assert line.startswith("vehicles lost: U203, U204, U389, U390, U391 (5 of 1024; U203 first)")
+    assert "kept 83 % of its 10 Hz setpoint rate" in line and "1024 vehicles" in line
+    kept = SimpleNamespace(vehicles=team, rate_kept=1.0, rate_hz=10.0)
+    assert _lost_line(kept, ["U2"]) == "vehicle U2 lost"

@@ -141,15 +141,32 @@ def _flight(args: argparse.Namespace, m, out: Path, urls: dict[str, str],
     if report.reason.startswith("safety:"):  # stopped, the vehicles in recovery
         _error(report.reason)
         return EXIT_ERROR
-    lost = [vid for vid, v in report.vehicles.items() if v.lost_at is not None]
+    lost = [(v.lost_at, vid) for vid, v in report.vehicles.items() if v.lost_at is not None]
     if lost:
-        _error(f"vehicle {lost[0]} lost: {report.reason}")
+        _error(_lost_line(report, [vid for _, vid in sorted(lost)]))
         return EXIT_ERROR
     faulty = [(vid, v.fault) for vid, v in report.vehicles.items() if v.fault is not None]
     if faulty:
         _error(f"vehicle {faulty[0][0]}: {faulty[0][1]}")
         return EXIT_ERROR
     return EXIT_OK if report.ok else EXIT_NOT_REACHED
+
+def _lost_line(report, lost: list[str]) -> str:
+    """The error of a flight that lost vehicles (``lost``, the first first); with the
+    setpoint rate not kept, the likely cause: more vehicles than the machine keeps up
+    with."""
+    from logs.info import listed
+
+    n = len(report.vehicles)
+    line = f"vehicle {lost[0]} lost" if len(lost) == 1 else \
+        f"vehicles lost: {listed(lost)} ({len(lost)} of {n}; {lost[0]} first)"
+    kept = report.rate_kept
+    if kept is not None and kept < 0.9:
+        line += (f"; the flight kept {100 * kept:.0f} % of its {report.rate_hz:g} Hz setpoint "
+                 f"rate: this machine may not keep up with {n} vehicles (fly fewer, or at "
+                 "a lower --rate)")
+    return line
+
 
 def _serve_on(served) -> None:
     """After the flight, the served viewer stays up (the recording is in its memory) until
