@@ -165,8 +165,10 @@ def test_a_flight_that_lost_many_vehicles_says_which_and_the_likely_cause():
 
     team = {f"U{k}": None for k in range(1, 1025)}
     slow = SimpleNamespace(vehicles=team, rate_kept=0.83, rate_hz=10.0)
-    line = _lost_line(slow, ["U203", "U204", "U389", "U390", "U391"])
-    assert line.startswith("vehicles lost: U203, U204, U389, U390, U391 (5 of 1024; U203 first)")
+    line = _lost_line(slow, ["U389", "U203", "U204", "U390", "U391"])
+    assert line.startswith("vehicles lost: U203, U204, U389, U390, U391 (5 of 1024; U389 first)")
+    many = _lost_line(slow, [f"U{k}" for k in (*range(482, 496), 448, *range(497, 513))])
+    assert many.startswith("vehicles lost: U448, U482-U495, U497-U512 (31 of 1024; U482 first)")
     assert "kept 83 % of its 10 Hz setpoint rate" in line and "1024 vehicles" in line
     kept = SimpleNamespace(vehicles=team, rate_kept=1.0, rate_hz=10.0)
     assert _lost_line(kept, ["U2"]) == "vehicle U2 lost"

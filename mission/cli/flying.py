@@ -155,11 +155,12 @@ def _lost_line(report, lost: list[str]) -> str:
     """The error of a flight that lost vehicles (``lost``, the first first); with the
     setpoint rate not kept, the likely cause: more vehicles than the machine keeps up
     with."""
-    from logs.info import listed
+    from logs.info import listed, natural
 
     n = len(report.vehicles)
     line = f"vehicle {lost[0]} lost" if len(lost) == 1 else \
-        f"vehicles lost: {listed(lost)} ({len(lost)} of {n}; {lost[0]} first)"
+        f"vehicles lost: {listed(sorted(lost, key=natural))} ({len(lost)} of {n}; " \
+        f"{lost[0]} first)"
     kept = report.rate_kept
     if kept is not None and kept < 0.9:
         line += (f"; the flight kept {100 * kept:.0f} % of its {report.rate_hz:g} Hz setpoint "
