@@ -96,9 +96,9 @@ class LinkClock:
         message): the least delay each way, each taken over its own samples, the clock
         difference cancelling. Else half the least round trip of a command and its
         acknowledgement; 0 until either is measured."""
-        up, down = self._up._q, self._down._q  # (the two values, read directly: every
-        if up and down:                        # position and setpoint asks)
-            return max(0.0, 0.5 * (up[0][1] + down[0][1]))
+        up, down = self.uplink, self.offset
+        if up is not None and down is not None:
+            return max(0.0, 0.5 * (up + down))
         return 0.0 if self.rtt is None else 0.5 * self.rtt * self.speedup
 
     def reset(self) -> None:
@@ -183,8 +183,8 @@ class LinkClock:
         if last is not None and boot < last - REBOOT_BACK:
             self.fault = (f"rebooted (time_boot_ms went back from {last:.1f} s to "
                           f"{boot:.1f} s)")
-        elif (down := self._down._q) and t - boot < down[0][1] - CLOCK_JUMP:
-            self.fault = (f"clock jumped {down[0][1] - (t - boot):.1f} s ahead "
+        elif (offset := self.offset) is not None and t - boot < offset - CLOCK_JUMP:
+            self.fault = (f"clock jumped {offset - (t - boot):.1f} s ahead "
                           "(time_boot_ms no longer matches the link)")
         if self.fault is None and not self._rate_checked:
             self._check_rate(boot, t)

@@ -183,7 +183,7 @@ class VehicleSession:
         steer = steering.steer(sp, measured, self.guidance, self.geo)
         if self.encoder.profile.speed_param is not None:
             flown = None if self.airspeed is None or self.amsl is None else \
-                self.airspeed / guidance.eas2tas_scalar(self.amsl)
+                self.airspeed / guidance.eas2tas(self.amsl)
             steer = dataclasses.replace(steer, airspeed=self.speed_trim.trim(
                 steer.airspeed, flown, sp.t))
         return steer
@@ -229,7 +229,7 @@ class VehicleSession:
             self.mode = mode
         elif name == "GLOBAL_POSITION_INT":
             self._position(msg.time_boot_ms, msg.lat, msg.lon, msg.alt, msg.relative_alt,
-                           msg.vx, msg.vy, msg.hdg, t)
+                           msg.vx, msg.vy, msg.hdg, t, wall)
         elif name == "VFR_HUD":
             self._airspeed(msg.airspeed)
         elif name == "WIND":  # ArduPilot's estimate: speed, and where it blows from (deg)
@@ -287,7 +287,7 @@ class VehicleSession:
         return believed
 
     def _position(self, boot_ms: int, lat: int, lon: int, alt: int, relative_alt: int,
-                  vn: int, ve: int, hdg: int, t: float, wall: float | None = None) -> None:
+                  vn: int, ve: int, hdg: int, t: float, wall: float) -> None:
         """GLOBAL_POSITION_INT's fields (received at mission time ``t``, ``wall``): the
         state."""
         when = self.clock.dated(boot_ms * 1e-3, t, wall)
@@ -304,7 +304,7 @@ class VehicleSession:
     def _airspeed(self, airspeed: float) -> None:
         """VFR_HUD's airspeed. The autopilot's is equivalent airspeed: true airspeed here,
         as the planner's limits and the wind are (an ISA atmosphere at the vehicle's AMSL)."""
-        self.airspeed = airspeed * guidance.eas2tas_scalar(self.amsl or 0.0)
+        self.airspeed = airspeed * guidance.eas2tas(self.amsl or 0.0)
         if self.wind_source != "autopilot":
             self._estimate_wind()
 

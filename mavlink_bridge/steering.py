@@ -78,7 +78,7 @@ def steer(sp: Setpoint, m: Measured, g: GuidanceSettings, geo: Geodetic) -> Stee
     compass = math.degrees(yaw_from_heading(target)) % 360.0
     _, _, alt_amsl = geo.to_geodetic(sp.x, sp.y, sp.alt)
     # asked for as the autopilot flies it: equivalent airspeed at its altitude
-    eas = air / guidance.eas2tas_scalar(m.amsl if m.amsl is not None else alt_amsl)
+    eas = air / guidance.eas2tas(m.amsl if m.amsl is not None else alt_amsl)
     return Steer(compass, eas, alt_amsl, GRAVITY * math.tan(g.bank_max))
 
 

@@ -99,15 +99,12 @@ def eas2tas(amsl):
     """True over equivalent airspeed at ``amsl`` m in the ISA troposphere,
     ``sqrt(rho_0 / rho)``: autopilots command and report equivalent airspeed (ArduPlane's
     VFR_HUD and DO_CHANGE_SPEED, PX4's too), the planner plans true airspeed. Scalars or
-    numpy arrays."""
+    numpy arrays; a float for a float, in floats (bit for bit: every airspeed a large
+    team reads or asks for)."""
+    if isinstance(amsl, float):
+        return 1.0 / math.sqrt(max(1.0 - 2.25577e-5 * min(amsl, 11000.0), 0.1) ** 4.2559)
     ratio = np.maximum(1.0 - 2.25577e-5 * np.minimum(amsl, 11000.0), 0.1) ** 4.2559
     return 1.0 / np.sqrt(ratio)
-
-
-def eas2tas_scalar(amsl: float) -> float:
-    """:func:`eas2tas` of one altitude, in floats (bit for bit; a large team's every
-    airspeed reading)."""
-    return 1.0 / math.sqrt(max(1.0 - 2.25577e-5 * min(amsl, 11000.0), 0.1) ** 4.2559)
 
 
 def bank_for(turn_rate: float, airspeed: float) -> float:

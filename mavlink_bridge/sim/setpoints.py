@@ -15,7 +15,7 @@ from mavlink_bridge.profiles import IGNORE_ACC, IGNORE_POS, IGNORE_VEL, IGNORE_Y
 from mavlink_bridge.sim import vehicle as V
 from mavlink_bridge.sim.core import Core
 from mavlink_bridge.sim.modes import go, set_airspeed
-from planner.guidance import eas2tas_scalar
+from planner.guidance import eas2tas
 from planner.model import GRAVITY
 
 GCS_RESTART = 2.0  # s: a sender's clock offset this far above its least is a new clock
@@ -137,7 +137,7 @@ def _velocity_only(ap: Core, m: Message, t: float, s: V.FleetState,
         cmd.mode[i], cmd.course[i] = V.COURSE, math.atan2(vn, ve)
         # a speed over the ground, not an airspeed: as the equivalent airspeed that
         # flies it here (cmd.speed is EAS)
-        cmd.speed[i] = math.hypot(ve, vn) / eas2tas_scalar(ap.geo.alt0 + float(s.alt[i]))
+        cmd.speed[i] = math.hypot(ve, vn) / eas2tas(ap.geo.alt0 + s.alt[i])
         cmd.accel[i] = GRAVITY
         cmd.alt_ref[i] = s.alt[i]
         ap.last_setpoint = t

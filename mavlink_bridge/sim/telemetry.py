@@ -16,7 +16,7 @@ from mavlink_bridge.sim import vehicle as V
 from mavlink_bridge.sim.core import BATTERY_LOW, BATTERY_MAH, CELLS, Core
 from mavlink_bridge.sim.flavours import ON_ASKING
 from mavlink_bridge.wire import message
-from planner.guidance import eas2tas_scalar
+from planner.guidance import eas2tas
 from planner.model import GRAVITY
 
 ISA_T0, ISA_P0, ISA_LAPSE, GAS_R = 288.15, 101325.0, 0.0065, 287.053  # K, Pa, K/m, J/(kg K)
@@ -141,7 +141,7 @@ def telemetry(ap: Core, msg_id: int, t: float, boot_ms: int, s: V.FleetState | V
     if msg_id == mavlink.MAVLINK_MSG_ID_VFR_HUD:
         amsl = ap.geo.to_geodetic(x, y, alt)[2]  # the same AMSL as the GPS
         return mavlink.MAVLink_vfr_hud_message(
-            v / eas2tas_scalar(amsl),  # equivalent airspeed, as ArduPlane's
+            v / eas2tas(amsl),  # equivalent airspeed, as ArduPlane's
             math.hypot(ve, vn), round(math.degrees(yaw)) % 360,
             60 if ap.armed and (s.airborne[i] or v > 0) else 0, amsl, climb)
     if msg_id == mavlink.MAVLINK_MSG_ID_SYS_STATUS:

@@ -151,6 +151,7 @@ def _flight(args: argparse.Namespace, m, out: Path, urls: dict[str, str],
         return EXIT_ERROR
     return EXIT_OK if report.ok else EXIT_NOT_REACHED
 
+
 def _lost_line(report, lost: list[str]) -> str:
     """The error of a flight that lost vehicles (``lost``, the first first); with the
     setpoint rate not kept, the likely cause: more vehicles than the machine keeps up

@@ -32,9 +32,7 @@ class Metrics:
         # positions not yet held to their references: (lane, t, x, y)
         self._pending: list[tuple[int, float, float, float]] = []
         self._ids = [u.id for u in mission.uavs]  # by UAV index
-        # each UAV's largest tracking error so far, and what its report says of it
-        self._worst = np.zeros(len(mission.uavs))
-        self._reported = np.zeros(len(mission.uavs))
+        self._worst = np.zeros(len(mission.uavs))  # each UAV's largest tracking error
         self._radar_of = [mission.radar(u.radar) for u in mission.uavs]  # by UAV index
         self._radar_xyz = np.array([[r.x, r.y, r.alt] for r in self._radar_of]).reshape(-1, 3)
         self._rid = [u.radar for u in mission.uavs]
@@ -77,11 +75,10 @@ class Metrics:
         rows = np.array(pending)  # in arrays: a team of hundreds, thousands a second
         lanes = rows[:, 0].astype(np.intp)
         refs = plan.uavs(rows[:, 1], lanes)
-        worst = self._worst
+        before, worst = self._worst.copy(), self._worst
         np.maximum.at(worst, lanes, np.hypot(rows[:, 2] - refs[:, 0], rows[:, 3] - refs[:, 1]))
-        for j in np.nonzero(worst > self._reported)[0].tolist():  # the reports that grew
-            e = self._reported[j] = float(worst[j])
-            self.reports[self._ids[j]].max_tracking_error = e
+        for j in np.nonzero(worst > before)[0].tolist():  # only the reports that grew
+            self.reports[self._ids[j]].max_tracking_error = float(worst[j])
 
     def measure(self, t: float, sessions: list[VehicleSession]
                 ) -> tuple[dict[str, float], float | None, dict | None]:
