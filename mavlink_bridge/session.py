@@ -59,6 +59,9 @@ _VFR_HUD = mavlink.MAVLINK_MSG_ID_VFR_HUD
 # the high-rate streams a flight takes as frames (:meth:`VehicleSession.take`)
 LANE = frozenset((_ATTITUDE, _GLOBAL_POSITION_INT, _VFR_HUD))
 _MISSION_PROTOCOL = frozenset(("MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"))
+TEXT_CHUNK = 50  # characters of a STATUSTEXT: a full chunk has more to come
+TEXT_CHUNKS_MAX = 20  # chunks of one text at the most (a thousand characters) ...
+TEXT_PENDING_MAX = 8  # ... and incomplete texts kept at once
 
 
 class VehicleSession:
@@ -91,6 +94,7 @@ class VehicleSession:
         self.amsl: float | None = None  # m above mean sea level (GLOBAL_POSITION_INT)
         self.prearm_ok: bool | None = None  # SYS_STATUS pre-arm bit; None: not reported
         self.last_text: str | None = None  # the latest STATUSTEXT of severity <= WARNING
+        self._text_chunks: dict[int, list[str]] = {}  # STATUSTEXT id -> its chunks so far
         self.params: dict[str, float] = {}  # PARAM_VALUE answers
         self.mission_inbox: list[Message] = []  # the mission protocol's requests and acks
         self.taken_over: str | None = None  # out of the setpoint mode, not by the bridge
@@ -118,6 +122,25 @@ class VehicleSession:
     @property
     def url(self) -> str:
         return self.ch.url
+
+    def _statustext(self, msg: Message) -> str | None:
+        """A STATUSTEXT's text, its chunks joined: a text longer than one message's 50
+        characters comes in chunks under one nonzero ``id``, the last one shorter (MAVLink
+        2; PX4 splits its longer ones). None while a text is incomplete. PX4's trailing tab
+        (its mark of a text that is also an event) is dropped."""
+        text = msg.text.rstrip("\x00") if isinstance(msg.text, str) else str(msg.text)
+        key = getattr(msg, "id", 0)
+        if key:
+            pending = self._text_chunks
+            if key not in pending and len(pending) >= TEXT_PENDING_MAX:
+                del pending[next(iter(pending))]  # the oldest: its last chunk was lost
+            chunks = pending.setdefault(key, [])
+            chunks.append(text)
+            if len(text) >= TEXT_CHUNK and len(chunks) < TEXT_CHUNKS_MAX:
+                return None
+            del pending[key]
+            text = "".join(chunks)
+        return text.rstrip()
 
     def event(self, level: str, text: str) -> None:
         if self.on_event is not None:
@@ -245,7 +268,9 @@ class VehicleSession:
             if msg.onboard_control_sensors_present & bit:
                 self.prearm_ok = bool(msg.onboard_control_sensors_health & bit)
         elif name == "STATUSTEXT":
-            text = msg.text.rstrip("\x00") if isinstance(msg.text, str) else str(msg.text)
+            text = self._statustext(msg)
+            if text is None:  # a chunk of a longer text: the rest to come
+                return
             if msg.severity <= mavlink.MAV_SEVERITY_WARNING:
                 self.last_text = text
             self.event("warn" if msg.severity <= mavlink.MAV_SEVERITY_WARNING else "info",

@@ -490,3 +490,49 @@ def test_the_streaming_loop_gives_its_free_time_away_and_keeps_its_rate():
         bridge.close()
         for v in vehicles:
             v.close()
+
+
+def test_a_long_statustext_is_said_once_its_chunks_are_joined():
+    """A text longer than a STATUSTEXT's 50 characters comes in chunks under one nonzero
+    id, the last one shorter (MAVLink 2; PX4 splits its own so): the session says it once,
+    whole, without PX4's trailing tab; a one-chunk text (id 0) as it comes; a text whose
+    last chunk was lost is dropped once enough others are pending."""
+    from mavlink_bridge.link import UdpTransport
+    from mavlink_bridge.session import TEXT_PENDING_MAX, VehicleSession
+    from mavlink_bridge.setpoints import Encoder
+    from planner.geodesy import Geodetic
+
+    geo = Geodetic(47.397742, 8.545594, 488.0)
+    listen = UdpTransport("udpin:127.0.0.1:0")
+    ch = Channel(listen, 255, 190, peer_sysid=5)
+    ch.source = ("127.0.0.1", 9)
+    listen.lock(ch.source)
+    s = VehicleSession("U1", 0, ch, 5, geo, Encoder("px4", geo, 5))
+    said: list[tuple[str, str]] = []
+    s.on_event = lambda _, level, text: said.append((level, text))
+    mav = mavlink.MAVLink(None, 5, 1)
+
+    def text(words: str, key: int, seq: int, severity=mavlink.MAV_SEVERITY_CRITICAL):
+        m = mavlink.MAVLink_statustext_message(severity, words.encode(), key, seq)
+        m.pack(mav)
+        s.handle(m, 0.0, 0.0)
+
+    whole = "Arming denied: Resolve system health failures first\t"
+    text(whole[:50], 7, 0)
+    assert said == []  # the rest to come
+    text("Takeoff to 70m", 0, 0, mavlink.MAV_SEVERITY_INFO)  # another text between
+    text(whole[50:], 7, 1)
+    assert said == [("info", "autopilot says: Takeoff to 70m"),
+                    ("warn", "autopilot says: Arming denied: Resolve system health failures "
+                             "first")]
+    assert s.last_text == "Arming denied: Resolve system health failures first"
+    text("y" * 50, 99, 0)
+    for key in range(100, 100 + TEXT_PENDING_MAX - 1):  # first chunks whose ends are lost
+        text("x" * 50, key, 0)
+        assert len(s._text_chunks) <= TEXT_PENDING_MAX
+    text("end", 99, 1)
+    assert said[-1] == ("warn", "autopilot says: " + "y" * 50 + "end")
+    for key in range(200, 200 + 2 * TEXT_PENDING_MAX):
+        text("x" * 50, key, 0)
+    assert len(s._text_chunks) == TEXT_PENDING_MAX  # the oldest dropped
+    ch.close()

@@ -167,6 +167,43 @@ def test_a_tailwind_aborts_before_the_gates(tmp_path):
     assert "[abort]" in page
 
 
+@pytest.mark.parametrize("how", ["abort", "hold"])
+def test_a_vehicle_that_cannot_make_its_gate_is_a_no_go_before_the_run(tmp_path, how):
+    """The simulator diverts U2 in the join-up (it flies elsewhere whatever it is sent, as
+    a PX4 once circled on its own): once U2 is further from its join-up reference than
+    its speed band can make up by the gates, the flight says so in one line, before a run
+    it could not be tracked on. ``abort``: recovery, exit 2. ``hold``: the team holds,
+    is cleared and joins up again from where it is, once; U2, still diverted, misses
+    again, and that aborts."""
+    from tests.flightkit import lockstep_flight
+
+    path = tmp_path / "m.toml"
+    path.write_text(scenario_text("sih").replace('no_go = "hold"', f'no_go = "{how}"'))
+    out = tmp_path / "f.mcap"
+    res, _ = lockstep_flight("--out", str(out), mission=str(path), timeout=300.0,
+                             sim_args=("--divert", "U2@50:0,0"))
+    assert res.returncode == 2, res.stdout + res.stderr
+    (err,) = res.stderr.strip().splitlines()
+    assert err.startswith("phantom: error: no-go: U2 cannot make its gate, "), err
+    assert "before the gates" in err and "(to the 25 m tracking tolerance)" in err, err
+    tail = '; again after a hold (launch.no_go = "hold")' if how == "hold" else \
+        ' (launch.no_go = "abort")'
+    assert err.endswith(tail), err
+    said = _said(out)
+    assert "recovery: U1, U2, U3, U4 in LOITER" in said
+    assert not any(m for _, _, m in LogReader(out).messages(["/vehicle/U2/state"]))
+    ds = [(d["decision"], d["action"], d.get("check")) for d in _decisions(out)]
+    missed = ("no-go", "abort", "join-up")
+    if how == "abort":
+        assert ds == [("go", "fly", None), missed], ds
+    else:
+        assert ds == [("go", "fly", None), ("no-go", "hold", "join-up"), ("go", "fly", None),
+                      missed], ds
+        assert any(x.startswith("hold: every vehicle loiters") for x in said)
+        assert sum(x.startswith("join-up: the team crosses") for x in said) == 2, said
+    assert all(d["t"] < 0.0 for d in _decisions(out))
+
+
 def test_a_tailwind_holds_then_aborts_at_the_hold_timeout(tmp_path):
     res, out = _fly(tmp_path, TAILWIND, 'no_go = "hold"\nhold_timeout = 30.0')
     assert res.returncode == 2, res.stdout + res.stderr

@@ -34,8 +34,9 @@ def _demo(mission: str, out: Path, speedup: str, n: int) -> subprocess.Completed
     2-core machine to the flight; at 4x two planes tracked worse)."""
     return subprocess.run(
         [sys.executable, "-m", "mission.cli", "demo", mission, "--px4", str(BUNDLE),
-         "--speedup", speedup, "--port-base", str(port_base(n)), "--quiet", "--out",
-         str(out)], capture_output=True, text=True, cwd=ROOT, timeout=900)
+         "--speedup", speedup, "--port-base", str(port_base(n)), "--out", str(out)],
+        capture_output=True, text=True, cwd=ROOT, timeout=900)  # (the status lines too:
+    # a failure shows each vehicle's mode and distance from its path through the join-up)
 
 
 def _figures(stdout: str, ids: tuple[str, ...]) -> dict[str, float]:
@@ -61,7 +62,7 @@ GATE_M, SPREAD_S, TRACK_M, COHERENCE_M = 15.0, 1.0, 15.0, 35.0
 
 
 def _check(res: subprocess.CompletedProcess, out: Path, ids: tuple[str, ...]) -> None:
-    assert res.returncode in (0, 1), res.stdout[-3000:] + res.stderr
+    assert res.returncode in (0, 1), res.stdout[-8000:] + res.stderr
     if res.returncode == 1:  # only a limit broken, every vehicle tracked
         assert "limits broken: turn rate" in res.stdout and "NOT TRACKED" not in res.stdout \
             and "reached the last waypoint" in res.stdout, res.stdout

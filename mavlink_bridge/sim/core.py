@@ -119,7 +119,8 @@ class Core:
         self.unix = time.time  # the Unix clock its SYSTEM_TIME reports (lockstep: the steps')
         self.boot_t = 0.0  # simulated time of the last (re)boot
         self.silent_until = 0.0  # a rebooting vehicle sends and hears nothing until then
-        self.divert: tuple[float, float, float] | None = None  # fault: (from t, x, y)
+        # fault: (from t, x, y, until t)
+        self.divert: tuple[float, float, float, float] | None = None
         # the fence (:mod:`.fence`): kinds breached now, when next checked, the uploaded
         # items' shape (items, envelope), whether the floor was reached
         self.fence_breached = 0

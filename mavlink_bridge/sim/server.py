@@ -85,9 +85,10 @@ class SimConfig:
     refuse_arm: str | None = None  # fault injection: every arm refused with this reason
     # fault injection: (vehicle id, simulated time) of reboots; each is silent REBOOT_S
     reboots: tuple[tuple[str, float], ...] = ()
-    # fault injection: (vehicle id, simulated time, x, y): from then on the vehicle flies
-    # to that ENU point (and circles it) whatever its setpoints say, at their altitude
-    diverts: tuple[tuple[str, float, float, float], ...] = ()
+    # fault injection: (vehicle id, simulated time, x, y, until): from then on (until then)
+    # the vehicle flies to that ENU point (and circles it) whatever its setpoints say, at
+    # their altitude
+    diverts: tuple[tuple[str, float, float, float, float], ...] = ()
     # weather: (simulated time, east, north) from which the wind below any layer is that
     wind_shifts: tuple[tuple[float, float, float], ...] = ()
     lockstep: bool = False  # step only as far as the bridge grants (mavlink_bridge.lockstep)
@@ -137,10 +138,10 @@ class Simulator:
             else None
         self._reboots = sorted((t, vid) for vid, t in c.reboots)
         self._shifts = sorted(c.wind_shifts)
-        for vid, t, x, y in c.diverts:
+        for vid, t, x, y, until in c.diverts:
             for ap in self.autopilots:
                 if ap.id == vid:
-                    ap.divert = (t, x, y)
+                    ap.divert = (t, x, y, until)
         self.t_state = 0.0
         self.dv = np.zeros(len(vs))  # each vehicle's airspeed rate over the last step
         self._due: list[tuple[float, int, int, int]] = []

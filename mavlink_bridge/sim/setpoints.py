@@ -59,7 +59,7 @@ def setpoint(ap: Core, m: Message, local: bool, t: float, s: V.FleetState,
             return
         x, y, alt = ap.geo.to_enu(m.lat_int * 1e-7, m.lon_int * 1e-7, amsl)
     ap.stats.setpoints += 1
-    if ap.divert is not None and t >= ap.divert[0]:  # the injected fault: flown elsewhere
+    if ap.divert is not None and ap.divert[0] <= t < ap.divert[3]:  # flown elsewhere
         ap.last_setpoint = t
         go(ap, V.GOTO, t, cmd, px=ap.divert[1], py=ap.divert[2], alt=alt)
         return

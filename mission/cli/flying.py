@@ -206,16 +206,26 @@ def _time_and_pair(text: str) -> tuple[float, float, float]:
     except ValueError:
         return math.nan, math.nan, math.nan
 
-def _diverts(items: list[str], m: Mission) -> tuple[tuple[str, float, float, float], ...]:
+def _diverts(items: list[str], m: Mission
+             ) -> tuple[tuple[str, float, float, float, float], ...]:
+    """``ID@T:X,Y`` (from T on) or ``ID@T-T2:X,Y`` (from T until T2)."""
     out = []
     ids = {u.id for u in m.uavs}
     for item in items:
         vid, _, rest = item.partition("@")
-        t, x, y = _time_and_pair(rest)
-        if vid not in ids or not t >= 0 or not (math.isfinite(x) and math.isfinite(y)):
-            raise CliError(f"--divert {item!r}: expected ID@T:X,Y, a UAV of {m.source}, a "
-                           "time >= 0 s and an ENU point in metres")
-        out.append((vid, t, x, y))
+        when, colon, point = rest.partition(":")
+        start, dash, end = when.partition("-")
+        t, x, y = _time_and_pair(start + colon + point)
+        try:
+            until = float(end) if dash else math.inf
+        except ValueError:
+            until = math.nan
+        if vid not in ids or not t >= 0 or not until > t \
+                or not (math.isfinite(x) and math.isfinite(y)):
+            raise CliError(f"--divert {item!r}: expected ID@T:X,Y or ID@T-T2:X,Y, a UAV of "
+                           f"{m.source}, times >= 0 s (T2 after T) and an ENU point in "
+                           "metres")
+        out.append((vid, t, x, y, until))
     return tuple(out)
 
 def _wind_shifts(items: list[str]) -> tuple[tuple[float, float, float], ...]:
@@ -317,9 +327,10 @@ def add_parsers(sub) -> None:
     sim.add_argument("--reboot", metavar="ID@T", action="append", default=[],
                      help="fault injection: vehicle ID reboots at simulated time T s (silent "
                           "2 s, then up disarmed with its clock restarted); repeatable")
-    sim.add_argument("--divert", metavar="ID@T:X,Y", action="append", default=[],
-                     help="fault injection: from simulated time T s, vehicle ID flies to the "
-                          "ENU point X,Y m (and circles it) whatever it is sent; repeatable")
+    sim.add_argument("--divert", metavar="ID@T[-T2]:X,Y", action="append", default=[],
+                     help="fault injection: from simulated time T s (until T2), vehicle ID "
+                          "flies to the ENU point X,Y m (and circles it) whatever it is "
+                          "sent; repeatable")
     sim.add_argument("--wind-shift", metavar="T:E,N", action="append", default=[],
                      help="weather: from simulated time T s the wind is E,N m/s (below any "
                           "layer); repeatable")

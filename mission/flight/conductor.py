@@ -58,6 +58,7 @@ HOLD_RECHECK = 10.0  # mission s between two go/no-go checks while the team hold
 SCAN_EVERY = 0.02  # wall s between two scans of the team for a fault or a loss
 AIR_WIND_WAIT = 3.0  # mission s an air start waits for its vehicles' wind estimates
 PRE_JOIN_T = -1e6  # the clock's reading before a join-up (handshake, launch, hold)
+JOIN_CHECK_EVERY = 1.0  # mission s between two checks of the team against its join-up
 
 
 @dataclass(frozen=True)
@@ -109,6 +110,9 @@ class Flight:
         self.no_go: gonogo.Decision | None = None  # a no-go still to be acted on
         self.decisions: list[str] = []  # every decision's line, for the summary
         self._off_mode: dict[str, float] = {}  # vehicle -> since when out of the mode
+        self._join_off: dict[str, float] = {}  # vehicle -> m off its join-up reference
+        self._join_next = -math.inf  # mission t of the next join-up check
+        self._join_missed = 0  # join-ups a vehicle could not make its gate from
         self.feed = LogFeed(recorder, self.flight_writer, self.clock, self.geo, opts.lockstep,
                             decode_streams=len(mission.uavs) <= DECODE_ALL_UP_TO)
         self.bridge_streaming = False  # positions count once the mission clock runs
@@ -236,6 +240,62 @@ class Flight:
                                 "(its autopilot or another pilot took over)")
                 s.event("error", s.taken_over)
 
+    def _watch_join(self, t: float) -> None:
+        """Every ``JOIN_CHECK_EVERY`` s of the join-up, each vehicle's distance from its
+        join-up reference (the status line's figure until the run). A vehicle that cannot
+        come within the tracking tolerance of its reference by the gates, whatever it
+        flies, is a no-go, named before a run starts that it could not be tracked on:
+        behind by more than the top of its speed band makes up in the time left, ahead by
+        more than its bottom loses, or off to the side by more than it covers at its top
+        speed. ``launch.no_go = "hold"`` holds and joins up again from where the vehicles
+        are (once: a second miss aborts); otherwise the flight aborts to recovery."""
+        bridge, ground = self.bridge, self.ground
+        if self.phase != "join-up" or bridge is None or ground is None or not ground.paths \
+                or self.no_go is not None or t >= 0.0 or t < self._join_next:
+            return
+        self._join_next = t + JOIN_CHECK_EVERY
+        tol, left = self.opts.track_tolerance, -t
+        miss: tuple[str, str] | None = None
+        for s in bridge.sessions:
+            st = s.state
+            if s.lost or st is None:
+                continue
+            sp = self.reference(s.index, t)
+            dt = min(max(t - st.t, 0.0), 1.0)  # the state dead-reckoned to t
+            ex, ey = sp.x - st.x - st.vx * dt, sp.y - st.y - st.vy * dt
+            self._join_off[s.id] = math.hypot(ex, ey)
+            v = max(sp.speed, 1e-6)
+            behind = (ex * sp.vx + ey * sp.vy) / v  # negative: ahead
+            aside = abs(ex * sp.vy - ey * sp.vx) / v
+            lim = self.m.uavs[s.index].limits
+            if miss is None:
+                if behind > tol + max(lim.speed_max - v, 0.0) * left:
+                    miss = (s.id, f"{behind:.0f} m behind its join-up reference {left:.0f} s "
+                            f"before the gates: more than its top speed, {lim.speed_max:g} "
+                            "m/s, makes up")
+                elif -behind > tol + max(v - lim.speed_min, 0.0) * left:
+                    miss = (s.id, f"{-behind:.0f} m ahead of its join-up reference "
+                            f"{left:.0f} s before the gates: more than its least speed, "
+                            f"{lim.speed_min:g} m/s, loses")
+                elif aside > tol + lim.speed_max * left:
+                    miss = (s.id, f"{aside:.0f} m off its join-up path {left:.0f} s before "
+                            "the gates: more than it flies by then")
+        if miss is None:
+            return
+        again = self._join_missed > 0
+        self._join_missed += 1
+        action = "hold" if self.m.launch.no_go == "hold" and not again else "abort"
+        line = (f"no-go: {miss[0]} cannot make its gate, {miss[1]} (to the {tol:g} m "
+                "tracking tolerance)" + ("; again after a hold" if again else ""))
+        d = gonogo.Decision(False, self.wind.planned(), self.live.problem.settings.vote, t,
+                            None, None, line, bool(self.wind.estimates))
+        self.say(line)
+        self.decisions.append(line)
+        if self.flight_writer is not None:
+            self.flight_writer.go(t, {**d.record(), "action": action, "check": "join-up"})
+        self.go = None  # a hold checks again before it goes
+        self.no_go = d
+
     # -- go/no-go ------------------------------------------------------------------------
     def _go_tick(self, t: float) -> None:
         """The go/no-go before the gates (:mod:`mission.flight.gonogo`): started once the
@@ -305,8 +365,8 @@ class Flight:
 
     def _no_go_reason(self, d: gonogo.Decision) -> str:
         how = self.m.launch.no_go
-        return d.line + (f' (launch.no_go = "{how}")' if how != "graded" else
-                         " (the graded vote too)")
+        return d.line + (f' (launch.no_go = "{how}")' if how != "graded" or self._join_missed
+                         else " (the graded vote too)")
 
     def _hold(self, bridge: Bridge) -> None:
         """A no-go with ``launch.no_go = "hold"``: every vehicle loiters where it is (its
@@ -358,6 +418,8 @@ class Flight:
     def _clock_went_back(self) -> None:
         """What is due by the mission clock is due now (after the clock was set back)."""
         self.wind.reset()
+        self._join_next = -math.inf
+        self._join_off.clear()
         self.safety.reset_schedule()
         self._settle_next = -math.inf
         self.settle = gonogo.WindSettle()
@@ -396,6 +458,8 @@ class Flight:
         for s in self.bridge.sessions:
             link = "LOST" if s.lost else "ok"
             err = self.metrics.tracking_error(s)
+            if err is None and self.phase == "join-up":
+                err = self._join_off.get(s.id)  # off its join-up path
             shown = "-" if err is None else f"{err:.1f}m"
             alt = "" if s.rel_alt is None else f" {s.rel_alt:.0f}m agl"
             parts.append(f"{s.id} {s.mode} {'armed' if s.armed else 'disarmed'}{alt} {link} "
@@ -560,6 +624,7 @@ class Flight:
             self._measure(t)
             self._watch(t)
             self._watch_modes(t)
+            self._watch_join(t)
             self._status(t)
             self.feed.scene(t, self.m, self.live, bridge.sessions)
             self._view(t)
@@ -610,7 +675,7 @@ class Flight:
                         or self.safety.breach is not None or self.no_go is not None, tick)
                     if self.no_go is None:
                         break
-                    if self.m.launch.no_go != "hold":
+                    if self.m.launch.no_go != "hold" or self._join_missed > 1:
                         raise BridgeError(self._no_go_reason(self.no_go))
                     self._hold(bridge)  # then joined up again, from where they are
                 if self.safety.breach is not None:
