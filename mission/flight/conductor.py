@@ -288,11 +288,11 @@ class Flight:
         line = (f"no-go: {miss[0]} cannot make its gate, {miss[1]} (to the {tol:g} m "
                 "tracking tolerance)" + ("; again after a hold" if again else ""))
         d = gonogo.Decision(False, self.wind.planned(), self.live.problem.settings.vote, t,
-                            None, None, line, bool(self.wind.estimates))
+                            None, None, line, bool(self.wind.estimates), joinup=True)
         self.say(line)
         self.decisions.append(line)
         if self.flight_writer is not None:
-            self.flight_writer.go(t, {**d.record(), "action": action, "check": "join-up"})
+            self.flight_writer.go(t, {**d.record(), "action": action})
         self.go = None  # a hold checks again before it goes
         self.no_go = d
 
@@ -365,7 +365,7 @@ class Flight:
 
     def _no_go_reason(self, d: gonogo.Decision) -> str:
         how = self.m.launch.no_go
-        return d.line + (f' (launch.no_go = "{how}")' if how != "graded" or self._join_missed
+        return d.line + (f' (launch.no_go = "{how}")' if how != "graded" or d.joinup
                          else " (the graded vote too)")
 
     def _hold(self, bridge: Bridge) -> None:

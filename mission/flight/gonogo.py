@@ -51,6 +51,7 @@ class Decision:
     failure: LimitFailure | None
     line: str
     estimated: bool = True  # planned in the vehicles' estimates (else the mission's wind)
+    joinup: bool = False  # a no-go of the join-up's check: a vehicle cannot make its gate
 
     def record(self) -> dict:
         """The decision as ``/flight/go`` holds it."""
@@ -65,6 +66,8 @@ class Decision:
             f = self.failure
             out["failure"] = {"vehicle": f.vehicle, "limit": f.limit, "t": f.t,
                               "value": f.value, "bound": f.bound}
+        if self.joinup:
+            out["check"] = "join-up"
         return out
 
 
