@@ -2,9 +2,10 @@
 user runs them, each in its own process.
 
     python bench/flight_bench.py [--mission paper|N] [--speedup S] [--warmup S]
-                                 [--port-base P] [--rate HZ]
+                                 [--port-base P] [--rate HZ] [--max-time S]
 
-``--mission N`` flies a generated mission of N vehicles (:mod:`mission.synthetic`). Prints
+``--mission N`` flies a generated mission of N vehicles (:mod:`mission.synthetic`), planned
+over ``--max-time`` mission seconds (300 unless given). Prints
 ``case=flight mission=<m> vehicles=<n> speedup=<s> rate_hz=<r> fly_cpu_pct=<f>
 sim_cpu_pct=<c> rate_kept_pct=<k> log_messages=<m> log_dropped=<d> wall_s=<w>``: each
 process's CPU time over wall time from ``--warmup`` wall seconds after the start (imports,
@@ -49,13 +50,15 @@ def main() -> int:
     ap.add_argument("--rate", type=float, default=10.0)
     ap.add_argument("--warmup", type=float, default=20.0, help="wall seconds not measured")
     ap.add_argument("--port-base", type=int, default=33540)
+    ap.add_argument("--max-time", type=float, default=300.0,
+                    help="a generated mission's planned span, mission s")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         mission = args.mission
         if mission.isdigit():
             from mission.synthetic import mission_text
             path = Path(tmp) / f"synthetic{mission}.toml"
-            path.write_text(mission_text(int(mission)))
+            path.write_text(mission_text(int(mission), max_time=args.max_time))
             mission = str(path)
         common = ("--speedup", f"{args.speedup:g}", "--port-base", str(args.port_base))
         # the simulator's output is not read: a pipe left full would stop a large team's

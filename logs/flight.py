@@ -8,7 +8,8 @@
 ``/log``                    link events as ``foxglove.Log``
 ``/link``                   t, vehicle, event, source, text: what happened to a link (impostors)
 ``/vehicle/<id>/fix``       ``foxglove.LocationFix`` from telemetry, twice a mission second
-``/mavlink/<id>/raw``       every datagram, both directions (a .tlog rebuilds from it)
+``/mavlink/<id>/raw``       every datagram, both directions (a .tlog rebuilds from it); a
+                           message holds half a wall second's of one direction
 ``/mavlink/<id>/<in|out>/<NAME>``  every MAVLink message, decoded
 
 States, setpoints, raw datagrams and decoded MAVLink are protobuf (:mod:`logs.codec`), the
@@ -18,6 +19,7 @@ rest JSON; logs before 0.2 hold JSON throughout (raw datagrams base64 there).
 from __future__ import annotations
 
 import math
+import struct
 
 from logs import foxglove
 from logs.codec import Codec, Field, encode_mavlink
@@ -40,8 +42,12 @@ SETPOINT = Codec("phantom.Setpoint", [
     "What the bridge sent the vehicle (ENU metres, SI units)")
 RAW = Codec("phantom.MavlinkRaw", [
     _T, Field("direction", "string", "in: from the vehicle, out: to it"),
-    Field("data", "bytes", "the datagram's bytes, as they crossed the link")],
-    "A datagram of a vehicle's MAVLink link")
+    Field("data", "bytes", "the datagrams' bytes, as they crossed the link, in order",
+          repeated=True),
+    Field("times", "double", "each datagram's mission time, s (with one datagram: t)",
+          repeated=True)],
+    "Datagrams of a vehicle's MAVLink link, one direction, in the order they crossed it "
+    "(an older log's: one a message, its data a single bytes field)")
 METRICS_SCHEMA = {"title": "phantom.Metrics", "type": "object", "properties": {
     "t": _NUM, "tracking_error": {"type": "object", "additionalProperties": _NUM},
     "coherence_spread": {"type": ["number", "null"]},
@@ -195,12 +201,18 @@ class FlightWriter:
     def fix(self, vid: str, t: float, lat: float, lon: float, alt: float) -> None:
         foxglove.location_fix(self.rec, f"/vehicle/{vid}/fix", ns(t), lat, lon, alt, vid)
 
-    def raw(self, vid: str, t: float, direction: str, data: bytes) -> None:
-        """A datagram as it crossed the link (``direction`` "in" or "out")."""
+    def raw(self, vid: str, direction: str, times: list[float], datagrams: list[bytes]
+            ) -> None:
+        """Datagrams as they crossed the link (``direction`` "in" or "out"), at mission
+        ``times``: one message, at the first one's time."""
         topic = self._raw_topic.get(vid) or self._raw_topic.setdefault(
             vid, f"/mavlink/{vid}/raw")
+        t, k = times[0], len(times)
+        body = b"".join(map(_bytes_field, datagrams))
+        if k > 1:  # field 4, packed: its tag, the length, the doubles
+            body += _varint_field(0x22, 8 * k) + struct.pack(f"<{k}d", *times)
         self.rec.write_proto(topic, RAW, round(t * 1e9),
-                             RAW.pack(t) + self._raw_dir[direction] + _bytes_field(data))
+                             RAW.pack(t) + self._raw_dir[direction] + body)
 
     def mavlink(self, vid: str, t: float, direction: str, msg: object) -> None:
         """One MAVLink message (pymavlink's), decoded: ``/mavlink/<id>/<in|out>/<NAME>``."""
@@ -212,15 +224,35 @@ class FlightWriter:
 _SHORT = [bytes((0x1A, n)) for n in range(0x80)]
 
 
-def _bytes_field(data: bytes) -> bytes:
-    """Field 3 of ``phantom.MavlinkRaw`` (bytes): its tag, its length as a varint, the
-    bytes."""
-    n = len(data)
-    if n < 0x80:  # a datagram of one short message: a one-byte length
-        return _SHORT[n] + data
-    head = bytearray(b"\x1a")
+def _varint_field(tag: int, n: int) -> bytes:
+    """A length-delimited field's head: its tag, and ``n`` as a varint."""
+    head = bytearray((tag,))
     while n > 0x7F:
         head.append((n & 0x7F) | 0x80)
         n >>= 7
     head.append(n)
-    return bytes(head) + data
+    return bytes(head)
+
+
+def _bytes_field(data: bytes) -> bytes:
+    """Field 3 of ``phantom.MavlinkRaw`` (bytes, one a datagram): its tag, its length as a
+    varint, the bytes."""
+    n = len(data)
+    if n < 0x80:  # a datagram of one short message: a one-byte length
+        return _SHORT[n] + data
+    return _varint_field(0x1A, n) + data
+
+
+def datagrams(log_time_ns: int, message: dict) -> list[tuple[int, bytes | str]]:
+    """``(log time ns, datagram)`` of each datagram a ``/mavlink/<id>/raw`` message holds:
+    several, or one (an older log's; its data bytes, or base64 text in a JSON log before
+    0.2)."""
+    data = message["data"]
+    if isinstance(data, bytes | str):
+        return [(log_time_ns, data)]
+    times = message.get("times") or ()
+    if len(times) != len(data):
+        if len(data) != 1:
+            raise ValueError(f"{len(data)} datagrams, {len(times)} times")
+        return [(log_time_ns, data[0])]
+    return [(round(t * 1e9), d) for t, d in zip(times, data, strict=True)]

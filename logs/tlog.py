@@ -8,6 +8,7 @@ import struct
 from pathlib import Path
 
 from logs.errors import LogError
+from logs.flight import datagrams
 from logs.reader import LogReader
 
 _STAMP = struct.Struct(">Q")
@@ -16,20 +17,20 @@ _STAMP = struct.Struct(">Q")
 def raw_frames(log: LogReader, direction: str | None = None) -> list[tuple[int, bytes]]:
     """Every recorded datagram ``(log time ns, bytes)`` in time order, of one direction
     (``"in"``: from the vehicles) or both."""
-    frames = []
+    frames: list[tuple[int, bytes]] = []
     for topic, t_ns, blob, kind in log.raw():
         if topic.startswith("/mavlink/") and topic.endswith("/raw"):
             try:
                 data = kind.decode(blob)
-                keep = direction is None or data["direction"] == direction
-                frame = data["data"]
-                if keep and isinstance(frame, str):  # a JSON log (before 0.2): base64
-                    frame = base64.b64decode(frame, validate=True)
+                if direction is not None and data["direction"] != direction:
+                    continue
+                for t, frame in datagrams(t_ns, data):
+                    if isinstance(frame, str):  # a JSON log (before 0.2): base64
+                        frame = base64.b64decode(frame, validate=True)
+                    frames.append((t, frame))
             except (ValueError, KeyError, TypeError):  # bad UTF-8, JSON, protobuf, base64
                 raise LogError(log.path, f"a damaged message on {topic} at "
                                f"{t_ns * 1e-9:.3f} s (corrupt MCAP)") from None
-            if keep:
-                frames.append((t_ns, frame))
     if not frames:
         raise LogError(log.path, "holds no raw MAVLink (/mavlink/<id>/raw): not a flight log")
     frames.sort(key=lambda f: f[0])

@@ -52,6 +52,7 @@ TELEMETRY_HZ = {  # requested from every vehicle (mission time)
 
 STREAM_SLOTS = 16  # phases a period's setpoints are spread over, at most
 READ_AT_LEAST = 32  # links a poll reads before it stops for a setpoint due (1 ms of reading)
+UNREAD_MAX = 0.25  # wall s a link is left unread at most: then every waiting one is read
 IDLE_EVERY = 0.1  # wall s between two idle callbacks (the log's drain) outside streaming
 SLACK_MARGIN = 0.001  # wall s kept free before a wake when the slack is given away,
 SLACK_MIN = 0.0005  # the least worth giving, and the most at once (while streaming:
@@ -139,6 +140,7 @@ class Bridge(AcknowledgedCommands):
         # (epoll gives the ready links in the same order every time, so without this an
         # overloaded bridge would read the first ones only, and lose the others)
         self._unread: list[VehicleSession] = []
+        self._unread_since = 0.0  # wall s: when the oldest of them was first left
 
     # -- receiving ---------------------------------------------------------------------
     def poll(self, timeout: float, until: float | None = None) -> None:
@@ -152,6 +154,11 @@ class Bridge(AcknowledgedCommands):
             unread = self._unread
             ready = [key.data for key, _ in
                      self.sel.select(0.0 if unread else max(0.0, timeout))]
+            # links left unread UNREAD_MAX ago are all read now, whatever is due: at
+            # READ_AT_LEAST a pass, an overloaded bridge's passes came too seldom to go
+            # round 1,024 links, and one link waited 3 s (lost, with its telemetry there)
+            wall = self.clock.wall()
+            overdue = bool(unread) and wall - self._unread_since > UNREAD_MAX
             if unread:
                 first = set(unread)
                 ready = unread + [s for s in ready if s not in first]
@@ -161,7 +168,10 @@ class Bridge(AcknowledgedCommands):
                 # at least READ_AT_LEAST links a poll, late or not: a bridge behind its
                 # setpoints read one link a loop pass, and a large team's telemetry waited
                 # seconds in its sockets (a clock read as 0.5x, vehicles lost)
-                if until is not None and i + 1 >= READ_AT_LEAST and self.clock.now() >= until:
+                if until is not None and not overdue and i + 1 >= READ_AT_LEAST \
+                        and self.clock.now() >= until:
+                    if i + 1 >= len(unread):  # the ones left before are all read
+                        self._unread_since = wall
                     self._unread = ready[i + 1:]
                     break
         if self.on_idle is not None and not self.streaming:
@@ -204,7 +214,9 @@ class Bridge(AcknowledgedCommands):
                 if not s.lost and s.heard_wall is not None \
                         and wall - s.heard_wall > after_wall:
                     self._take(s, s.ch.poll())
-            wall = self.clock.wall()
+        # judged at the same wall time as the reads were chosen: a link read now is heard
+        # after it, and one not read was not silent for long enough then (judged at a
+        # later reading, a link whose time came during the reads was lost unread)
         return [s for s in self.sessions if s.check_lost(wall, after_wall, self.clock.speedup)]
 
     def restart_clock(self, t0: float = 0.0) -> None:

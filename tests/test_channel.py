@@ -440,6 +440,39 @@ def test_a_late_bridge_still_reads_many_links_a_poll():
             v.close()
 
 
+def test_an_overloaded_bridge_reads_every_link_it_left_within_unread_max():
+    """Links a late poll left unread are all read, whatever is due, once the oldest has
+    waited ``UNREAD_MAX``: an overloaded bridge's passes came too seldom to go round 1,024
+    links at ``READ_AT_LEAST`` a pass, and vehicles were lost with their telemetry in
+    their sockets. (The bridge's wall clock is set by hand: no timing.)"""
+    import time
+
+    from mavlink_bridge.bridge import READ_AT_LEAST, UNREAD_MAX
+
+    n = 3 * READ_AT_LEAST + 8
+    bridge, vehicles = _listening_bridge(n)
+    sessions, clock = bridge.sessions, bridge.clock
+    wall = [100.0]
+    clock.wall = lambda: wall[0]  # type: ignore[method-assign]
+    try:
+        for v in vehicles:
+            v.send(heartbeat())
+        time.sleep(0.2)  # every datagram in its socket
+        late = clock.now() - 1.0
+        bridge.poll(0.0, until=late)
+        assert sum(s.heartbeat_t is not None for s in sessions) == READ_AT_LEAST
+        wall[0] += UNREAD_MAX / 2  # not yet overdue: READ_AT_LEAST more
+        bridge.poll(0.0, until=late)
+        assert sum(s.heartbeat_t is not None for s in sessions) == 2 * READ_AT_LEAST
+        wall[0] += UNREAD_MAX  # the first ones left are overdue now: every one is read
+        bridge.poll(0.0, until=late)
+        assert all(s.heartbeat_t is not None for s in sessions)
+    finally:
+        bridge.close()
+        for v in vehicles:
+            v.close()
+
+
 def test_a_poll_reads_each_link_to_its_end():
     """A poll reads every datagram waiting on each link it reads: a backlog is not left
     behind (one datagram a link a poll, tried, left a loaded bridge's telemetry seconds

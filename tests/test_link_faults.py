@@ -215,8 +215,8 @@ def test_a_replayed_signed_capture_cannot_stop_a_signed_flight(tmp_path):
     assert res.returncode == 0, res.stdout + res.stderr
     import base64
 
-    capture = [base64.b64decode(m["data"]) for _, m in topics(first)["/mavlink/U1/raw"]
-               if m["direction"] == "in"]
+    capture = [base64.b64decode(d) for _, m in topics(first)["/mavlink/U1/raw"]
+               if m["direction"] == "in" for d in m["data"]]
     assert len(capture) > 200
     base = port_base()
     with Sim("--port-base", str(base), "--signing-key", key, mission=SHORT, lockstep=True,

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from logs.flight import datagrams
 from logs.reader import LogReader
 from tests.conftest import run_cli
 from tests.flightkit import ROOT, SHORT, Sim, lockstep_flight, port_base
@@ -407,9 +408,9 @@ def test_a_large_team_logs_its_streams_once(tmp_path):
     from pymavlink.dialects.v20 import ardupilotmega
 
     parser = ardupilotmega.MAVLink(None)
-    held = [{m.get_type() for m in parser.parse_buffer(bytes(r["data"])) or ()}
-            for _, t, r in log.messages(["/mavlink/U17/raw"])
-            if r["direction"] == "in" and r["t"] > 1.0]
+    held = [{m.get_type() for m in parser.parse_buffer(bytes(data)) or ()}
+            for _, t, r in log.messages(["/mavlink/U17/raw"]) if r["direction"] == "in"
+            for t_ns, data in datagrams(t, r) if t_ns > 1e9]
     positions = [names for names in held if "GLOBAL_POSITION_INT" in names]
     assert len(positions) > 100
     assert all("ATTITUDE" in names for names in positions)

@@ -25,7 +25,7 @@ from logs.flight import FlightWriter
 from logs.info import listed
 from logs.recorder import Recorder
 from logs.topics import PlanWriter
-from mavlink_bridge.bridge import GCS_COMPID, Bridge
+from mavlink_bridge.bridge import DUE_EPS, GCS_COMPID, Bridge
 from mavlink_bridge.channel import Channel, signing_key
 from mavlink_bridge.clock import Clock, SteppedClock
 from mavlink_bridge.errors import BridgeError
@@ -59,6 +59,8 @@ SCAN_EVERY = 0.02  # wall s between two scans of the team for a fault or a loss
 AIR_WIND_WAIT = 3.0  # mission s an air start waits for its vehicles' wind estimates
 PRE_JOIN_T = -1e6  # the clock's reading before a join-up (handshake, launch, hold)
 JOIN_CHECK_EVERY = 1.0  # mission s between two checks of the team against its join-up
+METRICS_TEAM_RATE = 2048.0  # vehicles' figures (tracking, each radar's echo) in /metrics a
+# mission second, at the most: up to 204 vehicles every tick (10 Hz), 1,024 at 2 Hz
 
 
 @dataclass(frozen=True)
@@ -121,6 +123,7 @@ class Flight:
         self.bridge: Bridge | None = None
         self.viewer: LiveRerun | None = None
         self._next_view = 0.0
+        self._next_metrics = -math.inf
         self.phase = "connect"
         self.ground: GroundStart | None = None
         self._tty = bool(getattr(out, "isatty", lambda: False)())
@@ -177,7 +180,13 @@ class Flight:
         if self.bridge is None or self.live.plan is None or not self.bridge_streaming \
                 or t < 0.0:
             return  # the figures of merit are the run's
-        tracking, spread, view = self.metrics.measure(t, self.bridge.sessions)
+        # every vehicle's and radar's figures (and a /metrics record) at most
+        # METRICS_TEAM_RATE figures a mission second: a team of 1,024 twice a second, the
+        # coherence spread (its maximum) still every tick
+        full = t >= self._next_metrics
+        if full:
+            self._next_metrics = t + len(self.bridge.sessions) / METRICS_TEAM_RATE - DUE_EPS
+        tracking, spread, view = self.metrics.measure(t, self.bridge.sessions, full)
         if self.flight_writer is not None and tracking:
             self.flight_writer.metrics(t, tracking, spread, view)
 

@@ -22,6 +22,8 @@ FLUSH_S = 0.3  # wall seconds between chunk flushes of the flight log
 DRAIN_BUDGET_S = 0.01  # wall seconds of link-traffic writing per tick (10 Hz) at most
 TRAFFIC_MAX = 50_000  # link-traffic records queued for the log at most ...
 TRAFFIC_MAX_AGE = 0.5  # ... and none older than this (wall s): dropped, counted
+RAW_BATCH_S = 0.5  # wall s of a vehicle's raw datagrams, one direction, in one message: a
+# large team's link traffic is a few log messages a vehicle a second, not one a datagram
 DECODE_ALL_UP_TO = 16  # vehicles: a larger team's high-rate streams are logged raw only
 # the high-rate streams (what the log holds already, on /vehicle/<id>/state and
 # /setpoint, or what a large team's reviewer reads from the raw frames): in a large team
@@ -46,9 +48,13 @@ class LogFeed:
         self.decode_streams = decode_streams  # else STREAMS are in the raw frames only
         self.dropped = 0
         self._queue: list[tuple] = []
-        # (queued wall s, raw?, vehicle, t, direction, bytes or message)
-        self._traffic: deque[tuple[float, bool, str, float, str, object]] = \
+        # decoded messages: (queued wall s, vehicle, t, direction, message)
+        self._traffic: deque[tuple[float, str, float, str, object]] = \
             deque(maxlen=TRAFFIC_MAX)
+        # the raw datagrams' open batches, oldest first: (opened wall s, vehicle,
+        # direction, times, datagrams), each written as one message RAW_BATCH_S after
+        # it opened (the tap's lists, emptied then: the next datagram opens a new one)
+        self._opened: deque[tuple[float, str, str, list[float], list[bytes]]] = deque()
         self._flush_wall = time.monotonic()
         self._next_scene = self._next_tf = 0.0
         self._next_fix: dict[str, float] = {}
@@ -61,13 +67,23 @@ class LogFeed:
         """The channel's tap for vehicle ``vid`` (None without a log)."""
         if self.writer is None:
             return None
-        return lambda direction, data: self._traffic_in(
-            True, vid, self._now(), direction, data)
+        now, opened, wall = self._now, self._opened.append, time.monotonic
+        batches: dict[str, tuple[list[float], list[bytes]]] = {
+            d: ([], []) for d in ("in", "out")}
+
+        def tap(direction: str, data: bytes) -> None:
+            # two list appends a datagram: a large team's tens of thousands a second
+            times, grams = batches[direction]
+            if not times:
+                opened((wall(), vid, direction, times, grams))
+            times.append(now())
+            grams.append(data)
+        return tap
 
     def on_message(self, s: VehicleSession, direction: str, msg: object) -> None:
         if not self.decode_streams and msg.get_type() in STREAMS:  # type: ignore[attr-defined]
             return
-        self._traffic_in(False, s.id, self._now(), direction, msg)
+        self._traffic_in(s.id, self._now(), direction, msg)
 
     def on_link(self, s: VehicleSession, event: str, source: str, text: str) -> None:
         if self.writer is not None:
@@ -82,23 +98,23 @@ class LogFeed:
         if self.writer is not None and sp.t >= 0.0:
             self._queue.append(("setpoint", s.id, sp))
 
-    def _traffic_in(self, raw: bool, vid: str, t: float, direction: str, what: object
-                    ) -> None:
-        """A raw datagram (``raw``: ``what`` its bytes) or a decoded message, queued."""
+    def _traffic_in(self, vid: str, t: float, direction: str, msg: object) -> None:
+        """A decoded message, queued."""
         q = self._traffic
         if len(q) == q.maxlen and not self.lockstep:
             self.dropped += 1
         elif len(q) == q.maxlen:  # lockstep waits for the log rather than drop from it
             self.drain()
-        q.append((time.monotonic(), raw, vid, t, direction, what))
+        q.append((time.monotonic(), vid, t, direction, msg))
 
     # -- writing ---------------------------------------------------------------------------
     def drain(self, budget: float = math.inf) -> bool:
-        """Write the queued log: every state and setpoint, then link traffic for what is
-        left of ``budget`` wall seconds. Traffic older than ``TRAFFIC_MAX_AGE`` is dropped
-        (counted) rather than written late: the file keeps up with the flight at any
-        team size, so a crash loses about a flush interval of it. Returns whether traffic
-        is left."""
+        """Write the queued log: every state and setpoint, the raw datagrams' batches
+        that are due (with no ``budget``: every open one), then decoded messages for what
+        is left of ``budget`` wall seconds. A decoded message that waits longer than
+        ``TRAFFIC_MAX_AGE`` is dropped (counted) rather than written late: the file keeps
+        up with the flight at any team size, so a crash loses about a flush interval of
+        it. Returns whether decoded messages are left."""
         w = self.writer
         if w is None:
             return False
@@ -116,19 +132,25 @@ class LogFeed:
                 if st.t >= self._next_fix.get(vid, -math.inf):  # the Map's copy, 2 Hz
                     self._next_fix[vid] = st.t + foxglove.FIX_EVERY
                     w.fix(vid, st.t, *self.geo.to_geodetic(st.x, st.y, st.alt))
-        traffic, end = self._traffic, start + budget
-        stale = time.monotonic() - TRAFFIC_MAX_AGE if budget != math.inf else -math.inf
-        k = 0
-        pop, raw, mavlink = traffic.popleft, w.raw, w.mavlink
+        # the raw datagrams' batches that are due (with no budget: every open one), all
+        # of them: a few a vehicle a second, cheap, never dropped
+        due = math.inf if budget == math.inf else start - RAW_BATCH_S
+        opened, raw = self._opened, w.raw
+        while opened and opened[0][0] <= due:
+            _, vid, direction, times, grams = opened.popleft()
+            raw(vid, direction, times, grams)
+            times.clear()  # the tap's own lists: its next datagram opens a new batch
+            grams.clear()
+        end, k = start + budget, 0
+        traffic = self._traffic
+        stale = -math.inf if budget == math.inf else start - TRAFFIC_MAX_AGE
+        pop, mavlink = traffic.popleft, w.mavlink
         while traffic:
-            queued, is_raw, vid, t, direction, what = pop()
+            queued, vid, t, direction, msg = pop()
             if queued < stale:
                 self.dropped += 1
                 continue
-            if is_raw:
-                raw(vid, t, direction, what)  # type: ignore[arg-type]
-            else:
-                mavlink(vid, t, direction, what)
+            mavlink(vid, t, direction, msg)
             k += 1
             if k % 64 == 0 and time.monotonic() > end:
                 break

@@ -80,11 +80,13 @@ class Metrics:
         for j in np.nonzero(worst > before)[0].tolist():  # only the reports that grew
             self.reports[self._ids[j]].max_tracking_error = float(worst[j])
 
-    def measure(self, t: float, sessions: list[VehicleSession]
+    def measure(self, t: float, sessions: list[VehicleSession], full: bool = True
                 ) -> tuple[dict[str, float], float | None, dict | None]:
         """At mission time ``t``: each vehicle's tracking error, and with every vehicle
-        heard (dead-reckoned to ``t``) the planar spread and the radars' view. In arrays
-        over the team: a team of hundreds is measured ten times a second."""
+        heard (dead-reckoned to ``t``) the planar spread and the radars' view; with
+        ``full`` False the spread alone (into its maximum: a large team's per-vehicle
+        figures are taken less often than its spread). In arrays over the team: a team
+        of hundreds is measured ten times a second."""
         plan = self.live.plan
         assert plan is not None
         self.settle()
@@ -99,7 +101,7 @@ class Metrics:
         assert span is not None
         lo, hi = span
         judged = np.nonzero((ts >= lo) & (ts <= hi))[0]
-        if len(judged):  # every vehicle's reference in one call (a team of hundreds: one each)
+        if len(judged) and full:  # every vehicle's reference in one call (not one each)
             lanes = np.array([heard[j].index for j in judged.tolist()])
             refs = plan.uavs(ts[judged], lanes)
             errs = np.hypot(xs[judged] - refs[:, 0], ys[judged] - refs[:, 1])
@@ -115,7 +117,8 @@ class Metrics:
             spread = self._spread(ph, idx, uavs)
             self.max_spread = max(self.max_spread, spread)
             self.latest_spread = spread
-            view = self._radar_view(ph, idx, uavs)
+            if full:
+                view = self._radar_view(ph, idx, uavs)
         return tracking, spread, view
 
     def _radar_view(self, ph: np.ndarray, idx: list[int], uavs: np.ndarray) -> dict:
