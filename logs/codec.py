@@ -63,6 +63,21 @@ class Codec:
         self.cls: type[Message] = message_factory.GetMessageClass(desc)
         self.schema: bytes = descriptor_pb2.FileDescriptorSet(file=[fdp]).SerializeToString()
         self.pack = _packer(self.fields)
+        n = _doubles(self.fields)
+        # :meth:`pack_rows`' layout: each leading double as its tag and 8 bytes, packed
+        self._row = np.dtype([(f, d) for k in range(n)
+                              for f, d in ((f"k{k}", "u1"), (f"v{k}", "<f8"))])
+        self.row_size = self._row.itemsize
+
+    def pack_rows(self, values: np.ndarray) -> bytes:
+        """:meth:`pack` of every row of ``values`` (..., n: the leading doubles), bit for
+        bit, in one buffer: row ``j`` is ``row_size`` bytes at ``j * row_size`` (a plan's
+        samples: a team of 1,024 at 10 Hz is ten thousand a second)."""
+        rows = np.empty(values.shape[:-1], self._row)
+        for k in range(values.shape[-1]):
+            rows[f"k{k}"] = ((k + 1) << 3) | 1
+            rows[f"v{k}"] = values[..., k]
+        return rows.tobytes()
 
     def encode(self, message: dict) -> bytes:
         return self.cls(**message).SerializeToString()

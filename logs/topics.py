@@ -70,11 +70,6 @@ def ns(t: float) -> int:
     return round(t * 1e9)
 
 
-def wrap(angle: float) -> float:
-    """Angle in (-pi, pi]."""
-    return math.pi - (math.pi - angle) % (2.0 * math.pi)
-
-
 def failure_dict(f: LimitFailure | None) -> dict | None:
     if f is None:
         return None
@@ -109,7 +104,7 @@ class PlanWriter:
                  geo: Geodetic | None = None) -> None:
         self.rec, self.ids = rec, uav_ids
         self.geo = geo
-        self._last: tuple[float, np.ndarray] | None = None  # the final sample, held back
+        self._last: tuple[np.ndarray, np.ndarray] | None = None  # the final sample, held
         self._radar = [UAV_SAMPLE.string("radar", r) for r in radar_ids]
         self._topics = [f"/plan/uav/{u}" for u in uav_ids]
         self._next_fix = -math.inf
@@ -117,21 +112,30 @@ class PlanWriter:
     def mission(self, mission: dict) -> None:
         self.rec.write("/mission", "phantom.Mission", MISSION_SCHEMA, 0, mission)
 
-    def _samples(self, t: float, row: np.ndarray) -> None:
-        """One sample time: ``row`` (2, N, 9) as :func:`planner.plan.columns` gives it."""
-        tn = ns(t)
-        rows = row.tolist()
-        ph = rows[0][0]
-        pack, write = SAMPLE.pack, self.rec.write_proto
-        ph[2] = wrap(ph[2])
-        write("/plan/phantom", SAMPLE, tn, pack(t, *ph))
-        if self.geo is not None and t >= self._next_fix:
-            self._next_fix = t + foxglove.FIX_EVERY
-            lat, lon, alt = self.geo.to_geodetic(ph[0], ph[1], ph[7])
-            foxglove.location_fix(self.rec, "/phantom/fix", tn, lat, lon, alt, "phantom")
-        for topic, radar, u in zip(self._topics, self._radar, rows[1], strict=True):
-            u[2] = wrap(u[2])
-            write(topic, UAV_SAMPLE, tn, pack(t, *u) + radar)
+    def _samples(self, times: np.ndarray, cols: np.ndarray) -> None:
+        """Sample times ``times`` (K,): ``cols`` (K, 2, N, 9) as
+        :func:`planner.plan.columns` gives them; packed in arrays (one buffer for every
+        sample of a horizon), written one message a sample and vehicle."""
+        k, _, n, _ = cols.shape
+        values = np.empty((k, 2, n, 10))
+        values[..., 0] = times[:, None, None]
+        values[..., 1:] = cols
+        values[..., 3] = np.pi - (np.pi - values[..., 3]) % (2.0 * np.pi)  # (-pi, pi]
+        data, size = SAMPLE.pack_rows(values), SAMPLE.row_size
+        write = self.rec.write_proto
+        for j, t in enumerate(times.tolist()):
+            tn = ns(t)
+            base = j * 2 * n * size
+            write("/plan/phantom", SAMPLE, tn, data[base:base + size])
+            if self.geo is not None and t >= self._next_fix:
+                self._next_fix = t + foxglove.FIX_EVERY
+                x, y, alt = cols[j, 0, 0, 0], cols[j, 0, 0, 1], cols[j, 0, 0, 7]
+                lat, lon, alt = self.geo.to_geodetic(float(x), float(y), float(alt))
+                foxglove.location_fix(self.rec, "/phantom/fix", tn, lat, lon, alt, "phantom")
+            start = base + n * size
+            for i, (topic, radar) in enumerate(zip(self._topics, self._radar, strict=True)):
+                at = start + i * size
+                write(topic, UAV_SAMPLE, tn, data[at:at + size] + radar)
 
     def horizon(self, h: Horizon) -> None:
         self.rec.write("/plan/horizon", "phantom.Horizon", HORIZON_SCHEMA, ns(h.t),
@@ -139,9 +143,8 @@ class PlanWriter:
         if not h.times.size:
             return
         cols = columns(h.states, h.rates, h.alts, h.climbs)  # (K+1, 2, N, 9)
-        for k, t in enumerate(h.times[:-1].tolist()):
-            self._samples(t, cols[k])
-        self._last = (float(h.times[-1]), cols[-1])
+        self._samples(h.times[:-1], cols[:-1])
+        self._last = (h.times[-1:], cols[-1:])
 
     def finish(self, stop: Stop | None) -> None:
         if self._last is not None:

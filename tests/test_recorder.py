@@ -82,3 +82,53 @@ def test_an_interrupt_in_mid_record_waits_for_the_record(tmp_path, monkeypatch):
         signal.signal(signal.SIGINT, previous)
     log = LogReader(path)
     assert log.complete and [m["k"] for _, _, m in log.messages(["/a"])] == [0, 1]
+
+
+def test_a_plans_samples_packed_in_arrays_are_the_codecs_own_bytes(tmp_path):
+    """``Codec.pack_rows`` is ``pack`` row by row, bit for bit (zeros, negative zero,
+    infinities, NaN, extremes too); a horizon's samples written through it decode to the
+    plan's values, each heading wrapped into (-pi, pi] as ``math`` wraps it."""
+    import math
+
+    import numpy as np
+
+    from logs.topics import SAMPLE, UAV_SAMPLE, PlanWriter
+    from planner.engine import Horizon
+
+    rng = np.random.default_rng(7)
+    values = rng.normal(0.0, 1e4, (3, 2, 5, 10))
+    values.flat[:6] = [0.0, -0.0, math.inf, -math.inf, math.nan, 1e308]
+    data = SAMPLE.pack_rows(values)
+    rows = values.reshape(-1, 10).tolist()
+    assert data == b"".join(SAMPLE.pack(*r) for r in rows)
+    assert SAMPLE.row_size * len(rows) == len(data)
+
+    k, n = 4, 3  # a horizon of 4 steps for 3 UAVs, headings far outside (-pi, pi]
+    states = rng.normal(0.0, 20.0, (k + 1, 5, 2, n))
+    ids = ("U1", "U2", "U3")
+    h = Horizon(t=0.0, dt=0.5, alpha=1.0, votes=dict.fromkeys(ids, "goal"),
+                failures=dict.fromkeys(ids), margins=np.ones((5, 2, n)),
+                times=np.arange(k + 1) * 0.5, states=states,
+                rates=rng.normal(0.0, 1.0, (k + 1, 5, 2, n)),
+                alts=rng.normal(500.0, 10.0, (k + 1, 2, n)),
+                climbs=rng.normal(0.0, 1.0, (k + 1, 2, n)), copy_spread=0.0, waypoint=0)
+    path = tmp_path / "plan.mcap"
+    with Recorder(path) as rec:
+        w = PlanWriter(rec, ids, ("R1", "R2", "R3"))
+        w.horizon(h)
+        w.finish(None)
+    got = {(topic, t): m for topic, t, m in LogReader(path).messages(
+        ["/plan/phantom", "/plan/uav/U2"])}
+    from planner.plan import columns
+
+    cols = columns(h.states, h.rates, h.alts, h.climbs)
+    for j, t in enumerate(h.times.tolist()):
+        for topic, row, name in (("/plan/phantom", cols[j, 0, 0], None),
+                                 ("/plan/uav/U2", cols[j, 1, 1], "R2")):
+            m = got[(topic, round(t * 1e9))]
+            want = row.tolist()
+            want[2] = math.pi - (math.pi - want[2]) % (2.0 * math.pi)
+            assert [m[f] for f in ("x", "y", "heading", "speed", "turn_rate", "force",
+                                   "torque", "alt", "climb_rate")] == want
+            assert m["t"] == t and m.get("radar") == name
+    assert UAV_SAMPLE.row_size == SAMPLE.row_size
