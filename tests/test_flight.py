@@ -375,3 +375,49 @@ def test_a_sitl_that_runs_slow_is_followed_and_measured_throughout(tmp_path):
         assert summary_value(res.stdout, vid) <= 10.0
     start = next(m for _, m in topics(out)["/flight"])
     assert start["speedup"] == 5.0
+
+
+def test_the_limit_check_in_arrays_is_the_check_position_by_position():
+    """A flight holds every position it hears to its vehicle's speed band and turn-rate
+    bound in arrays, at the next settle: the same breaks, in the same words and order,
+    as ``Limits.turn_bound`` in floats position by position (a bound of each kind, NaN
+    turn rates for positions without one, the cap of ``MAX_BREAKS``)."""
+    import dataclasses
+    import math
+
+    import numpy as np
+
+    from mission.flight.metrics import MAX_BREAKS, SPEED_TOLERANCE, Metrics
+    from mission.loader import load
+
+    m = load("paper")
+    kinds = ({"min_turn_radius": None, "bank_max": 0.5}, {"turn_rate_max": 0.2},
+             {"bank_max": 0.7, "turn_rate_max": 0.3}, {})
+    uavs = tuple(dataclasses.replace(u, limits=dataclasses.replace(u.limits, **kinds[i % 4]))
+                 for i, u in enumerate(m.uavs))
+    m = dataclasses.replace(m, uavs=uavs)
+    metrics = Metrics(m, None)  # type: ignore[arg-type]
+    rng = np.random.default_rng(3)
+    rows, want = [], {u.id: [] for u in uavs}
+    for k in range(400):
+        i = int(rng.integers(len(uavs)))
+        lim = uavs[i].limits
+        t = 0.1 * k
+        speed = float(rng.uniform(lim.speed_min * 0.9, lim.speed_max * 1.1))
+        rate = math.nan if k % 7 == 0 else float(rng.normal(0.0, 0.6 * lim.turn_bound(speed)))
+        rows.append((i, t, 0.0, 0.0, speed, rate, 1))
+        tol = SPEED_TOLERANCE
+        breaks = want[uavs[i].id]
+        for broken, text in (
+                (not lim.speed_min * (1 - tol) <= speed <= lim.speed_max * (1 + tol),
+                 f"speed {speed:.1f} m/s"),
+                (not math.isnan(rate) and abs(rate) > float(lim.turn_bound(speed)) * (1 + tol)
+                 + 1e-3, f"turn rate {rate:.4f} rad/s")):
+            if broken and len(breaks) < MAX_BREAKS:
+                breaks.append(f"{text} at t={t:.1f} s")
+    arr = np.array(rows)
+    metrics._check_limits(arr[:, 0].astype(np.intp), arr)
+    got = {u: r.limit_breaks for u, r in metrics.reports.items()}
+    assert got == want
+    assert all(0 < len(b) <= MAX_BREAKS for b in want.values())
+    assert any("turn rate" in x for b in want.values() for x in b)

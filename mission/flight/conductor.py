@@ -55,7 +55,9 @@ START_TOLERANCE_S = 5.0  # s of flight: how far from its start state an air star
 MODE_LEFT_S = 3.0  # mission s out of the setpoint mode while streaming: taken over
 FENCE_ACTION_WAIT = 3.0  # mission s for a vehicle out of the fence to take its own action
 HOLD_RECHECK = 10.0  # mission s between two go/no-go checks while the team holds
-SCAN_EVERY = 0.02  # wall s between two scans of the team for a fault or a loss
+SCAN_EVERY = 0.02  # wall s between two scans of the team for a fault or a loss, at the
+SCAN_TEAM_RATE = 12_800.0  # least; and vehicles scanned a wall second at the most (a team
+# of 1,024 every 80 ms: its scans were 2 % of the loop)
 AIR_WIND_WAIT = 3.0  # mission s an air start waits for its vehicles' wind estimates
 PRE_JOIN_T = -1e6  # the clock's reading before a join-up (handshake, launch, hold)
 JOIN_CHECK_EVERY = 1.0  # mission s between two checks of the team against its join-up
@@ -725,12 +727,13 @@ class Flight:
                                          self.opts.track_tolerance, self.opts.lockstep)
 
             scan_wall = -math.inf
+            scan_every = max(SCAN_EVERY, len(bridge.sessions) / SCAN_TEAM_RATE)
 
             def done(t: float) -> bool:
                 nonlocal reason, scan_wall
                 wall = self.clock.wall()
                 if wall >= scan_wall:  # the team's faults and losses: every SCAN_EVERY
-                    scan_wall = wall + SCAN_EVERY  # (a loss is itself judged every 50 ms)
+                    scan_wall = wall + scan_every  # (a loss is itself judged every 50 ms)
                     faulty = [s for s in bridge.sessions if s.fault is not None]
                     if faulty:
                         reason = f"vehicle fault: {faulty[0].id} {faulty[0].fault}"

@@ -12,6 +12,7 @@ from mission.flight.live import LivePlan
 from mission.flight.report import RadarView, VehicleReport
 from mission.model import Mission
 from planner import echo
+from planner.model import GRAVITY
 
 MAX_BREAKS = 10  # limit breaks kept per vehicle
 SPEED_TOLERANCE = 0.02  # relative, on the flown speed band and turn rate (telemetry noise)
@@ -29,8 +30,21 @@ class Metrics:
         self.radar_view = RadarView()
         self.latest_spread: float | None = None
         self.latest_view: dict | None = None  # the radars' view at the last measurement
-        # positions not yet held to their references: (lane, t, x, y)
-        self._pending: list[tuple[int, float, float, float]] = []
+        # positions not yet held to their limits and references: (lane, t, x, y, speed,
+        # turn rate or NaN, judged 1/0)
+        self._pending: list[tuple[int, float, float, float, float, float, int]] = []
+        # each UAV's flown speed band and turn-rate bound's terms (as Limits.turn_bound
+        # takes them, in floats: its g tan(bank) by math.tan), with the tolerance
+        lims = [u.limits for u in mission.uavs]
+        tol = SPEED_TOLERANCE
+        self._speed_lo = np.array([lim.speed_min * (1 - tol) for lim in lims])
+        self._speed_hi = np.array([lim.speed_max * (1 + tol) for lim in lims])
+        self._rate_max = np.array([math.inf if lim.turn_rate_max is None
+                                   else lim.turn_rate_max for lim in lims])
+        self._radius = np.array([math.nan if lim.min_turn_radius is None
+                                 else lim.min_turn_radius for lim in lims])
+        self._g_tan = np.array([math.nan if lim.bank_max is None
+                                else GRAVITY * math.tan(lim.bank_max) for lim in lims])
         self._ids = [u.id for u in mission.uavs]  # by UAV index
         self._worst = np.zeros(len(mission.uavs))  # each UAV's largest tracking error
         self._radar_of = [mission.radar(u.radar) for u in mission.uavs]  # by UAV index
@@ -58,22 +72,30 @@ class Metrics:
         vectorised call)."""
         st = s.state
         assert st is not None
-        self._check_limits(s)
-        if not self._judged(st.t):
-            return
-        self._pending.append((s.index, st.t, st.x, st.y))
-        rep = self.reports[s.id]
-        rep.max_gap = max(rep.max_gap, st.t - (rep.last_measured or 0.0))
-        rep.last_measured = st.t
+        speed = s.airspeed if s.airspeed is not None else st.speed
+        rate = math.nan if s.yaw_rate is None else s.yaw_rate
+        judged = self._judged(st.t)
+        self._pending.append((s.index, st.t, st.x, st.y, speed, rate, judged))
+        if judged:
+            rep = self.reports[s.id]
+            rep.max_gap = max(rep.max_gap, st.t - (rep.last_measured or 0.0))
+            rep.last_measured = st.t
 
     def settle(self) -> None:
-        """Every pending position's distance from its reference, into its maximum."""
+        """Every pending position held to its vehicle's limits (a break said in its
+        report), and its distance from its reference into its maximum. In arrays: a team
+        of hundreds is thousands of positions a second."""
         pending, self._pending = self._pending, []
-        plan = self.live.plan
-        if not pending or plan is None:
+        if not pending:
             return
-        rows = np.array(pending)  # in arrays: a team of hundreds, thousands a second
+        rows = np.array(pending)
         lanes = rows[:, 0].astype(np.intp)
+        self._check_limits(lanes, rows)
+        plan = self.live.plan
+        judged = rows[:, 6] > 0
+        if plan is None or not judged.any():
+            return
+        rows, lanes = rows[judged], lanes[judged]
         refs = plan.uavs(rows[:, 1], lanes)
         before, worst = self._worst.copy(), self._worst
         np.maximum.at(worst, lanes, np.hypot(rows[:, 2] - refs[:, 0], rows[:, 3] - refs[:, 1]))
@@ -162,19 +184,22 @@ class Metrics:
         radars = self.live.problem.radars[idx]
         return float(echo.planar_spread(radars, np.asarray(ph[:2]), uavs[:, :2]))
 
-    def _check_limits(self, s: VehicleSession) -> None:
-        rep = self.reports[s.id]
-        if len(rep.limit_breaks) >= MAX_BREAKS:
-            return  # enough to report; a sustained break would grow the list for ever
-        st = s.state
-        assert st is not None
-        lim = self.m.uavs[s.index].limits
-        speed = s.airspeed if s.airspeed is not None else st.speed
-        tol = SPEED_TOLERANCE
-        if not lim.speed_min * (1 - tol) <= speed <= lim.speed_max * (1 + tol):
-            rep.limit_breaks.append(f"speed {speed:.1f} m/s at t={st.t:.1f} s")
-        if s.yaw_rate is not None:
-            bound = float(lim.turn_bound(speed))
-            if abs(s.yaw_rate) > bound * (1 + tol) + 1e-3:
-                rep.limit_breaks.append(f"turn rate {s.yaw_rate:.4f} rad/s at "
-                                        f"t={st.t:.1f} s")
+    def _check_limits(self, lanes: np.ndarray, rows: np.ndarray) -> None:
+        """Positions ``rows`` (of :attr:`_pending`) of UAVs ``lanes`` against each UAV's
+        speed band and its turn-rate bound at the speed flown (:meth:`Limits.turn_bound`,
+        bit for bit), to ``SPEED_TOLERANCE``: each break in its vehicle's report, in the
+        order heard, ``MAX_BREAKS`` at most."""
+        t, speed, rate = rows[:, 1], rows[:, 4], rows[:, 5]
+        slow_or_fast = ~((self._speed_lo[lanes] <= speed) & (speed <= self._speed_hi[lanes]))
+        radius, g_tan = self._radius[lanes], self._g_tan[lanes]
+        bound = self._rate_max[lanes]
+        bound = np.where(np.isnan(radius), bound, np.minimum(bound, speed / radius))
+        bound = np.where(np.isnan(g_tan), bound,
+                         np.minimum(bound, g_tan / np.maximum(speed, 1e-9)))
+        turning = ~np.isnan(rate) & (np.abs(rate) > bound * (1 + SPEED_TOLERANCE) + 1e-3)
+        for j in np.nonzero(slow_or_fast | turning)[0].tolist():  # seldom any
+            rep = self.reports[self._ids[lanes[j]]]
+            for broken, text in ((slow_or_fast[j], f"speed {speed[j]:.1f} m/s"),
+                                 (turning[j], f"turn rate {rate[j]:.4f} rad/s")):
+                if broken and len(rep.limit_breaks) < MAX_BREAKS:
+                    rep.limit_breaks.append(f"{text} at t={t[j]:.1f} s")
