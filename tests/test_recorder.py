@@ -132,3 +132,34 @@ def test_a_plans_samples_packed_in_arrays_are_the_codecs_own_bytes(tmp_path):
                                    "torque", "alt", "climb_rate")] == want
             assert m["t"] == t and m.get("radar") == name
     assert UAV_SAMPLE.row_size == SAMPLE.row_size
+
+
+def test_raw_link_traffic_batched_and_as_older_logs_held_it_reads_alike(tmp_path):
+    """``/mavlink/<id>/raw`` messages of several datagrams (each with its time), of one
+    (no ``times``), and of one as logs before the batching held it (``data`` a single
+    bytes field, in the file's own schema) give the same datagrams at the same times to
+    the tlog export's reader; a message whose times and datagrams do not pair is damage."""
+    from logs.codec import Codec, Field
+    from logs.flight import FlightWriter, datagrams
+    from logs.tlog import raw_frames
+
+    grams = [bytes([0xFD, 1, 0, 0, k, 1, 1, 0, 0, 0, k, 0, 0]) for k in range(5)]
+    path = tmp_path / "raw.mcap"
+    # the older layout (its own name: this process's pool holds phantom.MavlinkRaw's new one)
+    old = Codec("old.MavlinkRaw", [Field("t"), Field("direction", "string"),
+                                   Field("data", "bytes")])
+    with Recorder(path) as rec:
+        w = FlightWriter(rec)
+        w.raw("U1", "in", [1.0, 1.25, 1.5], grams[:3])
+        w.raw("U1", "out", [1.1], grams[3:4])
+        rec.write_proto("/mavlink/U2/raw", old, round(2.0 * 1e9),
+                        old.pack(2.0) + old.string("direction", "in")
+                        + old.cls(data=grams[4]).SerializeToString())
+    log = LogReader(path)
+    assert raw_frames(log) == [(1_000_000_000, grams[0]), (1_100_000_000, grams[3]),
+                               (1_250_000_000, grams[1]), (1_500_000_000, grams[2]),
+                               (2_000_000_000, grams[4])]
+    assert [g for _, g in raw_frames(log, "in")] == [grams[0], grams[1], grams[2], grams[4]]
+    assert datagrams(5, {"t": 0.0, "data": "AAE=", "direction": "in"}) == [(5, "AAE=")]
+    with pytest.raises(ValueError):
+        datagrams(0, {"t": 0.0, "data": grams[:2], "times": [0.0], "direction": "in"})
