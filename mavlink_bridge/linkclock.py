@@ -12,8 +12,10 @@ from collections.abc import Callable
 
 REBOOT_BACK = 1.0  # s: time_boot_ms going back this far is a reboot (not reordering)
 CLOCK_JUMP = 1.0  # s: a clock offset this far below the one believed is a jump
-RATE_WINDOW = 4.0  # mission s of dated messages before the clocks' rates are compared (a
-# backlog of half of it in reading the links, a large team's set-up, reads as half the rate)
+RATE_WINDOW = 4.0  # mission s from the first dated message to the rate check's second span
+RATE_SETTLE = 1.0  # mission s of receipts in each of its two spans: the least offset of a
+# span is a prompt read's when the bridge read promptly at all in it (1,024 vehicles' links
+# read 1.9 s behind once at the check's moment, where one sample each side read 0.55x)
 RATE_BAND = (0.5, 2.0)  # the vehicle's clock rate / the mission's, outside: a fault
 MAX_RTT = 10.0  # wall s: a longer "round trip" is not one
 SYNC_PENDING = 32  # TIMESYNC requests remembered while unanswered
@@ -67,7 +69,10 @@ class LinkClock:
         self.fault: str | None = None  # a reboot or a jumped clock: the flight fails
         self.speedup = 1.0
         self.wall: Callable[[], float] = time.monotonic
-        self._rate_ref: tuple[float, float] | None = None  # (mission t, boot) first seen
+        # the rate check's two spans: each one's start (mission t of receipt) and least
+        # offset (t - boot)
+        self._rate_t = [math.nan, math.nan]
+        self._rate_off = [math.inf, math.inf]
         self._rate_checked = False
         self._cmd_sent: dict[int, float | None] = {}  # command -> wall time it went out
         self._sync_sent: dict[int, float] = {}  # unanswered TIMESYNC: ts1 -> wall sent
@@ -107,7 +112,8 @@ class LinkClock:
         self._down.clear()
         self._up.clear()
         self.rtt = self.last_boot = None
-        self._rate_ref, self._rate_checked = None, False
+        self._rate_t, self._rate_off = [math.nan, math.nan], [math.inf, math.inf]
+        self._rate_checked = False
         self._sync_sent.clear()
         self._rate_samples.clear()
 
@@ -194,17 +200,26 @@ class LinkClock:
         return True, None
 
     def _check_rate(self, boot: float, t: float) -> None:
-        """Once, ``RATE_WINDOW`` mission seconds after the first dated message: the
-        vehicle's clock against the mission's. Outside ``RATE_BAND`` they run at different
+        """Once: the vehicle's clock against the mission's, from the least offset (mission
+        time of receipt - vehicle time) over ``RATE_SETTLE`` of receipts from the first
+        dated message and over as long from ``RATE_WINDOW`` after it: the offset drifts by
+        (1 - rate) a second, and a late read only raises it (a backlog read at once is
+        one moment of a span, not all of it). Outside ``RATE_BAND`` they run at different
         speed-ups (a simulator started at another --speedup): a fault."""
-        if self._rate_ref is None:
-            self._rate_ref = (t, boot)
+        starts, offs = self._rate_t, self._rate_off
+        if math.isnan(starts[0]):
+            starts[0] = t
+        span = 0 if t - starts[0] < RATE_SETTLE else 1 if t - starts[0] >= RATE_WINDOW \
+            else None
+        if span is None:
             return
-        t0, b0 = self._rate_ref
-        if self._rate_checked or t - t0 < RATE_WINDOW:
+        if math.isnan(starts[span]):
+            starts[span] = t
+        offs[span] = min(offs[span], t - boot)
+        if span == 0 or t - starts[1] < RATE_SETTLE:
             return
         self._rate_checked = True
-        ratio = (boot - b0) / (t - t0)
+        ratio = 1.0 - (offs[1] - offs[0]) / (starts[1] - starts[0])
         if not RATE_BAND[0] <= ratio <= RATE_BAND[1]:
             slow = " or a simulator that cannot keep up (too many vehicles for the " \
                 "machine)" if ratio < 1.0 else ""
@@ -215,5 +230,5 @@ class LinkClock:
         """The mission clock jumped by ``jump`` seconds: move every estimate along."""
         self._down.shift(jump, jump)
         self._up.shift(jump, -jump)
-        if self._rate_ref is not None:
-            self._rate_ref = (self._rate_ref[0] + jump, self._rate_ref[1])
+        self._rate_t = [x + jump for x in self._rate_t]
+        self._rate_off = [o + jump for o in self._rate_off]

@@ -142,3 +142,37 @@ def test_an_instance_number_a_running_px4_holds_is_not_taken():
         fcntl.flock(held, fcntl.LOCK_EX)
         assert first not in free_instances(3, first)
     Path(f"/tmp/px4_lock-{first}").unlink(missing_ok=True)
+
+
+@pytest.mark.parametrize("rate, stall, fault", [
+    (1.0, 0.0, False), (1.0, 2.4, False), (0.9, 2.4, False), (1.3, 2.4, False),
+    (0.25, 0.0, True), (0.25, 2.4, True), (4.0, 0.0, True), (3.0, 2.4, True)])
+def test_the_clock_rate_check_sees_another_speedup_and_not_a_link_read_late(rate, stall,
+                                                                             fault):
+    """The once-only rate check compares least offsets over two spans of receipts: a
+    vehicle whose clock runs at another speed-up is a fault (its rate said), while a
+    bridge that stopped reading for ``stall`` s, at the start and into the second span,
+    then read the backlog at once (a 1,024-vehicle set-up: every link read about 2 s
+    behind at the check's moment, where one sample each side read under 0.5x, a fault),
+    is not."""
+    from mavlink_bridge.linkclock import RATE_SETTLE, RATE_WINDOW
+
+    clock = LinkClock()
+    sent = [(0.1 * k, 5.0 + rate * 0.1 * k) for k in range(300)]  # (mission t, boot) 10 Hz
+    end = RATE_WINDOW + 0.5  # reads wait, then catch up at once
+    stalls = [(0.0, stall), (end - stall, end)]
+    k, read = 0, 0.0
+    while not clock.rate_checked and clock.fault is None and read < 30.0:
+        read += 0.05  # the bridge reads every 50 ms, but in a stall
+        if any(a <= read < b for a, b in stalls):
+            continue
+        while k < len(sent) and sent[k][0] + 0.02 <= read:  # 20 ms down the link
+            clock.believe(sent[k][1], read)
+            k += 1
+    assert (clock.fault is not None) == fault, clock.fault
+    if fault:
+        said = float(clock.fault.split("clock runs at ")[1].split("x")[0])
+        assert said == pytest.approx(rate, rel=0.1)
+    else:
+        assert clock.rate_checked
+    assert read >= RATE_WINDOW + RATE_SETTLE
