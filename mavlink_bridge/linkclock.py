@@ -213,8 +213,8 @@ class LinkClock:
             else None
         if span is None:
             return
-        if math.isnan(starts[span]):
-            starts[span] = t
+        if span == 1 and math.isnan(starts[1]):
+            starts[1] = t
         offs[span] = min(offs[span], t - boot)
         if span == 0 or t - starts[1] < RATE_SETTLE:
             return

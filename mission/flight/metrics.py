@@ -12,7 +12,7 @@ from mission.flight.live import LivePlan
 from mission.flight.report import RadarView, VehicleReport
 from mission.model import Mission
 from planner import echo
-from planner.model import GRAVITY
+from planner.limits import LimitTable
 
 MAX_BREAKS = 10  # limit breaks kept per vehicle
 SPEED_TOLERANCE = 0.02  # relative, on the flown speed band and turn rate (telemetry noise)
@@ -33,18 +33,9 @@ class Metrics:
         # positions not yet held to their limits and references: (lane, t, x, y, speed,
         # turn rate or NaN, judged 1/0)
         self._pending: list[tuple[int, float, float, float, float, float, int]] = []
-        # each UAV's flown speed band and turn-rate bound's terms (as Limits.turn_bound
-        # takes them, in floats: its g tan(bank) by math.tan), with the tolerance
-        lims = [u.limits for u in mission.uavs]
-        tol = SPEED_TOLERANCE
-        self._speed_lo = np.array([lim.speed_min * (1 - tol) for lim in lims])
-        self._speed_hi = np.array([lim.speed_max * (1 + tol) for lim in lims])
-        self._rate_max = np.array([math.inf if lim.turn_rate_max is None
-                                   else lim.turn_rate_max for lim in lims])
-        self._radius = np.array([math.nan if lim.min_turn_radius is None
-                                 else lim.min_turn_radius for lim in lims])
-        self._g_tan = np.array([math.nan if lim.bank_max is None
-                                else GRAVITY * math.tan(lim.bank_max) for lim in lims])
+        # every vehicle's limits, as the planner holds them (row 1: the UAVs)
+        self._limits = LimitTable.build(mission.phantom.limits,
+                                        [u.limits for u in mission.uavs])
         self._ids = [u.id for u in mission.uavs]  # by UAV index
         self._worst = np.zeros(len(mission.uavs))  # each UAV's largest tracking error
         self._radar_of = [mission.radar(u.radar) for u in mission.uavs]  # by UAV index
@@ -186,17 +177,15 @@ class Metrics:
 
     def _check_limits(self, lanes: np.ndarray, rows: np.ndarray) -> None:
         """Positions ``rows`` (of :attr:`_pending`) of UAVs ``lanes`` against each UAV's
-        speed band and its turn-rate bound at the speed flown (:meth:`Limits.turn_bound`,
-        bit for bit), to ``SPEED_TOLERANCE``: each break in its vehicle's report, in the
-        order heard, ``MAX_BREAKS`` at most."""
+        speed band and its turn-rate bound at the speed flown (the planner's
+        :class:`~planner.limits.LimitTable`), to ``SPEED_TOLERANCE``: each break in its
+        vehicle's report, in the order heard, ``MAX_BREAKS`` at most."""
         t, speed, rate = rows[:, 1], rows[:, 4], rows[:, 5]
-        slow_or_fast = ~((self._speed_lo[lanes] <= speed) & (speed <= self._speed_hi[lanes]))
-        radius, g_tan = self._radius[lanes], self._g_tan[lanes]
-        bound = self._rate_max[lanes]
-        bound = np.where(np.isnan(radius), bound, np.minimum(bound, speed / radius))
-        bound = np.where(np.isnan(g_tan), bound,
-                         np.minimum(bound, g_tan / np.maximum(speed, 1e-9)))
-        turning = ~np.isnan(rate) & (np.abs(rate) > bound * (1 + SPEED_TOLERANCE) + 1e-3)
+        lim, tol = self._limits.take(lanes), SPEED_TOLERANCE
+        slow_or_fast = ~((lim.v_min[1] * (1 - tol) <= speed)
+                         & (speed <= lim.v_max[1] * (1 + tol)))
+        bound = lim.turn_bound(np.broadcast_to(speed, lim.v_min.shape))[1]
+        turning = ~np.isnan(rate) & (np.abs(rate) > bound * (1 + tol) + 1e-3)
         for j in np.nonzero(slow_or_fast | turning)[0].tolist():  # seldom any
             rep = self.reports[self._ids[lanes[j]]]
             for broken, text in ((slow_or_fast[j], f"speed {speed[j]:.1f} m/s"),
