@@ -38,7 +38,7 @@ def record_rate(path: Path, n: int = 200_000) -> float:
         for k in range(n // 2):
             t = k * 0.01
             w.state("U1", t, 1000.0 + t, 2000.0, 1200.0, 0.5, 100.0)
-            w.raw("U1", t, "in", raw)
+            w.raw("U1", "in", [t], [raw])
         rate = n / (time.perf_counter() - t0)
     return rate
 
@@ -56,6 +56,7 @@ def hour_log(path: Path, hours: float) -> int:
     with Recorder(path) as rec:
         write_plan(rec, m.to_dict(), result)
         w = FlightWriter(rec)
+        batch: dict[str, tuple[list[float], list[bytes]]] = {u.id: ([], []) for u in m.uavs}
         for k in range(0, len(times)):
             t = float(times[k])
             errs = {}
@@ -67,8 +68,14 @@ def hour_log(path: Path, hours: float) -> int:
                 w.setpoint(u.id, t, x, y, alt, v * np.cos(th), v * np.sin(th), th)
                 if k % 5 == 0:  # the Map's copy, twice a second (as a flight writes it)
                     w.fix(u.id, t, 47.4 + y * 1e-5, 8.5 + x * 1e-5, 1700.0)
+                stamps, data = batch[u.id]
                 for _ in range(3):  # GLOBAL_POSITION_INT, ATTITUDE, setpoint: raw + decoded
-                    w.raw(u.id, t, "in", gpi)
+                    stamps.append(t)
+                    data.append(gpi)
+                if k % 5 == 4:  # a flight's raw traffic: a message each half second
+                    w.raw(u.id, "in", stamps, data)
+                    stamps.clear()
+                    data.clear()
                 w.mavlink(u.id, t, "in", mavlink.MAVLink_global_position_int_message(
                     int(t * 1000), 474000000, 85000000, 1700000, 1200000, 0, 0, 0, 9000))
                 errs[u.id] = float(np.hypot(ex, ey))

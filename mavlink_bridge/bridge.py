@@ -50,7 +50,9 @@ TELEMETRY_HZ = {  # requested from every vehicle (mission time)
     mavlink.MAVLINK_MSG_ID_SYS_STATUS: 1.0,
 }
 
-STREAM_SLOTS = 16  # phases a period's setpoints are spread over, at most
+STREAM_SLOTS = 16  # phases a period's setpoints are spread over, at most, ...
+SLOT_VEHICLES = 8  # ... each of at least this many vehicles (a team of up to 15: one
+# phase, with the tick: four vehicles in four phases woke the loop 60 times a second)
 READ_AT_LEAST = 32  # links a poll reads before it stops for a setpoint due (1 ms of reading)
 UNREAD_MAX = 0.25  # wall s a link is left unread at most: then every waiting one is read
 IDLE_EVERY = 0.1  # wall s between two idle callbacks (the log's drain) outside streaming
@@ -417,7 +419,7 @@ class Bridge(AcknowledgedCommands):
         # lockstep the simulator waits for the round, so one round a period is the least)
         # in at most STREAM_SLOTS phases: a large team's setpoints go out a slot's worth at
         # a time, so the loop wakes (polls, checks) a bounded number of times a period
-        slots = min(n, STREAM_SLOTS)
+        slots = max(1, min(n // SLOT_VEHICLES, STREAM_SLOTS))
         stagger = 0.0 if self.lockstep is not None else period / slots
         heap = [(t0, i) for i in range(n)]
         first = [True] * n

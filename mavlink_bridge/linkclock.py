@@ -32,6 +32,9 @@ class WindowMin:
     def __init__(self, window: float = OFFSET_WINDOW) -> None:
         self.window = window
         self._q: deque[tuple[float, float]] = deque()  # (t, value), values increasing
+        # the least, None with no sample: it changes only as samples come (it is read
+        # several times a message: a large team's intake asked the deque each time)
+        self.value: float | None = None
 
     def add(self, t: float, value: float) -> float:
         q = self._q
@@ -40,18 +43,17 @@ class WindowMin:
         q.append((t, value))
         while q[0][0] < t - self.window:
             q.popleft()
-        return q[0][1]
-
-    @property
-    def value(self) -> float | None:
-        return self._q[0][1] if self._q else None
+        least = self.value = q[0][1]
+        return least
 
     def shift(self, dt: float, dv: float) -> None:
         """Move every sample by ``dt`` in time and ``dv`` in value (a clock restart)."""
         self._q = deque((t + dt, v + dv) for t, v in self._q)
+        self.value = self._q[0][1] if self._q else None
 
     def clear(self) -> None:
         self._q.clear()
+        self.value = None
 
 
 class LinkClock:
