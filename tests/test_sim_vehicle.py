@@ -177,3 +177,86 @@ def test_the_cli_offers_every_flavour_and_each_flavour_names_every_mode_it_boots
         for mode in (f.boot_mode, f.takeoff_mode, f.rtl_mode, f.auto_mode, f.reposition_mode):
             assert f.mode_ok(mode), (f.name, mode)
         assert not f.guided(f.boot_mode)
+
+
+def test_the_simulators_streams_keep_their_intervals_each_vehicles_together_as_asked():
+    """Every stream goes at its interval on its vehicle's grid, a vehicle's due streams in
+    one datagram; SET_MESSAGE_INTERVAL (through the simulator's own receive path) moves a
+    stream to its new interval from then on, or turns it off, on that vehicle only; a
+    REQUEST_MESSAGE is answered once, in the next datagram."""
+    from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+    from mavlink_bridge.sim.server import Simulator
+    from tests.flightkit import port_base
+
+    m = load("paper")
+    sim = Simulator(sim_config(m, base=port_base()))
+    sent: dict[int, list[tuple[float, list[int]]]] = {i: [] for i in range(len(sim.autopilots))}
+    inbox: dict[int, list] = {i: [] for i in range(len(sim.autopilots))}
+    now = [0.0]
+
+    class Clock:  # the simulator's clock, set by hand: nothing here is timed
+        def now(self) -> float:
+            return now[0]
+
+    def ids(msg) -> int:
+        return msg[0] if isinstance(msg, tuple) else msg.id
+
+    try:
+        sim.clock = Clock()  # type: ignore[assignment]
+        for i, ap in enumerate(sim.autopilots):
+            ap.ch.send_many = lambda msgs, i=i: sent[i].append(  # type: ignore[method-assign]
+                (sim.t_state, [ids(x) for x in msgs]))
+            ap.ch.send = lambda msg: None  # type: ignore[method-assign]  # the acks
+            ap.ch.poll = lambda i=i: [inbox[i].pop()] if inbox[i] else []  # type: ignore
+
+        def command(i: int, cmd: int, *params: float) -> None:
+            p = list(params) + [0.0] * (7 - len(params))
+            msg = mavlink.MAVLink_command_long_message(sim.autopilots[i].sysid, 1, cmd, 0, *p)
+            msg._header.srcSystem, msg._header.srcComponent = 255, 190
+            inbox[i].append(msg)
+            sim.receive(i)
+
+        def run(until: float) -> None:
+            while now[0] < until - 1e-9:
+                now[0] = round(now[0] + sim.config.tick, 9)
+                sim.advance(now[0])
+                sim.send_due()
+
+        gpi, att = mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, mavlink.MAVLINK_MSG_ID_ATTITUDE
+        for i in sent:
+            for msg_id in (gpi, att):
+                command(i, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e5)
+        t0 = now[0]
+        run(t0 + 2.0)
+
+        def times(i: int, msg_id: int, after: float) -> np.ndarray:
+            return np.array([t for t, got in sent[i] if msg_id in got and t > after + 1e-9])
+
+        for i in sent:  # 10 Hz each, together in one datagram, on a grid of 0.1 s
+            g, a = times(i, gpi, t0 + 0.2), times(i, att, t0 + 0.2)
+            np.testing.assert_allclose(np.diff(g), 0.1, atol=1e-9)
+            np.testing.assert_array_equal(g, a)
+        t1 = now[0]
+        command(0, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, att, 5e5)  # 2 Hz, vehicle 0 only
+        command(0, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, gpi, -1)  # off
+        command(1, mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_HOME_POSITION)
+        run(t1 + 3.0)
+        a0 = times(0, att, t1)
+        np.testing.assert_allclose(np.diff(a0), 0.5, atol=1e-9)
+        assert len(a0) >= 6
+        assert times(0, gpi, t1).size == 0
+        np.testing.assert_allclose(np.diff(times(1, gpi, t1)), 0.1, atol=1e-9)
+        np.testing.assert_allclose(np.diff(times(1, att, t1)), 0.1, atol=1e-9)
+        home = [t for t, got in sent[1] if mavlink.MAVLINK_MSG_ID_HOME_POSITION in got
+                and t > t1 - 1e-9]
+        assert len(home) == 1 and t1 < home[0] <= t1 + sim.config.tick + 1e-9
+        t2 = now[0]  # and on again: at once, then on the vehicle's grid
+        command(0, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, gpi, 1e5)
+        run(t2 + 1.0)
+        g0 = times(0, gpi, t2)
+        assert g0[0] <= t2 + sim.config.tick + 1e-9 and len(g0) >= 10
+        np.testing.assert_allclose(np.diff(g0[1:]), 0.1, atol=1e-9)
+    finally:
+        for a in sim.autopilots:
+            a.ch.close()

@@ -144,12 +144,16 @@ class Simulator:
                     ap.divert = (t, x, y, until)
         self.t_state = 0.0
         self.dv = np.zeros(len(vs))  # each vehicle's airspeed rate over the last step
-        self._due: list[tuple[float, int, int, int]] = []
-        self._version: dict[tuple[int, int], int] = {}
-        for i, ap in enumerate(self.autopilots):
-            for msg_id in ap.intervals:
-                heapq.heappush(self._due, (self._on_grid(i, 0.0, ap.intervals[msg_id]), i,
-                                           msg_id, 0))
+        # each vehicle's streams: message id -> when it is next due; and the vehicles'
+        # wakes, one a vehicle (its streams' first), in a heap of (t, vehicle): a large
+        # team's streams each in the heap were 25,000 pops a second at 1,024 vehicles
+        self._next: list[dict[int, float]] = [
+            {m: self._on_grid(i, 0.0, ap.intervals[m]) for m in ap.intervals}
+            for i, ap in enumerate(self.autopilots)]
+        self._wake_at = [min(n.values(), default=math.inf) for n in self._next]
+        self._wakes = [(t, i) for i, t in enumerate(self._wake_at) if t < math.inf]
+        heapq.heapify(self._wakes)
+        self._asked: set[int] = set()  # vehicles with a REQUEST_MESSAGE to answer
         self._stop = False
         self._floats_of = self.state  # the state self._floats reads out
         self._floats = self.state.floats()
@@ -184,24 +188,33 @@ class Simulator:
         """Send every message whose interval has come, at the state's time: each
         vehicle's together, in one datagram, as an autopilot's UDP port sends a loop's."""
         t = self.t_state
-        due = self._due
+        wakes, wake_at = self._wakes, self._wake_at
         batches: dict[int, list[Message | tuple[int, tuple]]] = {}
-        while due and due[0][0] <= t + DUE_EPS:  # sums of intervals and of ticks round apart
-            _, i, msg_id, version = heapq.heappop(due)
-            ap = self.autopilots[i]
-            if version != self._version.get((i, msg_id), 0):
-                continue  # superseded by a SET_MESSAGE_INTERVAL
-            interval = ap.intervals.get(msg_id, math.inf)
-            if math.isfinite(interval):
+        until = t + DUE_EPS  # sums of intervals and of ticks round apart
+        while wakes and wakes[0][0] <= until:
+            tw, i = heapq.heappop(wakes)
+            if tw != wake_at[i]:
+                continue  # superseded by an earlier wake (a SET_MESSAGE_INTERVAL)
+            ap, nexts = self.autopilots[i], self._next[i]
+            due = sorted((tn, m) for m, tn in nexts.items() if tn <= until)
+            for _, msg_id in due:
+                interval = ap.intervals.get(msg_id, math.inf)
+                if not math.isfinite(interval):
+                    del nexts[msg_id]  # off: looked at, not sent
+                    continue
                 if t >= ap.silent_until:
                     batches.setdefault(i, []).append(self._stream(ap, msg_id, t))
                 # the next on the vehicle's grid (after a stall too: no burst to catch up)
-                heapq.heappush(due, (self._on_grid(i, t + 2 * DUE_EPS, interval), i, msg_id,
-                                     version))
-        for ap in self.autopilots:
+                nexts[msg_id] = self._on_grid(i, t + 2 * DUE_EPS, interval)
+            wake_at[i] = min(nexts.values(), default=math.inf)
+            if wake_at[i] < math.inf:
+                heapq.heappush(wakes, (wake_at[i], i))
+        for i in self._asked:
+            ap = self.autopilots[i]
             while ap.pending_requests:
-                batches.setdefault(ap.index, []).append(
+                batches.setdefault(i, []).append(
                     self._stream(ap, ap.pending_requests.pop(0), t))
+        self._asked.clear()
         for i, msgs in batches.items():
             ap = self.autopilots[i]
             if self.lockstep is not None:
@@ -211,10 +224,11 @@ class Simulator:
             ap.ch.send_many(msgs)
 
     def _reschedule(self, i: int, msg_id: int) -> None:
-        key = (i, msg_id)
-        self._version[key] = self._version.get(key, 0) + 1
         # the first at once (as before), the rest on the vehicle's grid
-        heapq.heappush(self._due, (self.t_state, i, msg_id, self._version[key]))
+        self._next[i][msg_id] = self.t_state
+        if self.t_state < self._wake_at[i]:
+            self._wake_at[i] = self.t_state
+            heapq.heappush(self._wakes, (self.t_state, i))
 
     def _on_grid(self, i: int, t: float, interval: float) -> float:
         """The first time from ``t`` on vehicle ``i``'s grid of ``interval``: its streams
@@ -264,6 +278,8 @@ class Simulator:
                 continue  # the bridge's grant: the simulator's, not the autopilot's
             if self.t_state >= ap.silent_until:  # a rebooting vehicle hears nothing
                 ap.handle(msg, now, self.state, self.cmd)
+        if ap.pending_requests:
+            self._asked.add(i)
         while ap.outbox:
             ap.ch.send(ap.outbox.pop(0))
         while ap.changed_intervals:
@@ -298,7 +314,7 @@ class Simulator:
                 self.send_due()
                 # wake for what is due, or a message: the dynamics catch up then (the
                 # same ticks, stepped in a batch rather than one wake each)
-                due = self._due[0][0] if self._due else self.t_state + 1.0
+                due = self._wakes[0][0] if self._wakes else self.t_state + 1.0
                 tick = self.config.tick  # the first step at or after it: it goes then
                 next_t = self.t_state + tick * max(1, math.ceil((due - self.t_state) / tick
                                                                 - 1e-9))
