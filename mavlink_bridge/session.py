@@ -6,6 +6,7 @@ import dataclasses
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
@@ -20,11 +21,10 @@ from planner import guidance
 from planner.geodesy import Geodetic
 
 
-@dataclass(frozen=True)
-class VehicleState:
+class VehicleState(NamedTuple):
     """Decoded from GLOBAL_POSITION_INT: ``t`` mission s (from the vehicle's own
     ``time_boot_ms``), ENU m, ``alt`` m above the mission origin, heading CCW from east,
-    ground speed m/s."""
+    ground speed m/s. A named tuple, as :class:`~mavlink_bridge.setpoints.Setpoint`."""
 
     t: float
     x: float

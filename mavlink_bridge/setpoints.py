@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
@@ -25,10 +26,11 @@ from mavlink_bridge.profiles import IGNORE_ACC, Profile
 from planner.geodesy import Geodetic
 
 
-@dataclass(frozen=True)
-class Setpoint:
+class Setpoint(NamedTuple):
     """A reference for one vehicle: ENU metres and m/s, heading CCW from east (rad),
-    turn rate (rad/s), ``alt`` metres above the mission origin, ``t`` mission seconds."""
+    turn rate (rad/s), ``alt`` metres above the mission origin, ``t`` mission seconds.
+    A named tuple: a large team makes tens of thousands a second (a frozen dataclass
+    costs four times as much to make)."""
 
     t: float
     x: float

@@ -6,7 +6,6 @@ integral action on the airspeed flown (:class:`SpeedTrim`)."""
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -148,4 +147,4 @@ def abreast(profile: Profile, reference: Callable[[int, float], Setpoint], index
             break
         tau = min(max(tau - ahead / v, sp.t - ABREAST_SPAN), sp.t + ABREAST_SPAN)
         line = reference(index, tau)
-    return dataclasses.replace(line, t=sp.t)
+    return line._replace(t=sp.t)

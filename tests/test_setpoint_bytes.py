@@ -95,7 +95,7 @@ def test_ardupilot_speed_and_altitude_are_sent_only_when_they_change():
     assert len(enc.encode(SP, 0, steer)) == 3
     assert len(enc.encode(SP, 100, steer)) == 1  # the course only
     assert len(enc.encode(SP, 200, Steer(80.0, 22.0, 612.2))) == 2  # new airspeed
-    later = Setpoint(**{**SP.__dict__, "t": SP.t + 6.0})
+    later = SP._replace(t=SP.t + 6.0)
     assert len(enc.encode(later, 6000, Steer(80.0, 22.0, 612.2))) == 2  # altitude refreshed
 
 
