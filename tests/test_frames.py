@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pymap3d
 import pytest
 from hypothesis import given
@@ -25,6 +26,19 @@ def test_enu_to_geodetic_matches_pymap3d(e, n, u):
     assert alt == pytest.approx(float(alt2), abs=1e-6)
     back = geo.to_enu(lat, lon, alt)
     assert back == pytest.approx((e, n, u), abs=1e-6)
+
+
+def test_a_teams_positions_convert_at_once_as_each_alone():
+    geo = Geodetic(*ORIGIN)
+    rng = np.random.default_rng(7)
+    e, n = rng.uniform(-2e5, 2e5, (2, 2000))
+    u = rng.uniform(-500, 1e4, 2000)
+    lat, lon, alt = geo.to_geodetic_many(e, n, u)
+    one = np.array([geo.to_geodetic(*p) for p in zip(e.tolist(), n.tolist(), u.tolist(),
+                                                     strict=True)])
+    assert np.abs(lat - one[:, 0]).max() < 1e-12  # degrees: well under a degE7's 1e-7
+    assert np.abs(lon - one[:, 1]).max() < 1e-12
+    assert np.abs(alt - one[:, 2]).max() < 1e-7
 
 
 def test_degE7_rounding_is_centimetric():

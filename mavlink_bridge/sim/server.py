@@ -26,7 +26,7 @@ from mavlink_bridge.lockstep import RESEND, SimLockstep
 from mavlink_bridge.sim import flavours
 from mavlink_bridge.sim import vehicle as V
 from mavlink_bridge.sim.autopilot import Autopilot
-from mavlink_bridge.sim.telemetry import FIELDS, fields
+from mavlink_bridge.sim.telemetry import FIELDS, GLOBAL_POSITION_INT, fields
 from planner.geodesy import Geodetic
 
 AUTOPILOT_COMPID = 1
@@ -63,6 +63,14 @@ DUE_EPS = 1e-6  # s: what is due this close after a step is sent at it
 PHASES = 4  # ticks the vehicles' telemetry is spread over (each vehicle keeps one), from the
 # first after the whole tenths of a second
 PHASE_GROUP = 16  # vehicles a phase takes in turn: a small team's telemetry in one wake
+# a vehicle flying steadily (in the air, following setpoints or circling) is supervised
+# (battery, setpoint timeout, fence, a timed loiter's end) every SUPERVISE_EVERY ticks, at
+# 10 Hz as ArduPlane's and PX4's checks run, the team spread over the ticks; one taking off,
+# landing, on the ground or flying to a point every tick. At 1,024 vehicles supervising
+# each every tick was a fifth of the simulator's time.
+SUPERVISE_EVERY = 5
+FIX_TEAM = 16  # vehicles from which a step's positions are converted for the team at once
+# (four in arrays took 55 us, one at a time 11)
 
 
 @dataclass(frozen=True)
@@ -144,6 +152,7 @@ class Simulator:
                     ap.divert = (t, x, y, until)
         self.t_state = 0.0
         self.dv = np.zeros(len(vs))  # each vehicle's airspeed rate over the last step
+        self._ticks = 0  # steps taken
         # each vehicle's streams: message id -> when it is next due; and the vehicles'
         # wakes, one a vehicle (its streams' first), in a heap of (t, vehicle): a large
         # team's streams each in the heap were 25,000 pops a second at 1,024 vehicles
@@ -157,6 +166,8 @@ class Simulator:
         self._stop = False
         self._floats_of = self.state  # the state self._floats reads out
         self._floats = self.state.floats()
+        self._fixes_of: V.FleetState | None = None  # the state self._fixes converts
+        self._fixes: list[tuple[int, int, float]] = []
 
     # -- one iteration ---------------------------------------------------------------
     def advance(self, now: float) -> None:
@@ -172,17 +183,31 @@ class Simulator:
             _, self.wind.east, self.wind.north = self._shifts.pop(0)
             for i, ap in enumerate(self.autopilots):
                 ap.wind = self._wind_here(i)
+        aps = self.autopilots
         while self.t_state + tick <= now + 1e-9:
-            for ap in self.autopilots:
-                ap.supervise(self.t_state, self.state, self.cmd)
+            for i in self._supervised().tolist():
+                aps[i].supervise(self.t_state, self.state, self.cmd)
             before = self.state.v
             self.state = V.step(self.state, self.cmd, self.limits, self.t_state, tick,
                                 self.wind, self.geo.alt0)
             self.dv = (self.state.v - before) / tick
             self.t_state += tick
+            self._ticks += 1
             if self.wind.layers is not None:  # the air each vehicle is in now
                 for i, ap in enumerate(self.autopilots):
                     ap.wind = self._wind_here(i)
+
+    def _supervised(self) -> np.ndarray:
+        """The vehicles supervised this tick: every one not flying steadily, and every
+        ``SUPERVISE_EVERY``-th of the rest, in turn."""
+        mode = self.cmd.mode
+        steady = self.state.airborne & ((mode == V.TRACK) | (mode == V.LINE)
+                                        | (mode == V.LOITER))
+        landing = [i for i, ap in enumerate(self.autopilots) if ap.landing]
+        if landing:
+            steady[landing] = False
+        steady[self._ticks % SUPERVISE_EVERY::SUPERVISE_EVERY] = False
+        return np.flatnonzero(~steady)
 
     def send_due(self) -> None:
         """Send every message whose interval has come, at the state's time: each
@@ -258,12 +283,29 @@ class Simulator:
         if self._floats_of is not self.state:
             self._floats_of, self._floats = self.state, self.state.floats()
         if msg_id in FIELDS:
+            fix = None
+            if msg_id == GLOBAL_POSITION_INT and self.wind.noise <= 0 \
+                    and len(self.autopilots) >= FIX_TEAM:
+                fix = self._fix(ap.index)
             return msg_id, fields(ap, msg_id, t, ap.boot_ms(t), self._floats, noise,
-                                  self._wind_here(ap.index))
+                                  self._wind_here(ap.index), fix)
         c = ap.ch.counters
         return ap.telemetry(msg_id, t, ap.boot_ms(t), self._floats,
                             c.malformed + c.bad_signature, noise, self._wind_here(ap.index),
                             float(self.dv[ap.index]))
+
+    def _fix(self, i: int) -> tuple[int, int, float]:
+        """Vehicle ``i``'s (lat degE7, lon degE7, alt m) now: the team's converted at
+        once, the first time a step asks (one at a time was a tenth of the simulator's
+        time at 1,024 vehicles)."""
+        if self._fixes_of is not self.state:
+            s = self.state
+            lat, lon, alt = self.geo.to_geodetic_many(s.x, s.y, s.alt)
+            self._fixes_of = s
+            self._fixes = list(zip(np.round(lat * 1e7).astype(np.int64).tolist(),
+                                   np.round(lon * 1e7).astype(np.int64).tolist(),
+                                   alt.tolist(), strict=True))
+        return self._fixes[i]
 
     def receive(self, i: int) -> None:
         ap = self.autopilots[i]

@@ -51,17 +51,18 @@ def quaternion(roll: float, pitch: float, yaw: float) -> list[float]:
             cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy]
 
 
-_GLOBAL_POSITION_INT = mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT
+GLOBAL_POSITION_INT = mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT
 _ATTITUDE = mavlink.MAVLINK_MSG_ID_ATTITUDE
-FIELDS = frozenset((_GLOBAL_POSITION_INT, _ATTITUDE))  # the streams :func:`fields` makes
+FIELDS = frozenset((GLOBAL_POSITION_INT, _ATTITUDE))  # the streams :func:`fields` makes
 
 
 def fields(ap: Core, msg_id: int, t: float, boot_ms: int, s: V.FleetState | V.Floats,
-           rng_noise: tuple[float, float], wind: tuple[float, float] = (0.0, 0.0)
-           ) -> tuple:
+           rng_noise: tuple[float, float], wind: tuple[float, float] = (0.0, 0.0),
+           fix: tuple[int, int, float] | None = None) -> tuple:
     """The fields (declared order) of GLOBAL_POSITION_INT or ATTITUDE (``FIELDS``), as
     :func:`telemetry` makes them: the high-rate streams are framed from these, with no
-    message object between."""
+    message object between. ``fix``: the vehicle's (lat degE7, lon degE7, alt m) if known
+    (the team's, converted at once), with no noise."""
     i = ap.index
     th, v = s.th[i], s.v[i]
     yaw = yaw_from_heading(th)
@@ -76,7 +77,7 @@ def fields(ap: Core, msg_id: int, t: float, boot_ms: int, s: V.FleetState | V.Fl
     we, wn = wind if s.airborne[i] else (0.0, 0.0)
     ve, vn = v * math.cos(th) + we, v * math.sin(th) + wn
     climb = ap.climb(t, alt)
-    lat, lon, alt_amsl = ap.geo.to_int(x, y, alt)
+    lat, lon, alt_amsl = fix or ap.geo.to_int(x, y, alt)
     return (boot_ms, lat, lon, round(alt_amsl * 1000), round((alt_amsl - ap.home_amsl) * 1000),
             round(vn * 100), round(ve * 100), round(-climb * 100),
             round(math.degrees(yaw) % 360 * 100) % 36000)
