@@ -49,6 +49,10 @@ TELEMETRY_HZ = {  # requested from every vehicle (mission time)
     mavlink.MAVLINK_MSG_ID_VFR_HUD: 2.0,
     mavlink.MAVLINK_MSG_ID_SYS_STATUS: 1.0,
 }
+TELEMETRY_TEAM_RATE = 5120.0  # messages of one stream a mission second from the whole
+# team, at the most: up to 512 vehicles each streams as TELEMETRY_HZ says, 1,024 at 5 Hz
+# (a vehicle's position is what the flight reads and logs most: at 10 Hz a 1,024-vehicle
+# team's was half of what both the bridge and the simulator did)
 
 STREAM_SLOTS = 16  # phases a period's setpoints are spread over, at most, ...
 SLOT_VEHICLES = 8  # ... each of at least this many vehicles (a team of up to 15: one
@@ -88,6 +92,13 @@ def silence_hint(s: VehicleSession) -> str:
         return f"{c.malformed} datagrams arrived but none was valid MAVLink 2"
     return ("nothing arrived; is a vehicle sending to it? (phantom sim MISSION "
             "--port-base P, phantom sitl MISSION, or SITL with --out to this port)")
+
+
+def telemetry_hz(vehicles: int) -> dict[int, float]:
+    """The rate (Hz, mission time) each vehicle of a team of ``vehicles`` is asked for
+    each stream: ``TELEMETRY_HZ``, capped at ``TELEMETRY_TEAM_RATE`` for the team."""
+    cap = TELEMETRY_TEAM_RATE / max(vehicles, 1)
+    return {m: min(hz, cap) for m, hz in TELEMETRY_HZ.items()}
 
 
 class Bridge(AcknowledgedCommands):
@@ -340,7 +351,7 @@ class Bridge(AcknowledgedCommands):
         """The message intervals the bridge needs, from every vehicle; then every other
         stream heard is turned off (PX4's onboard link streams 30 kinds unasked, 130 a
         second; ArduPilot a dozen)."""
-        wanted = dict(TELEMETRY_HZ)
+        wanted = telemetry_hz(len(self.sessions))
         if self.profile.wind is not None:
             msg_id, hz = self.profile.wind
             wanted[msg_id] = hz

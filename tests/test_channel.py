@@ -3,6 +3,7 @@ on; with a key, unsigned and wrongly signed messages are rejected and counted.""
 
 from __future__ import annotations
 
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
@@ -569,3 +570,38 @@ def test_a_long_statustext_is_said_once_its_chunks_are_joined():
         text("x" * 50, key, 0)
     assert len(s._text_chunks) == TEXT_PENDING_MAX  # the oldest dropped
     ch.close()
+
+
+def test_a_large_team_is_asked_for_its_streams_at_the_team_rate():
+    """Each vehicle is asked for position and attitude at 10 Hz up to 512 vehicles; past
+    that the team's messages of a stream stay at TELEMETRY_TEAM_RATE a mission second
+    (1,024 vehicles: 5 Hz each), and the slower streams keep their own rates. The bridge's
+    handshake asks every vehicle for what ``telemetry_hz`` says."""
+    import types
+
+    from mavlink_bridge import bridge as B
+
+    assert B.telemetry_hz(4) == B.TELEMETRY_HZ
+    assert B.telemetry_hz(512) == B.TELEMETRY_HZ
+    pos, att = mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, mavlink.MAVLINK_MSG_ID_ATTITUDE
+    hud, status = mavlink.MAVLINK_MSG_ID_VFR_HUD, mavlink.MAVLINK_MSG_ID_SYS_STATUS
+    big = B.telemetry_hz(1024)
+    assert big[pos] == big[att] == 5.0 and big[hud] == 2.0 and big[status] == 1.0
+    for n in (513, 700, 1024, 4096):
+        assert n * max(B.telemetry_hz(n).values()) <= B.TELEMETRY_TEAM_RATE + 1e-9
+
+    asked: dict[int, float] = {}
+    vehicle = types.SimpleNamespace(target=7)
+    bridge = B.Bridge.__new__(B.Bridge)
+    bridge.sessions = [vehicle] * 1024
+    bridge.profile = types.SimpleNamespace(wind=None, quiet_streams=False)
+    bridge.lockstep = object()  # lockstep: the streams are not quieted
+
+    def command_all(make, what, **_):
+        m = make(vehicle)
+        assert m.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL and m.target_system == 7
+        asked[int(m.param1)] = 1e6 / m.param2
+
+    bridge.command_all = command_all  # type: ignore[method-assign]
+    bridge.request_telemetry()
+    assert asked == pytest.approx(big)
