@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import math
 import struct
+from typing import Any
 
 from logs import foxglove
 from logs.codec import Codec, Field, encode_mavlink
@@ -122,26 +123,41 @@ SAFETY_SCHEMA = {"title": "phantom.Safety", "type": "object", "description":
 class FlightWriter:
     def __init__(self, rec: Recorder) -> None:
         self.rec = rec
-        # each vehicle's topic names, made once (a team of hundreds writes thousands a
-        # second)
-        self._state_topic: dict[str, str] = {}
-        self._setpoint_topic: dict[str, str] = {}
+        # each vehicle's channels, made once (a team of hundreds writes thousands a
+        # second): vehicle -> its channel's log function (Recorder.proto_log)
+        self._state_log: dict[str, Any] = {}
+        self._setpoint_log: dict[str, Any] = {}
         self._raw_topic: dict[str, str] = {}
         self._raw_dir = {d: RAW.string("direction", d) for d in ("in", "out")}
 
+    def state_record(self, vid: str, t: float, x: float, y: float, alt: float,
+                     heading: float, speed: float) -> tuple[Any, bytes, int]:
+        """A ``/vehicle/<id>/state`` message as :meth:`write` takes it."""
+        log = self._state_log.get(vid) or self._state_log.setdefault(
+            vid, self.rec.proto_log(f"/vehicle/{vid}/state", STATE))
+        return log, STATE.pack(t, x, y, alt, heading, speed), round(t * 1e9)
+
+    def setpoint_record(self, vid: str, t: float, x: float, y: float, alt: float,
+                        vx: float, vy: float, heading: float) -> tuple[Any, bytes, int]:
+        """A ``/vehicle/<id>/setpoint`` message as :meth:`write` takes it."""
+        log = self._setpoint_log.get(vid) or self._setpoint_log.setdefault(
+            vid, self.rec.proto_log(f"/vehicle/{vid}/setpoint", SETPOINT))
+        return log, SETPOINT.pack(t, x, y, alt, vx, vy, heading), round(t * 1e9)
+
+    def write(self, records: list[tuple[Any, bytes, int]]) -> None:
+        """States and setpoints (:meth:`state_record`, :meth:`setpoint_record`), in one
+        batch (:meth:`Recorder.write_many`)."""
+        self.rec.write_many(records)
+
     def state(self, vid: str, t: float, x: float, y: float, alt: float, heading: float,
               speed: float) -> None:
-        topic = self._state_topic.get(vid) or self._state_topic.setdefault(
-            vid, f"/vehicle/{vid}/state")
-        self.rec.write_proto(topic, STATE, round(t * 1e9),
-                             STATE.pack(t, x, y, alt, heading, speed))
+        """One state, written now (a flight's go in batches: :meth:`write`)."""
+        self.rec.write_many([self.state_record(vid, t, x, y, alt, heading, speed)])
 
     def setpoint(self, vid: str, t: float, x: float, y: float, alt: float, vx: float,
                  vy: float, heading: float) -> None:
-        topic = self._setpoint_topic.get(vid) or self._setpoint_topic.setdefault(
-            vid, f"/vehicle/{vid}/setpoint")
-        self.rec.write_proto(topic, SETPOINT, round(t * 1e9),
-                             SETPOINT.pack(t, x, y, alt, vx, vy, heading))
+        """One setpoint, written now (a flight's go in batches: :meth:`write`)."""
+        self.rec.write_many([self.setpoint_record(vid, t, x, y, alt, vx, vy, heading)])
 
     def metrics(self, t: float, tracking: dict[str, float], spread: float | None,
                 view: dict | None = None) -> None:

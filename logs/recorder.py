@@ -27,6 +27,11 @@ from logs.codec import Codec
 from logs.errors import LogError
 
 PROFILE = ""  # no ROS profile
+# bytes a chunk holds before the writer closes it (a flight's flushes close it sooner):
+# the SDK writes a message index a channel a chunk, and a team of 1,024 has 9,000
+# channels; at 1 MiB a 1,024-vehicle flight's chunks held a third of a flush interval, and
+# the writer took 3.4 us a message, at 4 MiB 2.8 (and the file is 6 % smaller)
+CHUNK_SIZE = 4 << 20
 # one encoder for every message (json.dumps would build one a call)
 _encode = json.JSONEncoder(separators=(",", ":"), allow_nan=False).encode
 # the SDK reports a failed write once per message on its logger; the recorder reports it
@@ -107,7 +112,7 @@ class Recorder:
     safe to call twice.
     """
 
-    def __init__(self, path: str | Path, chunk_size: int = 1 << 20,
+    def __init__(self, path: str | Path, chunk_size: int = CHUNK_SIZE,
                  compress: bool = True, hold_errors: bool = False) -> None:
         self.path = str(path)
         # a write that fails (disk full, file too large, I/O error) raises LogError; with
@@ -174,10 +179,14 @@ class Recorder:
             log(payload, log_time_ns)
         finally:
             _interrupted()
+        self._written(1)
+
+    def _written(self, n: int) -> None:
+        """``n`` messages handed to the SDK: counted, or the write's failure raised."""
         if self._file.error is not None:
             self._fail()
             return
-        self.count += 1
+        self.count += n
 
     def write(self, topic: str, schema_name: str, schema: dict, log_time_ns: int,
               message: dict) -> None:
@@ -192,9 +201,29 @@ class Recorder:
         """A protobuf message that ``codec`` encoded."""
         if self.failed is not None:
             return
-        log = self._logs.get(topic) or self._logs.setdefault(
+        self._log(topic, self.proto_log(topic, codec), data, log_time_ns)
+
+    def proto_log(self, topic: str, codec: Codec) -> Any:
+        """Topic ``topic``'s channel (made now if new) as the function that
+        :meth:`write_many` takes in its records: ``log(data, log_time_ns)``."""
+        return self._logs.get(topic) or self._logs.setdefault(
             topic, self._proto_channel(topic, codec))
-        self._log(topic, log, data, log_time_ns)
+
+    def write_many(self, records: list[tuple[Any, bytes, int]]) -> None:
+        """Protobuf messages, each ``(log, data, log_time_ns)``, ``log`` a channel's
+        :meth:`proto_log`: a large team's states, setpoints and samples, tens of thousands
+        a second, with one interrupt guard and one error check for them all."""
+        if self.failed is not None or not records:
+            return
+        _Interrupt.writing = True
+        try:
+            for log, data, log_time_ns in records:
+                if log_time_ns < 0:
+                    raise ValueError(f"log time {log_time_ns} ns is before the log's start")
+                log(data, log_time_ns)
+        finally:
+            _interrupted()
+        self._written(len(records))
 
     def write_foxglove(self, topic: str, kind: type, log_time_ns: int, msg: Any) -> None:
         """A Foxglove well-known message: ``kind`` its SDK channel class (for instance

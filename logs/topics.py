@@ -107,6 +107,7 @@ class PlanWriter:
         self._last: tuple[np.ndarray, np.ndarray] | None = None  # the final sample, held
         self._radar = [UAV_SAMPLE.string("radar", r) for r in radar_ids]
         self._topics = [f"/plan/uav/{u}" for u in uav_ids]
+        self._logs: list | None = None  # their channels' log functions, made at the first
         self._next_fix = -math.inf
 
     def mission(self, mission: dict) -> None:
@@ -122,20 +123,25 @@ class PlanWriter:
         values[..., 1:] = cols
         values[..., 3] = np.pi - (np.pi - values[..., 3]) % (2.0 * np.pi)  # (-pi, pi]
         data, size = SAMPLE.pack_rows(values), SAMPLE.row_size
-        write = self.rec.write_proto
+        if self._logs is None:
+            self._logs = [self.rec.proto_log(topic, UAV_SAMPLE) for topic in self._topics]
+        phantom = self.rec.proto_log("/plan/phantom", SAMPLE)
+        records: list[tuple[object, bytes, int]] = []
+        add = records.append
         for j, t in enumerate(times.tolist()):
             tn = ns(t)
             base = j * 2 * n * size
-            write("/plan/phantom", SAMPLE, tn, data[base:base + size])
+            add((phantom, data[base:base + size], tn))
             if self.geo is not None and t >= self._next_fix:
                 self._next_fix = t + foxglove.FIX_EVERY
                 x, y, alt = cols[j, 0, 0, 0], cols[j, 0, 0, 1], cols[j, 0, 0, 7]
                 lat, lon, alt = self.geo.to_geodetic(float(x), float(y), float(alt))
                 foxglove.location_fix(self.rec, "/phantom/fix", tn, lat, lon, alt, "phantom")
-            start = base + n * size
-            for i, (topic, radar) in enumerate(zip(self._topics, self._radar, strict=True)):
-                at = start + i * size
-                write(topic, UAV_SAMPLE, tn, data[at:at + size] + radar)
+            at = base + n * size
+            for log, radar in zip(self._logs, self._radar, strict=True):
+                add((log, data[at:at + size] + radar, tn))
+                at += size
+        self.rec.write_many(records)
 
     def horizon(self, h: Horizon) -> None:
         self.rec.write("/plan/horizon", "phantom.Horizon", HORIZON_SCHEMA, ns(h.t),

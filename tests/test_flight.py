@@ -421,3 +421,96 @@ def test_the_limit_check_in_arrays_is_the_check_position_by_position():
     assert got == want
     assert all(0 < len(b) <= MAX_BREAKS for b in want.values())
     assert any("turn rate" in x for b in want.values() for x in b)
+
+
+def test_a_vehicles_longest_unmeasured_stretch_is_the_same_in_batches_as_one_at_a_time():
+    """The gaps between measured positions, per vehicle, taken a batch at a time (as
+    ``settle`` does, in arrays) and out of order across vehicles, equal the stretch a
+    position at a time gives, the run's last stretch included."""
+    import numpy as np
+
+    from mission.flight.metrics import Metrics
+    from mission.loader import load
+
+    m = load("paper")
+    metrics = Metrics(m, None)  # type: ignore[arg-type]
+    n = len(m.uavs)
+    rng = np.random.default_rng(5)
+    last, want = [0.0] * n, [0.0] * n
+    t_heard = np.sort(rng.uniform(0.0, 60.0, 600))
+    lanes = rng.integers(n, size=600)
+    lanes[lanes == 2] = rng.choice([0, 1, 3], size=int((lanes == 2).sum()))  # 2 is silent
+    lanes[100:140] = 3  # a run of one vehicle's, within and across batches
+    t_heard[300:] += np.where(lanes[300:] == 1, 9.0, 0.0)  # vehicle 1 late, the team's
+    # positions out of time order
+    for i, t in zip(lanes.tolist(), t_heard.tolist(), strict=True):
+        want[i] = max(want[i], t - last[i])
+        last[i] = t
+    for lo in range(0, 600, 37):  # uneven batches, as ticks take them
+        metrics._gaps(lanes[lo:lo + 37].astype(np.intp), t_heard[lo:lo + 37])
+    got = [metrics.reports[u.id].max_gap for u in m.uavs]
+    assert got == pytest.approx(want)
+    assert want[2] == 0.0 and want[1] > 9.0
+
+    class _S:
+        def __init__(self, index: int, ident: str, t: float | None) -> None:
+            self.index, self.id = index, ident
+            self.state = None if t is None else type("St", (), {"t": t})()
+
+    metrics.settle = lambda: None  # type: ignore[method-assign]
+    sessions = [_S(i, u.id, None if i == 2 else 70.0) for i, u in enumerate(m.uavs)]
+    metrics.finish(sessions, 65.0)  # type: ignore[arg-type]
+    for i, u in enumerate(m.uavs):
+        end = 0.0 if i == 2 else 65.0
+        assert metrics.reports[u.id].max_gap == pytest.approx(max(want[i], end - last[i]))
+        assert metrics.reports[u.id].last_measured == (None if i == 2 else last[i])
+
+
+def test_the_logs_decoded_messages_get_their_own_budget_and_wait_out_a_handshake():
+    """A tick's decoded messages (commands, answers) are written for their own budget
+    after the states, however long those took (a large team's states took all of it, and
+    its commands were dropped); outside streaming they may wait ``IDLE_MAX_AGE``, while
+    streaming one older than ``TRAFFIC_MAX_AGE`` is dropped, counted. The queue's ages are
+    set by hand: nothing here depends on the machine's speed."""
+    import time
+    import types
+
+    from mavlink_bridge.clock import Clock
+    from mission.flight.feed import IDLE_MAX_AGE, TRAFFIC_MAX_AGE, LogFeed
+    from planner.geodesy import Geodetic
+
+    written: list[str] = []
+
+    class SlowWriter:  # its states take longer than any budget
+        setpoint_record = raw = None
+
+        def state_record(self, vid, *_):
+            time.sleep(0.02)
+            return vid
+
+        def write(self, records):
+            written.extend(f"state {r}" for r in records)
+
+        def fix(self, *_):
+            pass
+
+        def mavlink(self, vid, t, direction, msg):
+            written.append(msg)
+
+    feed = LogFeed(None, SlowWriter(), Clock(), Geodetic(0.0, 0.0, 0.0),  # type: ignore
+                   lockstep=False)
+    state = types.SimpleNamespace(t=-1.0, x=0.0, y=0.0, alt=0.0, heading=0.0, speed=0.0)
+    now = time.monotonic()
+    ages = [0.0, 2 * TRAFFIC_MAX_AGE, 0.5 * IDLE_MAX_AGE] * 100  # more than a check's 64
+    for k, age in enumerate(ages):
+        feed._traffic.append((now - age, "U1", 0.0, "in", f"answer {k}"))
+    feed.state("U1", state)  # type: ignore[arg-type]
+    feed.drain(0.005, IDLE_MAX_AGE)  # the handshake's: everything waits
+    assert written == ["state U1", *(f"answer {k}" for k in range(len(ages)))]
+    assert feed.dropped == 0
+    written.clear()
+    for k, age in enumerate((2 * TRAFFIC_MAX_AGE, 0.0)):
+        feed._traffic.append((time.monotonic() - age, "U1", 0.0, "in", f"late {k}"))
+    feed.state("U1", state)  # type: ignore[arg-type]
+    feed.drain(0.005)  # streaming: the late one is dropped, the rest written
+    assert written == ["state U1", "late 1"] and feed.dropped == 1

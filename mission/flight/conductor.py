@@ -33,7 +33,13 @@ from mavlink_bridge.link import open_transport
 from mavlink_bridge.session import VehicleSession, VehicleState
 from mavlink_bridge.setpoints import Encoder, Setpoint
 from mission.flight import gonogo
-from mission.flight.feed import DECODE_ALL_UP_TO, DRAIN_BUDGET_S, LogFeed
+from mission.flight.feed import (
+    DECODE_ALL_UP_TO,
+    DRAIN_BUDGET_S,
+    IDLE_MAX_AGE,
+    TRAFFIC_MAX_AGE,
+    LogFeed,
+)
 from mission.flight.live import LivePlan
 from mission.flight.metrics import Metrics
 from mission.flight.report import MAX_UNMEASURED, MIN_UNMEASURED_WALL, FlightReport
@@ -642,19 +648,20 @@ class Flight:
             self.feed.drain(DRAIN_BUDGET_S)
             self.feed.flush()
 
-        def pre_tick(budget: float = DRAIN_BUDGET_S) -> None:
+        def pre_tick(budget: float = DRAIN_BUDGET_S, max_age: float = TRAFFIC_MAX_AGE
+                     ) -> None:
             self._check_log()
             if self.phase in ("launch", "join-up", "hold"):  # airborne, or getting there
                 self._watch(self.clock.now())
                 if self.safety.breach is not None:
                     raise BridgeError(f"safety: {self.safety.breach}")
             self._status(self.clock.now())
-            self.feed.drain(budget)
+            self.feed.drain(budget, max_age)
             self.feed.flush()
 
         # between the handshake's and the commands' messages nothing is due: the log may
         # take half of the wall time (an autopilot's unasked streams come first)
-        bridge.on_idle = lambda: pre_tick(IDLE_DRAIN_S)
+        bridge.on_idle = lambda: pre_tick(IDLE_DRAIN_S, IDLE_MAX_AGE)
         g = self.m.link.guidance
         for s, u in zip(bridge.sessions, self.m.uavs, strict=True):
             # the ardupilot profile's outer loop: the mission's gains, within the UAV's
@@ -769,13 +776,7 @@ class Flight:
             bridge.close()
         self.metrics.settle()
         if self.bridge_streaming:
-            # the run's last stretch counts too: to the end of the plan, or to the latest
-            # position (a link's delay holds the last ones back; silence is "lost")
-            for sess in bridge.sessions:
-                rep = self.metrics.reports[sess.id]
-                latest = sess.state.t if sess.state is not None else 0.0
-                t_run = min(latest, self.live.t_end)
-                rep.max_gap = max(rep.max_gap, t_run - (rep.last_measured or 0.0))
+            self.metrics.finish(bridge.sessions, self.live.t_end)
         for sess in bridge.sessions:
             self.metrics.reports[sess.id].fault = sess.fault
         stop = self.live.stop

@@ -22,6 +22,10 @@ FLUSH_S = 0.3  # wall seconds between chunk flushes of the flight log
 DRAIN_BUDGET_S = 0.01  # wall seconds of link-traffic writing per tick (10 Hz) at most
 TRAFFIC_MAX = 50_000  # link-traffic records queued for the log at most ...
 TRAFFIC_MAX_AGE = 0.5  # ... and none older than this (wall s): dropped, counted
+IDLE_MAX_AGE = 30.0  # wall s a decoded message may wait outside streaming (the handshake,
+# a ground start's preflight): the bridge mostly waits for acknowledgements then, so the
+# log may fall behind and catch up (a 1,024-vehicle team's 20,000 commands and
+# acknowledgements lost half of theirs at TRAFFIC_MAX_AGE)
 RAW_BATCH_S = 0.5  # wall s of a vehicle's raw datagrams, one direction, in one message: a
 # large team's link traffic is a few log messages a vehicle a second, not one a datagram
 DECODE_ALL_UP_TO = 16  # vehicles: a larger team's high-rate streams are logged raw only
@@ -108,13 +112,13 @@ class LogFeed:
         q.append((time.monotonic(), vid, t, direction, msg))
 
     # -- writing ---------------------------------------------------------------------------
-    def drain(self, budget: float = math.inf) -> bool:
+    def drain(self, budget: float = math.inf, max_age: float = TRAFFIC_MAX_AGE) -> bool:
         """Write the queued log: every state and setpoint, the raw datagrams' batches
-        that are due (with no ``budget``: every open one), then decoded messages for what
-        is left of ``budget`` wall seconds. A decoded message that waits longer than
-        ``TRAFFIC_MAX_AGE`` is dropped (counted) rather than written late: the file keeps
-        up with the flight at any team size, so a crash loses about a flush interval of
-        it. Returns whether decoded messages are left."""
+        that are due (with no ``budget``: every open one), then decoded messages for
+        ``budget`` wall seconds. A decoded message that waits longer than
+        ``max_age`` is dropped (counted) rather than written late: the file keeps up with
+        the flight at any team size, so a crash loses about a flush interval of it.
+        Returns whether decoded messages are left."""
         w = self.writer
         if w is None:
             return False
@@ -122,16 +126,17 @@ class LogFeed:
         if self.lockstep:
             budget = math.inf  # the simulator waits: every record is written, none late
         queue, self._queue = self._queue, []
-        for kind, vid, *rest in queue:
+        records = []
+        setpoint, state, next_fix = w.setpoint_record, w.state_record, self._next_fix
+        for kind, vid, x in queue:
             if kind == "setpoint":
-                sp = rest[0]
-                w.setpoint(vid, sp.t, sp.x, sp.y, sp.alt, sp.vx, sp.vy, sp.heading)
+                records.append(setpoint(vid, x.t, x.x, x.y, x.alt, x.vx, x.vy, x.heading))
             else:
-                st = rest[0]
-                w.state(vid, st.t, st.x, st.y, st.alt, st.heading, st.speed)
-                if st.t >= self._next_fix.get(vid, -math.inf):  # the Map's copy, 2 Hz
-                    self._next_fix[vid] = st.t + foxglove.FIX_EVERY
-                    w.fix(vid, st.t, *self.geo.to_geodetic(st.x, st.y, st.alt))
+                records.append(state(vid, x.t, x.x, x.y, x.alt, x.heading, x.speed))
+                if x.t >= next_fix.get(vid, -math.inf):  # the Map's copy, 2 Hz
+                    next_fix[vid] = x.t + foxglove.FIX_EVERY
+                    w.fix(vid, x.t, *self.geo.to_geodetic(x.x, x.y, x.alt))
+        w.write(records)
         # the raw datagrams' batches that are due (with no budget: every open one), all
         # of them: a few a vehicle a second, cheap, never dropped
         due = math.inf if budget == math.inf else start - RAW_BATCH_S
@@ -141,9 +146,11 @@ class LogFeed:
             raw(vid, direction, times, grams)
             times.clear()  # the tap's own lists: its next datagram opens a new batch
             grams.clear()
-        end, k = start + budget, 0
+        # the budget is the decoded messages' own (a large team's states and raw
+        # batches took all of it, and its few commands and answers a second were dropped)
+        end, k = time.monotonic() + budget, 0
         traffic = self._traffic
-        stale = -math.inf if budget == math.inf else start - TRAFFIC_MAX_AGE
+        stale = -math.inf if budget == math.inf else start - max_age
         pop, mavlink = traffic.popleft, w.mavlink
         while traffic:
             queued, vid, t, direction, msg = pop()

@@ -38,6 +38,9 @@ class Metrics:
                                         [u.limits for u in mission.uavs])
         self._ids = [u.id for u in mission.uavs]  # by UAV index
         self._worst = np.zeros(len(mission.uavs))  # each UAV's largest tracking error
+        # each UAV's last measured position's time, and its longest stretch without one
+        self._last = np.zeros(len(mission.uavs))
+        self._gap = np.zeros(len(mission.uavs))
         self._radar_of = [mission.radar(u.radar) for u in mission.uavs]  # by UAV index
         self._radar_xyz = np.array([[r.x, r.y, r.alt] for r in self._radar_of]).reshape(-1, 3)
         self._rid = [u.radar for u in mission.uavs]
@@ -63,14 +66,11 @@ class Metrics:
         vectorised call)."""
         st = s.state
         assert st is not None
-        speed = s.airspeed if s.airspeed is not None else st.speed
-        rate = math.nan if s.yaw_rate is None else s.yaw_rate
-        judged = self._judged(st.t)
-        self._pending.append((s.index, st.t, st.x, st.y, speed, rate, judged))
-        if judged:
-            rep = self.reports[s.id]
-            rep.max_gap = max(rep.max_gap, st.t - (rep.last_measured or 0.0))
-            rep.last_measured = st.t
+        t, span = st.t, self.live.span
+        self._pending.append((s.index, t, st.x, st.y,
+                              st.speed if s.airspeed is None else s.airspeed,
+                              math.nan if s.yaw_rate is None else s.yaw_rate,
+                              span is not None and span[0] <= t <= span[1]))
 
     def settle(self) -> None:
         """Every pending position held to its vehicle's limits (a break said in its
@@ -87,11 +87,42 @@ class Metrics:
         if plan is None or not judged.any():
             return
         rows, lanes = rows[judged], lanes[judged]
+        self._gaps(lanes, rows[:, 1])
         refs = plan.uavs(rows[:, 1], lanes)
         before, worst = self._worst.copy(), self._worst
         np.maximum.at(worst, lanes, np.hypot(rows[:, 2] - refs[:, 0], rows[:, 3] - refs[:, 1]))
         for j in np.nonzero(worst > before)[0].tolist():  # only the reports that grew
             self.reports[self._ids[j]].max_tracking_error = float(worst[j])
+
+    def _gaps(self, lanes: np.ndarray, ts: np.ndarray) -> None:
+        """The longest stretch without a measured position, per UAV, with measured
+        positions at ``ts`` (in the order heard) of UAVs ``lanes``."""
+        order = np.argsort(lanes, kind="stable")  # each UAV's together, in the order heard
+        lanes, ts = lanes[order], ts[order]
+        first = np.ones(len(lanes), bool)
+        first[1:] = lanes[1:] != lanes[:-1]
+        before = np.empty(len(ts))
+        before[1:] = ts[:-1]
+        before[first] = self._last[lanes[first]]
+        gaps = np.zeros(len(self._gap))
+        np.maximum.at(gaps, lanes, ts - before)
+        last = np.ones(len(lanes), bool)
+        last[:-1] = first[1:]
+        self._last[lanes[last]] = ts[last]
+        for j in np.nonzero(gaps > self._gap)[0].tolist():  # only the reports that grew
+            self._gap[j] = gaps[j]
+            self.reports[self._ids[j]].max_gap = float(gaps[j])
+
+    def finish(self, sessions: list[VehicleSession], t_end: float) -> None:
+        """The run's last stretch counts too: to ``t_end``, or to each vehicle's latest
+        position (a link's delay holds the last ones back; silence is "lost")."""
+        self.settle()
+        for s in sessions:
+            rep = self.reports[s.id]
+            latest = s.state.t if s.state is not None else 0.0
+            rep.last_measured = float(self._last[s.index]) if self._last[s.index] > 0 \
+                else None
+            rep.max_gap = max(rep.max_gap, min(latest, t_end) - self._last[s.index])
 
     def measure(self, t: float, sessions: list[VehicleSession], full: bool = True
                 ) -> tuple[dict[str, float], float | None, dict | None]:
