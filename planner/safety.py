@@ -8,6 +8,7 @@ signed: positive inside the envelope, negative outside, in metres.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -83,27 +84,61 @@ def closest_pair(t: np.ndarray, pos: np.ndarray) -> Closest | None:
     return Closest(*best)
 
 
-def _edges(poly: Polygon) -> tuple[np.ndarray, np.ndarray]:
-    p = np.asarray(poly, float)
-    return p, np.roll(p, -1, axis=0)
+KD_TEAM = 32  # from this many points the closest pair is found with a k-d tree: at 1,024
+# vehicles every pair made a flight's safety watch 36 ms a tick (36 % of a core at 10 Hz),
+# the tree 1.1 ms (bench/safety_bench.py)
+
+
+def nearest_pair(pos: np.ndarray) -> tuple[int, int, float]:
+    """The closest two of ``pos`` (N, 3), N >= 2: their indices ``a < b`` and their 3-D
+    distance (of pairs that tie, one)."""
+    n = len(pos)
+    if n < KD_TEAM:
+        d = np.linalg.norm(pos[:, None] - pos[None], axis=-1)
+        d[np.diag_indices(n)] = np.inf
+        i, j = np.unravel_index(np.argmin(d), d.shape)
+        return int(i), int(j), float(d[i, j])
+    from scipy.spatial import cKDTree
+
+    dist, near = cKDTree(pos).query(pos, k=2)
+    # a point's nearest is itself (distance 0) unless another coincides: then the other
+    itself = near[:, 0] == np.arange(n)
+    other = np.where(itself, near[:, 1], near[:, 0])
+    gap = np.where(itself, dist[:, 1], dist[:, 0])
+    k = int(np.argmin(gap))
+    a, b = min(k, int(other[k])), max(k, int(other[k]))
+    return a, b, float(np.linalg.norm(pos[a] - pos[b]))
+
+
+@functools.lru_cache(maxsize=64)
+def _edges(poly: Polygon) -> tuple[np.ndarray, ...]:
+    """A polygon's edges, once per polygon (a flight looks at its fence ten times a
+    second): their starts ``a`` and ends ``b`` (E, 2), ``ab = b - a``, the squared lengths
+    (at least 1e-12) and ``b - a``'s components; read-only."""
+    a = np.asarray(poly, float)
+    b = np.roll(a, -1, axis=0)
+    ab = b - a
+    arrays = (a, b, ab, np.maximum((ab**2).sum(-1), 1e-12), b[:, 0] - a[:, 0],
+              b[:, 1] - a[:, 1])
+    for x in arrays:
+        x.flags.writeable = False
+    return arrays
 
 
 def _inside(xy: np.ndarray, poly: Polygon) -> np.ndarray:
     """Whether each point of ``xy`` (M, 2) lies inside ``poly`` (even-odd rule)."""
-    a, b = _edges(poly)
+    a, b, _, _, dx, dy = _edges(poly)
     x, y = xy[:, 0:1], xy[:, 1:2]
     crosses = (a[:, 1] > y) != (b[:, 1] > y)
     with np.errstate(divide="ignore", invalid="ignore"):
-        at = a[:, 0] + (y - a[:, 1]) * (b[:, 0] - a[:, 0]) / (b[:, 1] - a[:, 1])
+        at = a[:, 0] + (y - a[:, 1]) * dx / dy
     return (np.count_nonzero(crosses & (x < at), axis=1) % 2) == 1
 
 
 def _edge_distance(xy: np.ndarray, poly: Polygon) -> tuple[np.ndarray, np.ndarray]:
     """Each point's distance to the polygon's boundary (M,), and the nearest edge."""
-    a, b = _edges(poly)
-    ab = b - a  # (E, 2)
+    a, _, ab, length2, _, _ = _edges(poly)
     ap = xy[:, None, :] - a[None]  # (M, E, 2)
-    length2 = np.maximum((ab**2).sum(-1), 1e-12)
     u = np.clip((ap * ab).sum(-1) / length2, 0.0, 1.0)
     d = np.linalg.norm(ap - u[..., None] * ab, axis=-1)  # (M, E)
     k = np.argmin(d, axis=1)
@@ -116,7 +151,9 @@ def margins(env: Envelope, pos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     m = len(pos)
     best = np.full(m, np.inf)
     what = np.zeros(m, int)
-    names = edge_names(env)
+    first_exclusion = len(env.inclusion)
+    first_circle = first_exclusion + len(env.exclusions)
+    alt_min = first_circle + len(env.circles)
 
     def take(margin: np.ndarray, code: np.ndarray | int) -> None:
         better = margin < best
@@ -126,25 +163,25 @@ def margins(env: Envelope, pos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     xy = pos[:, :2]
     if env.inclusion:
         d, k = _edge_distance(xy, env.inclusion)
-        take(np.where(_inside(xy, env.inclusion), d, -d), names.index("fence edge 1") + k)
+        take(np.where(_inside(xy, env.inclusion), d, -d), k)
     for n, poly in enumerate(env.exclusions):
         d, _ = _edge_distance(xy, poly)
-        take(np.where(_inside(xy, poly), -d, d), names.index(f"exclusion {n + 1}"))
+        take(np.where(_inside(xy, poly), -d, d), first_exclusion + n)
     for n, (cx, cy, r) in enumerate(env.circles):
-        take(np.hypot(xy[:, 0] - cx, xy[:, 1] - cy) - r, names.index(f"circle {n + 1}"))
+        take(np.hypot(xy[:, 0] - cx, xy[:, 1] - cy) - r, first_circle + n)
     if env.alt_min is not None:
-        take(pos[:, 2] - env.alt_min, names.index("alt_min"))
+        take(pos[:, 2] - env.alt_min, alt_min)
     if env.alt_max is not None:
-        take(env.alt_max - pos[:, 2], names.index("alt_max"))
+        take(env.alt_max - pos[:, 2], alt_min + 1)
     return best, what
 
 
-def edge_names(env: Envelope) -> list[str]:
+@functools.lru_cache(maxsize=64)
+def edge_names(env: Envelope) -> tuple[str, ...]:
     """What a margin can be to, in :func:`margins`' numbering."""
-    return ([f"fence edge {k + 1}" for k in range(len(env.inclusion))]
-            + [f"exclusion {k + 1}" for k in range(len(env.exclusions))]
-            + [f"circle {k + 1}" for k in range(len(env.circles))]
-            + ["alt_min", "alt_max"])
+    return (*(f"fence edge {k + 1}" for k in range(len(env.inclusion))),
+            *(f"exclusion {k + 1}" for k in range(len(env.exclusions))),
+            *(f"circle {k + 1}" for k in range(len(env.circles))), "alt_min", "alt_max")
 
 
 def least_margin(env: Envelope, t: np.ndarray, pos: np.ndarray) -> Margin | None:

@@ -15,7 +15,15 @@ from hypothesis import strategies as st
 from mission.errors import MissionError
 from mission.loader import parse
 from mission.scenarios import text as scenario_text
-from planner.safety import Envelope, closest_pair, edge_names, least_margin, margins
+from planner.safety import (
+    KD_TEAM,
+    Envelope,
+    closest_pair,
+    edge_names,
+    least_margin,
+    margins,
+    nearest_pair,
+)
 from tests.conftest import run_cli
 
 SQUARE = ((0.0, 0.0), (100.0, 0.0), (100.0, 100.0), (0.0, 100.0))
@@ -33,6 +41,24 @@ def test_the_closest_pair_is_the_brute_force_one(seed, n, s):
     assert got is not None
     assert got.distance == pytest.approx(best[0], abs=1e-9)
     assert got.pair == best[1] and got.t == best[2]
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 2**31 - 1), st.integers(2, 3 * KD_TEAM), st.booleans())
+def test_the_nearest_two_vehicles_are_the_brute_force_pair_small_team_or_large(seed, n,
+                                                                              twin):
+    """A flight's separation watch, below KD_TEAM by every pair, from it by a k-d tree:
+    the same pair and distance either way, two vehicles at one point included."""
+    rng = np.random.default_rng(seed)
+    pos = rng.uniform(-5000, 5000, (n, 3))
+    if twin:
+        pos[n - 1] = pos[0]
+    a, b, dist = nearest_pair(pos)
+    best = min(float(np.linalg.norm(pos[i] - pos[j])) for i in range(n)
+               for j in range(i + 1, n))
+    assert a < b
+    assert dist == pytest.approx(best, abs=1e-9)
+    assert float(np.linalg.norm(pos[a] - pos[b])) == dist
 
 
 def test_fence_margins_are_signed_distances_to_the_nearest_edge():

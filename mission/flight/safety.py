@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from mission.safety import breach_words
-from planner.safety import Envelope, Margin, edge_names, margins
+from planner.safety import Envelope, Margin, edge_names, margins, nearest_pair
 
 AIRBORNE_AGL = 10.0  # m: a vehicle this high above its home is flying (separation counts)
 SAMPLE_EVERY = 1.0  # mission s between two /safety samples
@@ -46,6 +46,8 @@ class SafetyWatch:
 
     def __init__(self, env: Envelope) -> None:
         self.env = env
+        self._unbanded = dataclasses.replace(env, alt_min=None, alt_max=None)  # before
+        # the join-up
         self.separation = Least()
         self.margin = Least()
         self.latest: dict | None = None  # the last sample: for the status line and log
@@ -68,18 +70,15 @@ class SafetyWatch:
         env = self.env
         flying = np.nonzero(agl >= AIRBORNE_AGL)[0]
         if len(flying) >= 2:
-            p = pos[flying]
-            d = np.linalg.norm(p[:, None] - p[None], axis=-1)
-            d[np.diag_indices(len(p))] = np.inf
-            a, b = np.unravel_index(np.argmin(d), d.shape)
-            dist, pair = float(d[a, b]), (ids[flying[a]], ids[flying[b]])
+            a, b, dist = nearest_pair(pos[flying])
+            pair = (ids[flying[a]], ids[flying[b]])
             self.separation.take(dist, f"{pair[0]} and {pair[1]}", t, phase)
             sample.update(least_separation=dist, pair=list(pair))
             if dist < env.separation_min:
                 self.breach = (f"{pair[0]} and {pair[1]} {dist:.1f} m apart "
                                f"(separation_min {env.separation_min:g} m) {when(t, phase)}")
         banded = phase in ("join-up", "run")
-        bounded = env if banded else dataclasses.replace(env, alt_min=None, alt_max=None)
+        bounded = env if banded else self._unbanded
         if bounded.fenced or bounded.banded:
             m, what = margins(bounded, pos)
             k = int(np.argmin(m))
