@@ -121,6 +121,7 @@ class Planner:
         self._wp_lanes = [np.repeat(wp[:, None], n, axis=1) for wp in problem.waypoints]
         self._wp_alt_lanes = [np.full(n, z) for z in self._waypoint_alt]
         self.zp = np.full(n, float(problem.phantom_alt))  # the copies' altitude
+        self._cands: dict[int, Candidate] = {}  # the last ballot's, by ladder level
 
     def _evaluate(self, alpha: float) -> Candidate:
         from planner import kernel  # numba: loaded by the first plan, not by an import
@@ -163,42 +164,66 @@ class Planner:
         self.ladder = settings.ladder()
 
     def step(self) -> Horizon:
-        """Plan the next horizon ``[t, t + dt]`` and advance to its end."""
+        """Plan the next horizon ``[t, t + dt]`` and advance to its end: the team's vote
+        over this planner's lanes (:meth:`ballot` and :meth:`apply`, with the binary
+        rule's feasibility controls integrated only when the goal is refused)."""
+        return self.apply(vote.decide(self.problem.settings.vote, self.ballot(lazy=True)))
+
+    def ballot(self, lazy: bool = False) -> np.ndarray:
+        """This planner's lanes' votes for the next horizon: (L, n) whether each level of
+        the ladder keeps every limit of each lane's subsystem (the candidates are kept for
+        :meth:`apply`). With ``lazy``, the binary rule's last row is integrated only when
+        some lane refuses the goal (else it reads False: :func:`planner.vote.decide` does
+        not look at it); an agent of a distributed team votes on every row."""
         if self.stop is not None:
             raise RuntimeError("planning has stopped: " + self.stop.message)
+        s = self.problem.settings
+        last = len(self.ladder) - 1
+        self._cands = {0: self._evaluate(self.ladder[0])}
+        if s.vote != "binary" or not lazy or not vote.binary(self._cands[0].ok):
+            for lv in range(1, last + 1):
+                self._cands[lv] = self._evaluate(self.ladder[lv])
+        return np.stack([self._cands[lv].ok if lv in self._cands
+                         else np.zeros(self.problem.n, bool) for lv in range(last + 1)])
+
+    def apply(self, level: int | None, feasible: np.ndarray | None = None,
+              blame: str = "") -> Horizon:
+        """Fly ladder ``level`` (the team's choice; None: none is feasible for all, and
+        planning stops) over the horizon the last :meth:`ballot` evaluated, and advance to
+        its end. ``feasible`` (L, n): this planner's lanes' rows that the votes it records
+        are read from (the last ballot's, unless given); ``blame``: whose subsystem broke
+        a limit under every choice, when none of this planner's lanes did (an agent's)."""
         s, ids = self.problem.settings, self.problem.uav_ids
+        cands = self._cands
         t0 = self.t
         times = t0 + self._h * np.arange(s.samples + 1)
-        cands: dict[int, Candidate] = {0: self._evaluate(self.ladder[0])}
         last = len(self.ladder) - 1
+        ok = feasible if feasible is not None else np.stack(
+            [cands[lv].ok if lv in cands else np.zeros(self.problem.n, bool)
+             for lv in range(last + 1)])
         if s.vote == "binary":
-            goal_ok = cands[0].ok
             votes: dict[str, str | float | None] = {
-                u: ("goal" if ok else "feasible") for u, ok in zip(ids, goal_ok, strict=True)}
-            level: int | None = 0
-            if not vote.binary(goal_ok):
-                cands[last] = self._evaluate(0.0)
-                level = last if cands[last].ok.all() else None
+                u: ("goal" if g else "feasible") for u, g in zip(ids, ok[0], strict=True)}
         else:
-            for lv in range(1, last + 1):
-                cands[lv] = self._evaluate(self.ladder[lv])
-            ok = np.stack([cands[lv].ok for lv in range(last + 1)])
             rep = vote.reports(ok)
             votes = {u: (self.ladder[r] if r >= 0 else None) for u, r in zip(ids, rep, strict=True)}
-            level = vote.graded(ok)
         best = cands[0]
         failures = {u: self._failure(best, times, i) for i, u in enumerate(ids)}
         if level is None:
+            if last not in cands:
+                cands[last] = self._evaluate(0.0)
             worst = cands[last]
-            i = int(np.flatnonzero(~worst.ok)[0])
-            fail = self._failure(worst, times, i)
-            assert fail is not None
+            bad = np.flatnonzero(~worst.ok)
+            fail = self._failure(worst, times, int(bad[0])) if bad.size else None
             self.stop = Stop("infeasible", t0, "no feasible choice: even the feasibility "
-                             "controls break a limit: " + fail.describe(), fail)
+                             "controls break a limit: " + (
+                                 fail.describe() if fail is not None else blame), fail)
             empty = np.empty((0, 5, 2, self.problem.n))
             flat = np.empty((0, 2, self.problem.n))
             return Horizon(t0, s.dt, 0.0, votes, failures, worst.marg.min(axis=0),
                            times[:0], empty, empty, flat, flat, 0.0, self.waypoint, self.stop)
+        if level not in cands:  # (a level this planner's lanes did not vote on)
+            cands[level] = self._evaluate(self.ladder[level])
         cand = cands[level]
         phantom_xy = cand.ys[:, :2, 0, :]
         spread = float(np.ptp(phantom_xy, axis=-1).max()) if self.problem.n > 1 else 0.0

@@ -6,6 +6,7 @@ m/s, rad/s; forces and torques are per unit mass and inertia (m/s^2, rad/s^2).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
@@ -172,6 +173,21 @@ class Problem:
     def waypoint_alts(self) -> np.ndarray:
         return (np.full(len(self.waypoints), self.phantom_alt) if self.waypoint_alt is None
                 else np.asarray(self.waypoint_alt, float))
+
+    def lanes(self, idx: list[int]) -> Problem:
+        """The problem of UAVs ``idx`` alone (in that order), each with its radar and its
+        copy of the phantom: one agent's share of the team (:mod:`planner.team`)."""
+        pick = np.asarray(idx, dtype=int)
+
+        def some(a: np.ndarray | None) -> np.ndarray | None:
+            return None if a is None else np.asarray(a)[pick]
+
+        return dataclasses.replace(
+            self, uav_ids=tuple(self.uav_ids[i] for i in idx),
+            radar_ids=tuple(self.radar_ids[i] for i in idx), radars=self.radars[pick],
+            los_fraction=self.los_fraction[pick], speed_ratio=self.speed_ratio[pick],
+            uav_limits=tuple(self.uav_limits[i] for i in idx),
+            radar_alt=some(self.radar_alt), uav_alt=some(self.uav_alt))
 
     def fixed_alts(self) -> np.ndarray:
         return np.full(self.n, np.nan) if self.uav_alt is None else np.asarray(self.uav_alt,

@@ -37,3 +37,17 @@ def graded(feasible: np.ndarray) -> int | None:
         if feasible[level].all():
             return level
     return None
+
+
+def decide(kind: str, feasible: np.ndarray) -> int | None:
+    """The ladder level the team applies under rule ``kind`` (``"binary"`` or
+    ``"graded"``), from ``feasible`` (L, N): whether each level keeps every limit of each
+    UAV's subsystem; ``None`` when no level is feasible for all. Under ``binary`` the
+    last row (the feasibility controls) is looked at only when some UAV cannot fly the
+    goal: a central planner need not integrate it otherwise."""
+    if kind == "binary":
+        if binary(feasible[0]):
+            return 0
+        last = feasible.shape[0] - 1
+        return last if bool(feasible[last].all()) else None
+    return graded(feasible)
