@@ -167,7 +167,7 @@ class AgentPlanner:
     def ballot(self) -> Ballot:
         """The agent's vote on the next horizon (every ladder level integrated), kept in
         its ledger."""
-        self._replan()
+        self.replan()
         assert self._ballot is not None
         b = Ballot(self.horizon, self.lane,
                    tuple(bool(x) for x in self._ballot[:, self.own]), self.digest())
@@ -229,7 +229,7 @@ class AgentPlanner:
         self._ballot = None
         out = []
         while self.horizon < until and self.stop is None:
-            self._replan()
+            self.replan()
             out.append(self.apply())
         return out
 
@@ -241,12 +241,13 @@ class AgentPlanner:
         for level in levels:
             if self.stop is not None:
                 break
-            self._replan()
+            self.replan()
             out.append(self.apply(level))
         return out
 
-    def _replan(self) -> None:
-        """:meth:`ballot` without casting it (the horizon's votes are in the ledger)."""
+    def replan(self) -> None:
+        """:meth:`ballot` without casting it: the next horizon evaluated again (its votes
+        are in the ledger; after a repair, the agent's own ballot as it was cast)."""
         p = self.planner
         self._snapshots.append(_Snapshot(self.horizon, p.state.copy(), p.zp.copy(), p.t,
                                          p.waypoint, p.stop, p.wind, p.estimated))

@@ -1,0 +1,203 @@
+"""The team network: the planner agents' ballots, over MAVLink, apart from the vehicles'
+links.
+
+Each agent is its UAV's companion computer: system id its vehicle's
+(:func:`mission.vehicles.sysid`), component ``MAV_COMP_ID_ONBOARD_COMPUTER`` (191), on a
+UDP port of its own. A ballot (:class:`planner.team.Ballot`) goes to every other agent as
+one ``TUNNEL`` message (id 385, the MAVLink message for data between components) with
+the private payload type ``BALLOT_PAYLOAD`` (types from 32768 are for local use), signed
+with the team's key when there is one (MAVLink 2 signing: forged, unsigned and replayed
+frames are dropped and counted). The payload, little-endian (``BALLOT``):
+
+====== ======== ===========================================================
+offset type     field
+====== ======== ===========================================================
+0      uint8    version (1)
+1      uint32   horizon: the number of the horizon voted on, from 0
+5      uint16   lane: the voter's index in the team (a relayed ballot keeps it)
+7      uint16   feasible: bit j set when ladder level j keeps every limit
+9      uint8    levels: the ladder's length
+10     uint64   sent_us: the voter's wall clock when it cast the ballot, microseconds
+18     8 bytes  digest: the team phantom's hash at the horizon's start
+26     uint64   seen: bit i set when the *sender* holds lane i's ballot on that horizon
+====== ======== ===========================================================
+
+``seen`` is how the team finds what a loss took: an agent resends its own ballot to each
+agent whose last ``seen`` lacks it, and sends any ballot it holds to an agent whose
+``seen`` lacks that one (teams of up to 64 agents: a larger one's ``seen`` is empty, and
+its agents resend to everyone). ``Impairment`` delays, jitters and drops
+what an agent sends (``phantom team --team-delay``, ``--team-loss``): the team network's,
+never the vehicles' links.
+"""
+
+from __future__ import annotations
+
+import heapq
+import random
+import struct
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from mavlink_bridge.channel import Address, Channel, Counters
+from mavlink_bridge.errors import BridgeError
+from mavlink_bridge.link import UdpTransport
+from planner.team import Ballot
+
+TEAM_COMPID = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
+BALLOT_PAYLOAD = 40_001  # TUNNEL payload_type of a phantom ballot (a local type: >= 32768)
+BALLOT = struct.Struct("<BIHHBQ8sQ")
+SEEN_MAX = 64  # lanes a seen set can name
+VERSION = 1
+
+
+def pack_ballot(b: Ballot, sent_us: int, seen: frozenset[int] = frozenset()) -> bytes:
+    """``b``'s TUNNEL payload (see the module docstring)."""
+    bits = sum(1 << j for j, ok in enumerate(b.feasible) if ok)
+    mask = sum(1 << i for i in seen if i < SEEN_MAX)
+    return BALLOT.pack(VERSION, b.horizon, b.lane, bits, len(b.feasible), sent_us,
+                       bytes.fromhex(b.digest), mask)
+
+
+def unpack_ballot(payload: bytes) -> tuple[Ballot, int, frozenset[int]]:
+    """A TUNNEL payload's ballot, its ``sent_us`` and the sender's ``seen`` set;
+    ValueError names what is wrong."""
+    if len(payload) < BALLOT.size:
+        raise ValueError(f"a ballot of {len(payload)} bytes (at least {BALLOT.size})")
+    version, horizon, lane, bits, levels, sent_us, digest, mask = BALLOT.unpack_from(payload)
+    if version != VERSION:
+        raise ValueError(f"ballot version {version} (this is {VERSION})")
+    if not 1 <= levels <= 16:
+        raise ValueError(f"a ballot over {levels} ladder levels")
+    seen = frozenset(i for i in range(SEEN_MAX) if mask >> i & 1)
+    return Ballot(horizon, lane, tuple(bool(bits >> j & 1) for j in range(levels)),
+                  digest.hex()), sent_us, seen
+
+
+@dataclass(frozen=True)
+class Heard:
+    """A ballot as it came: from agent ``via`` (the voter itself, or a relay; -1: an
+    address not among the peers), cast at ``sent_us`` (the voter's wall clock, us),
+    ``latency`` wall s before it was read (the voter's clock against this one's);
+    ``seen``: the lanes whose ballots on that horizon ``via`` holds."""
+
+    ballot: Ballot
+    via: int
+    sent_us: int
+    latency: float
+    seen: frozenset[int]
+
+
+class Impairment:
+    """What a congested or lossy network does to what is sent: each datagram is dropped
+    with probability ``loss``, else delivered ``delay`` +/- ``jitter`` s later (uniform),
+    by :meth:`due` (the sender's clock, ``clock``)."""
+
+    def __init__(self, delay: float = 0.0, jitter: float = 0.0, loss: float = 0.0,
+                 seed: int = 0, clock: Callable[[], float] = time.monotonic) -> None:
+        if not 0.0 <= loss <= 1.0:
+            raise ValueError(f"loss {loss} is not a probability")
+        if delay < 0.0 or jitter < 0.0:
+            raise ValueError(f"delay {delay} s and jitter {jitter} s cannot be negative")
+        self.delay, self.jitter, self.loss = delay, jitter, loss
+        self.clock = clock
+        self.rng = random.Random(seed)
+        self._queue: list[tuple[float, int, bytes, Address]] = []
+        self._n = 0
+        self.dropped = 0
+
+    def put(self, data: bytes, addr: Address) -> None:
+        if self.rng.random() < self.loss:
+            self.dropped += 1
+            return
+        at = self.clock() + max(0.0, self.delay + self.rng.uniform(-self.jitter, self.jitter))
+        self._n += 1
+        heapq.heappush(self._queue, (at, self._n, data, addr))
+
+    def due(self) -> list[tuple[bytes, Address]]:
+        """What is to go out now, in the order it falls due."""
+        now, out = self.clock(), []
+        while self._queue and self._queue[0][0] <= now:
+            _, _, data, addr = heapq.heappop(self._queue)
+            out.append((data, addr))
+        return out
+
+    def next_due(self) -> float | None:
+        return self._queue[0][0] if self._queue else None
+
+
+class TeamLink:
+    """Agent ``lane``'s end of the team network: listens on ``listen``, sends to
+    ``peers`` (lane -> address), signs with ``key`` (None: unsigned), through
+    ``impair`` when given."""
+
+    def __init__(self, lane: int, sysid: int, listen: Address, peers: dict[int, Address],
+                 key: bytes | None = None, impair: Impairment | None = None) -> None:
+        self.lane = lane
+        self.peers = dict(peers)
+        self.impair = impair
+        self.transport = UdpTransport(f"udpin:{listen[0]}:{listen[1]}")
+        self.channel = Channel(self.transport, sysid, TEAM_COMPID, key=key)
+        self._lane_of: dict[Address, int] = {a: k for k, a in self.peers.items()}
+        self.malformed = 0  # TUNNEL frames of our payload type that held no valid ballot
+        self.sent = 0
+
+    @property
+    def counters(self) -> Counters:
+        return self.channel.counters
+
+    def fileno(self) -> int:
+        return self.transport.fileno()
+
+    def send(self, b: Ballot, sent_us: int | None = None, seen: frozenset[int] = frozenset(),
+             to: list[int] | None = None) -> None:
+        """``b`` (the agent's own, or one relayed: it keeps its voter's lane and time) to
+        the peers ``to`` (every one unless given), with the lanes whose ballots on that
+        horizon this agent holds (``seen``)."""
+        us = time.time_ns() // 1000 if sent_us is None else sent_us
+        payload = pack_ballot(b, us, seen)
+        msg = mavlink.MAVLink_tunnel_message(0, 0, BALLOT_PAYLOAD, len(payload),
+                                             list(payload.ljust(128, b"\0")))
+        data = self.channel.pack(msg)
+        for addr in (self.peers.values() if to is None
+                     else [self.peers[k] for k in to if k in self.peers]):
+            if self.impair is not None:
+                self.impair.put(data, addr)
+            else:
+                self._send(data, addr)
+
+    def _send(self, data: bytes, addr: Address) -> None:
+        try:
+            if self.transport.send_to(data, addr):
+                self.sent += 1
+        except BridgeError:
+            self.transport.dropped += 1  # an agent not (yet) there: UDP drops
+
+    def pump(self) -> None:
+        """Send what the impairment holds that is due."""
+        if self.impair is not None:
+            for data, addr in self.impair.due():
+                self._send(data, addr)
+
+    def poll(self) -> list[Heard]:
+        """Every ballot waiting."""
+        self.pump()
+        out = []
+        now_us = time.time_ns() // 1000
+        for k, (_, msgs) in enumerate(self.channel.receive(tap=False)):
+            for m in msgs:
+                if m.get_type() != "TUNNEL" or m.payload_type != BALLOT_PAYLOAD:
+                    continue
+                try:
+                    b, sent_us, seen = unpack_ballot(bytes(m.payload[:m.payload_length]))
+                except ValueError:
+                    self.malformed += 1
+                    continue
+                via = self._lane_of.get(self.transport.sender(k), -1)
+                out.append(Heard(b, via, sent_us, (now_us - sent_us) / 1e6, seen))
+        return out
+
+    def close(self) -> None:
+        self.transport.close()

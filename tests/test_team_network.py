@@ -1,0 +1,186 @@
+"""The team network (:mod:`mavlink_bridge.team`) and the agents' vote on it
+(:mod:`mission.flight.team`): four agents on loopback UDP, each its own socket, signed
+TUNNEL ballots, an impairment on what each sends. The mission clock is advanced by hand
+and, after every step, the test waits until every datagram sent has been read (counted,
+not timed): the same run on a slow machine as on a fast one."""
+
+from __future__ import annotations
+
+import dataclasses
+import random
+import selectors
+
+import numpy as np
+import pytest
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from mavlink_bridge.channel import signing_key
+from mavlink_bridge.link import free_port_base
+from mavlink_bridge.team import BALLOT_PAYLOAD, Impairment, TeamLink, pack_ballot, unpack_ballot
+from mission.flight.team import MARGIN, TeamVoter
+from mission.loader import load
+from mission.vehicles import sysid
+from planner.engine import Planner
+from planner.team import AgentPlanner, Ballot
+
+KEY = signing_key("team secret")
+STEP = 0.05  # mission s between the voters' steps
+
+
+class Clock:
+    def __init__(self) -> None:
+        self.t = 0.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+def _problem(max_time: float = 24.0):
+    m = load("paper")
+    return dataclasses.replace(m, settings=dataclasses.replace(m.settings,
+                                                               max_time=max_time)).problem()
+
+
+def _team(problem, delay=0.0, jitter=0.0, loss=0.0, key=KEY):
+    n = problem.n
+    base = free_port_base(list(range(n)), random.randrange(20000, 50000))
+    addr = {i: ("127.0.0.1", base + i) for i in range(n)}
+    clock = Clock()
+    links = [TeamLink(i, sysid(i), addr[i], {j: a for j, a in addr.items() if j != i}, key,
+                      Impairment(delay, jitter, loss, seed=100 + i, clock=clock))
+             for i in range(n)]
+    voters = [TeamVoter(AgentPlanner(problem, i), links[i]) for i in range(n)]
+    return clock, links, voters
+
+
+def _received(links) -> int:
+    return sum(link.counters.received + link.counters.bad_signature for link in links)
+
+
+def _settle(links, sel) -> bool:
+    """Wait until a datagram put on the wire and not yet read is readable (loopback UDP
+    within one machine does not lose them); False when every one has been read."""
+    if sum(link.sent for link in links) <= _received(links):
+        return False
+    if not sel.select(10.0):
+        raise AssertionError("a datagram on loopback was not delivered in 10 s")
+    return True
+
+
+def _run(clock, links, voters, until: float, start: float = -3.0):
+    """Step every voter from mission ``start`` (before the run: the join-up's time) to
+    ``until``; at each step, until every datagram sent has been read and answered."""
+    flown = [dict() for _ in voters]
+    sel = selectors.DefaultSelector()
+    for link in links:
+        sel.register(link.fileno(), selectors.EVENT_READ)
+    clock.t = start
+    try:
+        while clock.t <= until:
+            while True:
+                for v, got in zip(voters, flown, strict=True):
+                    for h in v.step(clock.t):
+                        got[round(h.t / v.dt)] = h
+                if not _settle(links, sel):
+                    break
+            clock.t = round(clock.t + STEP, 9)
+    finally:
+        sel.close()
+    return flown
+
+
+def _lanes_equal(v, got, central, ids):
+    for k, c in enumerate(central):
+        h = got[k]
+        assert h.alpha == c.alpha and h.waypoint == c.waypoint
+        for j, lane in enumerate(v.agent.lanes):
+            assert np.array_equal(h.states[..., j], c.states[..., lane]), (k, lane)
+
+
+def test_a_ballot_is_a_signed_tunnel_message_and_back():
+    b = Ballot(41, 3, (False, True), "0123456789abcdef")
+    payload = pack_ballot(b, 1_700_000_000_000_000)
+    assert unpack_ballot(payload) == (b, 1_700_000_000_000_000, frozenset())
+    assert unpack_ballot(pack_ballot(b, 5, frozenset({0, 3, 63})))[2] == {0, 3, 63}
+    with pytest.raises(ValueError, match="bytes"):
+        unpack_ballot(payload[:10])
+    with pytest.raises(ValueError, match="version 9"):
+        unpack_ballot(b"\x09" + payload[1:])
+    assert BALLOT_PAYLOAD >= 32768  # a local payload type, not a registered one
+    assert mavlink.MAVLINK_MSG_ID_TUNNEL == 385
+
+
+def test_four_agents_over_loopback_plan_the_central_plan_and_decide_before_the_deadline():
+    problem = _problem()
+    central = Planner(problem).run()
+    clock, links, voters = _team(problem)
+    try:
+        flown = _run(clock, links, voters, until=central[-1].t + 1.0)
+    finally:
+        for link in links:
+            link.close()
+    for v, got in zip(voters, flown, strict=True):
+        assert len(got) == len(central)
+        _lanes_equal(v, got, central, problem.uav_ids)
+        assert not any(d.late for d in v.log.decisions)
+        assert v.log.repairs == [] and v.log.divergent == []
+        assert {h.via for _, h in v.log.heard} <= set(range(4)) - {v.agent.lane}
+
+
+def test_a_quarter_second_late_and_a_fifth_lost_every_agent_flies_the_same_every_horizon():
+    problem = _problem()
+    central = Planner(problem).run()
+    clock, links, voters = _team(problem, delay=0.25, jitter=0.05, loss=0.2)
+    try:
+        flown = _run(clock, links, voters, until=central[-1].t + 1.0)
+    finally:
+        for link in links:
+            link.close()
+    assert sum(link.impair.dropped for link in links) > 50  # the loss was there
+    levels = [h.alpha for h in central]
+    for v, got in zip(voters, flown, strict=True):
+        assert [got[k].alpha for k in range(len(central))] == levels
+        assert not any(d.late for d in v.log.decisions)  # relays made up every loss
+        assert v.log.repairs == []
+        _lanes_equal(v, got, central, problem.uav_ids)
+
+
+def test_past_the_budget_a_divergence_is_seen_and_repaired_never_flown_silently():
+    """A delay past a horizon less the margin: decisions are taken at the deadline with
+    ballots missing (each one logged late); when those ballots come, the agents that
+    decided otherwise fly the team's levels again. In the end every agent is the central
+    plan."""
+    problem = _problem()
+    central = Planner(problem).run()
+    dt = problem.settings.dt
+    clock, links, voters = _team(problem, delay=dt - MARGIN + 0.3, jitter=0.2)
+    try:
+        flown = _run(clock, links, voters, until=central[-1].t + 4.0)
+    finally:
+        for link in links:
+            link.close()
+    assert any(d.late for v in voters for d in v.log.decisions)
+    assert any(v.log.repairs for v in voters)
+    for v, got in zip(voters, flown, strict=True):
+        _lanes_equal(v, got, central, problem.uav_ids)
+
+
+def test_a_forged_ballot_is_not_counted():
+    problem = _problem(4.0)
+    _, links, voters = _team(problem)
+    intruder = TeamLink(9, 99, ("127.0.0.1", links[0].transport.local_address[1] + 50),
+                        {0: links[0].transport.local_address}, key=signing_key("wrong"))
+    try:
+        intruder.send(Ballot(0, 2, (False, False), "00" * 8))
+        sel = selectors.DefaultSelector()
+        sel.register(links[0].fileno(), selectors.EVENT_READ)
+        assert sel.select(10.0)
+        sel.close()
+        voters[0].step(-3.0)
+        got = voters[0].agent.ledger.ballots.get(0, {})
+        assert 2 not in got or got[2].feasible != (False, False)
+        assert links[0].counters.bad_signature >= 1
+    finally:
+        intruder.close()
+        for link in links:
+            link.close()
