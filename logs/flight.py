@@ -105,6 +105,33 @@ GO_SCHEMA = {"title": "phantom.GoNoGo", "type": "object", "description":
     "text": {"type": "string", "description": "the decision, in one line"}},
     "required": ["t", "decision", "wind", "vote", "text"]}
 
+_LANES = {"type": "array", "items": {"type": "integer"}}
+TEAM_SCHEMAS: dict[str, dict] = {
+    "ballot": {"title": "phantom.TeamBallot", "type": "object", "description":
+               "a ballot of another agent, heard for the first time (planner.team)",
+               "properties": {
+                   "t": _NUM, "horizon": {"type": "integer"}, "lane": {"type": "integer"},
+                   "via": {"type": "integer", "description": "the agent it came from "
+                           "(the voter, or a relay)"},
+                   "latency": {**_NUM, "description": "wall s from its casting to its reading"},
+                   "feasible": {"type": "array", "items": {"type": "boolean"}},
+                   "digest": {"type": "string"}}},
+    "decision": {"title": "phantom.TeamDecision", "type": "object", "description":
+                 "the agent's choice for a horizon", "properties": {
+                     "t": _NUM, "horizon": {"type": "integer"},
+                     "level": {"type": ["integer", "null"]}, "voters": _LANES,
+                     "missing": _LANES, "late": {"type": "boolean", "description":
+                                                 "taken at the deadline, a ballot missing"}}},
+    "repair": {"title": "phantom.TeamRepair", "type": "object", "description":
+               "a late ballot changed a decision: the horizons flown again from there",
+               "properties": {"t": _NUM, "horizon": {"type": "integer"},
+                              "flown": {"type": "integer"}}},
+    "divergence": {"title": "phantom.TeamDivergence", "type": "object", "description":
+                   "another agent's digest of the team phantom unlike this agent's",
+                   "properties": {"t": _NUM, "horizon": {"type": "integer"},
+                                  "lane": {"type": "integer"}}},
+}
+
 SAFETY_SCHEMA = {"title": "phantom.Safety", "type": "object", "description":
                  "the safety envelope watched from telemetry: a sample each mission second, "
                  "and the breach that stops a flight", "properties": {
@@ -207,6 +234,13 @@ class FlightWriter:
         time 0, ``t`` the mission time)."""
         self.rec.write("/safety", "phantom.Safety", SAFETY_SCHEMA, ns(max(t, 0.0)), {
             **sample, "t": t, "event": event, **({"text": text} if text else {})})
+
+    def team(self, kind: str, t: float, record: dict) -> None:
+        """``/team/<kind>``: the agent's vote (``TEAM_SCHEMAS``: ballot, decision, repair,
+        divergence), at mission ``t``."""
+        schema = TEAM_SCHEMAS[kind]
+        self.rec.write(f"/team/{kind}", str(schema["title"]), schema, ns(max(t, 0.0)),
+                       {**record, "t": t})
 
     def go(self, t: float, record: dict) -> None:
         """``/flight/go``: a go/no-go decision (before the gates: at log time 0, ``t`` the

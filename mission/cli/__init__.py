@@ -10,7 +10,7 @@ import sys
 import warnings
 from collections.abc import Sequence
 
-from mission.cli import flying, planning, review
+from mission.cli import flying, planning, review, team
 from mission.cli.common import (
     EXIT_ERROR,
     CliError,
@@ -22,7 +22,7 @@ from mission.cli.common import (
 )
 from mission.errors import MissionError
 
-_COMMANDS = {**planning.COMMANDS, **flying.COMMANDS, **review.COMMANDS}
+_COMMANDS = {**planning.COMMANDS, **flying.COMMANDS, **team.COMMANDS, **review.COMMANDS}
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -33,6 +33,7 @@ def _parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
     planning.add_plan_parsers(sub)
     flying.add_parsers(sub)
+    team.add_parsers(sub)
     review.add_parsers(sub)
     planning.add_batch_parsers(sub)
     return p
@@ -43,7 +44,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     # numpy's floating-point warnings are not for a user (the planner reports what went
     # wrong, in one line): an error says what, once
     warnings.filterwarnings("ignore", category=RuntimeWarning, module=r"(numpy|planner)")
-    if args.command in ("fly", "demo", "sitl"):
+    if args.command in ("fly", "demo", "sitl", "agent"):
         from logs.recorder import interrupt
 
         # Ctrl-C and SIGTERM close the log as they interrupt: never in mid-record

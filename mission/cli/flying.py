@@ -64,7 +64,7 @@ def _sim(args: argparse.Namespace) -> int:
         raise CliError(str(exc)) from None
 
 def _flight(args: argparse.Namespace, m, out: Path, urls: dict[str, str],
-            heartbeat_timeout: float) -> int:
+            heartbeat_timeout: float, team=None) -> int:
     import dataclasses
 
     from logs.errors import LogError
@@ -94,7 +94,8 @@ def _flight(args: argparse.Namespace, m, out: Path, urls: dict[str, str],
                          signing=_signing(args, m),
                          heartbeat_timeout=heartbeat_timeout, status=not args.quiet,
                          rerun=args.rerun, track_tolerance=args.track_tolerance,
-                         base_port=args.port_base, end=args.end, lockstep=args.lockstep)
+                         base_port=args.port_base, end=args.end, lockstep=args.lockstep,
+                         team=team)
     from mavlink_bridge.errors import BadUrl, short
     from mavlink_bridge.link import parse_url
 
@@ -120,13 +121,19 @@ def _flight(args: argparse.Namespace, m, out: Path, urls: dict[str, str],
         print(f"rerun: open {served.url}", flush=True)
     try:
         with Recorder(out, hold_errors=True) as rec:
-            report = Flight(m, opts, rec).run()
+            flight = Flight(m, opts, rec)
+            report = flight.run()
     except BaseException:
         if served is not None:
             served.stop()
         raise
     for line in report.lines():
         print(line)
+    if team is not None:
+        c = flight.live.counts  # type: ignore[attr-defined]
+        print(f"  team: {c['decisions']} horizons decided, {c['late']} at the deadline with "
+              f"a ballot missing, {c['repairs']} repairs, {c['divergences']} divergences "
+              f"seen, {c['heard']} ballots heard")
     if rec.failed is not None:  # the vehicles are loitering and the summary is out
         _error(f"{rec.failed} (the log holds the flight up to then)")
         return EXIT_ERROR
@@ -341,35 +348,7 @@ def add_parsers(sub) -> None:
         f = sub.add_parser(name, help=helptext)
         f.add_argument("mission", metavar="MISSION", nargs="?" if name == "demo" else None,
                        default="paper" if name == "demo" else None)
-        f.add_argument("--profile", choices=("generic", "px4", "ardupilot"),
-                       help="autopilot profile (default: the mission's link.profile, generic)")
-        f.add_argument("--speedup", type=float, default=1.0 if name == "fly" else 10.0,
-                       metavar="S", help="mission seconds per wall second")
-        f.add_argument("--rate", type=float, metavar="HZ", help="setpoint rate per vehicle, "
-                       ">= 2 (default: the mission's link.setpoint_rate, 10)")
-        f.add_argument("--out", metavar="FILE.mcap", help="flight log (default: "
-                       "runs/<mission>-<timestamp>-flight.mcap; never overwritten)")
-        _signing_args(f)
-        _wind_arg(f)
-        f.add_argument("--quiet", action="store_true", help="no live status line")
-        f.add_argument("--track-tolerance", type=float, default=25.0, metavar="M",
-                       help="a vehicle further than M metres from its reference is not "
-                            "tracked: the run fails (default 25)")
-        f.add_argument("--rerun", metavar="spawn|serve|FILE.rrd",
-                       help="live Rerun view: a local viewer, a web viewer served at a URL "
-                            "(kept serving after the flight until Ctrl-C), or a file")
-        f.add_argument("--bind", default="127.0.0.1", metavar="IP",
-                       help="address the served Rerun viewer listens on (default 127.0.0.1;"
-                            " 0.0.0.0 for every interface)")
-        f.add_argument("--port-base", type=int, default=14540 if name == "fly" else None,
-                       metavar="P", help="listen for vehicle i on udpin:127.0.0.1:P+i "
-                       "(default 14540" + (", or a free block when that is taken)"
-                                          if name == "demo" else ")"))
-        f.add_argument("--end", choices=("loiter", "rtl"),
-                       help="after the run (or on abort): loiter where the vehicles are, or "
-                       "return to launch (default: the mission's launch.end, loiter)")
-        _lockstep_arg(f, "fly in lockstep with " + (
-            "the simulator" if name == "demo" else "a simulator started with --lockstep"))
+        fly_args(f, name)
         if name == "fly":
             f.add_argument("--connect", action="append", default=[], metavar="ID=URL",
                            help="vehicle address (default udpin:127.0.0.1:<14540+i>)")
@@ -381,4 +360,38 @@ def add_parsers(sub) -> None:
             sitl.sitl_args(f, demo=True)
 
 
+def fly_args(f: argparse.ArgumentParser, name: str) -> None:
+    """The options ``fly`` and ``demo`` share (``agent``'s too: :mod:`mission.cli.team`)."""
+    f.add_argument("--profile", choices=("generic", "px4", "ardupilot"),
+                   help="autopilot profile (default: the mission's link.profile, generic)")
+    f.add_argument("--speedup", type=float, default=1.0 if name == "fly" else 10.0,
+                   metavar="S", help="mission seconds per wall second")
+    f.add_argument("--rate", type=float, metavar="HZ", help="setpoint rate per vehicle, "
+                   ">= 2 (default: the mission's link.setpoint_rate, 10)")
+    f.add_argument("--out", metavar="FILE.mcap", help="flight log (default: "
+                   "runs/<mission>-<timestamp>-flight.mcap; never overwritten)")
+    _signing_args(f)
+    _wind_arg(f)
+    f.add_argument("--quiet", action="store_true", help="no live status line")
+    f.add_argument("--track-tolerance", type=float, default=25.0, metavar="M",
+                   help="a vehicle further than M metres from its reference is not "
+                        "tracked: the run fails (default 25)")
+    f.add_argument("--rerun", metavar="spawn|serve|FILE.rrd",
+                   help="live Rerun view: a local viewer, a web viewer served at a URL "
+                        "(kept serving after the flight until Ctrl-C), or a file")
+    f.add_argument("--bind", default="127.0.0.1", metavar="IP",
+                   help="address the served Rerun viewer listens on (default 127.0.0.1;"
+                        " 0.0.0.0 for every interface)")
+    f.add_argument("--port-base", type=int, default=14540 if name == "fly" else None,
+                   metavar="P", help="listen for vehicle i on udpin:127.0.0.1:P+i "
+                   "(default 14540" + (", or a free block when that is taken)"
+                                      if name == "demo" else ")"))
+    f.add_argument("--end", choices=("loiter", "rtl"),
+                   help="after the run (or on abort): loiter where the vehicles are, or "
+                   "return to launch (default: the mission's launch.end, loiter)")
+    _lockstep_arg(f, "fly in lockstep with " + (
+        "the simulator" if name == "demo" else "a simulator started with --lockstep"))
+
+
 COMMANDS = {"sim": _sim, "sitl": sitl.run, "fly": _fly, "demo": _demo}
+

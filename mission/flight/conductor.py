@@ -16,7 +16,7 @@ import shutil
 import sys
 import time
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, TextIO
+from typing import TYPE_CHECKING, Any, TextIO
 
 import numpy as np
 
@@ -86,6 +86,27 @@ class FlightOptions:
     end: str | None = None  # loiter or rtl; None: the mission's launch.end
     served: Served | None = None  # the web viewer for rerun = "serve"
     lockstep: bool = False  # the built-in simulator steps only when the bridge has answered
+    team: TeamOptions | None = None  # this flight is one agent of a distributed team
+
+
+@dataclass(frozen=True)
+class TeamOptions:
+    """One agent of a distributed team (``phantom agent``): the whole ``mission``, the
+    agent's ``lane`` in it (the flight's mission is that UAV alone), its team-network
+    address ``listen`` and its ``peers`` (lane -> address), the team's signing ``key``,
+    the impairment of what it sends (``delay``, ``jitter`` s, ``loss``), and the Unix
+    time of mission t = 0, common to the team (``start_at``)."""
+
+    mission: Mission
+    lane: int
+    listen: tuple[str, int]
+    peers: dict[int, tuple[str, int]]
+    start_at: float
+    key: bytes | None = None
+    delay: float = 0.0
+    jitter: float = 0.0
+    loss: float = 0.0
+    seed: int = 0
 
 
 def _setpoint(t: float, x: float, y: float, th: float, v: float, w: float, alt: float
@@ -108,7 +129,11 @@ class Flight:
         self.plan_writer = PlanWriter(recorder, *self._ids(), geo=self.geo) \
             if recorder else None
         self.flight_writer = FlightWriter(recorder) if recorder else None
-        self.live = LivePlan(mission, self.plan_writer)
+        self.team_link: Any = None  # an agent's mavlink_bridge.team.TeamLink
+        if opts.team is not None:
+            self.live = self._team_plan(opts.team)
+        else:
+            self.live = LivePlan(mission, self.plan_writer)
         self.metrics = Metrics(mission, self.live)
         self.wind = WindLoop(mission, self.live, self.flight_writer)
         self.safety = SafetyWatch(mission.safety)
@@ -135,6 +160,19 @@ class Flight:
         self.phase = "connect"
         self.ground: GroundStart | None = None
         self._tty = bool(getattr(out, "isatty", lambda: False)())
+
+    def _team_plan(self, team: TeamOptions) -> LivePlan:
+        """An agent's live plan: its team link open, its horizons from the team's vote."""
+        from mavlink_bridge.team import Impairment, TeamLink
+        from mission.flight.team import TeamPlan
+
+        impair = Impairment(team.delay, team.jitter, team.loss, team.seed) \
+            if team.delay or team.jitter or team.loss else None
+        self.team_link = TeamLink(team.lane, sysid(team.lane), team.listen, team.peers,
+                                  team.key, impair)
+        fw = self.flight_writer
+        return TeamPlan(team.mission, team.lane, self.team_link, self.plan_writer,
+                        fw.team if fw is not None else None)  # type: ignore[return-value]
 
     def _ids(self) -> tuple[tuple[str, ...], tuple[str, ...]]:
         return tuple(u.id for u in self.m.uavs), tuple(u.radar for u in self.m.uavs)
@@ -355,7 +393,31 @@ class Flight:
             self._decided(t, check.finish())
         if self.no_go is not None:
             raise BridgeError(self._no_go_reason(self.no_go))
-        self.live.ahead(0.0)
+        if self.opts.team is None:  # (an agent's first horizon is the team's vote)
+            self.live.ahead(0.0)
+
+    def _team_start(self, bridge: Bridge, lead: float) -> None:
+        """An agent's clock set to the team's (mission t = 0 at ``start_at``), then the
+        team's first horizon voted on while the vehicle waits at its start state, until
+        mission ``lead`` (an air start's first setpoint)."""
+        team = self.opts.team
+        assert team is not None
+        t = (self.clock.unix() - team.start_at) * self.opts.speedup
+        if t > lead:
+            raise BridgeError(f"the team's start (--start-at {team.start_at:.1f}) was "
+                              f"{t - lead:.1f} mission s ago: this agent was not ready")
+        bridge.restart_clock(t)
+        while True:
+            now = self.clock.now()
+            self.live.ahead(now)
+            if now >= lead:
+                break
+            bridge.heartbeat()
+            bridge.poll(min(0.02, max(self.clock.wall_until(lead), 0.0)))
+            self.feed.drain()
+            self.feed.flush()
+        if self.live.plan is None:
+            raise BridgeError("the team did not decide its first horizon before the start")
 
     def _decided(self, t: float, d: gonogo.Decision) -> None:
         """A decision said and recorded; a go lets the run be planned; a no-go does what
@@ -586,12 +648,14 @@ class Flight:
             raise BridgeError(f"--connect names no UAV of the mission: {sorted(unknown)[0]}")
         sessions = []
         try:
+            team = self.opts.team
             for i, u in enumerate(self.m.uavs):
-                url = self.opts.urls.get(u.id, vehicle_url(i, self.opts.base_port))
+                j = i if team is None else team.lane  # its port and id: the team's
+                url = self.opts.urls.get(u.id, vehicle_url(j, self.opts.base_port))
                 ch = Channel(open_transport(url), self.m.link.gcs_sysid, GCS_COMPID, key,
-                             tap=self.feed.raw_tap(u.id), peer_sysid=sysid(i))
-                session = VehicleSession(u.id, i, ch, sysid(i), self.geo,
-                                         Encoder(self.opts.profile, self.geo, sysid(i)),
+                             tap=self.feed.raw_tap(u.id), peer_sysid=sysid(j))
+                session = VehicleSession(u.id, i, ch, sysid(j), self.geo,
+                                         Encoder(self.opts.profile, self.geo, sysid(j)),
                                          self._event)
                 if self.flight_writer is not None:
                     session.on_message = self.feed.on_message
@@ -722,8 +786,11 @@ class Flight:
                 # there before t = 0 (the references before 0 are the start states, back;
                 # a setpoint's position lets the simulator's gate place the vehicle on it).
                 # ArduPlane's course commands carry no position: one delay early only.
-                lead = bridge.profile.start_lead
-                bridge.restart_clock(-max(s.one_way for s in bridge.sessions) - lead)
+                lead = -max(s.one_way for s in bridge.sessions) - bridge.profile.start_lead
+                if self.opts.team is None:
+                    bridge.restart_clock(lead)
+                else:
+                    self._team_start(bridge, lead)
             self.phase = "run"
             self.bridge_streaming = True
             self._run_start = (max(self.clock.now(), 0.0), bridge.stream_stats.sent)
@@ -774,6 +841,8 @@ class Flight:
             if self.viewer is not None:
                 self.viewer.close()
             bridge.close()
+            if self.team_link is not None:
+                self.team_link.close()
         self.metrics.settle()
         if self.bridge_streaming:
             self.metrics.finish(bridge.sessions, self.live.t_end)

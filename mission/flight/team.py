@@ -3,11 +3,12 @@ deadline, relay what is heard, repair what a late ballot changes.
 
 The agent plans ``AHEAD`` horizons ahead of the clock. It casts its ballot on horizon ``k``
 as soon as ``k - 1`` is decided, and decides ``k`` once every voter's ballot is in or at
-the deadline ``t_k - MARGIN`` (mission s, ``t_k`` the horizon's start), whichever comes
-first; at the deadline a missing ballot refuses the goal (:mod:`planner.team`). Every
-datagram also says which ballots on its horizon the sender holds (``seen``): the agent
-resends its own ballot every ``RESEND`` to each agent whose last word lacks it, and sends
-on any ballot it holds that another's word lacks (a relay), until the horizon is over.
+the deadline ``t_k - MARGIN`` (mission s, ``t_k`` the horizon's start; the first
+horizon's ``START_EARLY`` before that), whichever comes first; at the deadline a missing
+ballot refuses the goal (:mod:`planner.team`). Every datagram also says which ballots on
+its horizon the sender holds (``seen``): the agent resends its own ballot every
+``RESEND`` to each agent whose last word lacks it, and sends on any ballot it holds that
+another's word lacks (a relay), until the horizon is over.
 The budget: a round (a ballot out, the others' in) takes one network delay, and the
 agent keeps up while a delay plus its jitter stays under a horizon less
 the margin (``budget``); then no deadline is reached with a ballot missing and every
@@ -21,15 +22,28 @@ its ``send``, ``poll`` and ``pump``.
 
 from __future__ import annotations
 
+import dataclasses
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-from planner.engine import Horizon
+from logs.topics import PlanWriter
+from mission.flight.live import WINDOW
+from mission.model import Mission
+from planner.engine import Horizon, Stop
+from planner.plan import Plan
 from planner.team import AgentPlanner, Ballot
 
 AHEAD = 2  # horizons planned ahead of the clock
 MARGIN = 0.2  # mission s before a horizon's start at which it is decided, whatever is in
 RESEND = 0.1  # mission s between an agent's sendings of its ballot to one that lacks it
+START_EARLY = 1.0  # mission s earlier the first horizon is decided: the vehicles are sent
+# its references from a link delay and a margin before t = 0 (an air start's lead)
+
+
+def deadline(k: int, dt: float) -> float:
+    """When horizon ``k`` is decided whatever is in, mission s."""
+    return k * dt - MARGIN - (START_EARLY if k == 0 else 0.0)
 
 
 @dataclass(frozen=True)
@@ -169,7 +183,7 @@ class TeamVoter:
             voters = agent.ledger.voters(k)
             got = agent.ledger.ballots.get(k, {})
             missing = tuple(v for v in voters if v not in got)
-            late = t >= k * self.dt - MARGIN
+            late = t >= deadline(k, self.dt)
             if missing and not late:
                 break  # waiting: the ballots have until the deadline
             h = agent.apply()
@@ -180,3 +194,94 @@ class TeamVoter:
         self._resend_own(t)
         self.link.pump()
         return out
+
+
+def own_lane(h: Horizon, j: int, uav_id: str) -> Horizon:
+    """Horizon ``h`` of an agent's planner cut to its lane ``j`` alone (the agent's own
+    UAV, ``uav_id``): what its one-vehicle flight is referenced to and logs."""
+    sl = slice(j, j + 1)
+    return dataclasses.replace(
+        h, votes={uav_id: h.votes.get(uav_id)}, failures={uav_id: h.failures.get(uav_id)},
+        margins=h.margins[..., sl], states=h.states[..., sl], rates=h.rates[..., sl],
+        alts=h.alts[..., sl], climbs=h.climbs[..., sl], copy_spread=0.0)
+
+
+class TeamPlan:
+    """:class:`mission.flight.live.LivePlan`'s part for one agent of ``team``: its
+    horizons come from the team's vote (:class:`TeamVoter` over ``link``), cut to its own
+    UAV (lane ``lane``); ``problem`` is that UAV's alone. Each horizon goes to ``writer``,
+    the vote's events to ``events(kind, t, record)`` (the log's ``/team/...``)."""
+
+    def __init__(self, team: Mission, lane: int, link: Any, writer: PlanWriter | None,
+                 events: Callable[[str, float, dict], None] | None = None) -> None:
+        team_problem = team.problem()
+        self.agent = AgentPlanner(team_problem, lane)
+        self.voter = TeamVoter(self.agent, link)
+        self.uav_id = team.uavs[lane].id
+        self.problem = team_problem.lanes([lane])
+        self.planner = self.agent.planner  # (a go/no-go plans a copy of it)
+        self.writer = writer
+        self.events = events
+        self.recent: list[Horizon] = []
+        self.fresh: list[Horizon] = []
+        self.plan: Plan | None = None
+        self.stop: Stop | None = None
+        self.held = False
+        self.t_end = 0.0
+        self.span: tuple[float, float] | None = None
+        self._flown: dict[int, Horizon] = {}  # horizon number -> this UAV's horizon
+        self.counts = {"decisions": 0, "late": 0, "repairs": 0, "divergences": 0, "heard": 0}
+
+    def ahead(self, t: float) -> None:
+        """The vote's step at mission ``t`` (it casts, hears and decides as far as the
+        team lets it; it never waits)."""
+        if self.held:
+            return
+        dt = self.problem.settings.dt
+        changed = False
+        for h in self.voter.step(t):
+            mine = own_lane(h, self.agent.own, self.uav_id)
+            if self.writer is not None:
+                self.writer.horizon(mine)
+            if mine.times.size:
+                self._flown[round(mine.t / dt)] = mine
+                self.fresh.append(mine)
+                changed = True
+        self._log_events()
+        if changed:
+            keys = sorted(self._flown)[-WINDOW:]
+            for k in [k for k in self._flown if k < keys[0]]:
+                del self._flown[k]
+            self.recent = [self._flown[k] for k in keys]
+            self.plan = Plan(self.problem, tuple(self.recent))
+        self.stop = stop = self.agent.stop
+        plan = self.plan
+        self.t_end = stop.t if stop is not None and stop.kind == "reached" else \
+            plan.t_end if plan is not None else 0.0
+        self.span = None if plan is None else (max(0.0, plan.horizons[0].t), self.t_end)
+
+    def _log_events(self) -> None:
+        log = self.voter.log
+        if self.events is not None:
+            for t, heard in log.heard:
+                b = heard.ballot
+                self.events("ballot", t, {"horizon": b.horizon, "lane": b.lane,
+                                          "via": heard.via, "latency": heard.latency,
+                                          "feasible": list(b.feasible), "digest": b.digest})
+            for d in log.decisions:
+                self.events("decision", d.t, {"horizon": d.horizon, "level": d.level,
+                                              "voters": list(d.voters),
+                                              "missing": list(d.missing), "late": d.late})
+            for r in log.repairs:
+                self.events("repair", r.t, {"horizon": r.horizon, "flown": r.flown})
+            for t, k, lane in log.divergent:
+                self.events("divergence", t, {"horizon": k, "lane": lane})
+        self.counts["decisions"] += len(log.decisions)
+        self.counts["late"] += sum(d.late for d in log.decisions)
+        self.counts["repairs"] += len(log.repairs)
+        self.counts["divergences"] += len(log.divergent)
+        self.counts["heard"] += len(log.heard)
+        log.heard.clear()
+        log.decisions.clear()
+        log.repairs.clear()
+        log.divergent.clear()

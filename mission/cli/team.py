@@ -1,0 +1,224 @@
+"""The distributed team: ``agent`` (one UAV's planner, its vehicle link, its log, its
+vote on the team network) and ``team`` (the simulator and every agent, on one machine)."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import secrets
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from mission.cli.common import (
+    EXIT_ERROR,
+    EXIT_OK,
+    CliError,
+    _make_parent,
+    _mission,
+    _signing,
+    default_run_path,
+)
+from mission.errors import shown
+
+TEAM_KEY_ENV = "PHANTOM_TEAM_KEY"
+TEAM_PORT_OFFSET = 1000  # agent i's team-network port: --port-base + this + i (default)
+START_IN = 8.0  # wall s from ``team``'s start to mission t = 0, and per agent a little more
+
+
+def _team_port_base(args: argparse.Namespace) -> int:
+    return args.team_port_base if args.team_port_base is not None \
+        else args.port_base + TEAM_PORT_OFFSET
+
+
+def _delay(text: str | None) -> tuple[float, float]:
+    """``MS[,JITTER_MS]`` as seconds."""
+    if not text:
+        return 0.0, 0.0
+    try:
+        parts = [float(v) for v in text.split(",")]
+    except ValueError:
+        parts = []
+    if len(parts) not in (1, 2) or not all(0.0 <= v <= 60_000.0 for v in parts):
+        raise CliError(f"--team-delay {shown(text)}: expected MS or MS,JITTER_MS, each "
+                       "0-60000")
+    return parts[0] / 1e3, (parts[1] if len(parts) == 2 else 0.0) / 1e3
+
+
+def _loss(value: float) -> float:
+    if not 0.0 <= value <= 1.0:
+        raise CliError(f"--team-loss {value:g}: a probability, 0-1")
+    return value
+
+
+def _address(text: str, what: str) -> tuple[str, int]:
+    host, sep, port = text.rpartition(":")
+    try:
+        p = int(port)
+    except ValueError:
+        p = -1
+    if not sep or not host or not 0 < p < 65536:
+        raise CliError(f"{what} {shown(text)}: expected HOST:PORT")
+    return host, p
+
+
+def _agent(args: argparse.Namespace) -> int:
+    import dataclasses
+
+    from mavlink_bridge.channel import signing_key
+    from mission.cli.flying import _flight
+    from mission.flight.conductor import TeamOptions
+
+    team = _mission(args)
+    ids = [u.id for u in team.uavs]
+    if args.uav not in ids:
+        raise CliError(f"--uav {shown(args.uav)}: no UAV of that id in {team.source} "
+                       f"({', '.join(ids[:8])}{' ...' if len(ids) > 8 else ''})")
+    if team.launch.start != "air":
+        raise CliError(f"{team.source}: launch.start = {team.launch.start!r}: an agent "
+                       "flies air starts only (for now)")
+    lane = ids.index(args.uav)
+    base = _team_port_base(args)
+    peers = {i: ("127.0.0.1", base + i) for i in range(len(ids)) if i != lane}
+    for item in args.peer:
+        vid, sep, addr = item.partition("=")
+        if not sep or vid not in ids:
+            raise CliError(f"--peer {shown(item)}: expected ID=HOST:PORT, ID a UAV of "
+                           f"{team.source}")
+        if vid != args.uav:
+            peers[ids.index(vid)] = _address(addr, "--peer")
+    listen = _address(args.team_listen, "--team-listen") if args.team_listen \
+        else ("127.0.0.1", base + lane)
+    secret = os.environ.get(TEAM_KEY_ENV) or args.team_key or _signing(args, team)
+    delay, jitter = _delay(args.team_delay)
+    start_at = args.start_at
+    if start_at is None:
+        raise CliError("--start-at: the Unix time of the team's mission t = 0, the same for "
+                       "every agent (phantom team gives it)")
+    opts = TeamOptions(team, lane, listen, peers, start_at,
+                       signing_key(secret) if secret else None, delay, jitter,
+                       _loss(args.team_loss), seed=lane)
+    m = dataclasses.replace(team, uavs=(team.uavs[lane],))
+    out = Path(args.out) if args.out else default_run_path(f"{team.name}-{args.uav}", "agent")
+    return _flight(args, m, out, {}, args.heartbeat_timeout, team=opts)
+
+
+def _team(args: argparse.Namespace) -> int:
+    from mavlink_bridge import profiles
+    from mavlink_bridge.link import free_port_base
+    from mission.sitl import child_kwargs
+    from mission.vehicles import BASE_PORT, listen_offset
+
+    m = _mission(args)
+    n = len(m.uavs)
+    if m.launch.start != "air":
+        raise CliError(f"{m.source}: launch.start = {m.launch.start!r}: a distributed team "
+                       "flies air starts only (for now)")
+    _delay(args.team_delay)
+    _loss(args.team_loss)
+    if args.port_base is None:
+        offsets = [*range(n), *(listen_offset(n) + i for i in range(n)),
+                   *(TEAM_PORT_OFFSET + i for i in range(n))]
+        args.port_base = free_port_base(offsets, BASE_PORT)
+    out = Path(args.out_dir) if args.out_dir else default_run_path(m.name, "team").with_suffix("")
+    if out.exists():
+        raise CliError(f"{out}: exists; a team's logs are never overwritten")
+    _make_parent(out / "x")
+    env = dict(os.environ)
+    env[TEAM_KEY_ENV] = secrets.token_hex(32)  # the team network signed, by environment
+    common = ["--speedup", f"{args.speedup:g}", "--port-base", str(args.port_base)]
+    sim = subprocess.Popen(
+        [sys.executable, "-m", "mission.cli", "sim", args.mission, *common, "--flavour",
+         profiles.get(m.link.profile).flavour], stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE, text=True, env=env, **child_kwargs())
+    agents: list[tuple[str, subprocess.Popen, Path]] = []
+    try:
+        assert sim.stdout is not None
+        for line in sim.stdout:
+            if line.startswith("sim: running"):
+                break
+        else:
+            raise CliError("the simulator did not start: " + (
+                sim.stderr.read().strip()[-300:] if sim.stderr else ""))
+        start_at = time.time() + START_IN + 0.25 * n  # every agent's handshake done by then
+        for u in m.uavs:
+            cmd = [sys.executable, "-m", "mission.cli", "agent", args.mission, "--uav", u.id,
+                   *common, "--start-at", f"{start_at:.3f}", "--quiet",
+                   "--out", str(out / f"{u.id}.mcap"), "--team-loss", f"{args.team_loss:g}"]
+            if args.team_delay:
+                cmd += ["--team-delay", args.team_delay]
+            log = out / f"{u.id}.txt"
+            agents.append((u.id, subprocess.Popen(cmd, stdout=log.open("w"),
+                                                  stderr=subprocess.STDOUT, text=True,
+                                                  env=env, **child_kwargs()), log))
+        print(f"team: {n} agents and the simulator; mission t = 0 at {start_at:.1f} "
+              f"(logs in {out})", flush=True)
+        codes = {vid: p.wait() for vid, p, _ in agents}
+    finally:
+        for _, p, _ in agents:
+            if p.poll() is None:
+                p.terminate()
+                try:
+                    p.wait(5)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+        sim.terminate()
+        try:
+            sim.wait(5)
+        except subprocess.TimeoutExpired:
+            sim.kill()
+    for vid, _, log in agents:
+        lines = log.read_text().splitlines()
+        keep = [ln for ln in lines if ln.startswith(("flight:", "  team:", "phantom:"))
+                or "max tracking error" in ln]
+        print(f"{vid} (exit {codes[vid]}): " + " | ".join(ln.strip() for ln in keep))
+    return EXIT_OK if all(c == 0 for c in codes.values()) else EXIT_ERROR
+
+
+def _team_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--team-delay", metavar="MS[,JITTER]",
+                   help="the team network only: each ballot sent is late by MS +/- JITTER "
+                        "milliseconds (uniform)")
+    p.add_argument("--team-loss", type=float, default=0.0, metavar="P",
+                   help="the team network only: each datagram sent is lost with "
+                        "probability P")
+
+
+def add_parsers(sub) -> None:
+    from mission.cli.flying import fly_args
+
+    a = sub.add_parser("agent", help="one UAV's planner agent of a distributed team: its "
+                                     "vehicle, its log, its vote on the team network")
+    a.add_argument("mission", metavar="MISSION")
+    a.add_argument("--uav", required=True, metavar="ID", help="the UAV this agent flies")
+    fly_args(a, "fly")
+    a.add_argument("--heartbeat-timeout", type=float, default=10.0, metavar="S",
+                   help="seconds to wait for the vehicle's first heartbeat (default 10)")
+    a.add_argument("--start-at", type=float, metavar="UNIX",
+                   help="the Unix time of mission t = 0, the same for every agent")
+    a.add_argument("--team-port-base", type=int, metavar="T",
+                   help="agent i listens on 127.0.0.1:T+i for the others' ballots "
+                        f"(default --port-base + {TEAM_PORT_OFFSET})")
+    a.add_argument("--team-listen", metavar="HOST:PORT",
+                   help="this agent's team-network address (another host's agents reach "
+                        "it there; default 127.0.0.1:T+i)")
+    a.add_argument("--peer", action="append", default=[], metavar="ID=HOST:PORT",
+                   help="where agent ID listens (default 127.0.0.1:T+its index); "
+                        "repeatable")
+    a.add_argument("--team-key", metavar="KEY",
+                   help=f"the team network's signing key (default ${TEAM_KEY_ENV}, else "
+                        "the vehicles' signing key; none: unsigned)")
+    _team_args(a)
+    t = sub.add_parser("team", help="the built-in simulator and one agent per UAV, each its "
+                                    "own process, on this machine")
+    t.add_argument("mission", metavar="MISSION", nargs="?", default="paper")
+    t.add_argument("--speedup", type=float, default=1.0, metavar="S")
+    t.add_argument("--port-base", type=int, metavar="P",
+                   help="the vehicles' ports (default: a free block)")
+    t.add_argument("--out-dir", metavar="DIR", help="the agents' logs (default: "
+                   "runs/<mission>-<timestamp>-team/)")
+    _team_args(t)
+
+
+COMMANDS = {"agent": _agent, "team": _team}
