@@ -107,6 +107,11 @@ GO_SCHEMA = {"title": "phantom.GoNoGo", "type": "object", "description":
 
 _LANES = {"type": "array", "items": {"type": "integer"}}
 TEAM_SCHEMAS: dict[str, dict] = {
+    "agent": {"title": "phantom.TeamAgent", "type": "object", "description":
+              "who this log's agent is: its lane and UAV in the team, and the team's mission "
+              "(the log's /mission is its UAV's alone)", "properties": {
+                  "t": _NUM, "lane": {"type": "integer"}, "uav": {"type": "string"},
+                  "mission": {"type": "object"}}},
     "ballot": {"title": "phantom.TeamBallot", "type": "object", "description":
                "a ballot of another agent, heard for the first time (planner.team)",
                "properties": {

@@ -225,6 +225,22 @@ class Recorder:
             _interrupted()
         self._written(len(records))
 
+    def write_raw(self, topic: str, schema_name: str, schema_encoding: str,
+                  schema_data: bytes, message_encoding: str, log_time_ns: int,
+                  data: bytes) -> None:
+        """A message as another log holds it (its channel's schema and encoding as they
+        are there): ``phantom log merge``'s copy."""
+        if self.failed is not None:
+            return
+        log = self._logs.get(topic)
+        if log is None:
+            ch = self._channels[topic] = foxglove.Channel(
+                topic, message_encoding=message_encoding, context=self._context,
+                schema=foxglove.Schema(name=schema_name, encoding=schema_encoding,
+                                       data=schema_data) if schema_name else None)
+            log = self._logs[topic] = ch.base.log
+        self._log(topic, log, data, log_time_ns)
+
     def write_foxglove(self, topic: str, kind: type, log_time_ns: int, msg: Any) -> None:
         """A Foxglove well-known message: ``kind`` its SDK channel class (for instance
         ``foxglove.channels.LocationFixChannel``), ``msg`` a ``foxglove.messages`` object."""

@@ -14,6 +14,8 @@ def _log(args: argparse.Namespace) -> int:
     from logs.reader import LogReader
     from logs.tlog import export
 
+    if args.action == "merge":
+        return _merge(args)
     log = LogReader(args.file)
     if args.action == "info":
         print("\n".join(describe(log)))
@@ -26,6 +28,36 @@ def _log(args: argparse.Namespace) -> int:
     finally:
         bar.done()
     print(f"wrote {args.tlog} ({n} packets)")
+    return EXIT_OK
+
+def _merge(args: argparse.Namespace) -> int:
+    from logs.merge import merge
+
+    paths: list[Path] = []
+    for f in args.files:
+        p = Path(f)
+        if p.is_dir():
+            found = sorted(p.glob("*.mcap"))
+            if not found:
+                raise CliError(f"{p}: no .mcap file in it")
+            paths.extend(found)
+        elif p.is_file():
+            paths.append(p)
+        else:
+            raise CliError(f"{p}: no such file or folder")
+    out = Path(args.out)
+    if out.exists():
+        raise CliError(f"{out}: exists; a log is never overwritten")
+    if out.resolve() in {p.resolve() for p in paths}:
+        raise CliError(f"{out}: is one of the logs merged")
+    _make_parent(out)
+    try:
+        merged = merge(paths, out)
+    except BaseException:
+        out.unlink(missing_ok=True)  # half a merge is no log
+        raise
+    print("\n".join(merged.lines()))
+    print(f"wrote {out}")
     return EXIT_OK
 
 def _replay(args: argparse.Namespace) -> int:
@@ -88,6 +120,11 @@ def add_parsers(sub) -> None:
     exp = lgs.add_parser("export", help="rebuild a MAVLink .tlog from a flight log")
     exp.add_argument("file", metavar="FILE.mcap")
     exp.add_argument("--tlog", required=True, metavar="OUT.tlog")
+    mg = lgs.add_parser("merge", help="a distributed team's agent logs (phantom agent, "
+                                      "phantom team) into one flight log")
+    mg.add_argument("files", nargs="+", metavar="LOG.mcap|DIR",
+                    help="the agents' logs, or a folder of them (phantom team's --out-dir)")
+    mg.add_argument("--out", required=True, metavar="OUT.mcap")
     rp = sub.add_parser("replay", help="replay a log: to Rerun, or to a ground station")
     rp.add_argument("file", metavar="FILE.mcap")
     how = rp.add_mutually_exclusive_group(required=True)

@@ -6,9 +6,12 @@ from __future__ import annotations
 import argparse
 import os
 import secrets
+import select
 import subprocess
 import sys
+import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 from mission.cli.common import (
@@ -24,7 +27,7 @@ from mission.errors import shown
 
 TEAM_KEY_ENV = "PHANTOM_TEAM_KEY"
 TEAM_PORT_OFFSET = 1000  # agent i's team-network port: --port-base + this + i (default)
-START_IN = 8.0  # wall s from ``team``'s start to mission t = 0, and per agent a little more
+START_IN = 3.0  # wall s from the last agent's readiness to mission t = 0
 
 
 def _team_port_base(args: argparse.Namespace) -> int:
@@ -63,6 +66,18 @@ def _address(text: str, what: str) -> tuple[str, int]:
     return host, p
 
 
+def _stdin_time() -> float | None:
+    """The start time once a line of it is on standard input (never blocks)."""
+    if not select.select([sys.stdin], [], [], 0.0)[0]:
+        return None
+    line = sys.stdin.readline()
+    try:
+        return float(line)
+    except ValueError:
+        raise CliError(f"--start-at stdin: {shown(line.strip())} is not a Unix time"
+                       ) from None
+
+
 def _agent(args: argparse.Namespace) -> int:
     import dataclasses
 
@@ -92,13 +107,24 @@ def _agent(args: argparse.Namespace) -> int:
         else ("127.0.0.1", base + lane)
     secret = os.environ.get(TEAM_KEY_ENV) or args.team_key or _signing(args, team)
     delay, jitter = _delay(args.team_delay)
-    start_at = args.start_at
-    if start_at is None:
+    if args.start_at is None:
         raise CliError("--start-at: the Unix time of the team's mission t = 0, the same for "
-                       "every agent (phantom team gives it)")
+                       "every agent, or stdin (phantom team gives it)")
+    ready = None
+    if args.start_at == "stdin":
+        start_at: float | Callable[[], float | None] = _stdin_time
+
+        def ready() -> None:
+            print("agent: ready", flush=True)
+    else:
+        try:
+            start_at = float(args.start_at)
+        except ValueError:
+            raise CliError(f"--start-at {shown(args.start_at)}: a Unix time (s), or stdin"
+                           ) from None
     opts = TeamOptions(team, lane, listen, peers, start_at,
                        signing_key(secret) if secret else None, delay, jitter,
-                       _loss(args.team_loss), seed=lane)
+                       _loss(args.team_loss), seed=lane, ready=ready)
     m = dataclasses.replace(team, uavs=(team.uavs[lane],))
     out = Path(args.out) if args.out else default_run_path(f"{team.name}-{args.uav}", "agent")
     return _flight(args, m, out, {}, args.heartbeat_timeout, team=opts)
@@ -141,19 +167,32 @@ def _team(args: argparse.Namespace) -> int:
         else:
             raise CliError("the simulator did not start: " + (
                 sim.stderr.read().strip()[-300:] if sim.stderr else ""))
-        start_at = time.time() + START_IN + 0.25 * n  # every agent's handshake done by then
+        ready = threading.Semaphore(0)
         for u in m.uavs:
             cmd = [sys.executable, "-m", "mission.cli", "agent", args.mission, "--uav", u.id,
-                   *common, "--start-at", f"{start_at:.3f}", "--quiet",
+                   *common, "--start-at", "stdin", "--quiet",
                    "--out", str(out / f"{u.id}.mcap"), "--team-loss", f"{args.team_loss:g}"]
             if args.team_delay:
                 cmd += ["--team-delay", args.team_delay]
             log = out / f"{u.id}.txt"
-            agents.append((u.id, subprocess.Popen(cmd, stdout=log.open("w"),
-                                                  stderr=subprocess.STDOUT, text=True,
-                                                  env=env, **child_kwargs()), log))
-        print(f"team: {n} agents and the simulator; mission t = 0 at {start_at:.1f} "
-              f"(logs in {out})", flush=True)
+            p = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                 stderr=subprocess.STDOUT, text=True, env=env,
+                                 **child_kwargs())
+            threading.Thread(target=_copy, args=(p, log, ready), daemon=True).start()
+            agents.append((u.id, p, log))
+        print(f"team: {n} agents and the simulator, logs in {out}", flush=True)
+        for _ in agents:  # every one at its start state, or one gone
+            while not ready.acquire(timeout=0.5):
+                gone = [(v, q) for v, q, _ in agents if q.poll() is not None]
+                if gone:
+                    raise CliError(f"agent {gone[0][0]} ended before the start (exit "
+                                   f"{gone[0][1].returncode}): see {out / (gone[0][0] + '.txt')}")
+        start_at = time.time() + START_IN  # every agent told, and its clock set, by then
+        for _, p, _ in agents:
+            assert p.stdin is not None
+            p.stdin.write(f"{start_at:.6f}\n")
+            p.stdin.flush()
+        print(f"team: every agent ready; mission t = 0 at {start_at:.1f}", flush=True)
         codes = {vid: p.wait() for vid, p, _ in agents}
     finally:
         for _, p, _ in agents:
@@ -176,6 +215,17 @@ def _team(args: argparse.Namespace) -> int:
     return EXIT_OK if all(c == 0 for c in codes.values()) else EXIT_ERROR
 
 
+def _copy(p: subprocess.Popen, log: Path, ready: threading.Semaphore) -> None:
+    """An agent's output into its log file; its readiness line released."""
+    assert p.stdout is not None
+    with log.open("w") as f:
+        for line in p.stdout:
+            f.write(line)
+            f.flush()
+            if line.startswith("agent: ready"):
+                ready.release()
+
+
 def _team_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--team-delay", metavar="MS[,JITTER]",
                    help="the team network only: each ballot sent is late by MS +/- JITTER "
@@ -195,8 +245,10 @@ def add_parsers(sub) -> None:
     fly_args(a, "fly")
     a.add_argument("--heartbeat-timeout", type=float, default=10.0, metavar="S",
                    help="seconds to wait for the vehicle's first heartbeat (default 10)")
-    a.add_argument("--start-at", type=float, metavar="UNIX",
-                   help="the Unix time of mission t = 0, the same for every agent")
+    a.add_argument("--start-at", metavar="UNIX|stdin",
+                   help="the Unix time of mission t = 0, the same for every agent; stdin: "
+                        "say 'agent: ready' at the start state, then read it from standard "
+                        "input (phantom team does this)")
     a.add_argument("--team-port-base", type=int, metavar="T",
                    help="agent i listens on 127.0.0.1:T+i for the others' ballots "
                         f"(default --port-base + {TEAM_PORT_OFFSET})")

@@ -15,6 +15,7 @@ import math
 import shutil
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, TextIO
 
@@ -95,18 +96,20 @@ class TeamOptions:
     agent's ``lane`` in it (the flight's mission is that UAV alone), its team-network
     address ``listen`` and its ``peers`` (lane -> address), the team's signing ``key``,
     the impairment of what it sends (``delay``, ``jitter`` s, ``loss``), and the Unix
-    time of mission t = 0, common to the team (``start_at``)."""
+    time of mission t = 0, common to the team (``start_at``; or a function polled for it,
+    None until it is known, after ``ready()`` said the vehicle waits at its start)."""
 
     mission: Mission
     lane: int
     listen: tuple[str, int]
     peers: dict[int, tuple[str, int]]
-    start_at: float
+    start_at: float | Callable[[], float | None]
     key: bytes | None = None
     delay: float = 0.0
     jitter: float = 0.0
     loss: float = 0.0
     seed: int = 0
+    ready: Callable[[], None] | None = None
 
 
 def _setpoint(t: float, x: float, y: float, th: float, v: float, w: float, alt: float
@@ -402,9 +405,19 @@ class Flight:
         mission ``lead`` (an air start's first setpoint)."""
         team = self.opts.team
         assert team is not None
-        t = (self.clock.unix() - team.start_at) * self.opts.speedup
+        start_at = team.start_at
+        if callable(start_at):  # told once every agent is ready
+            if team.ready is not None:
+                team.ready()
+            while (at := start_at()) is None:
+                bridge.heartbeat()
+                bridge.poll(0.05)
+                self.feed.drain()
+                self.feed.flush()
+            start_at = at
+        t = (self.clock.unix() - start_at) * self.opts.speedup
         if t > lead:
-            raise BridgeError(f"the team's start (--start-at {team.start_at:.1f}) was "
+            raise BridgeError(f"the team's start (--start-at {start_at:.1f}) was "
                               f"{t - lead:.1f} mission s ago: this agent was not ready")
         bridge.restart_clock(t)
         while True:

@@ -231,6 +231,8 @@ class TeamPlan:
         self.span: tuple[float, float] | None = None
         self._flown: dict[int, Horizon] = {}  # horizon number -> this UAV's horizon
         self.counts = {"decisions": 0, "late": 0, "repairs": 0, "divergences": 0, "heard": 0}
+        if events is not None:
+            events("agent", 0.0, {"lane": lane, "uav": self.uav_id, "mission": team.to_dict()})
 
     def ahead(self, t: float) -> None:
         """The vote's step at mission ``t`` (it casts, hears and decides as far as the

@@ -1,0 +1,179 @@
+"""``phantom log merge``: a distributed team's agent logs (``phantom agent``) into one
+flight log that every reader takes as a ``fly`` log.
+
+Each agent logged its own vehicle, its own copy of the plan and its vote. The merged log
+holds:
+
+- ``/mission``: the team's mission (each agent's ``/team/agent`` record carries it; an
+  agent's own ``/mission`` is its UAV alone);
+- every vehicle's topics (``/vehicle/<id>/...``, ``/mavlink/<id>/...``, ``/plan/uav/<id>``)
+  from its agent's log;
+- the team's (``/plan/phantom``, ``/plan/horizon``, ``/plan/stop``, ``/phantom/fix``,
+  ``/flight``, ``/flight/go``, ``/wind``) from the lead's log (the first UAV's agent, or
+  the first agent there is);
+- every agent's ``/log``, and its vote as ``/team/<id>/ballot``, ``decision``, ``repair``,
+  ``divergence`` and ``agent`` (each ballot with its latency, each decision with the
+  voters missing at its deadline);
+- ``/metrics`` made again for the team at the lead's metrics times: each UAV's tracking
+  error from its agent, and the coherence spread of every vehicle's latest state
+  (dead-reckoned to the time) about the planned phantom (its samples, linearly
+  interpolated), as ``fly`` takes it.
+
+An agent's ``/safety``, ``/scene`` and ``/tf`` saw its one vehicle: they are not merged.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from logs.errors import LogError
+from logs.flight import METRICS_SCHEMA
+from logs.reader import LogReader
+from logs.recorder import Recorder
+from logs.topics import MISSION_SCHEMA
+from planner import echo
+
+LEAD_TOPICS = frozenset({"/plan/phantom", "/plan/horizon", "/plan/stop", "/phantom/fix",
+                         "/flight", "/flight/go", "/wind"})
+DROPPED = frozenset({"/mission", "/metrics", "/safety", "/scene", "/tf"})
+
+
+@dataclass(frozen=True)
+class Agent:
+    path: Path
+    lane: int
+    uav: str
+    mission: dict
+
+
+@dataclass(frozen=True)
+class Merged:
+    """What :func:`merge` wrote: ``agents`` (UAV ids, team order), ``messages``, the
+    largest coherence spread, and the vote's figures over every agent."""
+
+    agents: tuple[str, ...]
+    messages: int
+    max_spread: float | None
+    decisions: int
+    late: int
+    repairs: int
+    divergences: int
+    latency_p50: float | None
+    latency_max: float | None
+
+    def lines(self) -> list[str]:
+        spread = "-" if self.max_spread is None else f"{self.max_spread:.2f} m"
+        lat = "-" if self.latency_p50 is None else \
+            f"median {1e3 * self.latency_p50:.0f} ms, max {1e3 * (self.latency_max or 0):.0f} ms"
+        return [f"merged {len(self.agents)} agents ({', '.join(self.agents)}): "
+                f"{self.messages} messages",
+                f"  max coherence spread {spread}",
+                f"  team: {self.decisions} decisions, {self.late} at the deadline with a "
+                f"ballot missing, {self.repairs} repairs, {self.divergences} divergences "
+                f"seen; ballot latency {lat}"]
+
+
+def _agent(path: Path) -> Agent:
+    log = LogReader(path)
+    for _, _, rec in log.messages(["/team/agent"], ordered=False):
+        return Agent(path, int(rec["lane"]), str(rec["uav"]), rec["mission"])
+    raise LogError(str(path), "no /team/agent record: not a log of phantom agent")
+
+
+def _states(log: LogReader, uav: str) -> np.ndarray:
+    """(S, 5): t, x, y, vx, vy of the vehicle's states, by time."""
+    rows = [(m["t"], m["x"], m["y"], m["speed"] * math.cos(m["heading"]),
+             m["speed"] * math.sin(m["heading"]))
+            for _, _, m in log.messages([f"/vehicle/{uav}/state"])]
+    return np.array(rows, float).reshape(-1, 5)
+
+
+def merge(paths: list[Path], out: Path) -> Merged:
+    """The agent logs ``paths`` into ``out`` (see the module docstring)."""
+    agents = sorted((_agent(p) for p in paths), key=lambda a: a.lane)
+    lanes = [a.lane for a in agents]
+    if len(set(lanes)) != len(lanes):
+        dup = next(a for a in agents if lanes.count(a.lane) > 1)
+        raise LogError(str(dup.path), f"a second log of agent {dup.uav} (lane {dup.lane})")
+    lead = agents[0]
+    team = lead.mission
+    radar_xy = {r["id"]: (r["x"], r["y"]) for r in team["radars"]}
+    radar_of = {u["id"]: u["radar"] for u in team["uavs"]}
+    counts = {"decision": 0, "late": 0, "repair": 0, "divergence": 0}
+    latencies: list[float] = []
+    with Recorder(out) as rec:
+        rec.write("/mission", "phantom.Mission", MISSION_SCHEMA, 0, team)
+        for a in agents:
+            log = LogReader(a.path)
+            own = (f"/vehicle/{a.uav}/", f"/mavlink/{a.uav}/", f"/plan/uav/{a.uav}")
+            for topic, t_ns, data, kind in log.raw(ordered=False):
+                if topic in DROPPED or (topic in LEAD_TOPICS and a is not lead):
+                    continue
+                if topic.startswith("/team/"):
+                    what = topic[len("/team/"):]
+                    if what in counts or what == "ballot":
+                        m = kind.decode(data)
+                        if what == "ballot":
+                            latencies.append(float(m["latency"]))
+                        else:
+                            counts[what] += 1
+                            counts["late"] += what == "decision" and bool(m.get("late"))
+                    topic = f"/team/{a.uav}/{what}"
+                elif not (topic in LEAD_TOPICS or topic == "/log"
+                          or topic.startswith(own)):
+                    continue
+                rec.write_raw(topic, kind.name,
+                              "jsonschema" if kind.encoding == "json" else kind.encoding,
+                              kind.data, kind.encoding, t_ns, data)
+        max_spread = _metrics(rec, agents, radar_xy, radar_of)
+        written = rec.count
+    lat = np.array(latencies)
+    return Merged(tuple(a.uav for a in agents), written, max_spread, counts["decision"],
+                  counts["late"], counts["repair"], counts["divergence"],
+                  float(np.median(lat)) if lat.size else None,
+                  float(lat.max()) if lat.size else None)
+
+
+def _metrics(rec: Recorder, agents: list[Agent], radar_xy: dict, radar_of: dict
+             ) -> float | None:
+    """The team's ``/metrics``, at the lead's metrics times; the largest spread."""
+    lead = LogReader(agents[0].path)
+    phantom = np.array([(m["t"], m["x"], m["y"]) for _, _, m in
+                        lead.messages(["/plan/phantom"])], float).reshape(-1, 3)
+    times = [m["t"] for _, _, m in lead.messages(["/metrics"])]
+    tracking: list[tuple[np.ndarray, list[dict]]] = []
+    states = []
+    for a in agents:
+        log = LogReader(a.path)
+        recs = [(m["t"], m["tracking_error"]) for _, _, m in log.messages(["/metrics"])]
+        tracking.append((np.array([t for t, _ in recs], float), [d for _, d in recs]))
+        states.append(_states(log, a.uav))
+    radars = np.array([radar_xy[radar_of[a.uav]] for a in agents], float)
+    best: float | None = None
+    for t in times:
+        merged: dict[str, float] = {}
+        for ts, per_time in tracking:
+            k = int(np.searchsorted(ts, t, side="right")) - 1
+            if k >= 0:
+                merged.update(per_time[k])
+        spread = None
+        if len(phantom) and phantom[0, 0] <= t <= phantom[-1, 0] and len(agents) > 1:
+            uavs = []
+            for st in states:
+                k = int(np.searchsorted(st[:, 0], t, side="right")) - 1
+                if k < 0:
+                    break
+                s = st[k]
+                uavs.append((s[1] + s[3] * (t - s[0]), s[2] + s[4] * (t - s[0])))
+            if len(uavs) == len(agents):
+                ph = np.array([np.interp(t, phantom[:, 0], phantom[:, 1]),
+                               np.interp(t, phantom[:, 0], phantom[:, 2])])
+                spread = float(echo.planar_spread(radars, ph, np.array(uavs)))
+                best = spread if best is None else max(best, spread)
+        rec.write("/metrics", "phantom.Metrics", METRICS_SCHEMA, round(max(t, 0.0) * 1e9),
+                  {"t": t, "tracking_error": merged, "coherence_spread": spread})
+    return best

@@ -1,0 +1,78 @@
+"""The distributed team flown for real: ``phantom team`` starts the simulator and one
+``phantom agent`` process per UAV (each its own vehicle link, log and vote on the signed
+team network), ``phantom log merge`` makes their logs one flight log, and every reader
+takes it."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from logs.reader import LogReader
+from tests.conftest import run_cli
+
+
+@pytest.mark.realtime
+def test_a_team_of_agent_processes_flies_and_its_merged_log_reads_as_a_flight(tmp_path):
+    """At 2x (the agents vote in wall time: each horizon is decided 0.4 wall s before it
+    starts, on loopback a few ms after its ballots are cast)."""
+    out = tmp_path / "team"
+    res = run_cli("team", "tests/missions/short.toml", "--speedup", "2", "--out-dir",
+                  str(out), timeout=240)
+    assert res.code == 0, res.out + res.err
+    lines = [ln for ln in res.out.splitlines() if ln.startswith("U")]
+    assert len(lines) == 4 and all("(exit 0)" in ln and "reached the last waypoint" in ln
+                                   for ln in lines), res.out
+    for vid in ("U1", "U2", "U3", "U4"):
+        log = LogReader(out / f"{vid}.mcap")
+        decisions = [m for _, _, m in log.messages(["/team/decision"])]
+        assert decisions and [d["horizon"] for d in decisions] == list(range(len(decisions)))
+        assert all(d["voters"] == [0, 1, 2, 3] for d in decisions)
+    merged = tmp_path / "merged.mcap"
+    res = run_cli("log", "merge", str(out), "--out", str(merged))
+    assert res.code == 0, res.out + res.err
+    assert "merged 4 agents (U1, U2, U3, U4)" in res.out
+    log = LogReader(merged)
+    mission = next(m for _, _, m in log.messages(["/mission"]))
+    assert [u["id"] for u in mission["uavs"]] == ["U1", "U2", "U3", "U4"]
+    spreads = [m["coherence_spread"] for _, _, m in log.messages(["/metrics"])
+               if m["coherence_spread"] is not None]
+    assert spreads and max(spreads) < 30.0  # the central flight's is about 10 m
+    levels = {vid: [m["level"] for _, _, m in log.messages([f"/team/{vid}/decision"])]
+              for vid in ("U1", "U2", "U3", "U4")}
+    assert len({json.dumps(v) for v in levels.values()}) == 1  # one controller, every one
+    info = run_cli("log", "info", str(merged))
+    assert info.code == 0 and "vehicles: U1, U2, U3, U4" in info.out, info.out
+    report = run_cli("report", str(merged), "--out", str(tmp_path / "report"))
+    assert report.code == 0, report.out + report.err
+    rrd = run_cli("replay", str(merged), "--rrd", str(tmp_path / "team.rrd"))
+    assert rrd.code == 0 and (tmp_path / "team.rrd").stat().st_size > 0
+
+
+@pytest.mark.parametrize(("args", "words"), [
+    (("agent", "paper", "--uav", "U9", "--start-at", "0"), "--uav 'U9'"),
+    (("agent", "paper", "--uav", "U1", "--start-at", "soon"), "--start-at 'soon'"),
+    (("agent", "paper", "--uav", "U1", "--start-at", "0", "--team-delay", "fast"),
+     "--team-delay 'fast'"),
+    (("agent", "paper", "--uav", "U1", "--start-at", "0", "--team-loss", "2"),
+     "--team-loss 2"),
+    (("agent", "paper", "--uav", "U1", "--start-at", "0", "--peer", "U7=h:1"), "--peer"),
+    (("team", "plane"), "air starts only"),
+])
+def test_a_bad_agent_or_team_option_is_one_line(args, words):
+    res = run_cli(*args)
+    assert res.code == 2, res.out + res.err
+    err = res.err.strip().splitlines()
+    assert len(err) == 1 and words in err[0] and "Traceback" not in res.err, res.err
+
+
+def test_merging_a_log_that_no_agent_wrote_is_one_line(tmp_path):
+    plan = tmp_path / "plan.mcap"
+    assert run_cli("plan", "paper", "--out", str(plan)).code == 0
+    out = tmp_path / "merged.mcap"
+    res = run_cli("log", "merge", str(plan), "--out", str(out))
+    assert res.code == 2
+    err = res.err.strip().splitlines()
+    assert len(err) == 1 and "no /team/agent record" in err[0], res.err
+    assert not out.exists()
