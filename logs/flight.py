@@ -131,6 +131,11 @@ TEAM_SCHEMAS: dict[str, dict] = {
                "a late ballot changed a decision: the horizons flown again from there",
                "properties": {"t": _NUM, "horizon": {"type": "integer"},
                               "flown": {"type": "integer"}}},
+    "member": {"title": "phantom.TeamMember", "type": "object", "description":
+               "a lane left out of the voters (not heard from on the horizons before) or "
+               "back among them", "properties": {
+                   "t": _NUM, "horizon": {"type": "integer"}, "lane": {"type": "integer"},
+                   "change": {"type": "string", "enum": ["lost", "joined"]}}},
     "divergence": {"title": "phantom.TeamDivergence", "type": "object", "description":
                    "another agent's digest of the team phantom unlike this agent's",
                    "properties": {"t": _NUM, "horizon": {"type": "integer"},

@@ -12,8 +12,8 @@ holds:
   ``/flight``, ``/flight/go``, ``/wind``) from the lead's log (the first UAV's agent, or
   the first agent there is);
 - every agent's ``/log``, and its vote as ``/team/<id>/ballot``, ``decision``, ``repair``,
-  ``divergence`` and ``agent`` (each ballot with its latency, each decision with the
-  voters missing at its deadline);
+  ``divergence``, ``member`` (a lane lost or back) and ``agent`` (each ballot with its
+  latency, each decision with the voters missing at its deadline);
 - ``/metrics`` made again for the team at the lead's metrics times: each UAV's tracking
   error from its agent, and the coherence spread of every vehicle's latest state
   (dead-reckoned to the time) about the planned phantom (its samples, linearly

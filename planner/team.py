@@ -43,7 +43,8 @@ from planner import vote
 from planner.engine import Horizon, Planner, Stop
 from planner.model import Problem
 
-LOST_HORIZONS = 3  # a lane not heard from in this many horizons before one is not its voter
+LOST_HORIZONS = 1  # a lane not heard from on this many horizons before one is not its voter
+# (an agent votes two horizons ahead: one killed is left out about 2.8 horizons later)
 HISTORY = 16  # horizons an agent can rewind (its snapshots and the ballots it keeps)
 
 

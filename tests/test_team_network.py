@@ -184,3 +184,30 @@ def test_a_forged_ballot_is_not_counted():
         intruder.close()
         for link in links:
             link.close()
+
+
+def test_a_silent_agent_is_declared_lost_within_three_horizons_and_the_rest_agree():
+    """U4's agent stops sending from mission t = 5 s (its process killed): every other
+    agent logs it lost within LOST_HORIZONS horizons of its last ballot, and they fly the
+    same levels, without its vote, to the end."""
+    from planner.team import LOST_HORIZONS
+
+    problem = _problem()
+    dt = problem.settings.dt
+    clock, links, voters = _team(problem)
+    dead = links[3]
+    real_send = dead.send
+    dead.send = lambda *a, **k: None if clock.t >= 5.0 else real_send(*a, **k)
+    try:
+        _run(clock, links, voters, until=20.0)
+    finally:
+        for link in links:
+            link.close()
+    last = max(h for h, ballots in voters[0].agent.ledger.ballots.items() if 3 in ballots)
+    for v in voters[:3]:
+        lost = [(t, k) for t, k, lane, what in v.log.membership if lane == 3 and what == "lost"]
+        assert len(lost) == 1
+        t, k = lost[0]
+        assert k == last + LOST_HORIZONS + 1 and t - last * dt <= (LOST_HORIZONS + 1) * dt
+        assert all(3 not in d.voters for d in v.log.decisions if d.horizon >= k)
+    assert voters[0].agent.flown == voters[1].agent.flown == voters[2].agent.flown

@@ -715,6 +715,8 @@ class Flight:
             self.wind.tick(t, bridge.sessions)
             self._go_tick(t)
             self.live.ahead(max(t, 0.0))
+            for line in getattr(self.live, "news", ()):  # an agent's: its team's changes
+                self.say(line)
             self._measure(t)
             self._watch(t)
             self._watch_modes(t)

@@ -79,6 +79,8 @@ class VoteLog:
     decisions: list[Decision] = field(default_factory=list)
     repairs: list[Repair] = field(default_factory=list)
     divergent: list[tuple[float, int, int]] = field(default_factory=list)  # (t, k, lane)
+    # (t, k, lane, "lost" or "joined"): a lane left out of the voters, or back among them
+    membership: list[tuple[float, int, int, str]] = field(default_factory=list)
 
 
 class TeamVoter:
@@ -97,6 +99,7 @@ class TeamVoter:
         self._word: dict[int, dict[int, frozenset[int]]] = {}  # horizon -> peer -> seen
         self._sent: dict[tuple[int, int, int], float] = {}  # (k, peer, lane) -> when
         self.peers = [k for k in range(agent.team.n) if k != agent.lane]
+        self._voters = set(range(agent.team.n))  # the last decision's
 
     @property
     def budget(self) -> float:
@@ -189,6 +192,12 @@ class TeamVoter:
             h = agent.apply()
             self.log.decisions.append(Decision(k, t, agent.flown[k], tuple(voters), missing,
                                                bool(missing)))
+            now = set(voters)
+            for lane in sorted(self._voters - now):
+                self.log.membership.append((t, k, lane, "lost"))
+            for lane in sorted(now - self._voters):
+                self.log.membership.append((t, k, lane, "joined"))
+            self._voters = now
             self._cast = None
             out.append(h)
         self._resend_own(t)
@@ -218,6 +227,7 @@ class TeamPlan:
         self.agent = AgentPlanner(team_problem, lane)
         self.voter = TeamVoter(self.agent, link)
         self.uav_id = team.uavs[lane].id
+        self.ids = tuple(u.id for u in team.uavs)
         self.problem = team_problem.lanes([lane])
         self.planner = self.agent.planner  # (a go/no-go plans a copy of it)
         self.writer = writer
@@ -231,6 +241,7 @@ class TeamPlan:
         self.span: tuple[float, float] | None = None
         self._flown: dict[int, Horizon] = {}  # horizon number -> this UAV's horizon
         self.counts = {"decisions": 0, "late": 0, "repairs": 0, "divergences": 0, "heard": 0}
+        self.news: list[str] = []  # the last step's changes of the team (for the console)
         if events is not None:
             events("agent", 0.0, {"lane": lane, "uav": self.uav_id, "mission": team.to_dict()})
 
@@ -278,6 +289,8 @@ class TeamPlan:
                 self.events("repair", r.t, {"horizon": r.horizon, "flown": r.flown})
             for t, k, lane in log.divergent:
                 self.events("divergence", t, {"horizon": k, "lane": lane})
+            for t, k, lane, what in log.membership:
+                self.events("member", t, {"horizon": k, "lane": lane, "change": what})
         self.counts["decisions"] += len(log.decisions)
         self.counts["late"] += sum(d.late for d in log.decisions)
         self.counts["repairs"] += len(log.repairs)
@@ -287,3 +300,8 @@ class TeamPlan:
         log.decisions.clear()
         log.repairs.clear()
         log.divergent.clear()
+        self.news = [f"team: {self.ids[lane]}'s agent " + (
+            f"lost: not heard from on the horizons before {k}" if what == "lost"
+            else f"back among the voters from horizon {k}")
+            for _, k, lane, what in log.membership]
+        log.membership.clear()
