@@ -24,11 +24,18 @@ def test_a_team_of_agent_processes_flies_and_its_merged_log_reads_as_a_flight(tm
     lines = [ln for ln in res.out.splitlines() if ln.startswith("U")]
     assert len(lines) == 4 and all("(exit 0)" in ln and "reached the last waypoint" in ln
                                    for ln in lines), res.out
+    plan = tmp_path / "central.mcap"
+    assert run_cli("plan", "tests/missions/short.toml", "--out", str(plan)).code == 0
+    central = LogReader(plan)
     for vid in ("U1", "U2", "U3", "U4"):
         log = LogReader(out / f"{vid}.mcap")
         decisions = [m for _, _, m in log.messages(["/team/decision"])]
         assert decisions and [d["horizon"] for d in decisions] == list(range(len(decisions)))
         assert all(d["voters"] == [0, 1, 2, 3] for d in decisions)
+        if not any(d["late"] for d in decisions):  # (a machine that stalled 0.4 s repairs)
+            # every reference the agent flew is the central planner's, byte for byte
+            mine = [(t, d) for _, t, d, _ in log.raw([f"/plan/uav/{vid}"])]
+            assert mine == [(t, d) for _, t, d, _ in central.raw([f"/plan/uav/{vid}"])]
     merged = tmp_path / "merged.mcap"
     res = run_cli("log", "merge", str(out), "--out", str(merged))
     assert res.code == 0, res.out + res.err

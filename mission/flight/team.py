@@ -32,7 +32,7 @@ from mission.flight.live import WINDOW
 from mission.model import Mission
 from planner.engine import Horizon, Stop
 from planner.plan import Plan
-from planner.team import AgentPlanner, Ballot
+from planner.team import LOST_HORIZONS, AgentPlanner, Ballot
 
 AHEAD = 2  # horizons planned ahead of the clock
 MARGIN = 0.2  # mission s before a horizon's start at which it is decided, whatever is in
@@ -301,7 +301,7 @@ class TeamPlan:
         log.repairs.clear()
         log.divergent.clear()
         self.news = [f"team: {self.ids[lane]}'s agent " + (
-            f"lost: not heard from on the horizons before {k}" if what == "lost"
+            f"lost: no ballot from horizon {k - LOST_HORIZONS} on" if what == "lost"
             else f"back among the voters from horizon {k}")
             for _, k, lane, what in log.membership]
         log.membership.clear()
