@@ -124,6 +124,7 @@ class Bridge(AcknowledgedCommands):
         self.lockstep = lockstep.GroundLockstep(sessions, clock, self.sel, stall,
                                                 silence_hint) \
             if isinstance(clock, SteppedClock) else None
+        self._watched = False  # another reader than the vehicles' (:meth:`watch`)
         self._next_heartbeat = -float("inf")
         self._next_sync = -float("inf")
         self._sync_round: list[VehicleSession] = []  # still to send this round
@@ -167,6 +168,10 @@ class Bridge(AcknowledgedCommands):
             unread = self._unread
             ready = [key.data for key, _ in
                      self.sel.select(0.0 if unread else max(0.0, timeout))]
+            if self._watched:
+                for on_ready in [d for d in ready if not isinstance(d, VehicleSession)]:
+                    on_ready()
+                ready = [d for d in ready if isinstance(d, VehicleSession)]
             # links left unread UNREAD_MAX ago are all read now, whatever is due: at
             # READ_AT_LEAST a pass, an overloaded bridge's passes came too seldom to go
             # round 1,024 links, and one link waited 3 s (lost, with its telemetry there)
@@ -192,6 +197,13 @@ class Bridge(AcknowledgedCommands):
             if wall >= self._next_idle:
                 self._next_idle = wall + IDLE_EVERY
                 self.on_idle()
+
+    def watch(self, fileno: int, on_ready: Callable[[], None]) -> None:
+        """Call ``on_ready()`` whenever ``fileno`` is readable, in the bridge's own waits
+        (an agent's team network: a ballot is taken when it comes, not at the next
+        tick)."""
+        self.sel.register(fileno, selectors.EVENT_READ, on_ready)
+        self._watched = True
 
     def lead(self, timeout: float) -> None:
         """Lockstep: everything due until ``timeout`` wall seconds from now is sent, so the

@@ -704,6 +704,8 @@ class Flight:
         self.bridge = bridge = Bridge(self._sessions(), self.clock, self.opts.rate_hz,
                                       self.opts.profile, stall=self.opts.heartbeat_timeout)
         bridge.on_setpoint = self.feed.setpoint
+        if self.team_link is not None:  # ballots taken as they come
+            bridge.watch(self.team_link.fileno(), lambda: self.live.ahead(self.clock.now()))
         # the log's link traffic in the loop's free time too, not only a tick's budget
         bridge.on_slack = self.feed.drain
         reason = ""
@@ -714,7 +716,7 @@ class Flight:
             self._check_log()
             self.wind.tick(t, bridge.sessions)
             self._go_tick(t)
-            self.live.ahead(max(t, 0.0))
+            self.live.ahead(t if self.opts.team is not None else max(t, 0.0))
             for line in getattr(self.live, "news", ()):  # an agent's: its team's changes
                 self.say(line)
             self._measure(t)

@@ -163,6 +163,11 @@ class TeamVoter:
         for key in [key for key, at in self._sent.items() if at < t - 4 * self.dt]:
             del self._sent[key]
 
+    def listen(self, t: float) -> None:
+        """Hear and relay only (the agent not yet voting)."""
+        self._hear(t)
+        self.link.pump()
+
     def step(self, t: float) -> list[Horizon]:
         """Hear, relay, repair, cast and decide, as far as mission time ``t`` allows."""
         agent, out = self.agent, []
@@ -248,7 +253,8 @@ class TeamPlan:
     def ahead(self, t: float) -> None:
         """The vote's step at mission ``t`` (it casts, hears and decides as far as the
         team lets it; it never waits)."""
-        if self.held:
+        if self.held:  # (the go/no-go first) what came is read, nothing cast or decided
+            self.voter.listen(t)
             return
         dt = self.problem.settings.dt
         changed = False
