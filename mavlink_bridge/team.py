@@ -35,6 +35,7 @@ from __future__ import annotations
 import heapq
 import random
 import struct
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -92,36 +93,72 @@ class Heard:
 
 class Impairment:
     """What a congested or lossy network does to what is sent: each datagram is dropped
-    with probability ``loss``, else delivered ``delay`` +/- ``jitter`` s later (uniform),
-    by :meth:`due` (the sender's clock, ``clock``)."""
+    with probability ``loss``, else delivered ``delay`` +/- ``jitter`` s later (uniform).
+    In real time a thread of its own sends each one when it falls due (:meth:`start`);
+    with a ``clock`` given (a test's, moved by hand) they wait for :meth:`due`."""
 
     def __init__(self, delay: float = 0.0, jitter: float = 0.0, loss: float = 0.0,
-                 seed: int = 0, clock: Callable[[], float] = time.monotonic) -> None:
+                 seed: int = 0, clock: Callable[[], float] | None = None) -> None:
         if not 0.0 <= loss <= 1.0:
             raise ValueError(f"loss {loss} is not a probability")
         if delay < 0.0 or jitter < 0.0:
             raise ValueError(f"delay {delay} s and jitter {jitter} s cannot be negative")
         self.delay, self.jitter, self.loss = delay, jitter, loss
-        self.clock = clock
+        self.clock = clock or time.monotonic
+        self.manual = clock is not None
         self.rng = random.Random(seed)
         self._queue: list[tuple[float, int, bytes, Address]] = []
         self._n = 0
         self.dropped = 0
+        self._cv = threading.Condition()
+        self._thread: threading.Thread | None = None
+        self._closed = False
+
+    def start(self, send: Callable[[bytes, Address], None]) -> None:
+        """Real time: a daemon thread sends each datagram with ``send`` when it is due."""
+        if self.manual or self._thread is not None:
+            return
+
+        def run() -> None:
+            with self._cv:
+                while not self._closed:
+                    if not self._queue:
+                        self._cv.wait()
+                        continue
+                    wait = self._queue[0][0] - self.clock()
+                    if wait > 0.0:
+                        self._cv.wait(wait)
+                        continue
+                    _, _, data, addr = heapq.heappop(self._queue)
+                    send(data, addr)
+
+        self._thread = threading.Thread(target=run, name="team-impairment", daemon=True)
+        self._thread.start()
+
+    def close(self) -> None:
+        with self._cv:
+            self._closed = True
+            self._cv.notify()
 
     def put(self, data: bytes, addr: Address) -> None:
         if self.rng.random() < self.loss:
             self.dropped += 1
             return
         at = self.clock() + max(0.0, self.delay + self.rng.uniform(-self.jitter, self.jitter))
-        self._n += 1
-        heapq.heappush(self._queue, (at, self._n, data, addr))
+        with self._cv:
+            self._n += 1
+            heapq.heappush(self._queue, (at, self._n, data, addr))
+            self._cv.notify()
 
     def due(self) -> list[tuple[bytes, Address]]:
-        """What is to go out now, in the order it falls due."""
+        """What is to go out now, in the order it falls due (a hand-moved clock's)."""
+        if not self.manual:
+            return []
         now, out = self.clock(), []
-        while self._queue and self._queue[0][0] <= now:
-            _, _, data, addr = heapq.heappop(self._queue)
-            out.append((data, addr))
+        with self._cv:
+            while self._queue and self._queue[0][0] <= now:
+                _, _, data, addr = heapq.heappop(self._queue)
+                out.append((data, addr))
         return out
 
     def next_due(self) -> float | None:
@@ -143,6 +180,8 @@ class TeamLink:
         self._lane_of: dict[Address, int] = {a: k for k, a in self.peers.items()}
         self.malformed = 0  # TUNNEL frames of our payload type that held no valid ballot
         self.sent = 0
+        if impair is not None:
+            impair.start(self._send)
 
     @property
     def counters(self) -> Counters:
@@ -200,4 +239,6 @@ class TeamLink:
         return out
 
     def close(self) -> None:
+        if self.impair is not None:
+            self.impair.close()
         self.transport.close()
