@@ -183,10 +183,14 @@ def _team(args: argparse.Namespace) -> int:
         print(f"team: {n} agents and the simulator, logs in {out}", flush=True)
         for _ in agents:  # every one at its start state, or one gone
             while not ready.acquire(timeout=0.5):
-                gone = [(v, q) for v, q, _ in agents if q.poll() is not None]
+                gone = [(v, q, log) for v, q, log in agents if q.poll() is not None]
                 if gone:
-                    raise CliError(f"agent {gone[0][0]} ended before the start (exit "
-                                   f"{gone[0][1].returncode}): see {out / (gone[0][0] + '.txt')}")
+                    vid, q, log = gone[0]
+                    time.sleep(0.2)  # its last words into its file
+                    said = [ln[len("phantom: error: "):] for ln in log.read_text().splitlines()
+                            if ln.startswith("phantom: error: ")]
+                    raise CliError(f"agent {vid} ended before the start (exit {q.returncode}"
+                                   f"): {said[-1] if said else 'see ' + str(log)}")
         start_at = time.time() + START_IN  # every agent told, and its clock set, by then
         for _, p, _ in agents:
             assert p.stdin is not None
