@@ -84,14 +84,6 @@ def _agent(path: Path) -> Agent:
     raise LogError(str(path), "no /team/agent record: not a log of phantom agent")
 
 
-def _states(log: LogReader, uav: str) -> np.ndarray:
-    """(S, 5): t, x, y, vx, vy of the vehicle's states, by time."""
-    rows = [(m["t"], m["x"], m["y"], m["speed"] * math.cos(m["heading"]),
-             m["speed"] * math.sin(m["heading"]))
-            for _, _, m in log.messages([f"/vehicle/{uav}/state"])]
-    return np.array(rows, float).reshape(-1, 5)
-
-
 def merge(paths: list[Path], out: Path) -> Merged:
     """The agent logs ``paths`` into ``out`` (see the module docstring)."""
     agents = sorted((_agent(p) for p in paths), key=lambda a: a.lane)
@@ -107,10 +99,28 @@ def merge(paths: list[Path], out: Path) -> Merged:
     latencies: list[float] = []
     with Recorder(out) as rec:
         rec.write("/mission", "phantom.Mission", MISSION_SCHEMA, 0, team)
+        # what the team's /metrics are made of, read on the same pass as the copy
+        phantom: list[tuple[float, float, float]] = []
+        tracking: list[list[tuple[float, dict]]] = []
+        states: list[list[tuple[float, ...]]] = []
         for a in agents:
             log = LogReader(a.path)
             own = (f"/vehicle/{a.uav}/", f"/mavlink/{a.uav}/", f"/plan/uav/{a.uav}")
+            state_topic = f"/vehicle/{a.uav}/state"
+            tracking.append([])
+            states.append([])
             for topic, t_ns, data, kind in log.raw(ordered=False):
+                if topic == "/metrics":
+                    m = kind.decode(data)
+                    tracking[-1].append((m["t"], m["tracking_error"]))
+                elif topic == state_topic:
+                    m = kind.decode(data)
+                    states[-1].append((m["t"], m["x"], m["y"],
+                                       m["speed"] * math.cos(m["heading"]),
+                                       m["speed"] * math.sin(m["heading"])))
+                elif topic == "/plan/phantom" and a is lead:
+                    m = kind.decode(data)
+                    phantom.append((m["t"], m["x"], m["y"]))
                 if topic in DROPPED or (topic in LEAD_TOPICS and a is not lead):
                     continue
                 if topic.startswith("/team/"):
@@ -129,7 +139,8 @@ def merge(paths: list[Path], out: Path) -> Merged:
                 rec.write_raw(topic, kind.name,
                               "jsonschema" if kind.encoding == "json" else kind.encoding,
                               kind.data, kind.encoding, t_ns, data)
-        max_spread = _metrics(rec, agents, radar_xy, radar_of)
+        radars = np.array([radar_xy[radar_of[a.uav]] for a in agents], float)
+        max_spread = _metrics(rec, radars, phantom, tracking, states)
         written = rec.count
     lat = np.array(latencies)
     return Merged(tuple(a.uav for a in agents), written, max_spread, counts["decision"],
@@ -138,40 +149,37 @@ def merge(paths: list[Path], out: Path) -> Merged:
                   float(lat.max()) if lat.size else None)
 
 
-def _metrics(rec: Recorder, agents: list[Agent], radar_xy: dict, radar_of: dict
-             ) -> float | None:
-    """The team's ``/metrics``, at the lead's metrics times; the largest spread."""
-    lead = LogReader(agents[0].path)
-    phantom = np.array([(m["t"], m["x"], m["y"]) for _, _, m in
-                        lead.messages(["/plan/phantom"])], float).reshape(-1, 3)
-    times = [m["t"] for _, _, m in lead.messages(["/metrics"])]
-    tracking: list[tuple[np.ndarray, list[dict]]] = []
-    states = []
-    for a in agents:
-        log = LogReader(a.path)
-        recs = [(m["t"], m["tracking_error"]) for _, _, m in log.messages(["/metrics"])]
-        tracking.append((np.array([t for t, _ in recs], float), [d for _, d in recs]))
-        states.append(_states(log, a.uav))
-    radars = np.array([radar_xy[radar_of[a.uav]] for a in agents], float)
+def _metrics(rec: Recorder, radars: np.ndarray, phantom: list, tracking: list[list],
+             states: list[list]) -> float | None:
+    """The team's ``/metrics`` at the lead's metrics times (the first agent's), from the
+    lead's phantom samples ``(t, x, y)``, each agent's ``(t, tracking_error)`` records and
+    its states ``(t, x, y, vx, vy)`` (each in file order); the largest spread."""
+    ph_t = np.array(sorted(phantom), float).reshape(-1, 3)
+    by_time = [sorted(recs, key=lambda r: r[0]) for recs in tracking]
+    times = [t for t, _ in by_time[0]]
+    tracked = [(np.array([t for t, _ in recs], float), [d for _, d in recs])
+               for recs in by_time]
+    rows = [np.array(sorted(st), float).reshape(-1, 5) for st in states]
+    n = len(rows)
     best: float | None = None
     for t in times:
         merged: dict[str, float] = {}
-        for ts, per_time in tracking:
+        for ts, per_time in tracked:
             k = int(np.searchsorted(ts, t, side="right")) - 1
             if k >= 0:
                 merged.update(per_time[k])
         spread = None
-        if len(phantom) and phantom[0, 0] <= t <= phantom[-1, 0] and len(agents) > 1:
+        if len(ph_t) and ph_t[0, 0] <= t <= ph_t[-1, 0] and n > 1:
             uavs = []
-            for st in states:
+            for st in rows:
                 k = int(np.searchsorted(st[:, 0], t, side="right")) - 1
                 if k < 0:
                     break
                 s = st[k]
                 uavs.append((s[1] + s[3] * (t - s[0]), s[2] + s[4] * (t - s[0])))
-            if len(uavs) == len(agents):
-                ph = np.array([np.interp(t, phantom[:, 0], phantom[:, 1]),
-                               np.interp(t, phantom[:, 0], phantom[:, 2])])
+            if len(uavs) == n:
+                ph = np.array([np.interp(t, ph_t[:, 0], ph_t[:, 1]),
+                               np.interp(t, ph_t[:, 0], ph_t[:, 2])])
                 spread = float(echo.planar_spread(radars, ph, np.array(uavs)))
                 best = spread if best is None else max(best, spread)
         rec.write("/metrics", "phantom.Metrics", METRICS_SCHEMA, round(max(t, 0.0) * 1e9),

@@ -43,6 +43,20 @@ def child_kwargs() -> dict:
     return {"preexec_fn": _die_with_parent} if sys.platform.startswith("linux") else {}
 
 
+def stop_children(procs: list[subprocess.Popen]) -> None:
+    """Each child still running asked to end (SIGTERM, all at once: each closes its log),
+    then killed if it has not within 5 s."""
+    for proc in procs:
+        if proc.poll() is None:
+            proc.terminate()
+    for proc in procs:
+        try:
+            proc.wait(5)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(5)
+
+
 def find_binary(path: str | None) -> Path:
     """The ArduPlane SITL binary: ``path``, else ``$PHANTOM_ARDUPLANE``."""
     given = path or os.environ.get(ENV_BINARY)
@@ -135,15 +149,7 @@ class Instances:
                                 f"{proc.returncode}): " + " ".join(tail.split()))
 
     def stop(self) -> None:
-        for _, proc in self.procs:
-            if proc.poll() is None:
-                proc.terminate()
-        for _, proc in self.procs:
-            try:
-                proc.wait(5)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait(5)
+        stop_children([proc for _, proc in self.procs])
         self.procs.clear()
 
     def __enter__(self) -> Instances:

@@ -189,7 +189,8 @@ class AgentPlanner:
         for j, lane in enumerate(self.lanes):  # the votes recorded: the voters' own
             if lane in got:
                 mine[:, j] = got[lane].feasible
-        blame = ", ".join(self.team.uav_ids[i] for i in self.ledger.refusers(k))
+        blame = "" if level is not None else \
+            ", ".join(self.team.uav_ids[i] for i in self.ledger.refusers(k))
         self._ballot = None
         del self.flown[k:]
         self.flown.append(level)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -260,8 +261,6 @@ def _fly(args: argparse.Namespace) -> int:
     return _flight(args, m, out, _parse_connect(args.connect), args.heartbeat_timeout)
 
 def _demo(args: argparse.Namespace) -> int:
-    import subprocess
-
     from mavlink_bridge.link import free_port_base
     from mission.vehicles import BASE_PORT, listen_offset
 
@@ -275,35 +274,41 @@ def _demo(args: argparse.Namespace) -> int:
         return sitl.demo(args, m, out, _flight)
     from mavlink_bridge import profiles
 
-    cmd = [sys.executable, "-m", "mission.cli", "sim", args.mission, "--speedup",
-           str(args.speedup),
-           "--flavour", profiles.get(args.profile or m.link.profile).flavour,
-           "--port-base", str(args.port_base)]
-    if args.lockstep:
-        cmd.append("--lockstep")
+    extra = ["--lockstep"] if args.lockstep else []
     if args.wind:  # else the simulator takes the mission's own (with its layers)
-        cmd.append(f"--wind={args.wind}")
+        extra.append(f"--wind={args.wind}")
     env = dict(os.environ)
     key = _signing(args, m)
     if key:  # to the child by its environment, not its command line (visible in ps)
         env[SIGNING_ENV] = key
-    from mission.sitl import child_kwargs
+    from mission.sitl import stop_children
 
-    sim = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                           env=env, **child_kwargs())
+    sim = start_sim(args.mission, args.speedup, args.port_base,
+                    profiles.get(args.profile or m.link.profile).flavour, env, extra)
     try:
-        for line in sim.stdout:
-            if line.startswith("sim: running"):
-                break
-        else:
-            raise CliError("the simulator did not start: " + sim.stderr.read().strip()[-300:])
         return _flight(args, m, out, {}, 10.0)
     finally:
-        sim.terminate()
-        try:
-            sim.wait(5)
-        except subprocess.TimeoutExpired:
-            sim.kill()
+        stop_children([sim])
+
+
+def start_sim(mission: str, speedup: float, port_base: int, flavour: str,
+              env: dict[str, str], extra: list[str] | None = None) -> subprocess.Popen:
+    """``phantom sim MISSION`` in its own process (``demo``'s, ``team``'s), once it says it
+    is running; a CliError with its last words if it does not start."""
+    from mission.sitl import child_kwargs, stop_children
+
+    cmd = [sys.executable, "-m", "mission.cli", "sim", mission, "--speedup", f"{speedup:g}",
+           "--flavour", flavour, "--port-base", str(port_base), *(extra or [])]
+    sim = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                           env=env, **child_kwargs())
+    assert sim.stdout is not None and sim.stderr is not None
+    for line in sim.stdout:
+        if line.startswith("sim: running"):
+            return sim
+    said = sim.stderr.read().strip()[-300:]
+    stop_children([sim])
+    raise CliError("the simulator did not start: " + said)
+
 
 def add_parsers(sub) -> None:
     """sim, sitl (:mod:`mission.cli.sitl`), fly and demo."""

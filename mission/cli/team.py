@@ -133,7 +133,8 @@ def _agent(args: argparse.Namespace) -> int:
 def _team(args: argparse.Namespace) -> int:
     from mavlink_bridge import profiles
     from mavlink_bridge.link import free_port_base
-    from mission.sitl import child_kwargs
+    from mission.cli.flying import start_sim
+    from mission.sitl import child_kwargs, stop_children
     from mission.vehicles import BASE_PORT, listen_offset
 
     m = _mission(args)
@@ -154,19 +155,11 @@ def _team(args: argparse.Namespace) -> int:
     env = dict(os.environ)
     env[TEAM_KEY_ENV] = secrets.token_hex(32)  # the team network signed, by environment
     common = ["--speedup", f"{args.speedup:g}", "--port-base", str(args.port_base)]
-    sim = subprocess.Popen(
-        [sys.executable, "-m", "mission.cli", "sim", args.mission, *common, "--flavour",
-         profiles.get(m.link.profile).flavour], stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE, text=True, env=env, **child_kwargs())
+    sim = start_sim(args.mission, args.speedup, args.port_base,
+                    profiles.get(m.link.profile).flavour, env)
     agents: list[tuple[str, subprocess.Popen, Path]] = []
+    copies: dict[str, threading.Thread] = {}  # each agent's output into its file
     try:
-        assert sim.stdout is not None
-        for line in sim.stdout:
-            if line.startswith("sim: running"):
-                break
-        else:
-            raise CliError("the simulator did not start: " + (
-                sim.stderr.read().strip()[-300:] if sim.stderr else ""))
         ready = threading.Semaphore(0)
         for u in m.uavs:
             cmd = [sys.executable, "-m", "mission.cli", "agent", args.mission, "--uav", u.id,
@@ -178,7 +171,8 @@ def _team(args: argparse.Namespace) -> int:
             p = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
                                  stderr=subprocess.STDOUT, text=True, env=env,
                                  **child_kwargs())
-            threading.Thread(target=_copy, args=(p, log, ready), daemon=True).start()
+            copies[u.id] = threading.Thread(target=_copy, args=(p, log, ready), daemon=True)
+            copies[u.id].start()
             agents.append((u.id, p, log))
         print(f"team: {n} agents and the simulator, logs in {out}", flush=True)
         for _ in agents:  # every one at its start state, or one gone
@@ -186,7 +180,7 @@ def _team(args: argparse.Namespace) -> int:
                 gone = [(v, q, log) for v, q, log in agents if q.poll() is not None]
                 if gone:
                     vid, q, log = gone[0]
-                    time.sleep(0.2)  # its last words into its file
+                    copies[vid].join(5.0)  # its last words into its file
                     said = [ln[len("phantom: error: "):] for ln in log.read_text().splitlines()
                             if ln.startswith("phantom: error: ")]
                     raise CliError(f"agent {vid} ended before the start (exit {q.returncode}"
@@ -199,19 +193,9 @@ def _team(args: argparse.Namespace) -> int:
         print(f"team: every agent ready; mission t = 0 at {start_at:.1f}", flush=True)
         codes = {vid: p.wait() for vid, p, _ in agents}
     finally:
-        for _, p, _ in agents:
-            if p.poll() is None:
-                p.terminate()
-                try:
-                    p.wait(5)
-                except subprocess.TimeoutExpired:
-                    p.kill()
-        sim.terminate()
-        try:
-            sim.wait(5)
-        except subprocess.TimeoutExpired:
-            sim.kill()
+        stop_children([p for _, p, _ in agents] + [sim])
     for vid, _, log in agents:
+        copies[vid].join(5.0)  # everything it said is in its file
         lines = log.read_text().splitlines()
         keep = [ln for ln in lines if ln.startswith(("flight:", "  team:", "phantom:"))
                 or "max tracking error" in ln]

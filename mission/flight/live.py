@@ -41,11 +41,13 @@ class LivePlan:
                 self.fresh.append(h)
                 self.recent = [*self.recent[-(WINDOW - 1):], h]
                 self.plan = Plan(self.problem, tuple(self.recent))
-        self.stop = stop = self.planner.stop
-        plan = self.plan
-        # the end of the flight: where the plan reached its goal, or ends
-        self.t_end = stop.t if stop is not None and stop.kind == "reached" else \
-            plan.t_end if plan is not None else 0.0
-        # the times a position is held to the plan in: the run, within the span still
-        # held for interpolation
-        self.span = None if plan is None else (max(0.0, plan.horizons[0].t), self.t_end)
+        self.stop = self.planner.stop
+        self.t_end, self.span = ends(self.plan, self.stop)
+
+
+def ends(plan: Plan | None, stop: Stop | None) -> tuple[float, tuple[float, float] | None]:
+    """A live plan's end (where it reached its goal, or where it ends) and the times a
+    position is held to it in (the run, within the span still held for interpolation)."""
+    t_end = stop.t if stop is not None and stop.kind == "reached" else \
+        plan.t_end if plan is not None else 0.0
+    return t_end, None if plan is None else (max(0.0, plan.horizons[0].t), t_end)

@@ -10,8 +10,8 @@ its horizon the sender holds (``seen``): the agent resends its own ballot every
 ``RESEND`` to each agent whose last word lacks it, and sends on any ballot it holds that
 another's word lacks (a relay), until the horizon is over.
 The budget: a round (a ballot out, the others' in) takes one network delay, and the
-agent keeps up while a delay plus its jitter stays under a horizon less
-the margin (``budget``); then no deadline is reached with a ballot missing and every
+agent keeps up while a delay plus its jitter stays under a horizon less the margin; then
+no deadline is reached with a ballot missing and every
 agent flies the same levels as a central planner. Past it, an agent decides without some
 ballot; when that ballot arrives (relayed) and changes the decision, the agent rewinds
 and flies the team's levels again, and the horizons it replaced are events of the log.
@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from logs.topics import PlanWriter
-from mission.flight.live import WINDOW
+from mission.flight.live import WINDOW, ends
 from mission.model import Mission
 from planner.engine import Horizon, Stop
 from planner.plan import Plan
@@ -100,11 +100,7 @@ class TeamVoter:
         self._sent: dict[tuple[int, int, int], float] = {}  # (k, peer, lane) -> when
         self.peers = [k for k in range(agent.team.n) if k != agent.lane]
         self._voters = set(range(agent.team.n))  # the last decision's
-
-    @property
-    def budget(self) -> float:
-        """The network delay (plus jitter), mission s, under which nothing changes."""
-        return self.dt - MARGIN
+        self._late = False  # a ballot came for a horizon already decided: look for repairs
 
     def _seen(self, k: int) -> frozenset[int]:
         return frozenset(self.agent.ledger.ballots.get(k, {}))
@@ -123,6 +119,7 @@ class TeamVoter:
             except ValueError:
                 continue  # another team's (counted by the link's owner)
             if new:
+                self._late = self._late or k < self.agent.horizon
                 self.log.heard.append((t, heard))
                 mine = ledger.ballots.get(k, {}).get(self.agent.lane)
                 if mine is not None and mine.digest != b.digest:
@@ -172,7 +169,8 @@ class TeamVoter:
         """Hear, relay, repair, cast and decide, as far as mission time ``t`` allows."""
         agent, out = self.agent, []
         self._hear(t)
-        again = agent.repair()  # a late ballot may have changed a decision
+        again = agent.repair() if self._late else []  # it may have changed a decision
+        self._late = False
         if again:
             self.log.repairs.append(Repair(agent.horizon - len(again), t, len(again)))
             out.extend(again)
@@ -273,11 +271,8 @@ class TeamPlan:
                 del self._flown[k]
             self.recent = [self._flown[k] for k in keys]
             self.plan = Plan(self.problem, tuple(self.recent))
-        self.stop = stop = self.agent.stop
-        plan = self.plan
-        self.t_end = stop.t if stop is not None and stop.kind == "reached" else \
-            plan.t_end if plan is not None else 0.0
-        self.span = None if plan is None else (max(0.0, plan.horizons[0].t), self.t_end)
+        self.stop = self.agent.stop
+        self.t_end, self.span = ends(self.plan, self.stop)
 
     def _log_events(self) -> None:
         log = self.voter.log
