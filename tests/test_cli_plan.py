@@ -70,3 +70,24 @@ def test_unwritable_output_is_one_line(tmp_path):
     assert res.code == 0  # parents are created
     res = run_cli("plan", "paper", "--out", str(tmp_path))
     assert res.code == 2 and "is a directory" in res.err and "Traceback" not in res.err
+
+
+def test_a_reader_that_goes_away_ends_the_command_quietly(tmp_path):
+    """``phantom plan paper | head -1``: once its reader is gone the command stops as a
+    pipe's writer does (128 + SIGPIPE), with no traceback."""
+    import os
+    import signal
+    import subprocess
+    import sys
+
+    read_end, write_end = os.pipe()
+    os.close(read_end)  # the reader gone before the first line
+    try:
+        p = subprocess.run([sys.executable, "-m", "mission.cli", "plan", "paper", "--out",
+                            str(tmp_path / "p.mcap")], stdout=write_end,
+                           stderr=subprocess.PIPE, text=True, timeout=120)
+    finally:
+        os.close(write_end)
+    assert p.returncode == 128 + signal.SIGPIPE
+    assert p.stderr == ""
+    assert (tmp_path / "p.mcap").exists()  # what was written is kept

@@ -5,6 +5,8 @@ subparsers and handlers (:mod:`~mission.cli.planning`, :mod:`~mission.cli.flying
 from __future__ import annotations
 
 import argparse
+import contextlib
+import os
 import signal
 import sys
 import warnings
@@ -56,13 +58,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     from planner.errors import PlannerError
 
     try:
-        return _COMMANDS[args.command](args)
+        code = _COMMANDS[args.command](args)
+        sys.stdout.flush()  # (a reader gone shows here, not as Python exits)
+        return code
     except (MissionError, PlannerError, LogError, BridgeError, CliError, SitlError) as exc:
         _error(f"{exc}")
         return EXIT_ERROR
     except KeyboardInterrupt:
         print("phantom: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # its reader went away (phantom plan paper | head): quietly,
+        # as a pipe's writer does; nothing more goes to standard output
+        with contextlib.suppress(OSError, ValueError, AttributeError):
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 128 + signal.SIGPIPE
 
 
 __all__ = ["CliError", "Progress", "error_line", "main"]
