@@ -22,6 +22,12 @@ offset type     field
 26     uint64   seen: bit i set when the *sender* holds lane i's ballot on that horizon
 ====== ======== ===========================================================
 
+A restarted agent asks the team for the levels it flew (``LEVELS_ASK``, payload type
+40002: version u8, lane u16 of the asker, from u32: the first horizon wanted) and any
+agent answers (``LEVELS``, 40003: version u8, lane u16 of the answerer, from u32,
+decided u32: the horizons the answerer has decided, count u8, then ``count`` levels,
+one byte each, 255 for none feasible; up to ``LEVELS_MAX`` a datagram).
+
 ``seen`` is how the team finds what a loss took: an agent resends its own ballot to each
 agent whose last ``seen`` lacks it, and sends any ballot it holds to an agent whose
 ``seen`` lacks that one (teams of up to 64 agents: a larger one's ``seen`` is empty, and
@@ -52,6 +58,12 @@ BALLOT_PAYLOAD = 40_001  # TUNNEL payload_type of a phantom ballot (a local type
 BALLOT = struct.Struct("<BIHHBQ8sQ")
 SEEN_MAX = 64  # lanes a seen set can name
 VERSION = 1
+LEVELS_ASK_PAYLOAD = 40_002  # a restarted agent's question: the levels from horizon n on
+LEVELS_PAYLOAD = 40_003  # an answer: the levels the team flew, from horizon n
+LEVELS_ASK = struct.Struct("<BHI")
+LEVELS = struct.Struct("<BHIIB")
+LEVELS_MAX = 128 - LEVELS.size  # levels one answer carries
+NO_LEVEL = 255  # a level byte: none was feasible (the team stopped)
 
 
 def pack_ballot(b: Ballot, sent_us: int, seen: frozenset[int] = frozenset()) -> bytes:
@@ -75,6 +87,43 @@ def unpack_ballot(payload: bytes) -> tuple[Ballot, int, frozenset[int]]:
     seen = frozenset(i for i in range(SEEN_MAX) if mask >> i & 1)
     return Ballot(horizon, lane, tuple(bool(bits >> j & 1) for j in range(levels)),
                   digest.hex()), sent_us, seen
+
+
+def pack_levels(lane: int, start: int, decided: int, levels: list[int | None]) -> bytes:
+    """An answer's payload: ``levels`` from horizon ``start`` (at most ``LEVELS_MAX``)."""
+    if len(levels) > LEVELS_MAX:
+        raise ValueError(f"{len(levels)} levels in one answer (at most {LEVELS_MAX})")
+    return LEVELS.pack(VERSION, lane, start, decided, len(levels)) + bytes(
+        NO_LEVEL if v is None else v for v in levels)
+
+
+def unpack_levels(payload: bytes) -> tuple[int, int, int, tuple[int | None, ...]]:
+    """An answer's (lane, start, decided, levels); ValueError names what is wrong."""
+    if len(payload) < LEVELS.size:
+        raise ValueError(f"a levels answer of {len(payload)} bytes (at least {LEVELS.size})")
+    version, lane, start, decided, count = LEVELS.unpack_from(payload)
+    if version != VERSION:
+        raise ValueError(f"levels version {version} (this is {VERSION})")
+    body = payload[LEVELS.size:LEVELS.size + count]
+    if count > LEVELS_MAX or len(body) != count:
+        raise ValueError(f"a levels answer of {count} levels in {len(payload)} bytes")
+    if start + count > decided:
+        raise ValueError(f"levels up to horizon {start + count} of {decided} decided")
+    return lane, start, decided, tuple(None if v == NO_LEVEL else v for v in body)
+
+
+@dataclass(frozen=True)
+class Levels:
+    """A levels message from agent ``via`` (-1: an address not among the peers), sent
+    by lane ``lane``: an ask (``levels`` None: those from horizon ``start`` on are
+    wanted) or an answer (``levels`` from horizon ``start``; its sender has decided
+    ``decided`` horizons)."""
+
+    via: int
+    lane: int
+    start: int
+    decided: int = 0
+    levels: tuple[int | None, ...] | None = None
 
 
 @dataclass(frozen=True)
@@ -196,8 +245,22 @@ class TeamLink:
         the peers ``to`` (every one unless given), with the lanes whose ballots on that
         horizon this agent holds (``seen``)."""
         us = time.time_ns() // 1000 if sent_us is None else sent_us
-        payload = pack_ballot(b, us, seen)
-        msg = mavlink.MAVLink_tunnel_message(0, 0, BALLOT_PAYLOAD, len(payload),
+        self._tunnel(BALLOT_PAYLOAD, pack_ballot(b, us, seen), to)
+
+    def ask_levels(self, start: int, to: list[int] | None = None) -> None:
+        """Ask the peers ``to`` (every one unless given) for the levels from ``start``."""
+        self._tunnel(LEVELS_ASK_PAYLOAD, LEVELS_ASK.pack(VERSION, self.lane, start), to)
+
+    def send_levels(self, start: int, decided: int, levels: list[int | None], to: int
+                    ) -> None:
+        """Answer peer ``to``: ``levels`` from horizon ``start`` of ``decided``, in as
+        many datagrams as they take (one, empty, for none)."""
+        for i in range(0, max(len(levels), 1), LEVELS_MAX):
+            self._tunnel(LEVELS_PAYLOAD, pack_levels(self.lane, start + i, decided,
+                                                     levels[i:i + LEVELS_MAX]), [to])
+
+    def _tunnel(self, kind: int, payload: bytes, to: list[int] | None) -> None:
+        msg = mavlink.MAVLink_tunnel_message(0, 0, kind, len(payload),
                                              list(payload.ljust(128, b"\0")))
         data = self.channel.pack(msg)
         for addr in (self.peers.values() if to is None
@@ -220,22 +283,33 @@ class TeamLink:
             for data, addr in self.impair.due():
                 self._send(data, addr)
 
-    def poll(self) -> list[Heard]:
-        """Every ballot waiting."""
+    def poll(self) -> list[Heard | Levels]:
+        """Every ballot and levels message waiting."""
         self.pump()
-        out = []
+        out: list[Heard | Levels] = []
         now_us = time.time_ns() // 1000
         for k, (_, msgs) in enumerate(self.channel.receive(tap=False)):
             for m in msgs:
-                if m.get_type() != "TUNNEL" or m.payload_type != BALLOT_PAYLOAD:
-                    continue
-                try:
-                    b, sent_us, seen = unpack_ballot(bytes(m.payload[:m.payload_length]))
-                except ValueError:
-                    self.malformed += 1
+                if m.get_type() != "TUNNEL" or m.payload_type not in (
+                        BALLOT_PAYLOAD, LEVELS_ASK_PAYLOAD, LEVELS_PAYLOAD):
                     continue
                 via = self._lane_of.get(self.transport.sender(k), -1)
-                out.append(Heard(b, via, sent_us, (now_us - sent_us) / 1e6, seen))
+                payload = bytes(m.payload[:m.payload_length])
+                try:
+                    if m.payload_type == BALLOT_PAYLOAD:
+                        b, sent_us, seen = unpack_ballot(payload)
+                        out.append(Heard(b, via, sent_us, (now_us - sent_us) / 1e6, seen))
+                    elif m.payload_type == LEVELS_PAYLOAD:
+                        lane, start, decided, levels = unpack_levels(payload)
+                        out.append(Levels(via, lane, start, decided, levels))
+                    elif len(payload) >= LEVELS_ASK.size and \
+                            LEVELS_ASK.unpack_from(payload)[0] == VERSION:
+                        _, lane, start = LEVELS_ASK.unpack_from(payload)
+                        out.append(Levels(via, lane, start))
+                    else:
+                        raise ValueError("a levels ask of another version or too short")
+                except ValueError:
+                    self.malformed += 1
         return out
 
     def close(self) -> None:

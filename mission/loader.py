@@ -89,9 +89,10 @@ def parse_data(data: dict, file: str) -> Mission:
     launch = sections.launch(top.table("launch", required=False))
     wind, layers = sections.wind(top.table("wind", required=False))
     safety = sections.safety(top.table("safety", required=False), origin)
+    team = sections.team(top.table("team", required=False))
     top.done()
     mission = Mission(name, file, origin, tuple(radars), phantom, tuple(uavs), settings, link,
-                      launch, wind, layers, safety)
+                      launch, wind, layers, safety, team)
     checks.initial_feasibility(mission, uav_tables)
     checks.initial_airspeeds(mission, "wind")
     return mission

@@ -62,6 +62,7 @@ class Uav:
 START_MODES = ("air", "ground")
 END_MODES = ("loiter", "rtl")
 NO_GO_CHOICES = ("abort", "hold", "graded")
+AGENT_LOST_CHOICES = ("continue", "abort")
 
 
 @dataclass(frozen=True)
@@ -88,6 +89,16 @@ class Launch:
     ready_timeout: float = 120.0
     no_go: str = "abort"
     hold_timeout: float = 300.0
+
+
+@dataclass(frozen=True)
+class Team:
+    """The distributed team (``phantom agent``, ``phantom team``). ``on_agent_lost``: what
+    the other agents do once one is declared lost (no ballot from it on the horizon
+    before): ``"continue"`` without its radar (restarted, it rejoins), or ``"abort"``:
+    every vehicle to recovery (``launch.end``), exit 2."""
+
+    on_agent_lost: str = "continue"
 
 
 @dataclass(frozen=True)
@@ -126,6 +137,7 @@ class Mission:
     # (above, east, north): from ``above`` m over the origin up, ascending; ``wind`` below
     wind_layers: tuple[tuple[float, float, float], ...] = ()
     safety: Envelope = field(default_factory=Envelope)  # separation, fence, altitude band
+    team: Team = field(default_factory=Team)  # the distributed team's rules
 
     def radar(self, radar_id: str) -> Radar:
         return next(r for r in self.radars if r.id == radar_id)

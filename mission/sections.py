@@ -11,6 +11,7 @@ import numpy as np
 
 from mission.errors import MissionError
 from mission.model import (
+    AGENT_LOST_CHOICES,
     END_MODES,
     NO_GO_CHOICES,
     START_MODES,
@@ -20,6 +21,7 @@ from mission.model import (
     Origin,
     Phantom,
     Radar,
+    Team,
     Uav,
 )
 from mission.toml_table import MAX_COORDINATE, Table, positive
@@ -228,6 +230,15 @@ def launch(t: Table | None) -> Launch:
                      "holding point: abort or graded)", launch.no_go)
     t.done()
     return launch
+
+
+def team(t: Table | None) -> Team:
+    d = Team()
+    if t is None:
+        return d
+    out = Team(on_agent_lost=t.string("on_agent_lost", d.on_agent_lost, AGENT_LOST_CHOICES))
+    t.done()
+    return out
 
 
 def los_fraction(t: Table, radar: Radar, phantom: Phantom) -> float:

@@ -154,6 +154,8 @@ class AgentPlanner:
         self.horizon = 0  # the number of the next horizon
         self.flown: list[int | None] = []  # the level flown on each horizon, from 0
         self._snapshots: deque[_Snapshot] = deque(maxlen=HISTORY)
+        self.trusted_from = 0  # the first horizon whose ballots this agent holds (a
+        # restarted agent's catch-up flies the team's levels, not its ledger's, before it)
         self._ballot: np.ndarray | None = None
 
     @property
@@ -200,7 +202,7 @@ class AgentPlanner:
     def diverged(self) -> list[int]:
         """The recent horizons on which the level this agent flew is not the one its
         ledger's ballots pick now (a ballot that came after the agent decided)."""
-        kept = {s.horizon for s in self._snapshots}
+        kept = {s.horizon for s in self._snapshots if s.horizon >= self.trusted_from}
         return [k for k, level in enumerate(self.flown)
                 if k in kept and self.ledger.decide(k) != level]
 

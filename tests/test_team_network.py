@@ -16,7 +16,16 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from mavlink_bridge.channel import signing_key
 from mavlink_bridge.link import free_port_base
-from mavlink_bridge.team import BALLOT_PAYLOAD, Impairment, TeamLink, pack_ballot, unpack_ballot
+from mavlink_bridge.team import (
+    BALLOT_PAYLOAD,
+    LEVELS_MAX,
+    Impairment,
+    TeamLink,
+    pack_ballot,
+    pack_levels,
+    unpack_ballot,
+    unpack_levels,
+)
 from mission.flight.team import MARGIN, TeamVoter
 from mission.loader import load
 from mission.vehicles import sysid
@@ -57,17 +66,19 @@ def _received(links) -> int:
     return sum(link.counters.received + link.counters.bad_signature for link in links)
 
 
-def _settle(links, sel) -> bool:
+def _settle(links, sel, retired=()) -> bool:
     """Wait until a datagram put on the wire and not yet read is readable (loopback UDP
-    within one machine does not lose them); False when every one has been read."""
-    if sum(link.sent for link in links) <= _received(links):
+    within one machine does not lose them); False when every one has been read (counted
+    with the links of ``retired``: closed once all theirs had been)."""
+    counted = [*links, *retired]
+    if sum(link.sent for link in counted) <= _received(counted):
         return False
     if not sel.select(10.0):
         raise AssertionError("a datagram on loopback was not delivered in 10 s")
     return True
 
 
-def _run(clock, links, voters, until: float, start: float = -3.0):
+def _run(clock, links, voters, until: float, start: float = -3.0, retired=()):
     """Step every voter from mission ``start`` (before the run: the join-up's time) to
     ``until``; at each step, until every datagram sent has been read and answered."""
     flown = [dict() for _ in voters]
@@ -81,7 +92,7 @@ def _run(clock, links, voters, until: float, start: float = -3.0):
                 for v, got in zip(voters, flown, strict=True):
                     for h in v.step(clock.t):
                         got[round(h.t / v.dt)] = h
-                if not _settle(links, sel):
+                if not _settle(links, sel, retired):
                     break
             clock.t = round(clock.t + STEP, 9)
     finally:
@@ -107,6 +118,12 @@ def test_a_ballot_is_a_signed_tunnel_message_and_back():
     with pytest.raises(ValueError, match="version 9"):
         unpack_ballot(b"\x09" + payload[1:])
     assert BALLOT_PAYLOAD >= 32768  # a local payload type, not a registered one
+    levels = [0, 1, None, 0]
+    assert unpack_levels(pack_levels(2, 40, 44, levels)) == (2, 40, 44, tuple(levels))
+    with pytest.raises(ValueError, match="up to horizon 44 of 43"):
+        unpack_levels(pack_levels(2, 40, 43, levels))
+    with pytest.raises(ValueError, match="at most"):
+        pack_levels(2, 0, 500, [0] * (LEVELS_MAX + 1))
     assert mavlink.MAVLINK_MSG_ID_TUNNEL == 385
 
 
@@ -211,3 +228,59 @@ def test_a_silent_agent_is_declared_lost_within_three_horizons_and_the_rest_agre
         assert k == last + LOST_HORIZONS + 1 and t - last * dt <= (LOST_HORIZONS + 1) * dt
         assert all(3 not in d.voters for d in v.log.decisions if d.horizon >= k)
     assert voters[0].agent.flown == voters[1].agent.flown == voters[2].agent.flown
+
+
+@pytest.mark.parametrize(("delay", "loss"), [(0.0, 0.0), (0.25, 0.2)])
+def test_a_restarted_agent_catches_up_on_the_teams_levels_and_votes_within_two_horizons(
+        delay, loss):
+    """U4's agent is silent from t = 5 s (killed), declared lost, and started again at
+    t = 9 s with nothing but the mission: it asks the team for the levels it flew, flies
+    them from the start, follows the horizons already voted on and casts its first ballot
+    on one still open. The team counts it again within two horizons of its first ask,
+    with no repair, and every agent ends where the others are, bit for bit; a quarter
+    second late and a fifth lost, its ballot counts on a horizon at most two after the
+    first the team had not decided when it asked."""
+    problem = _problem()
+    dt = problem.settings.dt
+    clock, links, voters = _team(problem, delay, delay / 5, loss)
+    dead = links[3]
+    real_send = dead.send
+    dead.send = lambda *a, **k: None if clock.t >= 5.0 else real_send(*a, **k)
+    try:
+        _run(clock, links, voters, until=9.0)
+        address = dead.transport.local_address
+        dead.close()
+        fresh = TeamVoter(AgentPlanner(problem, 3), TeamLink(
+            3, sysid(3), address, {j: link.transport.local_address
+                                   for j, link in enumerate(links[:3])}, KEY,
+            Impairment(delay, delay / 5, loss, seed=9, clock=clock)))
+        fresh.rejoin()
+        links[3], voters[3] = fresh.link, fresh
+        _run(clock, links, voters, until=24.0, start=9.05, retired=[dead])
+    finally:
+        for link in links:
+            link.close()
+    asked = next(t for t, _, what in fresh.log.rejoin if what == "asked")
+    # the first horizon the team had not decided when it asked
+    open_then = min(d.horizon for d in voters[0].log.decisions if d.t > asked)
+    caught_up = next(k for _, k, what in fresh.log.rejoin if what == "caught up")
+    first = next(k for _, k, what in fresh.log.rejoin if what == "voted")
+    assert caught_up >= 9 and first >= caught_up
+    for v in voters[:3]:
+        back = [(t, k) for t, k, lane, what in v.log.membership
+                if lane == 3 and what == "joined"]
+        assert len(back) == 1 and back[0][1] == first <= open_then + 2, (open_then, back)
+        if not delay:  # counted again within two horizons of its first word
+            assert back[0][0] - asked <= 2 * dt, (asked, back)
+        assert all(3 in d.voters for d in v.log.decisions if d.horizon >= first)
+        assert v.log.repairs == []
+        assert not any(d.late for d in v.log.decisions if d.horizon >= first - 1)
+    assert fresh.log.repairs == []
+    assert len({tuple(v.agent.flown) for v in voters}) == 1
+    assert len({v.agent.digest() for v in voters}) == 1
+    # its own copy of the phantom where a central planner flying those levels has lane 3
+    central = Planner(problem)
+    for level in voters[0].agent.flown:
+        central.ballot()
+        central.apply(level)
+    assert np.array_equal(fresh.agent.planner.state[..., 1], central.state[..., 3])

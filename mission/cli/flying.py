@@ -146,7 +146,7 @@ def _flight(args: argparse.Namespace, m, out: Path, urls: dict[str, str],
     if report.reason == "interrupted":
         print("phantom: interrupted; the log is closed", file=sys.stderr)
         return 130
-    if report.reason.startswith("safety:"):  # stopped, the vehicles in recovery
+    if report.reason.startswith(("safety:", "team:")):  # stopped, the vehicles in recovery
         _error(report.reason)
         return EXIT_ERROR
     lost = [(v.lost_at, vid) for vid, v in report.vehicles.items() if v.lost_at is not None]

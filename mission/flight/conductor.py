@@ -836,6 +836,10 @@ class Flight:
                 if self.safety.breach is not None:
                     reason = f"safety: {self.safety.breach}"
                     return True
+                abort = getattr(self.live, "abort", None)  # an agent's team
+                if abort is not None:
+                    reason = abort
+                    return True
                 if t >= self.live.t_end and (self.live.stop is not None):
                     reason = self.live.stop.message
                     return True
@@ -867,7 +871,8 @@ class Flight:
             self.metrics.reports[sess.id].fault = sess.fault
         stop = self.live.stop
         completed = stop is not None and stop.kind == "reached" and not reason.startswith(
-            ("vehicle lost", "vehicle fault", "interrupted", "log write failed", "safety:"))
+            ("vehicle lost", "vehicle fault", "interrupted", "log write failed", "safety:",
+             "team:"))
         stats = [s.stats for s in bridge.sessions]
         counters = [s.ch.counters for s in bridge.sessions]
         report = FlightReport(

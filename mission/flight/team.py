@@ -16,6 +16,14 @@ agent flies the same levels as a central planner. Past it, an agent decides with
 ballot; when that ballot arrives (relayed) and changes the decision, the agent rewinds
 and flies the team's levels again, and the horizons it replaced are events of the log.
 
+**A restarted agent** (:meth:`TeamVoter.rejoin`) listens, asks the team for the levels
+it flew (every ``RESEND``, from the first horizon it lacks), flies them from the start
+(:meth:`planner.team.AgentPlanner.catch_up`: its copies where the team's are, bit for
+bit) until it has every horizon its answerers had decided, and then votes again. The
+horizons the team has already voted on without it (every other voter's ballot in) it
+follows, the ledger's decision, so that its first ballot is on a horizon still open and
+counts without a repair: the team counts it again from that ballot.
+
 No sockets here: ``link`` is a :class:`mavlink_bridge.team.TeamLink` or anything with
 its ``send``, ``poll`` and ``pump``.
 """
@@ -25,7 +33,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from logs.topics import PlanWriter
 from mission.flight.live import WINDOW, ends
@@ -34,9 +42,14 @@ from planner.engine import Horizon, Stop
 from planner.plan import Plan
 from planner.team import LOST_HORIZONS, AgentPlanner, Ballot
 
+if TYPE_CHECKING:
+    from mavlink_bridge.team import Levels
+
 AHEAD = 2  # horizons planned ahead of the clock
 MARGIN = 0.2  # mission s before a horizon's start at which it is decided, whatever is in
 RESEND = 0.1  # mission s between an agent's sendings of its ballot to one that lacks it
+CATCH_UP_STEP = 200  # horizons a rejoining agent flies again per step, at the most
+ANSWER_MAX = 1000  # levels an answer to one ask holds, at the most
 START_EARLY = 1.0  # mission s earlier the first horizon is decided: the vehicles are sent
 # its references from a link delay and a margin before t = 0 (an air start's lead)
 
@@ -81,6 +94,9 @@ class VoteLog:
     divergent: list[tuple[float, int, int]] = field(default_factory=list)  # (t, k, lane)
     # (t, k, lane, "lost" or "joined"): a lane left out of the voters, or back among them
     membership: list[tuple[float, int, int, str]] = field(default_factory=list)
+    # a restarted agent's way back: (t, horizon, what): "asked" (its first ask), "caught
+    # up" (every horizon its answerers had decided flown again), "voted" (its first ballot)
+    rejoin: list[tuple[float, int, str]] = field(default_factory=list)
 
 
 class TeamVoter:
@@ -101,6 +117,16 @@ class TeamVoter:
         self.peers = [k for k in range(agent.team.n) if k != agent.lane]
         self._voters = set(range(agent.team.n))  # the last decision's
         self._late = False  # a ballot came for a horizon already decided: look for repairs
+        self.joining = False  # a restarted agent, catching up on the team's levels
+        self._follow = False  # rejoined, not yet cast: the horizons voted on, followed
+        self._levels: dict[int, int | None] = {}  # horizon -> the team's level (answers)
+        self._frontier = 0  # the most horizons an answerer had decided
+        self._ask_at = -float("inf")
+        self._answered: dict[int, float] = {}  # peer -> when its last ask was answered
+
+    def rejoin(self) -> None:
+        """This agent was restarted while its team flies: it catches up before it votes."""
+        self.joining = True
 
     def _seen(self, k: int) -> frozenset[int]:
         return frozenset(self.agent.ledger.ballots.get(k, {}))
@@ -108,6 +134,9 @@ class TeamVoter:
     def _hear(self, t: float) -> None:
         ledger = self.agent.ledger
         for heard in self.link.poll():
+            if not hasattr(heard, "ballot"):
+                self._levels_heard(t, heard)
+                continue
             b = heard.ballot
             k = b.horizon
             if heard.via >= 0:
@@ -126,6 +155,46 @@ class TeamVoter:
                     self.log.divergent.append((t, k, b.lane))
             if heard.via >= 0:
                 self._fill(t, k, heard.via)
+
+    def _levels_heard(self, t: float, m: Levels) -> None:
+        """An ask answered (with the levels this agent flew from the one asked for, at
+        most once a ``RESEND`` to each asker), or an answer kept while joining."""
+        if m.levels is None:
+            if m.via < 0 or t < self._answered.get(m.via, -float("inf")) + RESEND:
+                return
+            self._answered[m.via] = t
+            flown = self.agent.flown
+            start = min(m.start, len(flown))  # (beyond: nothing, and where the team is)
+            self.link.send_levels(start, len(flown), flown[start:start + ANSWER_MAX], m.via)
+            last = len(flown) - 1  # and the ballots it was decided on: the next's voters
+            for b in self.agent.ledger.ballots.get(last, {}).values():
+                self.link.send(b, None, self._seen(last), [m.via])
+            return
+        if self.joining:
+            for i, level in enumerate(m.levels):
+                self._levels.setdefault(m.start + i, level)
+            self._frontier = max(self._frontier, m.decided)
+
+    def _join(self, t: float) -> list[Horizon]:
+        """A restarted agent's step: ask, fly what the answers give, vote once caught up."""
+        agent = self.agent
+        out: list[Horizon] = []
+        while agent.horizon in self._levels and agent.stop is None \
+                and len(out) < CATCH_UP_STEP:
+            out.extend(agent.catch_up([self._levels.pop(agent.horizon)]))
+        if (self._frontier and agent.horizon >= self._frontier) or agent.stop is not None:
+            self.joining = False
+            self._follow = True
+            self._levels.clear()
+            agent.trusted_from = agent.horizon  # (the ledger lacks the ballots before)
+            self._voters = set(agent.ledger.voters(agent.horizon)) | {agent.lane}
+            self.log.rejoin.append((t, agent.horizon, "caught up"))
+        elif t >= self._ask_at and len(out) < CATCH_UP_STEP:
+            if self._ask_at == -float("inf"):
+                self.log.rejoin.append((t, agent.horizon, "asked"))
+            self._ask_at = t + RESEND
+            self.link.ask_levels(agent.horizon)
+        return out
 
     def _fill(self, t: float, k: int, peer: int) -> None:
         """Send ``peer`` the ballots on horizon ``k`` it has not said it holds (at most
@@ -169,6 +238,11 @@ class TeamVoter:
         """Hear, relay, repair, cast and decide, as far as mission time ``t`` allows."""
         agent, out = self.agent, []
         self._hear(t)
+        if self.joining:
+            out = self._join(t)
+            if self.joining:
+                self.link.pump()
+                return out
         again = agent.repair() if self._late else []  # it may have changed a decision
         self._late = False
         if again:
@@ -179,33 +253,66 @@ class TeamVoter:
         while agent.stop is None:
             k = agent.horizon
             if self._cast is None:
-                if k * self.dt > t + AHEAD * self.dt:
-                    break  # far enough ahead
+                # far enough ahead; a rejoining agent one horizon further: it casts on a
+                # horizon once the one before is decided, a horizon before the team does
+                if k * self.dt > t + (AHEAD + self._follow) * self.dt:
+                    break
+                if self._follow:  # rejoined: cast on a horizon the team has not yet
+                    # (its ballot there a margin before the others cast theirs), else follow
+                    late = t >= deadline(k, self.dt)
+                    if self._voted_without(k) or late:
+                        agent.replan()
+                        out.append(self._decide(t, k, self._missing(k) if late else ()))
+                        continue
+                    if not agent.ledger.ballots.get(k - 1) \
+                            or t > (k - AHEAD) * self.dt - MARGIN:
+                        break  # its voters not known yet (those heard on the one before),
+                        # or too late to be one: the team's ballots on it are coming
+                    self._follow = False
+                    self.log.rejoin.append((t, k, "voted"))
                 self._cast = b = agent.ballot()
                 self._own[k] = b
                 self._resend[k] = t + RESEND
                 self.link.send(b, None, self._seen(k))
                 self._hear(t)
-            voters = agent.ledger.voters(k)
-            got = agent.ledger.ballots.get(k, {})
-            missing = tuple(v for v in voters if v not in got)
+            missing = self._missing(k)
             late = t >= deadline(k, self.dt)
             if missing and not late:
                 break  # waiting: the ballots have until the deadline
-            h = agent.apply()
-            self.log.decisions.append(Decision(k, t, agent.flown[k], tuple(voters), missing,
-                                               bool(missing)))
-            now = set(voters)
-            for lane in sorted(self._voters - now):
-                self.log.membership.append((t, k, lane, "lost"))
-            for lane in sorted(now - self._voters):
-                self.log.membership.append((t, k, lane, "joined"))
-            self._voters = now
+            out.append(self._decide(t, k, missing))
             self._cast = None
-            out.append(h)
         self._resend_own(t)
         self.link.pump()
         return out
+
+    def _missing(self, k: int) -> tuple[int, ...]:
+        """The voters of horizon ``k`` whose ballots are not in."""
+        got = self.agent.ledger.ballots.get(k, {})
+        return tuple(v for v in self.agent.ledger.voters(k) if v not in got)
+
+    def _voted_without(self, k: int) -> bool:
+        """Whether every voter of horizon ``k`` but this agent has cast its ballot (the
+        team has decided it)."""
+        got = self.agent.ledger.ballots.get(k, {})
+        others = [v for v in self.agent.ledger.voters(k) if v != self.agent.lane]
+        return bool(others) and all(v in got for v in others)
+
+    def _decide(self, t: float, k: int, missing: tuple[int, ...]) -> Horizon:
+        """Horizon ``k`` flown at the ledger's level; the decision and any change of the
+        voters logged."""
+        agent = self.agent
+        voters = agent.ledger.voters(k)
+        h = agent.apply()
+        self.log.decisions.append(Decision(k, t, agent.flown[k], tuple(voters), missing,
+                                           bool(missing)))
+        now = set(voters)
+        for lane in sorted(self._voters - now):
+            if lane != agent.lane:  # (a rejoining agent, following, is not yet a voter)
+                self.log.membership.append((t, k, lane, "lost"))
+        for lane in sorted(now - self._voters):
+            self.log.membership.append((t, k, lane, "joined"))
+        self._voters = now | ({agent.lane} if self._follow else set())
+        return h
 
 
 def own_lane(h: Horizon, j: int, uav_id: str) -> Horizon:
@@ -245,6 +352,8 @@ class TeamPlan:
         self._flown: dict[int, Horizon] = {}  # horizon number -> this UAV's horizon
         self.counts = {"decisions": 0, "late": 0, "repairs": 0, "divergences": 0, "heard": 0}
         self.news: list[str] = []  # the last step's changes of the team (for the console)
+        self.on_lost = team.team.on_agent_lost
+        self.abort: str | None = None  # why the flight ends now (team.on_agent_lost)
         if events is not None:
             events("agent", 0.0, {"lane": lane, "uav": self.uav_id, "mission": team.to_dict()})
 
@@ -305,4 +414,8 @@ class TeamPlan:
             f"lost: no ballot from horizon {k - LOST_HORIZONS} on" if what == "lost"
             else f"back among the voters from horizon {k}")
             for _, k, lane, what in log.membership]
+        lost = [lane for _, _, lane, what in log.membership if what == "lost"]
+        if lost and self.on_lost == "abort" and self.abort is None:
+            self.abort = (f"team: {self.ids[lost[0]]}'s agent lost, the team aborts "
+                          '(team.on_agent_lost = "abort")')
         log.membership.clear()
