@@ -136,6 +136,11 @@ TEAM_SCHEMAS: dict[str, dict] = {
                "back among them", "properties": {
                    "t": _NUM, "horizon": {"type": "integer"}, "lane": {"type": "integer"},
                    "change": {"type": "string", "enum": ["lost", "joined"]}}},
+    "rejoin": {"title": "phantom.TeamRejoin", "type": "object", "description":
+               "a restarted agent's way back into its team: its first ask for the levels "
+               "the team flew, caught up on them, its first ballot", "properties": {
+                   "t": _NUM, "horizon": {"type": "integer"},
+                   "step": {"type": "string", "enum": ["asked", "caught up", "voted"]}}},
     "divergence": {"title": "phantom.TeamDivergence", "type": "object", "description":
                    "another agent's digest of the team phantom unlike this agent's",
                    "properties": {"t": _NUM, "horizon": {"type": "integer"},
@@ -247,7 +252,7 @@ class FlightWriter:
 
     def team(self, kind: str, t: float, record: dict) -> None:
         """``/team/<kind>``: the agent's vote (``TEAM_SCHEMAS``: ballot, decision, repair,
-        divergence), at mission ``t``."""
+        divergence, member, rejoin), at mission ``t``."""
         schema = TEAM_SCHEMAS[kind]
         self.rec.write(f"/team/{kind}", str(schema["title"]), schema, ns(max(t, 0.0)),
                        {**record, "t": t})

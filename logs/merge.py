@@ -20,6 +20,10 @@ holds:
   interpolated), as ``fly`` takes it.
 
 An agent's ``/safety``, ``/scene`` and ``/tf`` saw its one vehicle: they are not merged.
+
+An agent restarted mid-flight (it rejoined its team) wrote a second log; its messages
+are taken from its first ask for the team's levels on (before it, it flew again what its
+first log already holds), after its first log's.
 """
 
 from __future__ import annotations
@@ -48,6 +52,7 @@ class Agent:
     lane: int
     uav: str
     mission: dict
+    since: float = -math.inf  # a restarted agent's: mission s of its first ask
 
 
 @dataclass(frozen=True)
@@ -80,17 +85,22 @@ class Merged:
 def _agent(path: Path) -> Agent:
     log = LogReader(path)
     for _, _, rec in log.messages(["/team/agent"], ordered=False):
-        return Agent(path, int(rec["lane"]), str(rec["uav"]), rec["mission"])
+        asked = [float(m["t"]) for _, _, m in log.messages(["/team/rejoin"], ordered=False)
+                 if m["step"] == "asked"]
+        return Agent(path, int(rec["lane"]), str(rec["uav"]), rec["mission"],
+                     min(asked, default=-math.inf))
     raise LogError(str(path), "no /team/agent record: not a log of phantom agent")
 
 
 def merge(paths: list[Path], out: Path) -> Merged:
     """The agent logs ``paths`` into ``out`` (see the module docstring)."""
-    agents = sorted((_agent(p) for p in paths), key=lambda a: a.lane)
-    lanes = [a.lane for a in agents]
-    if len(set(lanes)) != len(lanes):
-        dup = next(a for a in agents if lanes.count(a.lane) > 1)
-        raise LogError(str(dup.path), f"a second log of agent {dup.uav} (lane {dup.lane})")
+    agents = sorted((_agent(p) for p in paths), key=lambda a: (a.lane, a.since))
+    runs = [(a.lane, a.since) for a in agents]
+    if len(set(runs)) != len(runs):
+        dup = next(a for a in agents if runs.count((a.lane, a.since)) > 1)
+        raise LogError(str(dup.path), f"a second log of agent {dup.uav} (lane {dup.lane})"
+                       + (" rejoining at the same time" if dup.since > -math.inf else
+                          ", not a restarted one"))
     lead = agents[0]
     team = lead.mission
     radar_xy = {r["id"]: (r["x"], r["y"]) for r in team["radars"]}
@@ -103,13 +113,20 @@ def merge(paths: list[Path], out: Path) -> Merged:
         phantom: list[tuple[float, float, float]] = []
         tracking: list[list[tuple[float, dict]]] = []
         states: list[list[tuple[float, ...]]] = []
+        first: dict[int, Agent] = {}  # each lane's first log
         for a in agents:
             log = LogReader(a.path)
             own = (f"/vehicle/{a.uav}/", f"/mavlink/{a.uav}/", f"/plan/uav/{a.uav}")
             state_topic = f"/vehicle/{a.uav}/state"
-            tracking.append([])
-            states.append([])
+            if a.lane not in first:  # (a restarted agent's log goes on its first's)
+                first[a.lane] = a
+                tracking.append([])
+                states.append([])
+            from_ns = round(a.since * 1e9) if a.since > 0.0 else -1
+            is_lead = a.lane == lead.lane
             for topic, t_ns, data, kind in log.raw(ordered=False):
+                if t_ns < from_ns:
+                    continue
                 if topic == "/metrics":
                     m = kind.decode(data)
                     tracking[-1].append((m["t"], m["tracking_error"]))
@@ -118,10 +135,10 @@ def merge(paths: list[Path], out: Path) -> Merged:
                     states[-1].append((m["t"], m["x"], m["y"],
                                        m["speed"] * math.cos(m["heading"]),
                                        m["speed"] * math.sin(m["heading"])))
-                elif topic == "/plan/phantom" and a is lead:
+                elif topic == "/plan/phantom" and is_lead:
                     m = kind.decode(data)
                     phantom.append((m["t"], m["x"], m["y"]))
-                if topic in DROPPED or (topic in LEAD_TOPICS and a is not lead):
+                if topic in DROPPED or (topic in LEAD_TOPICS and not is_lead):
                     continue
                 if topic.startswith("/team/"):
                     what = topic[len("/team/"):]
@@ -139,12 +156,13 @@ def merge(paths: list[Path], out: Path) -> Merged:
                 rec.write_raw(topic, kind.name,
                               "jsonschema" if kind.encoding == "json" else kind.encoding,
                               kind.data, kind.encoding, t_ns, data)
-        radars = np.array([radar_xy[radar_of[a.uav]] for a in agents], float)
+        radars = np.array([radar_xy[radar_of[a.uav]] for a in first.values()], float)
         max_spread = _metrics(rec, radars, phantom, tracking, states)
         written = rec.count
     lat = np.array(latencies)
-    return Merged(tuple(a.uav for a in agents), written, max_spread, counts["decision"],
-                  counts["late"], counts["repair"], counts["divergence"],
+    uavs = tuple(dict.fromkeys(a.uav for a in agents))
+    return Merged(uavs, written, max_spread, counts["decision"], counts["late"],
+                  counts["repair"], counts["divergence"],
                   float(np.median(lat)) if lat.size else None,
                   float(lat.max()) if lat.size else None)
 

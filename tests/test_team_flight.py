@@ -6,6 +6,7 @@ takes it."""
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import pytest
 
@@ -57,6 +58,67 @@ def test_a_team_of_agent_processes_flies_and_its_merged_log_reads_as_a_flight(tm
     assert rrd.code == 0 and (tmp_path / "team.rrd").stat().st_size > 0
 
 
+@pytest.mark.realtime
+def test_a_killed_agent_restarted_rejoins_its_team_and_its_vehicle_is_tracked_again(tmp_path):
+    """``phantom team paper --kill-agent U4@20 --respawn`` at 2x: U4's agent is killed,
+    the others declare it lost and go on without it (``team.on_agent_lost`` =
+    "continue"), and its restarted process catches up on the team's levels, votes again
+    within two horizons of its first ask and flies its vehicle back onto its reference.
+    The merged log reads both of U4's logs as one vehicle."""
+    out = tmp_path / "team"
+    res = run_cli("team", "paper", "--speedup", "2", "--kill-agent", "U4@20", "--respawn",
+                  "--out-dir", str(out), timeout=400)
+    assert res.code == 0, res.out + res.err
+    assert "U4's agent killed at t=" in res.out and "started again (--respawn)" in res.out
+    again = next(ln for ln in res.out.splitlines() if ln.startswith("U4 again"))
+    assert "(exit 0)" in again and "reached the last waypoint" in again, res.out
+    assert "rejoin: caught up" in again and "tracked again from" in again, res.out
+    log = LogReader(out / "U4.1.mcap")
+    steps = {m["step"]: m for _, _, m in log.messages(["/team/rejoin"])}
+    assert set(steps) == {"asked", "caught up", "voted"}
+    dt = 1.0
+    for vid in ("U1", "U2", "U3"):
+        peer = LogReader(out / f"{vid}.mcap")
+        member = [m for _, _, m in peer.messages(["/team/member"]) if m["lane"] == 3]
+        assert [m["change"] for m in member] == ["lost", "joined"], member
+        lost, back = member
+        assert lost["t"] - 20.0 <= 3.2  # declared lost within 3 s of its death
+        assert back["horizon"] == steps["voted"]["horizon"]
+        assert back["t"] - steps["asked"]["t"] <= 2 * dt + 0.5, (steps, back)
+        decisions = [m for _, _, m in peer.messages(["/team/decision"])]
+        assert all(3 in d["voters"] for d in decisions if d["horizon"] >= back["horizon"])
+        assert not [m for _, _, m in peer.messages(["/team/repair"])]
+        assert [d["level"] for d in decisions] == [
+            m["level"] for _, _, m in LogReader(out / "U1.mcap").messages(["/team/decision"])]
+    merged = tmp_path / "merged.mcap"
+    res = run_cli("log", "merge", str(out), "--out", str(merged))
+    assert res.code == 0 and "merged 4 agents (U1, U2, U3, U4)" in res.out, res.out + res.err
+    info = run_cli("log", "info", str(merged))
+    assert info.code == 0 and "vehicles: U1, U2, U3, U4" in info.out, info.out
+
+
+@pytest.mark.realtime
+def test_a_team_that_aborts_on_a_lost_agent_sends_every_vehicle_to_recovery(tmp_path):
+    """``team.on_agent_lost = "abort"``: once U4's agent is killed and declared lost,
+    every other agent ends its flight, its vehicle in recovery, exit 2; and such a team
+    cannot be asked to respawn its agents."""
+    mission = tmp_path / "abort.toml"
+    mission.write_text(Path("tests/missions/short.toml").read_text()
+                       + '\n[team]\non_agent_lost = "abort"\n')
+    res = run_cli("team", str(mission), "--speedup", "2", "--kill-agent", "U4@6",
+                  "--out-dir", str(tmp_path / "team"), timeout=240)
+    assert res.code == 2, res.out + res.err
+    for vid in ("U1", "U2", "U3"):
+        line = next(ln for ln in res.out.splitlines() if ln.startswith(vid))
+        assert "(exit 2)" in line and "U4's agent lost, the team aborts" in line, res.out
+        log = LogReader(tmp_path / "team" / f"{vid}.mcap")
+        said = [m["message"] for _, _, m in log.messages(["/log"])]
+        assert any(s.startswith("recovery: ") and "LOITER" in s for s in said), said
+    assert "U4's agent killed at t=" in res.out
+    res = run_cli("team", str(mission), "--respawn")
+    assert res.code == 2 and "nothing rejoins" in res.err, res.err
+
+
 @pytest.mark.parametrize(("args", "words"), [
     (("agent", "paper", "--uav", "U9", "--start-at", "0"), "--uav 'U9'"),
     (("agent", "paper", "--uav", "U1", "--start-at", "soon"), "--start-at 'soon'"),
@@ -66,6 +128,8 @@ def test_a_team_of_agent_processes_flies_and_its_merged_log_reads_as_a_flight(tm
      "--team-loss 2"),
     (("agent", "paper", "--uav", "U1", "--start-at", "0", "--peer", "U7=h:1"), "--peer"),
     (("team", "plane"), "air starts only"),
+    (("team", "paper", "--kill-agent", "U9@3"), "no UAV 'U9'"),
+    (("team", "paper", "--kill-agent", "U1"), "ID@T"),
 ])
 def test_a_bad_agent_or_team_option_is_one_line(args, words):
     res = run_cli(*args)

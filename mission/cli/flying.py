@@ -135,6 +135,8 @@ def _flight(args: argparse.Namespace, m, out: Path, urls: dict[str, str],
         print(f"  team: {c['decisions']} horizons decided, {c['late']} at the deadline with "
               f"a ballot missing, {c['repairs']} repairs, {c['divergences']} divergences "
               f"seen, {c['heard']} ballots heard")
+        for line in flight.rejoined:
+            print(f"  {line}")
     if rec.failed is not None:  # the vehicles are loitering and the summary is out
         _error(f"{rec.failed} (the log holds the flight up to then)")
         return EXIT_ERROR

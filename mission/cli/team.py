@@ -12,6 +12,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 
 from mission.cli.common import (
@@ -28,6 +29,7 @@ from mission.errors import shown
 TEAM_KEY_ENV = "PHANTOM_TEAM_KEY"
 TEAM_PORT_OFFSET = 1000  # agent i's team-network port: --port-base + this + i (default)
 START_IN = 3.0  # wall s from the last agent's readiness to mission t = 0
+RESPAWN_MAX = 3  # restarts of one agent (--respawn)
 
 
 def _team_port_base(args: argparse.Namespace) -> int:
@@ -130,6 +132,20 @@ def _agent(args: argparse.Namespace) -> int:
     return _flight(args, m, out, {}, args.heartbeat_timeout, team=opts)
 
 
+def _kill(text: str, ids: list[str], source: str) -> tuple[str, float]:
+    """``--kill-agent ID@T``: the UAV and the mission time."""
+    vid, sep, at = text.rpartition("@")
+    try:
+        t = float(at)
+    except ValueError:
+        t = -1.0
+    if not sep or not vid or not 0.0 <= t <= 86_400.0:
+        raise CliError(f"--kill-agent {shown(text)}: expected ID@T, T mission s (0-86400)")
+    if vid not in ids:
+        raise CliError(f"--kill-agent {shown(text)}: no UAV {shown(vid)} in {source}")
+    return vid, t
+
+
 def _team(args: argparse.Namespace) -> int:
     from mavlink_bridge import profiles
     from mavlink_bridge.link import free_port_base
@@ -144,6 +160,11 @@ def _team(args: argparse.Namespace) -> int:
                        "flies air starts only (for now)")
     _delay(args.team_delay)
     _loss(args.team_loss)
+    if args.respawn and m.team.on_agent_lost == "abort":
+        raise CliError(f'--respawn: {m.source} has team.on_agent_lost = "abort": a lost '
+                       "agent ends the team's flight, nothing rejoins it")
+    ids = [u.id for u in m.uavs]
+    args.kill_agent = [_kill(text, ids, m.source) for text in args.kill_agent]
     if args.port_base is None:
         offsets = [*range(n), *(listen_offset(n) + i for i in range(n)),
                    *(TEAM_PORT_OFFSET + i for i in range(n))]
@@ -157,50 +178,101 @@ def _team(args: argparse.Namespace) -> int:
     common = ["--speedup", f"{args.speedup:g}", "--port-base", str(args.port_base)]
     sim = start_sim(args.mission, args.speedup, args.port_base,
                     profiles.get(m.link.profile).flavour, env)
-    agents: list[tuple[str, subprocess.Popen, Path]] = []
-    copies: dict[str, threading.Thread] = {}  # each agent's output into its file
+    runs: list[_Run] = []  # every agent process, restarted ones too, in order
+    ready = threading.Semaphore(0)
+
+    def start(vid: str, at: str, k: int = 0) -> _Run:
+        name = vid if k == 0 else f"{vid}.{k}"  # (a restarted agent: a log of its own)
+        cmd = [sys.executable, "-m", "mission.cli", "agent", args.mission, "--uav", vid,
+               *common, "--start-at", at, "--quiet", "--out", str(out / f"{name}.mcap"),
+               "--team-loss", f"{args.team_loss:g}"]
+        if args.team_delay:
+            cmd += ["--team-delay", args.team_delay]
+        log = out / f"{name}.txt"
+        p = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                             stderr=subprocess.STDOUT, text=True, env=env, **child_kwargs())
+        copy = threading.Thread(target=_copy, args=(p, log, ready), daemon=True)
+        copy.start()
+        runs.append(r := _Run(vid, k, p, log, copy))
+        return r
+
     try:
-        ready = threading.Semaphore(0)
         for u in m.uavs:
-            cmd = [sys.executable, "-m", "mission.cli", "agent", args.mission, "--uav", u.id,
-                   *common, "--start-at", "stdin", "--quiet",
-                   "--out", str(out / f"{u.id}.mcap"), "--team-loss", f"{args.team_loss:g}"]
-            if args.team_delay:
-                cmd += ["--team-delay", args.team_delay]
-            log = out / f"{u.id}.txt"
-            p = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                                 stderr=subprocess.STDOUT, text=True, env=env,
-                                 **child_kwargs())
-            copies[u.id] = threading.Thread(target=_copy, args=(p, log, ready), daemon=True)
-            copies[u.id].start()
-            agents.append((u.id, p, log))
+            start(u.id, "stdin")
         print(f"team: {n} agents and the simulator, logs in {out}", flush=True)
-        for _ in agents:  # every one at its start state, or one gone
+        for _ in m.uavs:  # every one at its start state, or one gone
             while not ready.acquire(timeout=0.5):
-                gone = [(v, q, log) for v, q, log in agents if q.poll() is not None]
-                if gone:
-                    vid, q, log = gone[0]
-                    copies[vid].join(5.0)  # its last words into its file
-                    said = [ln[len("phantom: error: "):] for ln in log.read_text().splitlines()
+                gone = next((r for r in runs if r.p.poll() is not None), None)
+                if gone is not None:
+                    gone.copy.join(5.0)  # its last words into its file
+                    said = [ln[len("phantom: error: "):]
+                            for ln in gone.log.read_text().splitlines()
                             if ln.startswith("phantom: error: ")]
-                    raise CliError(f"agent {vid} ended before the start (exit {q.returncode}"
-                                   f"): {said[-1] if said else 'see ' + str(log)}")
+                    raise CliError(f"agent {gone.vid} ended before the start (exit "
+                                   f"{gone.p.returncode}): "
+                                   f"{said[-1] if said else 'see ' + str(gone.log)}")
         start_at = time.time() + START_IN  # every agent told, and its clock set, by then
-        for _, p, _ in agents:
-            assert p.stdin is not None
-            p.stdin.write(f"{start_at:.6f}\n")
-            p.stdin.flush()
+        for r in runs:
+            assert r.p.stdin is not None
+            r.p.stdin.write(f"{start_at:.6f}\n")
+            r.p.stdin.flush()
         print(f"team: every agent ready; mission t = 0 at {start_at:.1f}", flush=True)
-        codes = {vid: p.wait() for vid, p, _ in agents}
+        _supervise(runs, start_at, args, lambda vid, k: start(vid, f"{start_at:.6f}", k))
     finally:
-        stop_children([p for _, p, _ in agents] + [sim])
-    for vid, _, log in agents:
-        copies[vid].join(5.0)  # everything it said is in its file
-        lines = log.read_text().splitlines()
+        stop_children([r.p for r in runs] + [sim])
+    last: dict[str, int] = {}
+    for r in runs:
+        r.copy.join(5.0)  # everything it said is in its file
+        lines = r.log.read_text().splitlines()
         keep = [ln for ln in lines if ln.startswith(("flight:", "  team:", "phantom:"))
-                or "max tracking error" in ln]
-        print(f"{vid} (exit {codes[vid]}): " + " | ".join(ln.strip() for ln in keep))
-    return EXIT_OK if all(c == 0 for c in codes.values()) else EXIT_ERROR
+                or "max tracking error" in ln or ln.startswith("  rejoin:")]
+        what = f"exit {r.p.returncode}" + (f": killed at t={r.killed:.1f} s by --kill-agent"
+                                          if r.killed is not None else "")
+        print(f"{r.vid}{' again' * (r.k > 0)} ({what}): "
+              + " | ".join(ln.strip() for ln in keep))
+        last[r.vid] = r.p.returncode
+    return EXIT_OK if all(c == 0 for c in last.values()) else EXIT_ERROR
+
+
+@dataclass
+class _Run:
+    """One agent process of ``phantom team`` (``k``: its restarts before it)."""
+
+    vid: str
+    k: int
+    p: subprocess.Popen
+    log: Path
+    copy: threading.Thread
+    killed: float | None = None  # mission t it was killed at (--kill-agent)
+
+
+def _supervise(runs: list[_Run], start_at: float, args: argparse.Namespace,
+               again: Callable[[str, int], _Run]) -> None:
+    """Until every agent has ended: each ``--kill-agent`` done at its time, and with
+    ``--respawn`` an agent that ended in error (its team still flying) started again,
+    up to ``RESPAWN_MAX`` times."""
+    kills = sorted(((t, vid) for vid, t in args.kill_agent), reverse=True)
+    while True:
+        t = (time.time() - start_at) * args.speedup
+        while kills and kills[-1][0] <= t:
+            _, vid = kills.pop()
+            r = next((r for r in reversed(runs) if r.vid == vid), None)
+            if r is not None and r.p.poll() is None:
+                r.p.kill()
+                r.killed = t
+                print(f"team: {vid}'s agent killed at t={t:.1f} s (--kill-agent)",
+                      flush=True)
+        live = {r.vid: r for r in runs}  # each UAV's latest
+        codes = {vid: r.p.poll() for vid, r in live.items()}
+        if None not in codes.values():
+            return
+        done = 0 in codes.values()  # the team is landing: nothing to rejoin
+        for vid, r in live.items():
+            if codes[vid] not in (None, 0) and args.respawn and not done and r.k < RESPAWN_MAX:
+                print(f"team: {r.vid}'s agent ended (exit {r.p.returncode}) at t={t:.1f} s; "
+                      "started again (--respawn)", flush=True)
+                again(r.vid, r.k + 1)
+        time.sleep(0.05)
 
 
 def _copy(p: subprocess.Popen, log: Path, ready: threading.Semaphore) -> None:
@@ -258,6 +330,13 @@ def add_parsers(sub) -> None:
                    help="the vehicles' ports (default: a free block)")
     t.add_argument("--out-dir", metavar="DIR", help="the agents' logs (default: "
                    "runs/<mission>-<timestamp>-team/)")
+    t.add_argument("--kill-agent", action="append", default=[],
+                   metavar="ID@T", help="fault injection: SIGKILL UAV ID's agent at mission "
+                   "t = T s (repeatable)")
+    t.add_argument("--respawn", action="store_true",
+                   help=f"start an agent that ended in error again (up to {RESPAWN_MAX} "
+                        "times), as a companion computer's supervisor would: it rejoins "
+                        "the team (its log ID.K.mcap)")
     _team_args(t)
 
 

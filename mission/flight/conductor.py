@@ -68,6 +68,9 @@ SCAN_TEAM_RATE = 12_800.0  # least; and vehicles scanned a wall second at the mo
 AIR_WIND_WAIT = 3.0  # mission s an air start waits for its vehicles' wind estimates
 PRE_JOIN_T = -1e6  # the clock's reading before a join-up (handshake, launch, hold)
 JOIN_CHECK_EVERY = 1.0  # mission s between two checks of the team against its join-up
+REJOIN_WAIT = 10.0  # mission s a restarted agent waits for the team's levels
+REJOIN_LIMIT = 120.0  # mission s its vehicle has to come within tracking of its reference
+REJOIN_SETTLE = 5.0  # mission s within tracking before its tracking is judged again
 METRICS_TEAM_RATE = 2048.0  # vehicles' figures (tracking, each radar's echo) in /metrics a
 # mission second, at the most: up to 204 vehicles every tick (10 Hz), 1,024 at 2 Hz
 
@@ -151,6 +154,9 @@ class Flight:
         self._join_off: dict[str, float] = {}  # vehicle -> m off its join-up reference
         self._join_next = -math.inf  # mission t of the next join-up check
         self._join_missed = 0  # join-ups a vehicle could not make its gate from
+        self._rejoin_from: float | None = None  # a restarted agent's first setpoint, t
+        self.rejoined: list[str] = []  # its rejoin's lines, for the summary
+        self._rejoin_within: float | None = None  # since when within the tolerance
         self.feed = LogFeed(recorder, self.flight_writer, self.clock, self.geo, opts.lockstep,
                             decode_streams=len(mission.uavs) <= DECODE_ALL_UP_TO)
         self.bridge_streaming = False  # positions count once the mission clock runs
@@ -195,7 +201,8 @@ class Flight:
         if not self.bridge_streaming or st.t < 0.0:
             return  # positions from before t = 0 (the handshake) are not part of the mission
         self.feed.state(s.id, st)
-        self.metrics.position(s)
+        if self.phase != "rejoin":  # (a restarted agent's vehicle, not yet back on track)
+            self.metrics.position(s)
 
     def reference(self, i: int, t: float) -> Setpoint:
         if t < 0.0 and self.ground is not None and self.ground.paths:
@@ -431,6 +438,87 @@ class Flight:
             self.feed.flush()
         if self.live.plan is None:
             raise BridgeError("the team did not decide its first horizon before the start")
+
+    def _team_late(self) -> float | None:
+        """An agent started after its team's first decision: the team's start (Unix s),
+        which it rejoins; None for an agent at the start (or not an agent)."""
+        team = self.opts.team
+        if team is None or callable(team.start_at):
+            return None
+        from mission.flight.team import deadline
+
+        t = (self.clock.unix() - team.start_at) * self.opts.speedup
+        if t < deadline(0, self.m.settings.dt):
+            return None
+        if team.mission.team.on_agent_lost == "abort":
+            raise BridgeError(f"the team started {t:.1f} mission s ago (--start-at "
+                              f"{team.start_at:.1f}) and aborts when an agent is lost "
+                              '(team.on_agent_lost = "abort"): no agent rejoins it')
+        return team.start_at
+
+    def _rejoin(self, bridge: Bridge, start_at: float) -> None:
+        """A restarted agent: its clock set to the team's, its planner caught up on the
+        levels the team flew (from any agent), then its vehicle (wherever it is: it flew
+        on without setpoints) put back in the setpoint mode on its moving reference. Its
+        tracking is judged from when it is within the tracking tolerance of it
+        (:meth:`_watch_rejoin`)."""
+        t = (self.clock.unix() - start_at) * self.opts.speedup
+        bridge.restart_clock(t)
+        self.live.rejoin()  # type: ignore[attr-defined]
+        self.live.held = False  # (the team's go was decided at its start)
+        bridge.wait_for(lambda s: s.state is not None, 5.0, "reporting its position")
+        self._rejoin_say(f"rejoin: the team has flown for {t:.1f} s; catching up on its "
+                         "levels")
+        give_fence(bridge, self.m, self.say)
+        until = t + REJOIN_WAIT
+        while (span := self.live.span) is None or not span[0] <= self.clock.now() <= span[1]:
+            now = self.clock.now()
+            if self.live.stop is not None and self.live.plan is not None \
+                    and now > self.live.t_end:
+                raise BridgeError("the team's flight was over when this agent caught up")
+            if now > until:
+                raise BridgeError(f"no agent of the team gave its levels in {REJOIN_WAIT:g} "
+                                  "s: is the team still flying, on these team ports?")
+            self.live.ahead(now)
+            bridge.heartbeat()
+            bridge.poll(0.02)
+            self.feed.drain()
+            self.feed.flush()
+        caught = self.clock.now()
+        self._rejoin_say(f"rejoin: caught up at t={caught:.1f} s, horizon "
+                 f"{self.live.agent.horizon}, {caught - t:.2f} s after its start")  # type: ignore[attr-defined]
+        bridge.engage(self.reference)
+        bridge.measure_delay()
+        self._rejoin_from = self.clock.now()
+
+    def _rejoin_say(self, line: str) -> None:
+        self.rejoined.append(line)
+        self.say(line)
+
+    def _watch_rejoin(self, t: float) -> None:
+        """A rejoined vehicle's tracking counts once it has been within the tracking
+        tolerance of its reference for ``REJOIN_SETTLE`` s; not within ``REJOIN_LIMIT`` s
+        of its first setpoint, the flight stops."""
+        if self.phase != "rejoin" or self.bridge is None:
+            return
+        s = self.bridge.sessions[0]
+        e = self.metrics.tracking_error(s)
+        if e is None or e > self.opts.track_tolerance:
+            self._rejoin_within = None
+        elif self._rejoin_within is None:
+            self._rejoin_within = t
+        if self._rejoin_within is not None and t - self._rejoin_within >= REJOIN_SETTLE:
+            self.phase = "run"
+            self.metrics.judged_from(s.index, t)
+            self._rejoin_say(
+                f"rejoin: {s.id} tracked again from t={t:.1f} s ({e:.1f} m off; within "
+                f"{self.opts.track_tolerance:g} m since t={self._rejoin_within:.1f} s, "
+                f"{self._rejoin_within - (self._rejoin_from or 0.0):.1f} s after its first "
+                "setpoint)")
+        elif self._rejoin_from is not None and t - self._rejoin_from > REJOIN_LIMIT:
+            raise BridgeError(f"not within the {self.opts.track_tolerance:g} m tracking "
+                              f"tolerance of its reference {REJOIN_LIMIT:g} s after its "
+                              f"rejoin ({'?' if e is None else f'{e:.0f}'} m off)", s.id)
 
     def _decided(self, t: float, d: gonogo.Decision) -> None:
         """A decision said and recorded; a go lets the run be planned; a no-go does what
@@ -723,6 +811,7 @@ class Flight:
             self._watch(t)
             self._watch_modes(t)
             self._watch_join(t)
+            self._watch_rejoin(t)
             self._status(t)
             self.feed.scene(t, self.m, self.live, bridge.sessions)
             self._view(t)
@@ -789,6 +878,10 @@ class Flight:
                 gate_errors = ground.gate_errors(0.0)
                 for ge in gate_errors:
                     self.say(ge.line())
+            elif (team_start := self._team_late()) is not None:
+                bridge.request_telemetry()
+                self._rejoin(bridge, team_start)
+                started = True
             else:
                 bridge.request_telemetry()
                 self._check_start_states(bridge)
@@ -808,7 +901,7 @@ class Flight:
                     bridge.restart_clock(lead)
                 else:
                     self._team_start(bridge, lead)
-            self.phase = "run"
+            self.phase = "run" if self._rejoin_from is None else "rejoin"
             self.bridge_streaming = True
             self._run_start = (max(self.clock.now(), 0.0), bridge.stream_stats.sent)
             if self.flight_writer is not None:

@@ -113,6 +113,11 @@ class Metrics:
             self._gap[j] = gaps[j]
             self.reports[self._ids[j]].max_gap = float(gaps[j])
 
+    def judged_from(self, index: int, t: float) -> None:
+        """Vehicle ``index`` is held to its reference from mission ``t`` (a restarted
+        agent's, back on track): nothing before is a gap in its measurement."""
+        self._last[index] = max(self._last[index], t)
+
     def finish(self, sessions: list[VehicleSession], t_end: float) -> None:
         """The run's last stretch counts too: to ``t_end``, or to each vehicle's latest
         position (a link's delay holds the last ones back; silence is "lost")."""

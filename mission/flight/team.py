@@ -357,6 +357,10 @@ class TeamPlan:
         if events is not None:
             events("agent", 0.0, {"lane": lane, "uav": self.uav_id, "mission": team.to_dict()})
 
+    def rejoin(self) -> None:
+        """This agent restarted while its team flies (:meth:`TeamVoter.rejoin`)."""
+        self.voter.rejoin()
+
     def ahead(self, t: float) -> None:
         """The vote's step at mission ``t`` (it casts, hears and decides as far as the
         team lets it; it never waits)."""
@@ -401,6 +405,8 @@ class TeamPlan:
                 self.events("divergence", t, {"horizon": k, "lane": lane})
             for t, k, lane, what in log.membership:
                 self.events("member", t, {"horizon": k, "lane": lane, "change": what})
+            for t, k, what in log.rejoin:
+                self.events("rejoin", t, {"horizon": k, "step": what})
         self.counts["decisions"] += len(log.decisions)
         self.counts["late"] += sum(d.late for d in log.decisions)
         self.counts["repairs"] += len(log.repairs)
@@ -414,6 +420,11 @@ class TeamPlan:
             f"lost: no ballot from horizon {k - LOST_HORIZONS} on" if what == "lost"
             else f"back among the voters from horizon {k}")
             for _, k, lane, what in log.membership]
+        self.news += [f"team: this agent {what}" + (
+            " the team for the levels it flew" if what == "asked" else
+            f" to horizon {k}" if what == "caught up" else f" again, on horizon {k}")
+            for _, k, what in log.rejoin]
+        log.rejoin.clear()
         lost = [lane for _, _, lane, what in log.membership if what == "lost"]
         if lost and self.on_lost == "abort" and self.abort is None:
             self.abort = (f"team: {self.ids[lost[0]]}'s agent lost, the team aborts "
