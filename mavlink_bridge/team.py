@@ -25,8 +25,15 @@ offset type     field
 A restarted agent asks the team for the levels it flew (``LEVELS_ASK``, payload type
 40002: version u8, lane u16 of the asker, from u32: the first horizon wanted) and any
 agent answers (``LEVELS``, 40003: version u8, lane u16 of the answerer, from u32,
-decided u32: the horizons the answerer has decided, count u8, then ``count`` levels,
-one byte each, 255 for none feasible; up to ``LEVELS_MAX`` a datagram).
+decided u32: the horizons the answerer has decided, epoch u64: the Unix time of mission
+t = 0 in microseconds, 0 when not yet known, count u8, then ``count`` levels, one byte
+each, 255 for none feasible; up to ``LEVELS_MAX`` a datagram).
+
+A team that starts from the ground agrees on its start: ``PHASE`` (40004: version u8,
+lane u16, kind u8 = 1, value u64 = 1) says an agent's vehicle is up at its take-off
+altitude; ``DEPARTURE`` (40005: version u8, lane u16, at u64: Unix us, then float64 x,
+y, course, alt, speed, wind east, wind north) where its roll-out line is at that time.
+From the N departures every agent plans the same join-up (``fly``'s).
 
 ``seen`` is how the team finds what a loss took: an agent resends its own ballot to each
 agent whose last ``seen`` lacks it, and sends any ballot it holds to an agent whose
@@ -45,6 +52,7 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
@@ -61,7 +69,12 @@ VERSION = 1
 LEVELS_ASK_PAYLOAD = 40_002  # a restarted agent's question: the levels from horizon n on
 LEVELS_PAYLOAD = 40_003  # an answer: the levels the team flew, from horizon n
 LEVELS_ASK = struct.Struct("<BHI")
-LEVELS = struct.Struct("<BHIIB")
+LEVELS = struct.Struct("<BHIIQB")
+PHASE_PAYLOAD = 40_004  # a ground start's agreement: up
+PHASE = struct.Struct("<BHBQ")
+DEPARTURE_PAYLOAD = 40_005  # ... and where each roll-out line is, when
+DEPARTURE = struct.Struct("<BHQ7d")
+PHASE_UP, PHASE_DEPART = 1, 2  # kinds of a ground start's word
 LEVELS_MAX = 128 - LEVELS.size  # levels one answer carries
 NO_LEVEL = 255  # a level byte: none was feasible (the team stopped)
 
@@ -89,19 +102,21 @@ def unpack_ballot(payload: bytes) -> tuple[Ballot, int, frozenset[int]]:
                   digest.hex()), sent_us, seen
 
 
-def pack_levels(lane: int, start: int, decided: int, levels: list[int | None]) -> bytes:
+def pack_levels(lane: int, start: int, decided: int, levels: list[int | None],
+                epoch_us: int = 0) -> bytes:
     """An answer's payload: ``levels`` from horizon ``start`` (at most ``LEVELS_MAX``)."""
     if len(levels) > LEVELS_MAX:
         raise ValueError(f"{len(levels)} levels in one answer (at most {LEVELS_MAX})")
-    return LEVELS.pack(VERSION, lane, start, decided, len(levels)) + bytes(
+    return LEVELS.pack(VERSION, lane, start, decided, epoch_us, len(levels)) + bytes(
         NO_LEVEL if v is None else v for v in levels)
 
 
-def unpack_levels(payload: bytes) -> tuple[int, int, int, tuple[int | None, ...]]:
-    """An answer's (lane, start, decided, levels); ValueError names what is wrong."""
+def unpack_levels(payload: bytes) -> tuple[int, int, int, tuple[int | None, ...], int]:
+    """An answer's (lane, start, decided, levels, epoch_us); ValueError names what is
+    wrong."""
     if len(payload) < LEVELS.size:
         raise ValueError(f"a levels answer of {len(payload)} bytes (at least {LEVELS.size})")
-    version, lane, start, decided, count = LEVELS.unpack_from(payload)
+    version, lane, start, decided, epoch_us, count = LEVELS.unpack_from(payload)
     if version != VERSION:
         raise ValueError(f"levels version {version} (this is {VERSION})")
     body = payload[LEVELS.size:LEVELS.size + count]
@@ -109,7 +124,7 @@ def unpack_levels(payload: bytes) -> tuple[int, int, int, tuple[int | None, ...]
         raise ValueError(f"a levels answer of {count} levels in {len(payload)} bytes")
     if start + count > decided:
         raise ValueError(f"levels up to horizon {start + count} of {decided} decided")
-    return lane, start, decided, tuple(None if v == NO_LEVEL else v for v in body)
+    return lane, start, decided, tuple(None if v == NO_LEVEL else v for v in body), epoch_us
 
 
 @dataclass(frozen=True)
@@ -124,6 +139,20 @@ class Levels:
     start: int
     decided: int = 0
     levels: tuple[int | None, ...] | None = None
+    epoch_us: int = 0  # the answerer's Unix time of mission t = 0, us (0: unknown)
+
+
+@dataclass(frozen=True)
+class Phase:
+    """A ground start's word from agent ``lane`` (``via``: the peer it came from):
+    ``kind`` ``PHASE_UP`` (its vehicle is at its take-off altitude; ``value`` 1) or
+    ``PHASE_DEPART`` (``value``: (at_us, x, y, course, alt, speed, wind_e, wind_n), its
+    roll-out line at Unix ``at_us``)."""
+
+    via: int
+    lane: int
+    kind: int
+    value: Any
 
 
 @dataclass(frozen=True)
@@ -251,13 +280,21 @@ class TeamLink:
         """Ask the peers ``to`` (every one unless given) for the levels from ``start``."""
         self._tunnel(LEVELS_ASK_PAYLOAD, LEVELS_ASK.pack(VERSION, self.lane, start), to)
 
-    def send_levels(self, start: int, decided: int, levels: list[int | None], to: int
-                    ) -> None:
+    def send_levels(self, start: int, decided: int, levels: list[int | None], to: int,
+                    epoch_us: int = 0) -> None:
         """Answer peer ``to``: ``levels`` from horizon ``start`` of ``decided``, in as
         many datagrams as they take (one, empty, for none)."""
         for i in range(0, max(len(levels), 1), LEVELS_MAX):
             self._tunnel(LEVELS_PAYLOAD, pack_levels(self.lane, start + i, decided,
-                                                     levels[i:i + LEVELS_MAX]), [to])
+                                                     levels[i:i + LEVELS_MAX], epoch_us),
+                         [to])
+
+    def send_phase(self, kind: int, value: Any) -> None:
+        """A ground start's word (:class:`Phase`) to every peer."""
+        if kind == PHASE_DEPART:
+            self._tunnel(DEPARTURE_PAYLOAD, DEPARTURE.pack(VERSION, self.lane, *value), None)
+        else:
+            self._tunnel(PHASE_PAYLOAD, PHASE.pack(VERSION, self.lane, kind, value), None)
 
     def _tunnel(self, kind: int, payload: bytes, to: list[int] | None) -> None:
         msg = mavlink.MAVLink_tunnel_message(0, 0, kind, len(payload),
@@ -283,15 +320,16 @@ class TeamLink:
             for data, addr in self.impair.due():
                 self._send(data, addr)
 
-    def poll(self) -> list[Heard | Levels]:
-        """Every ballot and levels message waiting."""
+    def poll(self) -> list[Heard | Levels | Phase]:
+        """Every ballot, levels and phase message waiting."""
         self.pump()
-        out: list[Heard | Levels] = []
+        out: list[Heard | Levels | Phase] = []
         now_us = time.time_ns() // 1000
         for k, (_, msgs) in enumerate(self.channel.receive(tap=False)):
             for m in msgs:
                 if m.get_type() != "TUNNEL" or m.payload_type not in (
-                        BALLOT_PAYLOAD, LEVELS_ASK_PAYLOAD, LEVELS_PAYLOAD):
+                        BALLOT_PAYLOAD, LEVELS_ASK_PAYLOAD, LEVELS_PAYLOAD, PHASE_PAYLOAD,
+                        DEPARTURE_PAYLOAD):
                     continue
                 via = self._lane_of.get(self.transport.sender(k), -1)
                 payload = bytes(m.payload[:m.payload_length])
@@ -300,8 +338,22 @@ class TeamLink:
                         b, sent_us, seen = unpack_ballot(payload)
                         out.append(Heard(b, via, sent_us, (now_us - sent_us) / 1e6, seen))
                     elif m.payload_type == LEVELS_PAYLOAD:
-                        lane, start, decided, levels = unpack_levels(payload)
-                        out.append(Levels(via, lane, start, decided, levels))
+                        lane, start, decided, levels, epoch = unpack_levels(payload)
+                        out.append(Levels(via, lane, start, decided, levels, epoch))
+                    elif m.payload_type == PHASE_PAYLOAD:
+                        if len(payload) < PHASE.size:
+                            raise ValueError("a phase message too short")
+                        version, lane, kind, value = PHASE.unpack_from(payload)
+                        if version != VERSION or kind != PHASE_UP:
+                            raise ValueError(f"a phase message of kind {kind}")
+                        out.append(Phase(via, lane, kind, value))
+                    elif m.payload_type == DEPARTURE_PAYLOAD:
+                        if len(payload) < DEPARTURE.size:
+                            raise ValueError("a departure too short")
+                        version, lane, *rest = DEPARTURE.unpack_from(payload)
+                        if version != VERSION:
+                            raise ValueError(f"departure version {version}")
+                        out.append(Phase(via, lane, PHASE_DEPART, tuple(rest)))
                     elif len(payload) >= LEVELS_ASK.size and \
                             LEVELS_ASK.unpack_from(payload)[0] == VERSION:
                         _, lane, start = LEVELS_ASK.unpack_from(payload)

@@ -60,6 +60,8 @@ class GroundStart:
         self.gates = gates(m)
         self.join: joinplan.JoinUp | None = None  # planned from where the vehicles are
         self.planned: str | None = None  # the join-up's least separation, in words
+        # the roll-out line, once engaged: (i, t) -> Setpoint
+        self.line_reference: Callable[[int, float], Setpoint] | None = None
 
     def preflight(self) -> None:
         """Telemetry, then every vehicle ready to arm (its own pre-arm checks), then the
@@ -118,6 +120,23 @@ class GroundStart:
                      f"{p.speed:.1f} m/s{orbit}, then {launch.run_in:g} s run-in")
         self.say(f"join-up: the team crosses its start gates in {t:.0f} s")
         return t
+
+    def fly(self, join: joinplan.JoinUp, lane: int, ids: list[str]) -> None:
+        """A distributed team's join-up (every agent plans the same, from every
+        vehicle's departure): lane ``lane``'s path is this one vehicle's; the team's
+        separation (UAVs ``ids``) said, or its breach raised."""
+        self.planned = join.line(ids)
+        breach = join.breach(ids)
+        if breach is not None:
+            raise BridgeError(breach)
+        self.join = joinplan.JoinUp(self.m, join.t, (join.paths[lane],),
+                                    (join.layers[lane],), join.closest)
+        p, up = join.paths[lane], join.layers[lane]
+        orbit = f", {p.orbits} holding orbit{'s' if p.orbits > 1 else ''}" if p.orbits \
+            else ""
+        self.say(f"join-up: {ids[lane]} {joinup.path_length(p.segments):.0f} m at "
+                 f"{p.speed:.1f} m/s{orbit}, then {self.m.launch.run_in:g} s run-in"
+                 + (f", {up:.0f} m above its gate's altitude (separation)" if up else ""))
 
     @property
     def paths(self) -> tuple[joinup.JoinPath, ...]:
@@ -179,6 +198,7 @@ class GroundStart:
         b.enter_setpoint_mode(lambda i, t: on_course(i, t, state(i)))
         lines = [state(i) for i in range(len(b.sessions))]
         t_engage = b.clock.now()
+        self.line_reference = lambda i, t: on_course(i, t, lines[i])  # (a team's wait)
 
         def straight() -> bool:
             """Every vehicle on its line and no longer turning: a join-up planned from a

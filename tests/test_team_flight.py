@@ -119,6 +119,32 @@ def test_a_team_that_aborts_on_a_lost_agent_sends_every_vehicle_to_recovery(tmp_
     assert res.code == 2 and "nothing rejoins" in res.err, res.err
 
 
+@pytest.mark.realtime
+def test_a_team_from_the_ground_agrees_on_one_join_up_and_crosses_its_gates_together(tmp_path):
+    """``phantom team plane-short`` at 5x: every agent takes off its own vehicle; none
+    rolls out before all are up; each tells the others where its roll-out line is, and
+    from the four departures every agent plans the same join-up: the same duration, the
+    same instant for mission t = 0, each vehicle at its gate on time."""
+    out = tmp_path / "team"
+    res = run_cli("team", "tests/missions/plane-short.toml", "--speedup", "5", "--out-dir",
+                  str(out), timeout=300)
+    assert res.code == 0, res.out + res.err
+    starts, plans = [], set()
+    for vid in ("U1", "U2", "U3", "U4"):
+        line = next(ln for ln in res.out.splitlines() if ln.startswith(vid))
+        assert "(exit 0)" in line and "reached the last waypoint" in line, res.out
+        log = LogReader(out / f"{vid}.mcap")
+        said = [m["message"] for _, _, m in log.messages(["/log"])]
+        plans |= {s for s in said if s.startswith("join-up: the team crosses")}
+        gate = next(s for s in said if s.startswith(f"gate: {vid} off by"))
+        off = float(gate.split("off by ")[1].split(" m")[0])
+        timing = float(gate.split("timing ")[1].split(" s")[0])
+        assert off < 5.0 and abs(timing) < 0.5, gate
+        starts += [m["start_unix"] for _, _, m in log.messages(["/flight"])]
+    assert len(plans) == 1, plans  # one join-up, planned alike by every agent
+    assert max(starts) - min(starts) < 0.05  # one mission clock: t = 0 at one instant
+
+
 @pytest.mark.parametrize(("args", "words"), [
     (("agent", "paper", "--uav", "U9", "--start-at", "0"), "--uav 'U9'"),
     (("agent", "paper", "--uav", "U1", "--start-at", "soon"), "--start-at 'soon'"),
@@ -127,7 +153,7 @@ def test_a_team_that_aborts_on_a_lost_agent_sends_every_vehicle_to_recovery(tmp_
     (("agent", "paper", "--uav", "U1", "--start-at", "0", "--team-loss", "2"),
      "--team-loss 2"),
     (("agent", "paper", "--uav", "U1", "--start-at", "0", "--peer", "U7=h:1"), "--peer"),
-    (("team", "plane"), "air starts only"),
+    (("team", "sih"), 'launch.no_go = "hold"'),
     (("team", "paper", "--kill-agent", "U9@3"), "no UAV 'U9'"),
     (("team", "paper", "--kill-agent", "U1"), "ID@T"),
 ])

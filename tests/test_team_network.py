@@ -119,7 +119,7 @@ def test_a_ballot_is_a_signed_tunnel_message_and_back():
         unpack_ballot(b"\x09" + payload[1:])
     assert BALLOT_PAYLOAD >= 32768  # a local payload type, not a registered one
     levels = [0, 1, None, 0]
-    assert unpack_levels(pack_levels(2, 40, 44, levels)) == (2, 40, 44, tuple(levels))
+    assert unpack_levels(pack_levels(2, 40, 44, levels, 17)) == (2, 40, 44, tuple(levels), 17)
     with pytest.raises(ValueError, match="up to horizon 44 of 43"):
         unpack_levels(pack_levels(2, 40, 43, levels))
     with pytest.raises(ValueError, match="at most"):
@@ -284,3 +284,38 @@ def test_a_restarted_agent_catches_up_on_the_teams_levels_and_votes_within_two_h
         central.ballot()
         central.apply(level)
     assert np.array_equal(fresh.agent.planner.state[..., 1], central.state[..., 3])
+
+
+def test_a_ground_start_word_reaches_every_agent_and_is_sent_again_until_the_run():
+    """Each agent's word (up; its departure, bit for bit) is in every other's table once
+    sent, and goes again every RESEND while the mission clock is before the run: one
+    lost on the way is made up."""
+    from mavlink_bridge.team import PHASE_DEPART, PHASE_UP
+
+    problem = _problem(4.0)
+    clock, links, voters = _team(problem, loss=0.5)
+    try:
+        for v in voters:
+            v.announce(PHASE_UP, 1, -100.0)
+            v.announce(PHASE_DEPART, (1_000_000 * (v.agent.lane + 7), 1.5, -2.25, 0.1,
+                                      60.0, 21.0, 0.0, 1e-9), -100.0)
+        _run(clock, links, [_Listener(v) for v in voters], until=-95.0, start=-100.0)
+    finally:
+        for link in links:
+            link.close()
+    for v in voters:
+        assert v.phases[PHASE_UP] == {0: 1, 1: 1, 2: 1, 3: 1}
+        assert max(d[0] for d in v.phases[PHASE_DEPART].values()) == 10_000_000
+        assert v.phases[PHASE_DEPART][2][1:] == (1.5, -2.25, 0.1, 60.0, 21.0, 0.0, 1e-9)
+    assert sum(link.impair.dropped for link in links) > 0  # (some were lost, and resent)
+
+
+class _Listener:
+    """A voter held before its run (a ground start's): it listens, and sends its word."""
+
+    def __init__(self, voter) -> None:
+        self.voter, self.dt = voter, voter.dt
+
+    def step(self, t):
+        self.voter.listen(t)
+        return []

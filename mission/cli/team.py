@@ -68,6 +68,15 @@ def _address(text: str, what: str) -> tuple[str, int]:
     return host, p
 
 
+def _agreed(m) -> None:
+    """What a distributed team cannot yet agree on is refused: a no-go that holds (each
+    agent would hold alone) or switches to the graded vote (each agent its own rule)."""
+    if m.launch.no_go != "abort":
+        raise CliError(f'{m.source}: launch.no_go = "{m.launch.no_go}": a distributed '
+                       'team aborts on a no-go (launch.no_go = "abort"); a hold or a '
+                       "switch to the graded vote is not agreed between its agents yet")
+
+
 def _stdin_time() -> float | None:
     """The start time once a line of it is on standard input (never blocks)."""
     if not select.select([sys.stdin], [], [], 0.0)[0]:
@@ -92,9 +101,7 @@ def _agent(args: argparse.Namespace) -> int:
     if args.uav not in ids:
         raise CliError(f"--uav {shown(args.uav)}: no UAV of that id in {team.source} "
                        f"({', '.join(ids[:8])}{' ...' if len(ids) > 8 else ''})")
-    if team.launch.start != "air":
-        raise CliError(f"{team.source}: launch.start = {team.launch.start!r}: an agent "
-                       "flies air starts only (for now)")
+    _agreed(team)
     lane = ids.index(args.uav)
     base = _team_port_base(args)
     peers = {i: ("127.0.0.1", base + i) for i in range(len(ids)) if i != lane}
@@ -155,9 +162,7 @@ def _team(args: argparse.Namespace) -> int:
 
     m = _mission(args)
     n = len(m.uavs)
-    if m.launch.start != "air":
-        raise CliError(f"{m.source}: launch.start = {m.launch.start!r}: a distributed team "
-                       "flies air starts only (for now)")
+    _agreed(m)
     _delay(args.team_delay)
     _loss(args.team_loss)
     if args.respawn and m.team.on_agent_lost == "abort":
@@ -216,7 +221,10 @@ def _team(args: argparse.Namespace) -> int:
             assert r.p.stdin is not None
             r.p.stdin.write(f"{start_at:.6f}\n")
             r.p.stdin.flush()
-        print(f"team: every agent ready; mission t = 0 at {start_at:.1f}", flush=True)
+        print("team: every agent ready; " + (
+            f"mission t = 0 at {start_at:.1f}" if m.launch.start == "air" else
+            f"the take-off at {start_at:.1f} (mission t = 0 at the gates, agreed)"),
+            flush=True)
         _supervise(runs, start_at, args, lambda vid, k: start(vid, f"{start_at:.6f}", k))
     finally:
         stop_children([r.p for r in runs] + [sim])
@@ -225,7 +233,7 @@ def _team(args: argparse.Namespace) -> int:
         r.copy.join(5.0)  # everything it said is in its file
         lines = r.log.read_text().splitlines()
         keep = [ln for ln in lines if ln.startswith(("flight:", "  team:", "phantom:"))
-                or "max tracking error" in ln or ln.startswith("  rejoin:")]
+                or "max tracking error" in ln or ln.startswith(("  rejoin:", "gate: "))]
         what = f"exit {r.p.returncode}" + (f": killed at t={r.killed:.1f} s by --kill-agent"
                                           if r.killed is not None else "")
         print(f"{r.vid}{' again' * (r.k > 0)} ({what}): "
@@ -332,7 +340,7 @@ def add_parsers(sub) -> None:
                    "runs/<mission>-<timestamp>-team/)")
     t.add_argument("--kill-agent", action="append", default=[],
                    metavar="ID@T", help="fault injection: SIGKILL UAV ID's agent at mission "
-                   "t = T s (repeatable)")
+                   "t = T s (a ground start: T s after the take-off's start; repeatable)")
     t.add_argument("--respawn", action="store_true",
                    help=f"start an agent that ended in error again (up to {RESPAWN_MAX} "
                         "times), as a companion computer's supervisor would: it rejoins "

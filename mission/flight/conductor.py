@@ -69,6 +69,9 @@ AIR_WIND_WAIT = 3.0  # mission s an air start waits for its vehicles' wind estim
 PRE_JOIN_T = -1e6  # the clock's reading before a join-up (handshake, launch, hold)
 JOIN_CHECK_EVERY = 1.0  # mission s between two checks of the team against its join-up
 REJOIN_WAIT = 10.0  # mission s a restarted agent waits for the team's levels
+UP_WAIT = 300.0  # mission s past launch.ready_timeout a team waits for all to be up
+GATE_WAIT = 60.0  # mission s a team's agent waits for every agent's departure
+DEPART_MARGIN = 2.0  # mission s from the last departure to the common one (its delivery)
 REJOIN_LIMIT = 120.0  # mission s its vehicle has to come within tracking of its reference
 REJOIN_SETTLE = 5.0  # mission s within tracking before its tracking is judged again
 METRICS_TEAM_RATE = 2048.0  # vehicles' figures (tracking, each radar's echo) in /metrics a
@@ -155,6 +158,8 @@ class Flight:
         self._join_next = -math.inf  # mission t of the next join-up check
         self._join_missed = 0  # join-ups a vehicle could not make its gate from
         self._rejoin_from: float | None = None  # a restarted agent's first setpoint, t
+        self._line: tuple[Any, float, float] | None = None  # a team's roll-out line:
+        # (departure, speed, t at the join-up path's start)
         self.rejoined: list[str] = []  # its rejoin's lines, for the summary
         self._rejoin_within: float | None = None  # since when within the tolerance
         self.feed = LogFeed(recorder, self.flight_writer, self.clock, self.geo, opts.lockstep,
@@ -205,6 +210,12 @@ class Flight:
             self.metrics.position(s)
 
     def reference(self, i: int, t: float) -> Setpoint:
+        if self._line is not None and t < self._line[2]:  # a team's: its line, to its path
+            dep, v, t0 = self._line
+            s = (t - t0) * v
+            return Setpoint(t, dep.x + s * math.cos(dep.course), dep.y + s * math.sin(
+                dep.course), dep.alt, v * math.cos(dep.course), v * math.sin(dep.course),
+                dep.course, 0.0)
         if t < 0.0 and self.ground is not None and self.ground.paths:
             x, y, th, v, w = self.ground.reference(i, t)
             return Setpoint(t, x, y, self.ground.altitude(i, t), v * math.cos(th),
@@ -410,18 +421,7 @@ class Flight:
         """An agent's clock set to the team's (mission t = 0 at ``start_at``), then the
         team's first horizon voted on while the vehicle waits at its start state, until
         mission ``lead`` (an air start's first setpoint)."""
-        team = self.opts.team
-        assert team is not None
-        start_at = team.start_at
-        if callable(start_at):  # told once every agent is ready
-            if team.ready is not None:
-                team.ready()
-            while (at := start_at()) is None:
-                bridge.heartbeat()
-                bridge.poll(0.05)
-                self.feed.drain()
-                self.feed.flush()
-            start_at = at
+        start_at = self._team_told(bridge)
         t = (self.clock.unix() - start_at) * self.opts.speedup
         if t > lead:
             raise BridgeError(f"the team's start (--start-at {start_at:.1f}) was "
@@ -438,6 +438,107 @@ class Flight:
             self.feed.flush()
         if self.live.plan is None:
             raise BridgeError("the team did not decide its first horizon before the start")
+
+    def _team_told(self, bridge: Bridge) -> float:
+        """The team's start (Unix s): ``--start-at``, or (stdin) read once this agent
+        has said it is ready."""
+        team = self.opts.team
+        assert team is not None
+        start_at = team.start_at
+        if callable(start_at):  # told once every agent is ready
+            if team.ready is not None:
+                team.ready()
+            while (at := start_at()) is None:
+                bridge.heartbeat()
+                bridge.poll(0.05)
+                self.feed.drain()
+                self.feed.flush()
+            start_at = at
+        return start_at
+
+    def _team_wait(self, bridge: Bridge, kind: int, what: str, timeout: float,
+                   stream: Callable[[int, float], Setpoint] | None = None
+                   ) -> dict[int, Any]:
+        """A ground start's agreement: until every agent's word of ``kind`` is in (this
+        agent's announced), ``timeout`` mission s at the most; the vehicle circles on
+        its own meanwhile, or flies the reference ``stream``. Each agent's value, by
+        lane."""
+        voter = self.live.voter  # type: ignore[attr-defined]
+        n = self.live.agent.team.n  # type: ignore[attr-defined]
+        until = self.clock.now() + timeout
+
+        def all_in(t: float) -> bool:
+            return len(voter.phases.get(kind, {})) >= n or t >= until or any(
+                s.lost or s.fault is not None for s in bridge.sessions)
+
+
+        def tick(t: float) -> None:
+            self.live.ahead(t)  # (held: it listens, and sends its word again)
+            self._status(t)
+            self.feed.drain(DRAIN_BUDGET_S)
+            self.feed.flush()
+
+        if stream is not None:
+            bridge.stream(stream, all_in, tick)
+        else:
+            while not all_in(self.clock.now()):
+                tick(self.clock.now())
+                bridge.heartbeat()
+                bridge.poll(0.05)
+        got = voter.phases.get(kind, {})
+        if len(got) < n:
+            lost = next((s for s in bridge.sessions if s.lost or s.fault is not None), None)
+            if lost is not None:
+                raise BridgeError(f"{lost.fault or 'lost'} while its team {what}", lost.id,
+                                  lost.url)
+            ids = self.live.agent.team.uav_ids  # type: ignore[attr-defined]
+            missing = [ids[k] for k in range(n) if k not in got]
+            raise BridgeError(f"team: no word from {listed(missing)}'s agent in "
+                              f"{timeout:g} s while the team {what}")
+        return dict(got)
+
+    def _team_join(self, bridge: Bridge, ground: GroundStart) -> float:
+        """A ground start's join-up, the team's: this agent's departure (its roll-out
+        line now: position, course, speed, and its wind) to the team, every agent's
+        taken (the vehicle flies on its line meanwhile), each projected along its line to
+        a common instant ``DEPART_MARGIN`` after the last, and from those the join-up
+        planned as ``fly`` plans it: every agent plans the same. Its duration from now
+        (the mission clock starts there: its line, then its path)."""
+        from mavlink_bridge.team import PHASE_DEPART
+        from mission import joinplan
+        from planner import joinup
+
+        team = self.opts.team
+        assert team is not None and ground.line_reference is not None
+        voter = self.live.voter  # type: ignore[attr-defined]
+        speed = self.opts.speedup
+        s = bridge.sessions[0]
+        sp = ground.line_reference(0, self.clock.now())
+        wind = s.wind if s.wind is not None else self.m.wind
+        mine = (round(self.clock.unix() * 1e6), sp.x, sp.y, sp.heading, sp.alt, sp.speed,
+                float(wind[0]), float(wind[1]))
+        voter.announce(PHASE_DEPART, mine, self.clock.now())
+        got = self._team_wait(bridge, PHASE_DEPART, "plans its join-up", GATE_WAIT,
+                              stream=ground.line_reference)
+        at = max(d[0] for d in got.values()) / 1e6 + DEPART_MARGIN / speed
+        deps, winds = [], []
+        for k in range(len(got)):
+            at_k, x, y, course, alt, v, we, wn = got[k]
+            ahead = (at - at_k / 1e6) * speed * v
+            deps.append(joinplan.Departure(x + ahead * math.cos(course),
+                                           y + ahead * math.sin(course), course, alt))
+            winds.append((we, wn))
+        try:
+            join = joinplan.plan(team.mission, deps, winds)
+        except joinup.JoinUpError as exc:
+            raise BridgeError(f"join-up: {exc}") from None
+        ground.fly(join, team.lane, [u.id for u in team.mission.uavs])
+        own = deps[team.lane]
+        self._line = (own, float(got[team.lane][5]), -join.t)  # its line, to the path
+        t = join.t + (at - self.clock.unix()) * speed
+        self.say(f"join-up: the team crosses its start gates in {t:.0f} s (planned from "
+                 f"every agent's departure)")
+        return t
 
     def _team_late(self) -> float | None:
         """An agent started after its team's first decision: the team's start (Unix s),
@@ -463,16 +564,24 @@ class Flight:
         tracking is judged from when it is within the tracking tolerance of it
         (:meth:`_watch_rejoin`)."""
         t = (self.clock.unix() - start_at) * self.opts.speedup
+        ground = self.m.launch.start == "ground"  # (its mission t = 0: the gates, agreed)
         bridge.restart_clock(t)
-        self.live.rejoin()  # type: ignore[attr-defined]
+        voter = self.live.voter  # type: ignore[attr-defined]
+        voter.rejoin(wait_epoch=ground)
         self.live.held = False  # (the team's go was decided at its start)
         bridge.wait_for(lambda s: s.state is not None, 5.0, "reporting its position")
-        self._rejoin_say(f"rejoin: the team has flown for {t:.1f} s; catching up on its "
-                         "levels")
+        self._rejoin_say("rejoin: catching up on the team's levels" + (
+            "" if ground else f"; the team has flown for {t:.1f} s"))
         give_fence(bridge, self.m, self.say)
         until = t + REJOIN_WAIT
+        answers = 0
         while (span := self.live.span) is None or not span[0] <= self.clock.now() <= span[1]:
             now = self.clock.now()
+            if voter.answers > answers and not voter.team_epoch_us and ground:
+                if not answers:  # the team answers, but is not yet in its run
+                    self._rejoin_say("rejoin: the team is not yet past its gates; its "
+                                     "vehicle circles on its own until then")
+                answers, until = voter.answers, now + REJOIN_WAIT
             if self.live.stop is not None and self.live.plan is not None \
                     and now > self.live.t_end:
                 raise BridgeError("the team's flight was over when this agent caught up")
@@ -480,6 +589,11 @@ class Flight:
                 raise BridgeError(f"no agent of the team gave its levels in {REJOIN_WAIT:g} "
                                   "s: is the team still flying, on these team ports?")
             self.live.ahead(now)
+            if voter.wait_epoch and voter.team_epoch_us:  # the team's clock, from it
+                t = (self.clock.unix() - voter.team_epoch_us / 1e6) * self.opts.speedup
+                bridge.restart_clock(t)
+                until = t + REJOIN_WAIT
+                voter.wait_epoch = False
             bridge.heartbeat()
             bridge.poll(0.02)
             self.feed.drain()
@@ -841,18 +955,32 @@ class Flight:
         try:
             self.clock.start(PRE_JOIN_T)  # before the join-up it only paces the handshake
             bridge.wait_heartbeats(self.opts.heartbeat_timeout)
-            if self.m.launch.start == "ground":
+            if (team_start := self._team_late()) is not None:
+                bridge.request_telemetry()
+                self._rejoin(bridge, team_start)
+                started = True
+            elif self.m.launch.start == "ground":
                 self.ground = ground = GroundStart(self.m, bridge, self.say, pre_tick)
+                if self.opts.team is not None:  # the team starts together
+                    self._team_told(bridge)
                 self.phase = "preflight"
                 ground.preflight()
                 self.phase = "launch"
                 started = True
                 ground.launch()
+                if self.opts.team is not None:
+                    from mavlink_bridge.team import PHASE_UP
+
+                    self.live.voter.announce(PHASE_UP, 1, self.clock.now())  # type: ignore[attr-defined]
+                    self.say("launch: up; waiting for the team")
+                    self._team_wait(bridge, PHASE_UP, "takes off",
+                                    self.m.launch.ready_timeout + UP_WAIT)
                 self.phase = "join-up"
                 while True:
                     self.phase = "join-up"
                     ground.engage()
-                    t_join = ground.join_up()
+                    t_join = ground.join_up() if self.opts.team is None else \
+                        self._team_join(bridge, ground)
                     if ground.planned is not None and self.safety.active:
                         self.planned_safety.append(ground.planned)
                         self.say(f"join-up: {ground.planned}")
@@ -878,10 +1006,6 @@ class Flight:
                 gate_errors = ground.gate_errors(0.0)
                 for ge in gate_errors:
                     self.say(ge.line())
-            elif (team_start := self._team_late()) is not None:
-                bridge.request_telemetry()
-                self._rejoin(bridge, team_start)
-                started = True
             else:
                 bridge.request_telemetry()
                 self._check_start_states(bridge)
@@ -903,6 +1027,9 @@ class Flight:
                     self._team_start(bridge, lead)
             self.phase = "run" if self._rejoin_from is None else "rejoin"
             self.bridge_streaming = True
+            if self.team_link is not None:  # the team's epoch, for a rejoining agent
+                epoch = self.clock.unix() - self.clock.now() / self.opts.speedup
+                self.live.voter.epoch_us = round(epoch * 1e6)  # type: ignore[attr-defined]
             self._run_start = (max(self.clock.now(), 0.0), bridge.stream_stats.sent)
             if self.flight_writer is not None:
                 # the unix time of mission t = 0 (an air start's clock starts a little before)

@@ -123,10 +123,39 @@ class TeamVoter:
         self._frontier = 0  # the most horizons an answerer had decided
         self._ask_at = -float("inf")
         self._answered: dict[int, float] = {}  # peer -> when its last ask was answered
+        self.epoch_us = 0  # the Unix time of mission t = 0 (us; 0: not yet), the caller's
+        self.team_epoch_us = 0  # a rejoining agent's: the team's, from its answers
+        self.answers = 0  # answers it had (one with no epoch: the team is before its run)
+        self.wait_epoch = False  # a rejoining agent catches up only once its clock is set
+        # a ground start's agreement: kind -> lane -> value (PHASE_UP, PHASE_DEPART), the
+        # agent's own resent every RESEND until its run
+        self.phases: dict[int, dict[int, Any]] = {}
+        self._own_phases: dict[int, Any] = {}
+        self._phase_at = -float("inf")
 
-    def rejoin(self) -> None:
-        """This agent was restarted while its team flies: it catches up before it votes."""
+    def rejoin(self, wait_epoch: bool = False) -> None:
+        """This agent was restarted while its team flies: it catches up before it votes
+        (with ``wait_epoch``, once the caller has set its clock to the team's epoch from
+        the answers, :attr:`team_epoch_us`, and cleared :attr:`wait_epoch`)."""
         self.joining = True
+        self.wait_epoch = wait_epoch
+
+    def announce(self, kind: int, value: Any, t: float) -> None:
+        """A ground start's word to the team (sent again every ``RESEND`` until the
+        run): kind 1, up; kind 2, its departure (:class:`mavlink_bridge.team.Phase`)."""
+        self._own_phases[kind] = value
+        self.phases.setdefault(kind, {})[self.agent.lane] = value
+        self._phase_at = -float("inf")
+        self._send_phases(t)
+
+    def _send_phases(self, t: float) -> None:
+        if not self._own_phases or t >= 0.0:
+            return
+        if self._phase_at - 2 * RESEND <= t < self._phase_at:
+            return  # (a clock set back, a hold's, sends at once)
+        self._phase_at = t + RESEND
+        for kind, value in self._own_phases.items():
+            self.link.send_phase(kind, value)
 
     def _seen(self, k: int) -> frozenset[int]:
         return frozenset(self.agent.ledger.ballots.get(k, {}))
@@ -134,6 +163,10 @@ class TeamVoter:
     def _hear(self, t: float) -> None:
         ledger = self.agent.ledger
         for heard in self.link.poll():
+            if hasattr(heard, "kind"):  # a ground start's word
+                if heard.lane != self.agent.lane and 0 <= heard.lane < self.agent.team.n:
+                    self.phases.setdefault(heard.kind, {})[heard.lane] = heard.value
+                continue
             if not hasattr(heard, "ballot"):
                 self._levels_heard(t, heard)
                 continue
@@ -165,7 +198,8 @@ class TeamVoter:
             self._answered[m.via] = t
             flown = self.agent.flown
             start = min(m.start, len(flown))  # (beyond: nothing, and where the team is)
-            self.link.send_levels(start, len(flown), flown[start:start + ANSWER_MAX], m.via)
+            self.link.send_levels(start, len(flown), flown[start:start + ANSWER_MAX], m.via,
+                                  self.epoch_us)
             last = len(flown) - 1  # and the ballots it was decided on: the next's voters
             for b in self.agent.ledger.ballots.get(last, {}).values():
                 self.link.send(b, None, self._seen(last), [m.via])
@@ -174,6 +208,8 @@ class TeamVoter:
             for i, level in enumerate(m.levels):
                 self._levels.setdefault(m.start + i, level)
             self._frontier = max(self._frontier, m.decided)
+            self.answers += 1
+            self.team_epoch_us = self.team_epoch_us or m.epoch_us
 
     def _join(self, t: float) -> list[Horizon]:
         """A restarted agent's step: ask, fly what the answers give, vote once caught up."""
@@ -182,7 +218,8 @@ class TeamVoter:
         while agent.horizon in self._levels and agent.stop is None \
                 and len(out) < CATCH_UP_STEP:
             out.extend(agent.catch_up([self._levels.pop(agent.horizon)]))
-        if (self._frontier and agent.horizon >= self._frontier) or agent.stop is not None:
+        if ((self._frontier and agent.horizon >= self._frontier) or agent.stop is not None) \
+                and not self.wait_epoch:
             self.joining = False
             self._follow = True
             self._levels.clear()
@@ -232,6 +269,7 @@ class TeamVoter:
     def listen(self, t: float) -> None:
         """Hear and relay only (the agent not yet voting)."""
         self._hear(t)
+        self._send_phases(t)
         self.link.pump()
 
     def step(self, t: float) -> list[Horizon]:
@@ -282,6 +320,7 @@ class TeamVoter:
             out.append(self._decide(t, k, missing))
             self._cast = None
         self._resend_own(t)
+        self._send_phases(t)
         self.link.pump()
         return out
 
@@ -356,10 +395,6 @@ class TeamPlan:
         self.abort: str | None = None  # why the flight ends now (team.on_agent_lost)
         if events is not None:
             events("agent", 0.0, {"lane": lane, "uav": self.uav_id, "mission": team.to_dict()})
-
-    def rejoin(self) -> None:
-        """This agent restarted while its team flies (:meth:`TeamVoter.rejoin`)."""
-        self.voter.rejoin()
 
     def ahead(self, t: float) -> None:
         """The vote's step at mission ``t`` (it casts, hears and decides as far as the
