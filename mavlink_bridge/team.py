@@ -30,8 +30,9 @@ t = 0 in microseconds, 0 when not yet known, count u8, then ``count`` levels, on
 each, 255 for none feasible; up to ``LEVELS_MAX`` a datagram).
 
 A team that starts from the ground agrees on its start: ``PHASE`` (40004: version u8,
-lane u16, kind u8 = 1, value u64 = 1) says an agent's vehicle is up at its take-off
-altitude; ``DEPARTURE`` (40005: version u8, lane u16, at u64: Unix us, then float64 x,
+lane u16, kind u8, value u64 = 1) says an agent is there (kind 3, from its start on: one
+that falls silent before its run is lost) or its vehicle is up at its take-off altitude
+(kind 1); ``DEPARTURE`` (40005: version u8, lane u16, at u64: Unix us, then float64 x,
 y, course, alt, speed, wind east, wind north) where its roll-out line is at that time.
 From the N departures every agent plans the same join-up (``fly``'s).
 
@@ -74,7 +75,7 @@ PHASE_PAYLOAD = 40_004  # a ground start's agreement: up
 PHASE = struct.Struct("<BHBQ")
 DEPARTURE_PAYLOAD = 40_005  # ... and where each roll-out line is, when
 DEPARTURE = struct.Struct("<BHQ7d")
-PHASE_UP, PHASE_DEPART = 1, 2  # kinds of a ground start's word
+PHASE_UP, PHASE_DEPART, PHASE_HERE = 1, 2, 3  # kinds of a ground start's word
 LEVELS_MAX = 128 - LEVELS.size  # levels one answer carries
 NO_LEVEL = 255  # a level byte: none was feasible (the team stopped)
 
@@ -344,7 +345,7 @@ class TeamLink:
                         if len(payload) < PHASE.size:
                             raise ValueError("a phase message too short")
                         version, lane, kind, value = PHASE.unpack_from(payload)
-                        if version != VERSION or kind != PHASE_UP:
+                        if version != VERSION or kind not in (PHASE_UP, PHASE_HERE):
                             raise ValueError(f"a phase message of kind {kind}")
                         out.append(Phase(via, lane, kind, value))
                     elif m.payload_type == DEPARTURE_PAYLOAD:

@@ -145,6 +145,22 @@ def test_a_team_from_the_ground_agrees_on_one_join_up_and_crosses_its_gates_toge
     assert max(starts) - min(starts) < 0.05  # one mission clock: t = 0 at one instant
 
 
+@pytest.mark.realtime
+def test_an_agent_lost_before_a_ground_start_run_stops_the_teams_start(tmp_path):
+    """U4's agent killed during the take-off: the others find it silent within 3 s
+    (each agent's word goes every 0.1 s from its start) and end their flights in
+    recovery, exit 2, instead of waiting for its word."""
+    out = tmp_path / "team"
+    res = run_cli("team", "tests/missions/plane-short.toml", "--speedup", "5",
+                  "--kill-agent", "U4@8", "--out-dir", str(out), timeout=300)
+    assert res.code == 2, res.out + res.err
+    for vid in ("U1", "U2", "U3"):
+        line = next(ln for ln in res.out.splitlines() if ln.startswith(vid))
+        assert "(exit 2)" in line and "U4's agent fell silent while the team" in line, line
+        said = [m["message"] for _, _, m in LogReader(out / f"{vid}.mcap").messages(["/log"])]
+        assert any(s.startswith("recovery: ") for s in said), said
+
+
 @pytest.mark.parametrize(("args", "words"), [
     (("agent", "paper", "--uav", "U9", "--start-at", "0"), "--uav 'U9'"),
     (("agent", "paper", "--uav", "U1", "--start-at", "soon"), "--start-at 'soon'"),

@@ -71,6 +71,7 @@ JOIN_CHECK_EVERY = 1.0  # mission s between two checks of the team against its j
 REJOIN_WAIT = 10.0  # mission s a restarted agent waits for the team's levels
 UP_WAIT = 300.0  # mission s past launch.ready_timeout a team waits for all to be up
 GATE_WAIT = 60.0  # mission s a team's agent waits for every agent's departure
+SILENT_AGENT = 3.0  # mission s of silence of an agent once heard: lost before the run
 DEPART_MARGIN = 2.0  # mission s from the last departure to the common one (its delivery)
 REJOIN_LIMIT = 120.0  # mission s its vehicle has to come within tracking of its reference
 REJOIN_SETTLE = 5.0  # mission s within tracking before its tracking is judged again
@@ -467,9 +468,15 @@ class Flight:
         n = self.live.agent.team.n  # type: ignore[attr-defined]
         until = self.clock.now() + timeout
 
+        def silent(t: float) -> list[int]:
+            """The agents heard from, and silent for ``SILENT_AGENT`` s since (dead: an
+            agent sends its word every 0.1 s until its run)."""
+            return [k for k, at in voter.heard_at.items()
+                    if k not in voter.phases.get(kind, {}) and t - at > SILENT_AGENT]
+
         def all_in(t: float) -> bool:
             return len(voter.phases.get(kind, {})) >= n or t >= until or any(
-                s.lost or s.fault is not None for s in bridge.sessions)
+                s.lost or s.fault is not None for s in bridge.sessions) or bool(silent(t))
 
 
         def tick(t: float) -> None:
@@ -492,6 +499,10 @@ class Flight:
                 raise BridgeError(f"{lost.fault or 'lost'} while its team {what}", lost.id,
                                   lost.url)
             ids = self.live.agent.team.uav_ids  # type: ignore[attr-defined]
+            dead = silent(self.clock.now())
+            if dead:
+                raise BridgeError(f"team: {listed([ids[k] for k in dead])}'s agent fell "
+                                  f"silent while the team {what} (lost before its run)")
             missing = [ids[k] for k in range(n) if k not in got]
             raise BridgeError(f"team: no word from {listed(missing)}'s agent in "
                               f"{timeout:g} s while the team {what}")
@@ -935,6 +946,8 @@ class Flight:
         def pre_tick(budget: float = DRAIN_BUDGET_S, max_age: float = TRAFFIC_MAX_AGE
                      ) -> None:
             self._check_log()
+            if self.team_link is not None:  # an agent's word to its team, every 0.1 s
+                self.live.ahead(self.clock.now())
             if self.phase in ("launch", "join-up", "hold"):  # airborne, or getting there
                 self._watch(self.clock.now())
                 if self.safety.breach is not None:
@@ -962,7 +975,10 @@ class Flight:
             elif self.m.launch.start == "ground":
                 self.ground = ground = GroundStart(self.m, bridge, self.say, pre_tick)
                 if self.opts.team is not None:  # the team starts together
+                    from mavlink_bridge.team import PHASE_HERE
+
                     self._team_told(bridge)
+                    self.live.voter.announce(PHASE_HERE, 1, self.clock.now())  # type: ignore[attr-defined]
                 self.phase = "preflight"
                 ground.preflight()
                 self.phase = "launch"

@@ -130,6 +130,7 @@ class TeamVoter:
         # a ground start's agreement: kind -> lane -> value (PHASE_UP, PHASE_DEPART), the
         # agent's own resent every RESEND until its run
         self.phases: dict[int, dict[int, Any]] = {}
+        self.heard_at: dict[int, float] = {}  # peer -> mission t of its last datagram
         self._own_phases: dict[int, Any] = {}
         self._phase_at = -float("inf")
 
@@ -163,6 +164,8 @@ class TeamVoter:
     def _hear(self, t: float) -> None:
         ledger = self.agent.ledger
         for heard in self.link.poll():
+            if heard.via >= 0:
+                self.heard_at[heard.via] = t
             if hasattr(heard, "kind"):  # a ground start's word
                 if heard.lane != self.agent.lane and 0 <= heard.lane < self.agent.team.n:
                     self.phases.setdefault(heard.kind, {})[heard.lane] = heard.value
