@@ -314,9 +314,11 @@ def add_parsers(sub) -> None:
     a.add_argument("--heartbeat-timeout", type=float, default=10.0, metavar="S",
                    help="seconds to wait for the vehicle's first heartbeat (default 10)")
     a.add_argument("--start-at", metavar="UNIX|stdin",
-                   help="the Unix time of mission t = 0, the same for every agent; stdin: "
-                        "say 'agent: ready' at the start state, then read it from standard "
-                        "input (phantom team does this)")
+                   help="the Unix time of mission t = 0, the same for every agent (a "
+                        "ground start: of the take-off); stdin: say 'agent: ready' at the "
+                        "start state, then read it from standard input (phantom team does "
+                        "this). A time already past: the agent was restarted, and rejoins "
+                        "its team in flight")
     a.add_argument("--team-port-base", type=int, metavar="T",
                    help="agent i listens on 127.0.0.1:T+i for the others' ballots "
                         f"(default --port-base + {TEAM_PORT_OFFSET})")
