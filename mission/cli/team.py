@@ -239,6 +239,8 @@ def _team(args: argparse.Namespace) -> int:
         print(f"{r.vid}{' again' * (r.k > 0)} ({what}): "
               + " | ".join(ln.strip() for ln in keep))
         last[r.vid] = r.p.returncode
+    print(f"team: the agents' logs in {out}; one flight log of them: phantom log merge "
+          f"{out} --out {out}.mcap")
     return EXIT_OK if all(c == 0 for c in last.values()) else EXIT_ERROR
 
 
