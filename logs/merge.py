@@ -21,6 +21,11 @@ holds:
 
 An agent's ``/safety``, ``/scene`` and ``/tf`` saw its one vehicle: they are not merged.
 
+Each agent's own ``/log`` lines named ``flight`` (its phases and its summary) are named
+``flight <id>`` in the merged log, and the merged log ends with the team's summary under
+``flight``: the lead's result, each UAV's line from its agent's last summary, the team's
+coherence spread and vote (what ``report`` and ``log info`` take as the flight's).
+
 An agent restarted mid-flight (it rejoined its team) wrote a second log; its messages
 are taken from its first ask for the team's levels on (before it, it flew again what its
 first log already holds), after its first log's.
@@ -34,6 +39,7 @@ from pathlib import Path
 
 import numpy as np
 
+from logs import foxglove
 from logs.errors import LogError
 from logs.flight import METRICS_SCHEMA
 from logs.reader import LogReader
@@ -114,6 +120,9 @@ def merge(paths: list[Path], out: Path) -> Merged:
         tracking: list[list[tuple[float, dict]]] = []
         states: list[list[tuple[float, ...]]] = []
         first: dict[int, Agent] = {}  # each lane's first log
+        summaries: dict[int, list[tuple[int, str]]] = {}  # lane -> its last (level, line)s
+        level_name = {int(v.value): k for k, v in foxglove.LEVELS.items()}
+        t_last = 0
         for a in agents:
             log = LogReader(a.path)
             own = (f"/vehicle/{a.uav}/", f"/mavlink/{a.uav}/", f"/plan/uav/{a.uav}")
@@ -124,8 +133,22 @@ def merge(paths: list[Path], out: Path) -> Merged:
                 states.append([])
             from_ns = round(a.since * 1e9) if a.since > 0.0 else -1
             is_lead = a.lane == lead.lane
+            summary: list[tuple[int, str]] | None = None
             for topic, t_ns, data, kind in log.raw(ordered=False):
                 if t_ns < from_ns:
+                    continue
+                t_last = max(t_last, t_ns)
+                if topic == "/log":  # (all of it through one channel, re-encoded)
+                    m = kind.decode(data)
+                    text, name = str(m.get("message", "")), str(m.get("name", ""))
+                    level = int(m.get("level", 2))
+                    if name == "flight":  # the agent's own: named as its UAV's
+                        name = f"flight {a.uav}"
+                        if text.startswith("flight: "):
+                            summary = []  # its summary begins (a later one replaces it)
+                        if summary is not None:
+                            summary.append((level, text))
+                    foxglove.log(rec, t_ns, level_name.get(level, "info"), name, text)
                     continue
                 if topic == "/metrics":
                     m = kind.decode(data)
@@ -156,8 +179,12 @@ def merge(paths: list[Path], out: Path) -> Merged:
                 rec.write_raw(topic, kind.name,
                               "jsonschema" if kind.encoding == "json" else kind.encoding,
                               kind.data, kind.encoding, t_ns, data)
+            if summary:
+                summaries[a.lane] = summary
         radars = np.array([radar_xy[radar_of[a.uav]] for a in first.values()], float)
         max_spread = _metrics(rec, radars, phantom, tracking, states)
+        _summary(rec, t_last + 1, [first[k] for k in sorted(first)], summaries, max_spread,
+                 counts, level_name)
         written = rec.count
     lat = np.array(latencies)
     uavs = tuple(dict.fromkeys(a.uav for a in agents))
@@ -165,6 +192,31 @@ def merge(paths: list[Path], out: Path) -> Merged:
                   counts["repair"], counts["divergence"],
                   float(np.median(lat)) if lat.size else None,
                   float(lat.max()) if lat.size else None)
+
+
+def _summary(rec: Recorder, t_ns: int, agents: list[Agent],
+             summaries: dict[int, list[tuple[int, str]]], max_spread: float | None,
+             counts: dict[str, int], level_name: dict[int, str]) -> None:
+    """The team's summary, ``flight`` lines at ``t_ns`` (after everything): the lead's
+    result line, each UAV's line from its agent's last summary (an agent with none: not
+    finished, an error), the team's coherence spread and its vote."""
+    lead = summaries.get(agents[0].lane)
+    lines: list[tuple[str, str]] = [
+        (level_name.get(lead[0][0], "info"), lead[0][1]) if lead else
+        ("error", f"flight: {agents[0].uav}'s agent left no summary (it did not finish)")]
+    for a in agents:
+        own = [(lv, text) for lv, text in summaries.get(a.lane, [])
+               if text.strip().startswith(f"{a.uav}: ")]
+        lines.append((level_name.get(own[0][0], "info"), own[0][1]) if own else
+                     ("error", f"  {a.uav}: no summary from its agent (it did not finish)"))
+    if max_spread is not None:
+        lines.append(("info", f"  max coherence spread {max_spread:.2f} m (the team's, "
+                              "merged)"))
+    lines.append(("info", f"  team: {counts['decision']} decisions, {counts['late']} at the "
+                          f"deadline with a ballot missing, {counts['repair']} repairs, "
+                          f"{counts['divergence']} divergences seen"))
+    for level, text in lines:
+        foxglove.log(rec, t_ns, level, "flight", text)
 
 
 def _metrics(rec: Recorder, radars: np.ndarray, phantom: list, tracking: list[list],

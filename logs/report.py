@@ -381,7 +381,9 @@ def _verdict(d: _Data, log: LogReader) -> tuple[bool, str]:
                              ("rate not kept", "NOT KEPT" in lines),
                              ("stopped early", not first.startswith("flight: reached")))
             if hit)
-        return ok, f"Flight: {what} (phantom fly exit status {status})"
+        who = "phantom team" if any(m["message"].strip().startswith("team: ")
+                                    for m in d.verdict) else "phantom fly"  # (merged)
+        return ok, f"Flight: {what} ({who} exit status {status})"
     if not d.flown and d.decisions and d.decisions[-1].get("decision") == "no-go":
         return False, f"Flight: stopped before the gates: {d.decisions[-1]['text']}"
     if d.flown:

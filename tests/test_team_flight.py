@@ -54,6 +54,11 @@ def test_a_team_of_agent_processes_flies_and_its_merged_log_reads_as_a_flight(tm
     assert info.code == 0 and "vehicles: U1, U2, U3, U4" in info.out, info.out
     report = run_cli("report", str(merged), "--out", str(tmp_path / "report"))
     assert report.code == 0, report.out + report.err
+    index = (tmp_path / "report" / "index.html").read_text()  # the team's own summary
+    assert "Flight: tracked, limits respected (phantom team exit status 0)" in index
+    assert all(f"{vid}: max tracking error" in index for vid in ("U1", "U2", "U3", "U4"))
+    names = {m["name"] for _, _, m in log.messages(["/log"])}
+    assert {"flight", "flight U1", "flight U4"} <= names  # each agent's lines its own
     rrd = run_cli("replay", str(merged), "--rrd", str(tmp_path / "team.rrd"))
     assert rrd.code == 0 and (tmp_path / "team.rrd").stat().st_size > 0
 

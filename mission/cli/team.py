@@ -165,6 +165,8 @@ def _team(args: argparse.Namespace) -> int:
     _agreed(m)
     _delay(args.team_delay)
     _loss(args.team_loss)
+    if not 0.0 < args.speedup <= 1000.0:
+        raise CliError(f"--speedup {args.speedup:g}: must be > 0 (and at most 1000)")
     if args.respawn and m.team.on_agent_lost == "abort":
         raise CliError(f'--respawn: {m.source} has team.on_agent_lost = "abort": a lost '
                        "agent ends the team's flight, nothing rejoins it")
@@ -236,8 +238,9 @@ def _team(args: argparse.Namespace) -> int:
                 or "max tracking error" in ln or ln.startswith(("  rejoin:", "gate: "))]
         what = f"exit {r.p.returncode}" + (f": killed at t={r.killed:.1f} s by --kill-agent"
                                           if r.killed is not None else "")
-        print(f"{r.vid}{' again' * (r.k > 0)} ({what}): "
-              + " | ".join(ln.strip() for ln in keep))
+        print(f"{r.vid}{' again' * (r.k > 0)} ({what})"
+              + (": " + " | ".join(ln.strip() for ln in keep) if keep else
+                 " (no summary: it did not finish)"))
         last[r.vid] = r.p.returncode
     print(f"team: the agents' logs in {out}; one flight log of them: phantom log merge "
           f"{out} --out {out}.mcap")
@@ -298,7 +301,7 @@ def _copy(p: subprocess.Popen, log: Path, ready: threading.Semaphore) -> None:
 
 def _team_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--team-delay", metavar="MS[,JITTER]",
-                   help="the team network only: each ballot sent is late by MS +/- JITTER "
+                   help="the team network only: each datagram sent is late by MS +/- JITTER "
                         "milliseconds (uniform)")
     p.add_argument("--team-loss", type=float, default=0.0, metavar="P",
                    help="the team network only: each datagram sent is lost with "
@@ -309,8 +312,12 @@ def add_parsers(sub) -> None:
     from mission.cli.flying import fly_args
 
     a = sub.add_parser("agent", help="one UAV's planner agent of a distributed team: its "
-                                     "vehicle, its log, its vote on the team network")
-    a.add_argument("mission", metavar="MISSION")
+                                     "vehicle, its log, its vote on the team network",
+                       description="One UAV's planner agent of MISSION's distributed team "
+                       "(--uav and --start-at are required): its own vehicle link and log, "
+                       "its vote on the team network.")
+    a.add_argument("mission", metavar="MISSION",
+                   help="the team's mission file or built-in scenario (every agent the same)")
     a.add_argument("--uav", required=True, metavar="ID", help="the UAV this agent flies")
     fly_args(a, "fly")
     a.add_argument("--heartbeat-timeout", type=float, default=10.0, metavar="S",
@@ -335,9 +342,15 @@ def add_parsers(sub) -> None:
                         "the vehicles' signing key; none: unsigned)")
     _team_args(a)
     t = sub.add_parser("team", help="the built-in simulator and one agent per UAV, each its "
-                                    "own process, on this machine")
-    t.add_argument("mission", metavar="MISSION", nargs="?", default="paper")
-    t.add_argument("--speedup", type=float, default=1.0, metavar="S")
+                                    "own process, on this machine",
+                       description="Fly MISSION's distributed team: the built-in simulator "
+                       "and one `phantom agent` process per UAV, voting on a signed team "
+                       "network on loopback; each agent's summary at the end, exit 0 when "
+                       "every UAV's last agent's is.")
+    t.add_argument("mission", metavar="MISSION", nargs="?", default="paper",
+                   help="a mission file or built-in scenario (default paper)")
+    t.add_argument("--speedup", type=float, default=1.0, metavar="S",
+                   help="simulated seconds per wall second (default 1)")
     t.add_argument("--port-base", type=int, metavar="P",
                    help="the vehicles' ports (default: a free block)")
     t.add_argument("--out-dir", metavar="DIR", help="the agents' logs (default: "

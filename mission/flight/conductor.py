@@ -611,7 +611,7 @@ class Flight:
             self.feed.flush()
         caught = self.clock.now()
         self._rejoin_say(f"rejoin: caught up at t={caught:.1f} s, horizon "
-                 f"{self.live.agent.horizon}, {caught - t:.2f} s after its start")  # type: ignore[attr-defined]
+                 f"{self.live.agent.horizon}, {caught - t:.2f} s after its clock was set")  # type: ignore[attr-defined]
         bridge.engage(self.reference)
         bridge.measure_delay()
         self._rejoin_from = self.clock.now()

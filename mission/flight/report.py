@@ -130,11 +130,12 @@ class FlightReport:
     def lines(self) -> list[str]:
         out = [f"flight: {self.reason} (t = {self.t_end:.1f} s)"]
         out += ["  " + g.line() for g in self.gates]
-        if self.gates:
+        if len(self.gates) > 1:  # (spreads of one vehicle, an agent's, say nothing)
             timing = [g.timing for g in self.gates]
             out.append(f"  gate timing spread {max(timing) - min(timing):.2f} s")
         out += self._vehicle_lines()
-        out.append(f"  max coherence spread {self.max_coherence_spread:.2f} m")
+        if len(self.vehicles) > 1:
+            out.append(f"  max coherence spread {self.max_coherence_spread:.2f} m")
         out += self.safety
         out += ["  " + line for line in self.decisions]
         out += ["  " + line for line in self.radar_view.lines()]
