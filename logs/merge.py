@@ -90,12 +90,16 @@ class Merged:
 
 def _agent(path: Path) -> Agent:
     log = LogReader(path)
-    for _, _, rec in log.messages(["/team/agent"], ordered=False):
-        asked = [float(m["t"]) for _, _, m in log.messages(["/team/rejoin"], ordered=False)
-                 if m["step"] == "asked"]
-        return Agent(path, int(rec["lane"]), str(rec["uav"]), rec["mission"],
-                     min(asked, default=-math.inf))
-    raise LogError(str(path), "no /team/agent record: not a log of phantom agent")
+    agent, asked = None, []
+    for topic, _, rec in log.messages(["/team/agent", "/team/rejoin"], ordered=False):
+        if topic == "/team/agent":
+            agent = agent or rec
+        elif rec["step"] == "asked":
+            asked.append(float(rec["t"]))
+    if agent is None:
+        raise LogError(str(path), "no /team/agent record: not a log of phantom agent")
+    return Agent(path, int(agent["lane"]), str(agent["uav"]), agent["mission"],
+                 min(asked, default=-math.inf))
 
 
 def merge(paths: list[Path], out: Path) -> Merged:

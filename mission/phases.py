@@ -114,10 +114,7 @@ class GroundStart:
         self._checked()
         t = self.join.t
         for s, p in zip(b.sessions, self.paths, strict=True):
-            orbit = f", {p.orbits} holding orbit{'s' if p.orbits > 1 else ''}" \
-                if p.orbits else ""
-            self.say(f"join-up: {s.id} {joinup.path_length(p.segments):.0f} m at "
-                     f"{p.speed:.1f} m/s{orbit}, then {launch.run_in:g} s run-in")
+            self.say(_path_line(s.id, p, launch.run_in))
         self.say(f"join-up: the team crosses its start gates in {t:.0f} s")
         return t
 
@@ -131,11 +128,8 @@ class GroundStart:
             raise BridgeError(breach)
         self.join = joinplan.JoinUp(self.m, join.t, (join.paths[lane],),
                                     (join.layers[lane],), join.closest)
-        p, up = join.paths[lane], join.layers[lane]
-        orbit = f", {p.orbits} holding orbit{'s' if p.orbits > 1 else ''}" if p.orbits \
-            else ""
-        self.say(f"join-up: {ids[lane]} {joinup.path_length(p.segments):.0f} m at "
-                 f"{p.speed:.1f} m/s{orbit}, then {self.m.launch.run_in:g} s run-in"
+        up = join.layers[lane]
+        self.say(_path_line(ids[lane], join.paths[lane], self.m.launch.run_in)
                  + (f", {up:.0f} m above its gate's altitude (separation)" if up else ""))
 
     @property
@@ -230,6 +224,13 @@ class GroundStart:
                 continue
             out.append(gate_error(s.id, st, g, t))
         return out
+
+
+def _path_line(vid: str, p: joinup.JoinPath, run_in: float) -> str:
+    """A join-up path, said: its length, speed, holding orbits and run-in."""
+    orbit = f", {p.orbits} holding orbit{'s' if p.orbits > 1 else ''}" if p.orbits else ""
+    return (f"join-up: {vid} {joinup.path_length(p.segments):.0f} m at {p.speed:.1f} m/s"
+            f"{orbit}, then {run_in:g} s run-in")
 
 
 def gate_error(vid: str, st, g: Gate, t: float) -> GateError:

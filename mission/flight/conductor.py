@@ -214,9 +214,8 @@ class Flight:
         if self._line is not None and t < self._line[2]:  # a team's: its line, to its path
             dep, v, t0 = self._line
             s = (t - t0) * v
-            return Setpoint(t, dep.x + s * math.cos(dep.course), dep.y + s * math.sin(
-                dep.course), dep.alt, v * math.cos(dep.course), v * math.sin(dep.course),
-                dep.course, 0.0)
+            return _setpoint(t, dep.x + s * math.cos(dep.course),
+                             dep.y + s * math.sin(dep.course), dep.course, v, 0.0, dep.alt)
         if t < 0.0 and self.ground is not None and self.ground.paths:
             x, y, th, v, w = self.ground.reference(i, t)
             return Setpoint(t, x, y, self.ground.altitude(i, t), v * math.cos(th),
@@ -433,12 +432,17 @@ class Flight:
             self.live.ahead(now)
             if now >= lead:
                 break
-            bridge.heartbeat()
-            bridge.poll(min(0.02, max(self.clock.wall_until(lead), 0.0)))
-            self.feed.drain()
-            self.feed.flush()
+            self._idle(bridge, min(0.02, max(self.clock.wall_until(lead), 0.0)))
         if self.live.plan is None:
             raise BridgeError("the team did not decide its first horizon before the start")
+
+    def _idle(self, bridge: Bridge, wait: float) -> None:
+        """One step of a wait before the run: a heartbeat, the link read for up to
+        ``wait`` wall s, the log's traffic written."""
+        bridge.heartbeat()
+        bridge.poll(wait)
+        self.feed.drain()
+        self.feed.flush()
 
     def _team_told(self, bridge: Bridge) -> float:
         """The team's start (Unix s): ``--start-at``, or (stdin) read once this agent
@@ -450,10 +454,7 @@ class Flight:
             if team.ready is not None:
                 team.ready()
             while (at := start_at()) is None:
-                bridge.heartbeat()
-                bridge.poll(0.05)
-                self.feed.drain()
-                self.feed.flush()
+                self._idle(bridge, 0.05)
             start_at = at
         return start_at
 
@@ -477,7 +478,6 @@ class Flight:
         def all_in(t: float) -> bool:
             return len(voter.phases.get(kind, {})) >= n or t >= until or any(
                 s.lost or s.fault is not None for s in bridge.sessions) or bool(silent(t))
-
 
         def tick(t: float) -> None:
             self.live.ahead(t)  # (held: it listens, and sends its word again)
@@ -605,10 +605,7 @@ class Flight:
                 bridge.restart_clock(t)
                 until = t + REJOIN_WAIT
                 voter.wait_epoch = False
-            bridge.heartbeat()
-            bridge.poll(0.02)
-            self.feed.drain()
-            self.feed.flush()
+            self._idle(bridge, 0.02)
         caught = self.clock.now()
         self._rejoin_say(f"rejoin: caught up at t={caught:.1f} s, horizon "
                  f"{self.live.agent.horizon}, {caught - t:.2f} s after its clock was set")  # type: ignore[attr-defined]
@@ -1043,14 +1040,13 @@ class Flight:
                     self._team_start(bridge, lead)
             self.phase = "run" if self._rejoin_from is None else "rejoin"
             self.bridge_streaming = True
+            # the unix time of mission t = 0 (an air start's clock starts a little before)
+            epoch = self.clock.unix() - self.clock.now() / self.opts.speedup
             if self.team_link is not None:  # the team's epoch, for a rejoining agent
-                epoch = self.clock.unix() - self.clock.now() / self.opts.speedup
                 self.live.voter.epoch_us = round(epoch * 1e6)  # type: ignore[attr-defined]
             self._run_start = (max(self.clock.now(), 0.0), bridge.stream_stats.sent)
             if self.flight_writer is not None:
-                # the unix time of mission t = 0 (an air start's clock starts a little before)
-                self.flight_writer.start(self.clock.unix() - self.clock.now() / self.opts.speedup,
-                                         self.opts.speedup, self.opts.profile,
+                self.flight_writer.start(epoch, self.opts.speedup, self.opts.profile,
                                          self.opts.track_tolerance, self.opts.lockstep)
 
             scan_wall = -math.inf

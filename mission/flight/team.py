@@ -143,7 +143,8 @@ class TeamVoter:
 
     def announce(self, kind: int, value: Any, t: float) -> None:
         """A ground start's word to the team (sent again every ``RESEND`` until the
-        run): kind 1, up; kind 2, its departure (:class:`mavlink_bridge.team.Phase`)."""
+        run): kind 3, here; kind 1, up; kind 2, its departure
+        (:class:`mavlink_bridge.team.Phase`)."""
         self._own_phases[kind] = value
         self.phases.setdefault(kind, {})[self.agent.lane] = value
         self._phase_at = -float("inf")
